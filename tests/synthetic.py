@@ -1,0 +1,215 @@
+"""Synthetic dash-cam frames of a road with known geometry, at any resolution.
+
+A pinhole camera at ``camera_height_m`` above a flat road looks ahead, pitched down by
+``pitch_rad``. Every image pixel below the horizon is ray-cast onto the road plane and
+coloured asphalt or marking, so the picture follows exactly from the numbers in
+:class:`SyntheticRoad` (no hand-placed pixel corners). Supersampling gives anti-aliased
+markings.
+
+Road model (metres, on the road plane; X to the right, Z forward from the camera)::
+
+    lane centre  X_c(Z) = -offset_m + heading_rad * Z + 0.5 * curvature_per_m * Z**2
+    left line    X_c(Z) - lane_width_m / 2
+    right line   X_c(Z) + lane_width_m / 2
+
+Signs match ``lane/result.py``: ``offset_m`` > 0 = vehicle right of the lane centre;
+``curvature_per_m`` > 0 = road bends right; ``heading_rad`` > 0 = lane heads right.
+
+Use::
+
+    from tests.synthetic import SyntheticRoad, draw_road
+    spec = SyntheticRoad(width_px=960, height_px=540, curvature_per_m=1 / 300)
+    frame = draw_road(spec)                 # (540, 960, 3) uint8 BGR
+    spec.vanishing_point()                  # image px of the straight-road vanishing point
+    spec.line_x_at_rows(np.array([500.0]))  # image x of the ego lines at given rows
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import cv2
+import numpy as np
+
+# BGR colours of the scene; values chosen like a grey asphalt day scene.
+ASPHALT_BGR = (95, 95, 100)
+WHITE_BGR = (225, 225, 225)
+YELLOW_BGR = (40, 190, 230)
+SKY_BGR = (200, 170, 140)
+HOOD_BGR = (30, 30, 35)
+
+
+@dataclass(frozen=True)
+class SyntheticRoad:
+    """Everything that defines one synthetic frame.
+
+    Sizes in px are the output frame; all scene geometry is metres/radians.
+    """
+
+    width_px: int = 1280
+    height_px: int = 720
+    offset_m: float = 0.0              # > 0: vehicle right of lane centre
+    curvature_per_m: float = 0.0       # > 0: road bends right
+    heading_rad: float = 0.0           # > 0: lane heads right of the camera axis
+    lane_width_m: float = 3.7
+    marking_width_m: float = 0.15
+    left_style: str = "dashed"         # "solid" | "dashed" | "none"
+    right_style: str = "solid"
+    left_colour: str = "yellow"        # "white" | "yellow"
+    right_colour: str = "white"
+    neighbour_lines: bool = True       # draw the outer lines of the adjacent lanes (dashed white)
+    dash_length_m: float = 3.0         # US interstate: 10 ft dash
+    dash_gap_m: float = 9.0            # US interstate: 30 ft gap
+    travelled_m: float = 0.0           # shifts the dash phase: use for moving sequences
+    camera_height_m: float = 1.5
+    focal_frac: float = 0.9            # focal length / frame width (square pixels)
+    pitch_rad: float = -0.04           # < 0: vanishing point below centre, lane ~0.6 of the width at the bottom (like CarND)
+    max_range_m: float = 120.0         # road beyond this fades into the horizon colour
+    hood_frac: float = 0.0             # bottom fraction of the frame covered by a hood
+    noise_sigma: float = 4.0           # asphalt texture noise, grey levels
+    seed: int = 0
+    supersample: int = 2
+
+    def with_(self, **changes) -> "SyntheticRoad":
+        """Return a copy with some fields changed."""
+        return replace(self, **changes)
+
+    @property
+    def focal_px(self) -> float:
+        return self.focal_frac * self.width_px
+
+    def vanishing_point(self) -> tuple[float, float]:
+        """Return the image px (x, y) where straight road lines (heading 0) meet."""
+        cx, cy = self.width_px / 2.0, self.height_px / 2.0
+        return cx, cy - self.focal_px * math.tan(self.pitch_rad)
+
+    def centre_x_m(self, z_m: np.ndarray) -> np.ndarray:
+        """Lateral position (m) of the lane centre at distances ``z_m`` ahead."""
+        z = np.asarray(z_m, dtype=np.float64)
+        return -self.offset_m + self.heading_rad * z + 0.5 * self.curvature_per_m * z**2
+
+    def ground_from_image(self, u_px: np.ndarray, v_px: np.ndarray):
+        """Ray-cast image px onto the road. Returns (X_m, Z_m, valid)."""
+        f = self.focal_px
+        cx, cy = self.width_px / 2.0, self.height_px / 2.0
+        dx = (np.asarray(u_px, dtype=np.float64) - cx) / f
+        dy = (np.asarray(v_px, dtype=np.float64) - cy) / f
+        s, c = math.sin(self.pitch_rad), math.cos(self.pitch_rad)
+        down = dy * c + s
+        valid = down > 1e-6
+        t = np.where(valid, self.camera_height_m / np.where(valid, down, 1.0), np.inf)
+        x_m = t * dx
+        z_m = t * (c - dy * s)
+        return x_m, z_m, valid
+
+    def image_from_ground(self, x_m: np.ndarray, z_m: np.ndarray):
+        """Project road points (X_m, Z_m) to image px (u, v)."""
+        f = self.focal_px
+        cx, cy = self.width_px / 2.0, self.height_px / 2.0
+        s, c = math.sin(self.pitch_rad), math.cos(self.pitch_rad)
+        x = np.asarray(x_m, dtype=np.float64)
+        y = np.full_like(x, self.camera_height_m)
+        z = np.asarray(z_m, dtype=np.float64)
+        yc = c * y - s * z
+        zc = s * y + c * z
+        return cx + f * x / zc, cy + f * yc / zc
+
+    def line_x_at_rows(self, v_px: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Image x (px) of the ego-left and ego-right line centres at image rows ``v_px``.
+
+        Solved by fixed-point iteration on the row's ground distance (exact for a
+        straight road, converges in a few steps for gentle curves). NaN above the horizon.
+        """
+        v = np.asarray(v_px, dtype=np.float64)
+        out = []
+        for side in (-0.5, 0.5):
+            u = np.full_like(v, self.width_px / 2.0)
+            for _ in range(20):
+                _, z, valid = self.ground_from_image(u, v)
+                x_line = self.centre_x_m(z) + side * self.lane_width_m
+                u_new, _ = self.image_from_ground(x_line, z)
+                u = np.where(valid, u_new, np.nan)
+            out.append(u)
+        return out[0], out[1]
+
+    def bottom_lane_width_px(self) -> float:
+        """Image px between the two ego lines at the lowest visible road row."""
+        v = np.array([self.height_px * (1.0 - self.hood_frac) - 1.0])
+        left, right = self.line_x_at_rows(v)
+        return float(right[0] - left[0])
+
+
+def _marking_mask(spec: SyntheticRoad, x_m, z_m, valid) -> tuple[np.ndarray, np.ndarray]:
+    """Return boolean masks (white, yellow) of marking paint at ground points."""
+    white = np.zeros(x_m.shape, dtype=bool)
+    yellow = np.zeros(x_m.shape, dtype=bool)
+    centre = spec.centre_x_m(np.where(valid, z_m, 0.0))
+    period = spec.dash_length_m + spec.dash_gap_m
+    dash_on = np.mod(np.where(valid, z_m, 0.0) + spec.travelled_m, period) < spec.dash_length_m
+    half_w = spec.marking_width_m / 2.0
+    lines = [
+        (-0.5, spec.left_style, spec.left_colour),
+        (0.5, spec.right_style, spec.right_colour),
+    ]
+    if spec.neighbour_lines:
+        lines += [(-1.5, "dashed", "white"), (1.5, "dashed", "white")]
+    for k, style, colour in lines:
+        if style == "none":
+            continue
+        near = np.abs(x_m - (centre + k * spec.lane_width_m)) < half_w
+        paint = near & valid & (z_m < spec.max_range_m)
+        if style == "dashed":
+            paint &= dash_on
+        if colour == "yellow":
+            yellow |= paint
+        else:
+            white |= paint
+    return white, yellow
+
+
+def draw_road(spec: SyntheticRoad) -> np.ndarray:
+    """Render one frame.
+
+    Parameters
+    ----------
+    spec : SyntheticRoad
+
+    Returns
+    -------
+    frame : ndarray (height_px, width_px, 3) uint8, BGR
+    """
+    ss = max(1, int(spec.supersample))
+    w, h = spec.width_px * ss, spec.height_px * ss
+    img = np.empty((h, w, 3), dtype=np.float32)
+    img[:] = SKY_BGR
+    # Only rows below the horizon see the road: ray-cast those alone (half the work).
+    horizon_y = spec.vanishing_point()[1] - abs(spec.heading_rad) * spec.focal_px
+    first = int(np.clip(np.floor(horizon_y * ss), 0, h))
+    u = (np.arange(w, dtype=np.float64) + 0.5) / ss
+    v = (np.arange(first, h, dtype=np.float64) + 0.5) / ss
+    uu, vv = np.meshgrid(u, v)
+    x_m, z_m, valid = spec.ground_from_image(uu, vv)
+    white, yellow = _marking_mask(spec, x_m, z_m, valid)
+    # Far road fades into the horizon colour so the horizon is not a hard synthetic edge.
+    fade = np.clip(np.where(valid, z_m, np.inf) / spec.max_range_m, 0.0, 1.0)[..., None]
+    road = np.asarray(ASPHALT_BGR, np.float32) * (1 - fade) + np.asarray(SKY_BGR, np.float32) * fade
+    low = np.where(valid[..., None], road, img[first:])
+    low[white] = WHITE_BGR
+    low[yellow] = YELLOW_BGR
+    img[first:] = low
+    out = cv2.resize(img, (spec.width_px, spec.height_px), interpolation=cv2.INTER_AREA)
+    rng = np.random.default_rng(spec.seed)
+    out += rng.normal(0.0, spec.noise_sigma, size=out.shape[:2])[..., None].astype(np.float32)
+    if spec.hood_frac > 0:
+        out[int(round(spec.height_px * (1.0 - spec.hood_frac))):] = HOOD_BGR
+    return np.clip(out, 0, 255).astype(np.uint8)
+
+
+def road_sequence(spec: SyntheticRoad, n_frames: int, *, speed_mps: float = 25.0, fps: float = 25.0):
+    """Yield ``n_frames`` frames of the car driving along ``spec`` (dashes move)."""
+    for i in range(n_frames):
+        yield draw_road(spec.with_(travelled_m=spec.travelled_m + i * speed_mps / fps, seed=spec.seed + i))
+
+
+__all__ = ["SyntheticRoad", "draw_road", "road_sequence"]
