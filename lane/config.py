@@ -22,8 +22,74 @@ class HudConfig:
 
 
 @dataclass(frozen=True)
+class TrackingConfig:
+    """Kalman tracking, gating, scale, direction, departure and line type (lane/tracking.py).
+
+    Lengths in metres, angles in radians (slopes; small-angle), curvature in 1/m, times in s.
+    """
+
+    # --- gating against the prediction (brief: offset within 0.5 m, heading within 0.1 rad)
+    gate_lateral_m: float = 0.5          # a line's x at the car may move this far from prediction
+    gate_heading_rad: float = 0.1        # a line's direction may differ this much from prediction
+    gate_curvature_per_m: float = 0.004  # loose: per-line curvature is noisy; rejects hooks (R < ~250 m off)
+    gate_sigma: float = 3.0              # gates widen to this many predicted sigmas while bridging
+    gate_lateral_max_m: float = 1.2      # ...but never beyond this: the next lane line is ~3.7 m away
+    # --- pair plausibility (with each other, with or without a prediction)
+    width_min_m: float = 2.5             # narrowest plausible lane (work zones, ramps)
+    width_max_m: float = 5.0             # widest plausible lane (shoulders are wider and excluded)
+    width_gate_m: float = 0.6            # measured width may differ this much from the tracked width
+    parallel_max_rad: float = 0.2        # slope difference of a pair; allows an imperfect bird's-eye pitch
+    parallel_gate_rad: float = 0.06      # slope difference vs the tracked spread once tracking
+    curvature_agree_per_m: float = 0.004 # left and right curvature must agree this well (same road)
+    camera_outside_m: float = 0.6        # a fresh pair must enclose the camera, give or take this
+    # --- bridging and (re)acquisition
+    max_predicted_frames: int = 12       # ~0.5 s at 25 fps bridged on prediction alone, then lost
+    reacquire_frames: int = 4            # a self-consistent pair disagreeing this long replaces the track
+    acquire_single_line: bool = True     # a lone line may start a track (stills), with nominal width
+    nominal_width_m: float = 3.7         # US/EU highway lane; prior width for a single-line start
+    lane_change_offset_frac: float = 0.3 # lane-change re-labelling only when |offset| > this * width
+    # --- Kalman noise (1-sigma); state is offset, offset rate, heading, curvature, width, spread
+    meas_lateral_m: float = 0.06         # a line's x at the car from one frame's fit
+    meas_heading_rad: float = 0.012      # a line's slope at the car from one frame's fit
+    meas_curvature_per_m: float = 0.0006 # per-line 2nd derivative; the bird's-eye view is short
+    proc_lateral_accel_mps2: float = 0.6 # lateral acceleration of a car drifting or changing lanes
+    proc_heading_rad_per_s: float = 0.05 # yaw relative to the lane (steering corrections)
+    proc_curvature_per_m_per_s: float = 0.0006  # clothoid entries at highway speed
+    proc_width_m_per_s: float = 0.05     # lanes widen or narrow slowly
+    proc_spread_rad_per_s: float = 0.02  # bird's-eye line divergence changes with pitch (bumps)
+    rate_decay_s: float = 2.0            # the offset rate relaxes to 0 with this time constant when unseen
+    # --- metre scale (refined from the measured lane width)
+    scale_lane_width_m: float = 3.7      # assumed true lane width that fixes the metre scale
+    scale_gain: float = 0.03             # per-frame weight of a new width observation (slow average)
+    scale_max_step: float = 0.003        # max relative scale change per frame: never a jump
+    scale_max_correction: float = 1.6    # refined scale stays within [1/x, x] of the geometry's estimate
+    # --- radius and direction (|curvature| thresholds, 1/m)
+    straight_curvature_per_m: float = 1.0 / 3000.0  # below this radius_m is inf (straight)
+    direction_slight_per_m: float = 1.0 / 2500.0    # R < 2.5 km: a slight curve a driver notices
+    direction_strong_per_m: float = 1.0 / 800.0     # R < 800 m: a real curve (highway minimum ~500 m)
+    direction_window: int = 10           # frames voted over (brief: ~10)
+    direction_min_votes: int = 6         # a new class needs this many of the window to take over
+    # --- departure
+    car_width_m: float = 1.8             # typical passenger car; its edges reach the line first
+    departure_margin_m: float = 0.0      # warn once an edge is within this of the line (0 = touching)
+    departure_ttc_s: float = 1.0         # warn when the line will be crossed within this time
+    departure_min_rate_mps: float = 0.1  # slower lateral drift is noise, not an approach
+    departure_enter_frames: int = 2      # consecutive warning frames to raise a warning
+    departure_exit_frames: int = 6       # consecutive clear frames to drop it
+    # --- line type from coverage
+    line_type_gain: float = 0.15         # weight of one frame's coverage in the running average
+    line_type_min_frames: int = 5        # measured frames before a type is claimed
+    solid_above: float = 0.75            # average coverage above this: solid
+    dashed_below: float = 0.6            # below this: dashed (between: keep the previous type)
+    # --- confidence
+    confidence_partial: float = 0.6      # one line measured, the other inferred from the width
+    confidence_predicted: float = 0.45   # first bridged frame; falls linearly to 0 at the limit
+
+
+@dataclass(frozen=True)
 class LaneConfig:
     hud: HudConfig = field(default_factory=HudConfig)
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any] | None) -> "LaneConfig":
