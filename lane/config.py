@@ -87,9 +87,78 @@ class TrackingConfig:
 
 
 @dataclass(frozen=True)
+class ThresholdConfig:
+    """Marking mask, computed on the small bird's-eye colour image (lane/threshold.py).
+
+    Widths are metres on the road (converted with the view's m_per_px); levels are 0-255.
+    """
+
+    marking_max_width_m: float = 0.30    # 10-15 cm paint, blurred/widened by the warp: wider is not paint
+    ridge_min_contrast: float = 14.0     # lightness above BOTH sides: faint worn paint still passes
+    ridge_rel_contrast: float = 0.12     # ...and this fraction of the local road level (bright concrete)
+    yellow_min_b: float = 8.0            # LAB b above both sides: yellow paint on grey concrete
+    yellow_abs_b: float = 145.0          # LAB b (128 = neutral) of clearly yellow paint
+    dark_floor_l: float = 40.0           # markings are never this dark: shadows and night noise out
+    min_blob_px: int = 4                 # isolated specks (texture, JPEG noise) are not markings
+
+
+@dataclass(frozen=True)
+class GeometryConfig:
+    """Automatic road geometry and the bird's-eye view (lane/perspective.py).
+
+    Image positions are fractions of frame width/height; lengths on the road in metres.
+    """
+
+    focal_frac: float = 0.9              # assumed focal length / width (~70 deg HFOV dash-cams; CarND ~0.9)
+    default_vanishing_point_frac: tuple = (0.5, 0.52)  # fallback VP: dash-cams look level, VP near mid-height
+    default_lane_width_frac: float = 0.62  # fallback lane width at the bottom row / width (typical dash-cam)
+    default_camera_height_m: float = 1.4  # only when no lane width is measured: a car's mirror height
+    override_vanishing_point_frac: tuple = ()  # (x, y) fractions: skip estimation (source="config")
+    override_bottom_frac: float = 0.0    # > 0: lowest road row / height (hood edge), skips hood detection
+    override_lane_width_frac: float = 0.0  # > 0: ego lane width at the bottom row / width, sets the scale
+    lane_width_m: float = 3.7            # US highway lane: the first metre scale (tracker refines it)
+    bev_half_width_lanes: float = 1.25   # view reaches 1.25 lanes each side: ego lines even mid lane change
+    bev_length_m: float = 30.0           # distance covered ahead of the nearest road row: enough for a curve
+    bev_m_per_px: float = 0.05           # 5 cm px: a 15 cm marking is 3 px, view is ~180x600 (cheap)
+    draw_ahead_m: float = 60.0           # fitted lines are drawn/reported this far ahead (extrapolated)
+    vp_search_top_frac: float = 0.25     # line segments are looked for below this row fraction (sky out)
+    vp_min_segment_frac: float = 0.025   # Hough segment length / width: shorter is texture
+    vp_min_angle_deg: float = 15.0       # flatter segments (horizon, car edges) are not road lines
+    vp_max_angle_deg: float = 80.0       # near-vertical ones are poles and trees
+    vp_tolerance_frac: float = 0.012     # a segment votes for a VP within this of its line (width frac)
+    vp_min_support_frac: float = 0.25    # VP needs this much segment length (width fracs): else default
+    vp_blend: float = 0.3                # weight of a new estimate against the previous one (stable video)
+    hood_search_frac: float = 0.2        # the hood edge is searched in this bottom fraction
+    hood_min_edge: float = 18.0          # mean |d gray/dy| along the hood edge row (strong, wide edge)
+    reestimate_every: int = 50           # frames between geometry re-estimates (2 s at 25 fps)
+    warmup_frames: int = 5               # first frames each re-estimate geometry (then blend settles)
+
+
+@dataclass(frozen=True)
+class SearchConfig:
+    """Histogram + sliding windows and the band search (lane/search.py); sizes in metres."""
+
+    n_windows: int = 9                   # brief: about 9 windows
+    margin_m: float = 0.55               # brief: 100 px at 1280 (lane ~700 px) = 0.14 lane = ~0.5 m
+    band_margin_m: float = 0.4           # band around the previous fit: a frame moves the line little
+    recentre_min_rows_frac: float = 0.25 # brief: re-centre on > ~50 px: here >= 25 % of window rows lit
+    min_rows_frac: float = 0.08          # a line needs pixels on this fraction of rows (one 3 m dash ~ 10 %)
+    min_span_frac: float = 0.2           # ...spread over this fraction of the view height (fits need extent)
+    peak_min_px_frac: float = 0.03       # histogram peak must hold pixels in this fraction of lower-half rows
+    histogram_smooth_m: float = 0.3      # histogram smoothing: one marking is one peak
+    max_residual_m: float = 0.12         # robust fit: rows further than this from the first fit are dropped
+    max_curvature_px: float = 0.002      # |a| above this is a hook, not a road (R < ~25 m at 5 cm px)
+    straight_if_short_frac: float = 0.4  # lines shorter than this fraction of the view are fitted straight
+    debug: bool = True                   # keep the bird's-eye mask + windows for the HUD inset (cheap)
+
+
+@dataclass(frozen=True)
 class LaneConfig:
     hud: HudConfig = field(default_factory=HudConfig)
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
+    threshold: ThresholdConfig = field(default_factory=ThresholdConfig)
+    geometry: GeometryConfig = field(default_factory=GeometryConfig)
+    search: SearchConfig = field(default_factory=SearchConfig)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any] | None) -> "LaneConfig":
