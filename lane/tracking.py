@@ -1,0 +1,716 @@
+"""Lane tracking across frames: the one stateful object for time.
+
+The pipeline owns one ``LaneTracker`` per video and calls it once per frame, in order::
+
+    tracker = LaneTracker(cfg.tracking)
+    prior_left, prior_right = tracker.predicted_fits()     # bird's-eye px fits or (None, None)
+    meas = measure_lane(bev_mask, prior=...)                # LaneMeasurement (single frame)
+    lane = tracker.update(meas, geometry=geometry, dt_s=1 / fps)   # TrackedLane (frozen)
+    tracker.reset()                                         # new video
+
+``predicted_fits()`` is the prior for ``search_around``; ``(None, None)`` means the track is
+lost (or not started) and the pipeline must run a fresh window search.
+
+Model
+-----
+Each lane line is described in metres in a vehicle frame whose origin is the camera's
+centre line at the bottom row of the bird's-eye view (the road point nearest the car):
+``X(d) = C + B*d + K/2 * d**2`` with X the lateral position (m, > 0 to the right) and d the
+distance ahead (m). A bird's-eye fit ``x_px = a*y**2 + b*y + c`` with scale ``s`` (m/px),
+camera column ``cx`` and bottom row ``y0`` gives (y grows towards the car, d = (y0 - y)*s)::
+
+    C = s * (x(y0) - cx)        lateral position at the car, m
+    B = -(2*a*y0 + b)           slope dX/dd (dimensionless; heading = atan(B))
+    K = 2*a / s                 second derivative d2X/dd2, 1/m
+
+A linear Kalman filter tracks the state, in metres and radians::
+
+    [offset_m, offset_rate_mps, heading, curvature_k, width_m, spread]
+
+with ``offset`` the vehicle position relative to the lane centre (> 0 right of it),
+``heading`` the lane's slope at the car (> 0: lane heads to the right of the camera axis),
+``curvature_k`` the shared second derivative K, ``width`` the lane width at the car and
+``spread`` the slope difference right minus left (lines that diverge in the bird's-eye
+view because its pitch is not perfect, or a lane that widens). Each accepted line is one
+3-vector measurement ``(C, B, K)``::
+
+    left:  C = -offset - width/2   B = heading - spread/2   K = curvature_k
+    right: C = -offset + width/2   B = heading + spread/2   K = curvature_k
+
+The offset follows a damped constant-velocity model (its rate gives the time to line
+crossing); heading, curvature, width and spread are random walks. Measurement noise grows
+when a fit is short or has to be extrapolated down to the car. The reported curvature is
+``K / (1 + B**2)**1.5`` (the exact formula at the bottom row) and the radius its inverse,
+``inf`` below ``straight_curvature_per_m``.
+
+Gating
+------
+With a prediction, a candidate line is accepted only when its lateral position, heading and
+curvature are within the configured gates (widened to ``gate_sigma`` predicted sigmas while
+bridging, capped); a pair must also have a plausible width that agrees with the tracked one,
+be near-parallel relative to the tracked spread, and agree in curvature, else the less
+consistent line is dropped. Without a prediction (start, after a loss) a pair is accepted
+when plausible on its own (width, parallel, curvature, camera between the lines); a lone
+line may start a track with the nominal width. A self-consistent pair that keeps
+disagreeing with the track for ``reacquire_frames`` frames replaces it (the track had
+locked onto something wrong). When the vehicle is near a line and the candidates match the
+neighbouring lane, the track is re-labelled (lane change) instead of rejecting them.
+
+Metre scale
+-----------
+``m_per_px`` starts at the geometry's estimate and is refined from each measured pair's
+lane width (perpendicular to the lines) towards ``scale_lane_width_m`` by a slow, clipped
+exponential average in log scale: every frame moves the scale by at most
+``scale_max_step`` (relative), which bounds the influence of any outlier and never jumps.
+The correction is kept as a factor on the geometry's own estimate, so a new geometry (a
+refined bird's-eye view) keeps the learnt correction.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter, deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import TrackingConfig
+from .perspective import RoadGeometry
+from .result import Departure, Direction, LaneMeasurement, LineMeasurement, LineType
+
+Fit = tuple[float, float, float]
+
+# State indices.
+OFF, RATE, HEAD, CURV, WIDTH, SPREAD = range(6)
+_N = 6
+
+# Measurement matrices of one line, rows (C, B, K).
+_H_LEFT = np.array(
+    [
+        [-1.0, 0.0, 0.0, 0.0, -0.5, 0.0],
+        [0.0, 0.0, 1.0, 0.0, 0.0, -0.5],
+        [0.0, 0.0, 0.0, 1.0, 0.0, 0.0],
+    ]
+)
+_H_RIGHT = np.array(
+    [
+        [-1.0, 0.0, 0.0, 0.0, 0.5, 0.0],
+        [0.0, 0.0, 1.0, 0.0, 0.0, 0.5],
+        [0.0, 0.0, 0.0, 1.0, 0.0, 0.0],
+    ]
+)
+_H_BOTH = np.vstack([_H_LEFT, _H_RIGHT])
+_EYE = np.eye(_N)
+
+
+@dataclass(frozen=True)
+class TrackedLane:
+    """The tracker's answer for one frame.
+
+    Attributes
+    ----------
+    status : str
+        "measured" (both lines measured and accepted), "partial" (one measured, the other
+        inferred from the tracked width), "predicted" (bridged on the prediction) or "lost".
+    left_fit, right_fit : tuple of 3 float or None
+        Filtered ``(a, b, c)`` of ``x_px = a*y**2 + b*y + c`` in bird's-eye px; None only
+        when lost.
+    left_measured, right_measured : bool
+        The side was measured and accepted in this frame.
+    left_type, right_type : LineType
+        Solid or dashed from the smoothed coverage; UNKNOWN until enough evidence.
+    offset_m : float or None
+        Vehicle position relative to the lane centre, m, > 0 right of it.
+    offset_rate_mps : float or None
+        Rate of change of ``offset_m``, m/s.
+    heading_rad : float or None
+        Lane direction at the car relative to the camera axis, rad, > 0 to the right.
+    curvature_per_m : float or None
+        Road curvature at the car, 1/m, > 0 bending right.
+    radius_m : float or None
+        ``1/|curvature|`` in m; ``inf`` when straight.
+    lane_width_m : float or None
+        Filtered lane width at the car with the current scale, m.
+    time_to_crossing_s : float or None
+        Time until a car edge reaches the line it approaches, s; ``inf`` when not
+        approaching, 0 when already over.
+    direction : Direction
+        Voted over recent frames.
+    departure : Departure
+        With hysteresis.
+    confidence : float
+        0..1; 0 when lost, falls with every bridged frame, lower for partial.
+    rejected : tuple of str
+        Candidates rejected in this frame and why.
+    events : tuple of str
+        Track events in this frame ("acquired", "re-acquired", "lane change to the left", ...).
+    m_per_px : float
+        The refined metres per bird's-eye px used for this frame.
+    frames_predicted : int
+        Consecutive frames without any accepted line.
+    """
+
+    status: str
+    left_fit: Fit | None
+    right_fit: Fit | None
+    left_measured: bool
+    right_measured: bool
+    left_type: LineType
+    right_type: LineType
+    offset_m: float | None
+    offset_rate_mps: float | None
+    heading_rad: float | None
+    curvature_per_m: float | None
+    radius_m: float | None
+    lane_width_m: float | None
+    time_to_crossing_s: float | None
+    direction: Direction
+    departure: Departure
+    confidence: float
+    rejected: tuple[str, ...]
+    events: tuple[str, ...]
+    m_per_px: float
+    frames_predicted: int = 0
+
+    @property
+    def detected(self) -> bool:
+        """A lane is reported (measured, partial or predicted)."""
+        return self.status != "lost"
+
+
+# --- conversions (pure) -------------------------------------------------------------------
+
+
+def line_to_metres(fit: Fit, *, m_per_px: float, camera_x_px: float, y0_px: float) -> tuple[float, float, float]:
+    """Convert a bird's-eye px fit to ``(C, B, K)`` in metres at row ``y0_px``.
+
+    Parameters
+    ----------
+    fit : tuple of 3 float
+        ``(a, b, c)`` of ``x_px = a*y**2 + b*y + c``.
+    m_per_px : float
+        Isotropic bird's-eye scale, m/px.
+    camera_x_px : float
+        Bird's-eye column of the vehicle centre line.
+    y0_px : float
+        Evaluation row (the bottom row, nearest the car).
+
+    Returns
+    -------
+    C : float
+        Lateral position at the car, m, > 0 right of the camera.
+    B : float
+        Slope dX/dd, dimensionless (> 0: the line heads right).
+    K : float
+        Second derivative d2X/dd2, 1/m (> 0: bends right).
+    """
+    a, b, c = fit
+    x0 = (a * y0_px + b) * y0_px + c
+    return m_per_px * (x0 - camera_x_px), -(2.0 * a * y0_px + b), 2.0 * a / m_per_px
+
+
+def line_to_px(cbk: tuple[float, float, float], *, m_per_px: float, camera_x_px: float, y0_px: float) -> Fit:
+    """Inverse of :func:`line_to_metres`: ``(C, B, K)`` in metres to an ``(a, b, c)`` px fit."""
+    c_m, b_m, k_m = cbk
+    a = 0.5 * k_m * m_per_px
+    b = -b_m - 2.0 * a * y0_px
+    x0 = camera_x_px + c_m / m_per_px
+    return (float(a), float(b), float(x0 - (a * y0_px + b) * y0_px))
+
+
+# --- the tracker --------------------------------------------------------------------------
+
+
+class _LineTypeVote:
+    """Running average of one side's coverage -> solid/dashed with hysteresis."""
+
+    __slots__ = ("avg", "n", "kind")
+
+    def __init__(self) -> None:
+        self.avg = 0.0
+        self.n = 0
+        self.kind = LineType.UNKNOWN
+
+    def add(self, coverage: float, cfg: TrackingConfig) -> None:
+        cov = min(max(float(coverage), 0.0), 1.0)
+        self.avg = cov if self.n == 0 else self.avg + cfg.line_type_gain * (cov - self.avg)
+        self.n += 1
+        if self.n < cfg.line_type_min_frames:
+            return
+        if self.kind is LineType.UNKNOWN:
+            mid = 0.5 * (cfg.solid_above + cfg.dashed_below)
+            self.kind = LineType.SOLID if self.avg >= mid else LineType.DASHED
+        elif self.kind is LineType.SOLID and self.avg < cfg.dashed_below:
+            self.kind = LineType.DASHED
+        elif self.kind is LineType.DASHED and self.avg > cfg.solid_above:
+            self.kind = LineType.SOLID
+
+
+class LaneTracker:
+    """Kalman tracking of the ego lane in metres, with gating, bridging and voting.
+
+    Parameters
+    ----------
+    cfg : TrackingConfig, optional
+        Gates, noise levels and thresholds; defaults when omitted.
+    """
+
+    def __init__(self, cfg: TrackingConfig | None = None):
+        self.cfg = cfg or TrackingConfig()
+        self.reset()
+
+    # -- public ----------------------------------------------------------------------------
+
+    def reset(self) -> None:
+        """Forget everything (new video)."""
+        self._x: np.ndarray | None = None  # state, or None when lost / not started
+        self._P: np.ndarray | None = None
+        self._geometry: RoadGeometry | None = None
+        self._scale_corr = 1.0             # refined m_per_px = geometry.m_per_px * this
+        self._last_dt = 0.04
+        self._n_predicted = 0
+        self._n_measured = 0               # consecutive frames with both lines accepted
+        self._reject_streak = 0            # consecutive frames a self-consistent pair was refused
+        self._votes: deque[Direction] = deque(maxlen=max(1, self.cfg.direction_window))
+        self._direction = Direction.UNKNOWN
+        self._departure = Departure.NONE
+        self._dep_raw = Departure.NONE
+        self._dep_run = 0
+        self._dep_clear = 0
+        self._types = [_LineTypeVote(), _LineTypeVote()]
+
+    @property
+    def m_per_px(self) -> float | None:
+        """The refined scale, m per bird's-eye px (None before the first frame)."""
+        if self._geometry is None:
+            return None
+        return self._geometry.m_per_px * self._scale_corr
+
+    def predicted_fits(self) -> tuple[Fit | None, Fit | None]:
+        """Return the predicted ``(left, right)`` bird's-eye px fits for the next frame.
+
+        Returns
+        -------
+        tuple
+            Two ``(a, b, c)`` fits (the prior for a search around them), or
+            ``(None, None)`` when the track is lost or not started.
+        """
+        if self._x is None or self._geometry is None:
+            return None, None
+        x = self._F(self._last_dt) @ self._x
+        return self._fits_from_state(x, self._geometry)
+
+    def update(self, meas: LaneMeasurement, *, geometry: RoadGeometry, dt_s: float) -> TrackedLane:
+        """Fold one frame's measurement into the track.
+
+        Parameters
+        ----------
+        meas : LaneMeasurement
+            Candidate lines of this frame in bird's-eye px (either may be None).
+        geometry : RoadGeometry
+            The bird's-eye geometry the fits are expressed in.
+        dt_s : float
+            Time since the previous frame, s (>= 0; 0 for a repeated still).
+
+        Returns
+        -------
+        TrackedLane
+        """
+        if not isinstance(meas, LaneMeasurement):
+            raise ValueError(f"`meas` must be a LaneMeasurement, got {type(meas).__name__}")
+        if not (isinstance(dt_s, (int, float)) and math.isfinite(dt_s) and dt_s >= 0):
+            raise ValueError(f"`dt_s` must be a finite number >= 0 s, got {dt_s!r}")
+        cfg = self.cfg
+        self._geometry = geometry
+        if dt_s > 0:
+            self._last_dt = float(dt_s)
+        s = geometry.m_per_px * self._scale_corr
+        cx = float(geometry.camera_x_px)
+        y0 = float(geometry.bev_size[1] - 1)
+        bev_h = float(max(geometry.bev_size[1], 1))
+        rejected: list[str] = []
+        events: list[str] = []
+
+        # Candidates in metres with their noise; invalid fits count as missing.
+        cand: list[tuple[np.ndarray, np.ndarray] | None] = [None, None]
+        for i, (name, lm) in enumerate((("left", meas.left), ("right", meas.right))):
+            if lm is None:
+                continue
+            if len(lm.bev_fit) != 3 or not all(math.isfinite(v) for v in lm.bev_fit):
+                rejected.append(f"{name}: invalid fit")
+                continue
+            z = np.array(line_to_metres(lm.bev_fit, m_per_px=s, camera_x_px=cx, y0_px=y0))
+            cand[i] = (z, self._noise(lm, y0, bev_h))
+
+        accepted = [False, False]
+        if self._x is not None:
+            self._predict(float(dt_s))
+            self._maybe_lane_change(cand, events)
+            accepted = self._gate(cand, rejected)
+            pair_ok = cand[0] is not None and cand[1] is not None and not self._pair_problems(cand[0][0], cand[1][0])
+            if pair_ok and not all(accepted):
+                self._reject_streak += 1
+                if self._reject_streak >= cfg.reacquire_frames:
+                    self._init_pair(cand[0], cand[1])
+                    accepted = [True, True]
+                    rejected.clear()
+                    events.append("re-acquired")
+            else:
+                self._reject_streak = 0
+            if any(accepted) and "re-acquired" not in events:
+                self._correct(cand, accepted)
+        else:
+            accepted = self._acquire(cand, rejected, events)
+
+        # Status and bookkeeping.
+        if self._x is None:
+            status = "lost"
+        elif all(accepted):
+            status = "measured"
+        elif any(accepted):
+            status = "partial"
+        else:
+            self._n_predicted += 1
+            if self._n_predicted > cfg.max_predicted_frames:
+                self._x = self._P = None
+                status = "lost"
+                events.append("lost")
+            else:
+                status = "predicted"
+        if any(accepted):
+            self._n_predicted = 0
+        self._n_measured = self._n_measured + 1 if status == "measured" else 0
+        for i, lm in enumerate((meas.left, meas.right)):
+            if accepted[i] and lm is not None:
+                self._types[i].add(lm.coverage, cfg)
+        if status == "measured":
+            self._refine_scale(cand[0][0], cand[1][0])
+        return self._report(status, accepted, geometry, rejected, events)
+
+    # -- Kalman filter -----------------------------------------------------------------------
+
+    def _F(self, dt: float) -> np.ndarray:
+        F = _EYE.copy()
+        F[OFF, RATE] = dt
+        F[RATE, RATE] = math.exp(-dt / self.cfg.rate_decay_s)
+        return F
+
+    def _Q(self, dt: float) -> np.ndarray:
+        cfg = self.cfg
+        Q = np.zeros((_N, _N))
+        qa = cfg.proc_lateral_accel_mps2**2
+        Q[OFF, OFF] = qa * dt**3 / 3.0
+        Q[OFF, RATE] = Q[RATE, OFF] = qa * dt**2 / 2.0
+        Q[RATE, RATE] = qa * dt
+        Q[HEAD, HEAD] = cfg.proc_heading_rad_per_s**2 * dt
+        Q[CURV, CURV] = cfg.proc_curvature_per_m_per_s**2 * dt
+        Q[WIDTH, WIDTH] = cfg.proc_width_m_per_s**2 * dt
+        Q[SPREAD, SPREAD] = cfg.proc_spread_rad_per_s**2 * dt
+        return Q
+
+    def _predict(self, dt: float) -> None:
+        F = self._F(dt)
+        self._x = F @ self._x
+        self._P = F @ self._P @ F.T + self._Q(dt)
+
+    def _correct(self, cand, accepted) -> None:
+        if all(accepted):
+            H = _H_BOTH
+            z = np.concatenate([cand[0][0], cand[1][0]])
+            R = np.diag(np.concatenate([cand[0][1], cand[1][1]]))
+        else:
+            i = 0 if accepted[0] else 1
+            H = _H_LEFT if i == 0 else _H_RIGHT
+            z = cand[i][0]
+            R = np.diag(cand[i][1])
+        P = self._P
+        PHt = P @ H.T
+        S = H @ PHt + R
+        K = np.linalg.solve(S, PHt.T).T
+        self._x = self._x + K @ (z - H @ self._x)
+        IKH = _EYE - K @ H
+        # Joseph form: stays symmetric positive definite whatever the gain.
+        self._P = IKH @ P @ IKH.T + K @ R @ K.T
+
+    def _noise(self, lm: LineMeasurement, y0: float, bev_h: float) -> np.ndarray:
+        """Measurement variances of ``(C, B, K)`` for one line; short/far fits are noisier."""
+        cfg = self.cfg
+        y_top, y_bot = (float(v) for v in lm.y_range)
+        if not (math.isfinite(y_top) and math.isfinite(y_bot)):
+            y_top, y_bot = 0.0, y0
+        ext = min(max(abs(y_bot - y_top) / bev_h, 0.15), 1.0)
+        gap = min(max((y0 - max(y_top, y_bot)) / bev_h, 0.0), 1.0)
+        sc = cfg.meas_lateral_m * (1.0 + 2.0 * gap / ext)
+        sb = cfg.meas_heading_rad / ext
+        sk = cfg.meas_curvature_per_m / (ext * ext)
+        return np.array([sc * sc, sb * sb, sk * sk])
+
+    # -- acquisition, gating -----------------------------------------------------------------
+
+    def _pair_problems(self, zl: np.ndarray, zr: np.ndarray, *, tracked: bool = False) -> list[str]:
+        """Why a (left, right) pair is implausible; empty when it is fine."""
+        cfg = self.cfg
+        out = []
+        width = zr[0] - zl[0]
+        if not cfg.width_min_m <= width <= cfg.width_max_m:
+            out.append(f"width {width:.2f} m implausible")
+        spread = zr[1] - zl[1]
+        if tracked:
+            d = spread - self._x[SPREAD]
+            if abs(d) > cfg.parallel_gate_rad:
+                out.append(f"not parallel ({d:+.3f} rad vs tracked spread)")
+            dw = width - self._x[WIDTH]
+            if abs(dw) > cfg.width_gate_m:
+                out.append(f"width {width:.2f} m vs tracked {self._x[WIDTH]:.2f} m")
+        elif abs(spread) > cfg.parallel_max_rad:
+            out.append(f"not parallel ({spread:+.3f} rad)")
+        if abs(zl[2] - zr[2]) > cfg.curvature_agree_per_m:
+            out.append(f"curvatures disagree ({zl[2]:+.4f} vs {zr[2]:+.4f} 1/m)")
+        if not tracked and (zl[0] > cfg.camera_outside_m or zr[0] < -cfg.camera_outside_m):
+            out.append("camera not between the lines")
+        return out
+
+    def _init_pair(self, cl, cr) -> None:
+        (zl, vl), (zr, vr) = cl, cr
+        x = np.zeros(_N)
+        x[OFF] = -0.5 * (zl[0] + zr[0])
+        x[WIDTH] = zr[0] - zl[0]
+        x[HEAD] = 0.5 * (zl[1] + zr[1])
+        x[SPREAD] = zr[1] - zl[1]
+        x[CURV] = 0.5 * (zl[2] + zr[2])
+        p = np.zeros(_N)
+        p[OFF] = 0.25 * (vl[0] + vr[0])
+        p[WIDTH] = vl[0] + vr[0]
+        p[HEAD] = 0.25 * (vl[1] + vr[1])
+        p[SPREAD] = vl[1] + vr[1]
+        p[CURV] = 0.25 * (vl[2] + vr[2])
+        p[RATE] = 0.5**2  # lateral speed unknown at the start: a slow drift is plausible
+        self._x, self._P = x, np.diag(p)
+        self._n_predicted = 0
+        self._reject_streak = 0
+
+    def _init_single(self, i: int, c) -> None:
+        z, v = c
+        w = self.cfg.nominal_width_m
+        x = np.zeros(_N)
+        x[WIDTH] = w
+        x[OFF] = -(z[0] + (0.5 * w if i == 0 else -0.5 * w))
+        x[HEAD] = z[1]
+        x[CURV] = z[2]
+        p = np.array([v[0] + 0.1, 0.5**2, v[1], v[2], 0.4**2, 0.05**2])
+        self._x, self._P = x, np.diag(p)
+        self._n_predicted = 0
+        self._reject_streak = 0
+
+    def _acquire(self, cand, rejected: list[str], events: list[str]) -> list[bool]:
+        cl, cr = cand
+        if cl is not None and cr is not None:
+            problems = self._pair_problems(cl[0], cr[0])
+            if not problems:
+                self._init_pair(cl, cr)
+                events.append("acquired")
+                return [True, True]
+            rejected.append("pair: " + "; ".join(problems))
+            return [False, False]
+        if self.cfg.acquire_single_line:
+            for i, c in enumerate(cand):
+                if c is None:
+                    continue
+                # A lone line must lie beside the camera on its own side, roughly a half-lane away.
+                c_m = c[0][0] if i == 0 else -c[0][0]
+                if -self.cfg.width_max_m <= c_m <= self.cfg.camera_outside_m:
+                    self._init_single(i, c)
+                    events.append("acquired (one line)")
+                    return [i == 0, i == 1]
+                rejected.append(f"{('left', 'right')[i]}: {abs(c[0][0]):.2f} m on the wrong side for a start")
+        return [False, False]
+
+    def _line_gates(self, H: np.ndarray, var: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Predicted ``(C, B, K)`` of one line and its innovation variances."""
+        S = H @ self._P @ H.T
+        return H @ self._x, np.diag(S) + var
+
+    def _gate(self, cand, rejected: list[str]) -> list[bool]:
+        cfg = self.cfg
+        ok = [False, False]
+        maha = [0.0, 0.0]
+        for i, (name, H) in enumerate((("left", _H_LEFT), ("right", _H_RIGHT))):
+            c = cand[i]
+            if c is None:
+                continue
+            z, var = c
+            zp, s2 = self._line_gates(H, var)
+            d = z - zp
+            g_lat = max(cfg.gate_lateral_m, min(cfg.gate_sigma * math.sqrt(s2[0]), cfg.gate_lateral_max_m))
+            g_head = max(cfg.gate_heading_rad, min(cfg.gate_sigma * math.sqrt(s2[1]), 2.0 * cfg.gate_heading_rad))
+            g_curv = max(cfg.gate_curvature_per_m, cfg.gate_sigma * math.sqrt(s2[2]))
+            dh = math.atan(z[1]) - math.atan(zp[1])
+            if abs(d[0]) > g_lat:
+                rejected.append(f"{name}: {abs(d[0]):.2f} m from prediction")
+            elif abs(dh) > g_head:
+                rejected.append(f"{name}: heading {abs(dh):.3f} rad from prediction")
+            elif abs(d[2]) > g_curv:
+                rejected.append(f"{name}: curvature {d[2]:+.4f} 1/m from prediction")
+            else:
+                ok[i] = True
+                maha[i] = float(np.sum(d * d / s2))
+        if all(ok):
+            problems = self._pair_problems(cand[0][0], cand[1][0], tracked=True)
+            if problems:
+                worse = 0 if maha[0] > maha[1] else 1
+                ok[worse] = False
+                rejected.append(f"{('left', 'right')[worse]}: pair " + "; ".join(problems))
+        return ok
+
+    def _maybe_lane_change(self, cand, events: list[str]) -> None:
+        """Re-label the track by one lane when the candidates fit the neighbouring lane better."""
+        cfg = self.cfg
+        x = self._x
+        w = x[WIDTH]
+        if abs(x[OFF]) < cfg.lane_change_offset_frac * w or (cand[0] is None and cand[1] is None):
+            return
+        # Near the left line (offset < 0) the car can only move into the left lane (shift -1).
+        j = -1 if x[OFF] < 0 else 1
+
+        def err(off: float) -> float:
+            e = 0.0
+            for i, half in ((0, -0.5), (1, 0.5)):
+                if cand[i] is not None:
+                    e = max(e, abs(cand[i][0][0] - (-off + half * w)))
+            return e
+
+        e_stay, e_shift = err(x[OFF]), err(x[OFF] - j * w)
+        if e_shift < cfg.gate_lateral_m and e_shift < e_stay:
+            x[OFF] -= j * w
+            # The crossed line changes side; the line type history goes with it.
+            if j < 0:
+                self._types = [_LineTypeVote(), self._types[0]]
+            else:
+                self._types = [self._types[1], _LineTypeVote()]
+            events.append("lane change to the " + ("left" if j < 0 else "right"))
+
+    # -- scale -------------------------------------------------------------------------------
+
+    def _refine_scale(self, zl: np.ndarray, zr: np.ndarray) -> None:
+        cfg = self.cfg
+        width = (zr[0] - zl[0]) / math.sqrt(1.0 + self._x[HEAD] ** 2)
+        if width <= 0:
+            return
+        # log(true/measured): > 0 means the current scale is too small.
+        err = math.log(cfg.scale_lane_width_m / width)
+        step = min(max(cfg.scale_gain * err, -cfg.scale_max_step), cfg.scale_max_step)
+        lim = math.log(cfg.scale_max_correction)
+        new = min(max(math.log(self._scale_corr) + step, -lim), lim)
+        r = math.exp(new) / self._scale_corr
+        if r == 1.0:
+            return
+        self._scale_corr *= r
+        # Keep the state consistent with the new scale: lateral lengths scale with r, K with 1/r.
+        d = np.array([r, r, 1.0, 1.0 / r, r, 1.0])
+        self._x = self._x * d
+        self._P = self._P * np.outer(d, d)
+
+    # -- reporting ---------------------------------------------------------------------------
+
+    def _fits_from_state(self, x: np.ndarray, geometry: RoadGeometry) -> tuple[Fit, Fit]:
+        s = geometry.m_per_px * self._scale_corr
+        kw = dict(m_per_px=s, camera_x_px=float(geometry.camera_x_px), y0_px=float(geometry.bev_size[1] - 1))
+        half_w, half_s = 0.5 * x[WIDTH], 0.5 * x[SPREAD]
+        left = line_to_px((-x[OFF] - half_w, x[HEAD] - half_s, x[CURV]), **kw)
+        right = line_to_px((-x[OFF] + half_w, x[HEAD] + half_s, x[CURV]), **kw)
+        return left, right
+
+    def _vote_direction(self, raw: Direction) -> Direction:
+        self._votes.append(raw)
+        best, n = Counter(self._votes).most_common(1)[0]
+        # Early in a video the window is not full: a plain majority of what was seen.
+        need = min(self.cfg.direction_min_votes, len(self._votes) // 2 + 1)
+        if best != self._direction and n >= need:
+            self._direction = best
+        return self._direction
+
+    def _classify(self, curvature: float) -> Direction:
+        cfg = self.cfg
+        a = abs(curvature)
+        if a < cfg.direction_slight_per_m:
+            return Direction.STRAIGHT
+        if curvature > 0:
+            return Direction.RIGHT if a >= cfg.direction_strong_per_m else Direction.SLIGHT_RIGHT
+        return Direction.LEFT if a >= cfg.direction_strong_per_m else Direction.SLIGHT_LEFT
+
+    def _depart(self, off: float, rate: float, width: float) -> tuple[Departure, float]:
+        """Raw departure state and time to line crossing from offset (m) and rate (m/s)."""
+        cfg = self.cfg
+        half_car = 0.5 * cfg.car_width_m
+        margin = (0.5 * width + off - half_car, 0.5 * width - off - half_car)  # left, right, m
+        ttc = math.inf
+        side = None
+        if rate < -cfg.departure_min_rate_mps:
+            side, ttc = 0, max(margin[0], 0.0) / -rate
+        elif rate > cfg.departure_min_rate_mps:
+            side, ttc = 1, max(margin[1], 0.0) / rate
+        warn = [m <= cfg.departure_margin_m for m in margin]
+        if side is not None and ttc < cfg.departure_ttc_s:
+            warn[side] = True
+        if warn[0] and warn[1]:
+            warn[0 if margin[0] < margin[1] else 1] = False
+        if margin[0] <= 0 or margin[1] <= 0:
+            ttc = 0.0
+        raw = Departure.LEFT if warn[0] else Departure.RIGHT if warn[1] else Departure.NONE
+        return raw, ttc
+
+    def _hysteresis(self, raw: Departure) -> Departure:
+        cfg = self.cfg
+        self._dep_run = self._dep_run + 1 if raw == self._dep_raw else 1
+        self._dep_raw = raw
+        if self._departure is Departure.NONE:
+            if raw is not Departure.NONE and self._dep_run >= cfg.departure_enter_frames:
+                self._departure = raw
+            return self._departure
+        if raw == self._departure:
+            self._dep_clear = 0
+            return self._departure
+        self._dep_clear += 1
+        if raw is not Departure.NONE and self._dep_run >= cfg.departure_enter_frames:
+            self._departure, self._dep_clear = raw, 0
+        elif self._dep_clear >= cfg.departure_exit_frames:
+            self._departure, self._dep_clear = Departure.NONE, 0
+        return self._departure
+
+    def _report(self, status, accepted, geometry, rejected, events) -> TrackedLane:
+        cfg = self.cfg
+        s = geometry.m_per_px * self._scale_corr
+        types = (self._types[0].kind, self._types[1].kind)
+        if status == "lost":
+            self._dep_run, self._dep_clear = 0, 0
+            self._dep_raw = self._departure = Departure.NONE
+            return TrackedLane(
+                status=status, left_fit=None, right_fit=None, left_measured=False, right_measured=False,
+                left_type=types[0], right_type=types[1], offset_m=None, offset_rate_mps=None,
+                heading_rad=None, curvature_per_m=None, radius_m=None, lane_width_m=None,
+                time_to_crossing_s=None, direction=self._vote_direction(Direction.UNKNOWN),
+                departure=Departure.NONE, confidence=0.0, rejected=tuple(rejected), events=tuple(events),
+                m_per_px=s, frames_predicted=self._n_predicted,
+            )
+        x = self._x
+        left, right = self._fits_from_state(x, geometry)
+        slope = float(x[HEAD])
+        curvature = float(x[CURV]) / (1.0 + slope * slope) ** 1.5
+        radius = math.inf if abs(curvature) < cfg.straight_curvature_per_m else 1.0 / abs(curvature)
+        raw_dep, ttc = self._depart(float(x[OFF]), float(x[RATE]), float(x[WIDTH]))
+        if status == "measured":
+            conf = 0.75 + 0.25 * min(1.0, self._n_measured / 5.0)
+        elif status == "partial":
+            conf = cfg.confidence_partial
+        else:
+            conf = cfg.confidence_predicted * (1.0 - (self._n_predicted - 1) / max(cfg.max_predicted_frames, 1))
+        return TrackedLane(
+            status=status, left_fit=left, right_fit=right,
+            left_measured=bool(accepted[0]), right_measured=bool(accepted[1]),
+            left_type=types[0], right_type=types[1],
+            offset_m=float(x[OFF]), offset_rate_mps=float(x[RATE]), heading_rad=math.atan(slope),
+            curvature_per_m=curvature, radius_m=radius, lane_width_m=float(x[WIDTH]),
+            time_to_crossing_s=ttc, direction=self._vote_direction(self._classify(curvature)),
+            departure=self._hysteresis(raw_dep), confidence=float(min(max(conf, 0.0), 1.0)),
+            rejected=tuple(rejected), events=tuple(events), m_per_px=s, frames_predicted=self._n_predicted,
+        )
