@@ -1,0 +1,321 @@
+"""Head-up display drawn onto annotated frames: lane fill, lines, panel, bird's-eye inset.
+
+Pure drawing: ``draw_hud`` draws IN PLACE on the frame it is given and returns that same
+array (the video path reuses pooled buffers, so no per-frame copy); pass a copy to keep
+the original. The words on the panel come from ``hud_text``, a pure function of the
+``FrameResult`` (tested on its own).
+
+Sizes are fractions of the frame (``_scale``), so the HUD reads the same from 640x360 to
+1920x1080. Cost is kept to about 1-2 ms a 1280x720 frame: the lane fill is blended only
+inside the polygon's bounding box, the panel is darkened only over its own rectangle and
+the inset is drawn on a canvas the size of the inset.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .config import HudConfig
+from .result import Departure, Direction, FrameResult, Line, LineType
+
+FONT = cv2.FONT_HERSHEY_SIMPLEX
+WHITE = (255, 255, 255)
+GREY = (170, 170, 170)
+GREEN = (80, 220, 80)
+AMBER = (0, 190, 255)
+RED = (40, 40, 240)
+
+TITLES = {
+    Direction.STRAIGHT: "Keep Straight Ahead",
+    Direction.SLIGHT_LEFT: "Slight Left Curve Ahead",
+    Direction.LEFT: "Left Curve Ahead",
+    Direction.SLIGHT_RIGHT: "Slight Right Curve Ahead",
+    Direction.RIGHT: "Right Curve Ahead",
+    Direction.UNKNOWN: "Direction Unknown",
+}
+# Arrow bend per direction: 0 straight, +-0.5 slight, +-1 full (positive = right).
+BEND = {
+    Direction.STRAIGHT: 0.0, Direction.SLIGHT_LEFT: -0.5, Direction.LEFT: -1.0,
+    Direction.SLIGHT_RIGHT: 0.5, Direction.RIGHT: 1.0, Direction.UNKNOWN: 0.0,
+}
+LEVEL_COLOURS = {"ok": GREEN, "alert": RED, "warn": AMBER, "info": GREY}
+
+
+@dataclass(frozen=True)
+class HudText:
+    """The words and state the panel shows for one frame.
+
+    Attributes
+    ----------
+    title : str
+        Curve indicator ("Keep Straight Ahead", "Slight Left Curve Ahead", ...).
+    radius, offset, lines : str
+        Metric lines of the panel.
+    status : str
+        Lane-keeping line ("Good Lane Keeping", "Lane Departure Left", ...).
+    level : str
+        Colour of the status: "ok" (green), "alert" (red), "warn" (amber), "info" (grey).
+    note : str
+        Extra line for predicted/partial/lost frames ("" when measured).
+    direction : Direction
+        What the arrow shows; UNKNOWN draws a grey straight arrow.
+    """
+
+    title: str
+    radius: str
+    offset: str
+    lines: str
+    status: str
+    level: str
+    note: str
+    direction: Direction
+
+
+def radius_text(radius_m: float | None) -> str:
+    """Format a radius: ``"Radius: 850 m"``, ``"Radius: straight"`` or ``"Radius: --"``."""
+    if radius_m is None or (isinstance(radius_m, float) and math.isnan(radius_m)):
+        return "Radius: --"
+    if math.isinf(radius_m):
+        return "Radius: straight"
+    r = abs(radius_m)
+    # more digits than the estimate carries would flicker: 10 m steps above 1 km
+    return f"Radius: {r:,.0f} m" if r < 1000 else f"Radius: {round(r, -1):,.0f} m"
+
+
+def offset_text(offset_m: float | None) -> str:
+    """Format the offset with its side (``offset_m`` > 0: vehicle right of centre)."""
+    if offset_m is None or math.isnan(offset_m):
+        return "Offset: --"
+    if abs(offset_m) < 0.005:
+        return "Offset: centred in lane"
+    side = "right" if offset_m > 0 else "left"
+    return f"Offset: {abs(offset_m):.2f} m {side} of centre"
+
+
+def lines_text(left: Line | None, right: Line | None) -> str:
+    """Format the two line types: ``"Lines: dashed | solid"`` (left | right)."""
+
+    def one(ln: Line | None) -> str:
+        if ln is None:
+            return "none"
+        name = ln.line_type.value if ln.line_type is not LineType.UNKNOWN else "?"
+        return name if ln.measured else f"{name} (pred.)"
+
+    return f"Lines: {one(left)} | {one(right)}"
+
+
+def hud_text(result: FrameResult) -> HudText:
+    """Choose every word of the panel for one frame (pure)."""
+    status = result.status
+    if result.departure is Departure.LEFT:
+        text, level = "Lane Departure Left", "alert"
+    elif result.departure is Departure.RIGHT:
+        text, level = "Lane Departure Right", "alert"
+    elif status == "measured" and result.detected:
+        text, level = "Good Lane Keeping", "ok"
+    elif status in ("partial", "predicted") and result.detected:
+        text, level = "Lane Keeping: not confirmed", "warn"
+    else:
+        text, level = "No Lane Found", "info"
+
+    if status == "partial":
+        note = "One line measured, one inferred"
+    elif status == "predicted":
+        note = "Lane predicted (no markings seen)"
+    elif status == "lost" or not result.detected:
+        note = "Lane lost"
+    else:
+        note = ""
+    direction = result.direction if result.detected else Direction.UNKNOWN
+    return HudText(
+        title=TITLES[direction],
+        radius=radius_text(result.radius_m),
+        offset=offset_text(result.offset_m),
+        lines=lines_text(result.left, result.right),
+        status=text, level=level, note=note, direction=direction,
+    )
+
+
+# --- drawing ------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Scale:
+    s: float           # 1.0 at 720 rows
+    font: float        # putText scale of body text
+    thick: int         # body text / line thickness
+    pad: int           # panel padding, px
+    line_px: int       # row pitch of body text, px
+
+
+def _scale(width: int, height: int) -> _Scale:
+    # the smaller of the two ratios so a portrait or 4:3 frame keeps the panel inside
+    s = min(width / 1280.0, height / 720.0)
+    # below ~0.5 Hershey glyphs stop being legible: keep a floor (the panel grows relatively)
+    s_text = max(s, 0.5)
+    font = 0.62 * s_text
+    return _Scale(s=s, font=font, thick=max(1, round(1.6 * s_text)), pad=max(4, round(12 * s_text)),
+                  line_px=max(12, round(30 * s_text)))
+
+
+def _fill_lane(frame: np.ndarray, poly: np.ndarray, colour, alpha: float) -> None:
+    """Blend ``colour`` into the polygon, touching only its bounding box."""
+    h, w = frame.shape[:2]
+    x0, y0 = np.maximum(poly.min(axis=0), 0)
+    x1, y1 = np.minimum(poly.max(axis=0) + 1, (w, h))
+    if x1 <= x0 or y1 <= y0:
+        return
+    roi = frame[y0:y1, x0:x1]
+    overlay = roi.copy()
+    cv2.fillPoly(overlay, [poly - np.array([x0, y0], np.int32)], colour)
+    # outside the polygon overlay == roi, so the blend leaves those pixels unchanged
+    cv2.addWeighted(overlay, alpha, roi, 1.0 - alpha, 0.0, dst=roi)
+
+
+def _draw_line(frame: np.ndarray, line: Line, colour, thick: int) -> None:
+    pts = np.round(line.image_xy).astype(np.int32)
+    if len(pts) < 2:
+        return
+    if line.measured:
+        cv2.polylines(frame, [pts], False, colour, thick, cv2.LINE_AA)
+        return
+    # a predicted line is drawn dashed so it is never mistaken for a measured one
+    for i in range(0, len(pts) - 1, 2):
+        cv2.line(frame, tuple(map(int, pts[i])), tuple(map(int, pts[i + 1])), colour, thick, cv2.LINE_AA)
+
+
+def _draw_arrow(frame: np.ndarray, box: tuple[int, int, int, int], bend: float, colour) -> None:
+    """Draw an arrow bending by ``bend`` (-1 full left .. +1 full right) inside ``box``."""
+    x0, y0, bw, bh = box
+    t = np.linspace(0.0, 1.0, 16)
+    cx = x0 + bw / 2.0
+    reach = 0.32 * bw * bend
+    xs = cx + reach * t ** 2
+    ys = y0 + bh * (0.92 - 0.62 * t)
+    shaft = np.stack([xs, ys], axis=1)
+    thick = max(2, round(0.11 * bw))
+    cv2.polylines(frame, [np.round(shaft).astype(np.int32)], False, colour, thick, cv2.LINE_AA)
+    # head along the shaft's end tangent
+    d = np.array([2 * reach, -0.62 * bh])
+    d /= np.linalg.norm(d)
+    n = np.array([-d[1], d[0]])
+    tip = shaft[-1] + d * 0.26 * bh
+    base = shaft[-1] - d * 0.02 * bh
+    head = np.array([tip, base + n * 0.2 * bw, base - n * 0.2 * bw])
+    cv2.fillPoly(frame, [np.round(head).astype(np.int32)], colour, cv2.LINE_AA)
+
+
+def _draw_panel(frame: np.ndarray, text: HudText, sc: _Scale) -> tuple[int, int, int, int]:
+    """Draw the text panel at the top-left; return its rectangle (x, y, w, h)."""
+    h, w = frame.shape[:2]
+    title_font = sc.font * 1.3
+    title_thick = sc.thick + 1
+    body = [text.radius, text.offset, text.lines]
+    rows = [(text.title, title_font, title_thick, WHITE)]
+    rows += [(b, sc.font, sc.thick, WHITE) for b in body]
+    rows.append((text.status, sc.font * 1.1, sc.thick + 1, LEVEL_COLOURS[text.level]))
+    if text.note:
+        rows.append((text.note, sc.font * 0.9, sc.thick, AMBER))
+    sizes = [cv2.getTextSize(r[0], FONT, r[1], r[2])[0] for r in rows]
+    arrow = round(2.6 * sc.line_px)
+    text_w = max(sz[0] for sz in sizes)
+    pitch = [round(sz[1] * 1.75) for sz in sizes]
+    pw = min(w - 2 * sc.pad, 3 * sc.pad + arrow + text_w)
+    ph = min(h - 2 * sc.pad, 2 * sc.pad + sum(pitch))
+    px, py = sc.pad, sc.pad
+    roi = frame[py:py + ph, px:px + pw]
+    # darken the panel area only (a cheap translucent background)
+    cv2.addWeighted(roi, 0.35, roi, 0.0, 0.0, dst=roi)
+    if text.level == "alert":
+        cv2.rectangle(frame, (px, py), (px + pw - 1, py + ph - 1), RED, max(2, sc.thick + 1))
+    arrow_colour = GREY if text.direction is Direction.UNKNOWN else WHITE
+    _draw_arrow(frame, (px + sc.pad, py + sc.pad, arrow, arrow), BEND[text.direction], arrow_colour)
+    x = px + 2 * sc.pad + arrow
+    y = py + sc.pad
+    for (s, f, t, c), sz, p in zip(rows, sizes, pitch):
+        y += p
+        cv2.putText(frame, s, (x, y - (p - sz[1]) // 2), FONT, f, c, t, cv2.LINE_AA)
+    return px, py, pw, ph
+
+
+def _draw_inset(frame: np.ndarray, result: FrameResult, sc: _Scale, frac: float) -> None:
+    """Draw the bird's-eye mask, search windows and fits at the top-right."""
+    dbg = result.debug
+    mask = None if dbg is None else dbg.bev_mask
+    if mask is None or mask.ndim != 2 or mask.size == 0:
+        return
+    h, w = frame.shape[:2]
+    mh, mw = mask.shape
+    iw = max(32, round(frac * w))
+    ih = round(iw * mh / mw)
+    ih = min(ih, h // 2)
+    iw = round(ih * mw / mh) if ih < round(iw * mh / mw) else iw
+    x0, y0 = w - iw - sc.pad, sc.pad
+    small = cv2.resize(mask, (iw, ih), interpolation=cv2.INTER_AREA)
+    canvas = cv2.merge([small // 2, small, small // 2])  # mask pixels in green-white
+    fx, fy = iw / mw, ih / mh
+    for wx0, wy0, wx1, wy1 in dbg.windows:
+        cv2.rectangle(canvas, (round(wx0 * fx), round(wy0 * fy)), (round(wx1 * fx), round(wy1 * fy)),
+                      (0, 200, 255), 1)
+    ys = np.linspace(0, mh - 1, 24)
+    for ln, colour in ((result.left, (80, 80, 255)), (result.right, (255, 140, 60))):
+        if ln is None:
+            continue
+        a, b, c = ln.bev_fit
+        xs = a * ys ** 2 + b * ys + c
+        pts = np.stack([xs * fx, ys * fy], axis=1)
+        cv2.polylines(canvas, [np.round(pts).astype(np.int32)], False, colour, max(1, sc.thick), cv2.LINE_AA)
+    cv2.rectangle(canvas, (0, 0), (iw - 1, ih - 1), GREY, 1)
+    frame[y0:y0 + ih, x0:x0 + iw] = canvas
+
+
+def draw_hud(frame_bgr: np.ndarray, result: FrameResult, *, cfg: HudConfig | None = None) -> np.ndarray:
+    """Draw the lane, lines, panel and inset onto ``frame_bgr`` in place.
+
+    Parameters
+    ----------
+    frame_bgr : ndarray (H, W, 3) uint8, BGR
+        Drawn on in place.
+    result : FrameResult
+        The pipeline's result for this frame.
+    cfg : HudConfig, optional
+        Colours, opacity and the inset switch; defaults when None.
+
+    Returns
+    -------
+    ndarray (H, W, 3) uint8, BGR
+        ``frame_bgr`` itself.
+    """
+    if not (isinstance(frame_bgr, np.ndarray) and frame_bgr.ndim == 3 and frame_bgr.shape[2] == 3
+            and frame_bgr.dtype == np.uint8):
+        raise ValueError("`frame_bgr` must be an (H, W, 3) uint8 BGR array")
+    cfg = cfg or HudConfig()
+    h, w = frame_bgr.shape[:2]
+    sc = _scale(w, h)
+    text = hud_text(result)
+    poly = result.lane_polygon()
+    if poly is not None and len(poly) >= 3 and result.detected:
+        if result.departure is not Departure.NONE:
+            colour = RED
+        elif result.status == "measured":
+            colour = (0, 200, 0)
+        else:
+            colour = AMBER
+        _fill_lane(frame_bgr, poly, colour, cfg.lane_alpha)
+    thick = max(2, round(5 * sc.s))
+    for ln, colour in ((result.left, (60, 60, 255)), (result.right, (255, 120, 40))):
+        if ln is not None and result.detected:
+            _draw_line(frame_bgr, ln, colour, thick)
+    if cfg.inset:
+        _draw_inset(frame_bgr, result, sc, 0.24)
+    _draw_panel(frame_bgr, text, sc)
+    if result.departure is not Departure.NONE:
+        # a red bar on the side the car drifts to, visible without reading the panel
+        bar = max(4, round(14 * sc.s))
+        xs = slice(0, bar) if result.departure is Departure.LEFT else slice(w - bar, w)
+        frame_bgr[:, xs] = RED
+    return frame_bgr

@@ -1,0 +1,249 @@
+"""Per-frame and per-video numbers of an annotated video, as JSON and CSV.
+
+Memory stays flat with video length: CSV rows are streamed to the file as frames come,
+JSON frame records are spooled to a temporary file (one compact line each) and the
+final document is assembled at the end; only counters and the departure events are
+kept in memory. Files are written under a temporary name and renamed when complete.
+
+JSON schema (``schema_version`` 1)
+-----------------------------------
+::
+
+    {
+      "schema_version": 1,
+      "input":  {"name", "width", "height", "fps", "frame_count", "duration_s", "codec",
+                 "has_audio", "rotation", "variable_fps", "container", "audio_codec"},
+      "output": {"width", "height", "fps", "frames", "codec": "h264", "pix_fmt": "yuv420p",
+                 "padded": bool},                  # present for videos, absent for stills
+      "processing": {"seconds", "fps", "preset", "inset", "camera", "pipeline"},
+      "frames_total": int,
+      "frames_by_status": {"measured", "partial", "predicted", "lost"},   # frame counts
+      "detection_rate": float,                    # frames with a lane / frames
+      "direction_time_s": {"straight", "slight_left", "left", "slight_right", "right",
+                           "unknown"},            # seconds spent in each class
+      "departure_events": [{"side": "left"|"right", "start_frame", "end_frame",
+                            "start_s", "end_s", "duration_s"}],   # end_* inclusive
+      "warnings": [str],                           # decoder complaints, truncation
+      "frames": [                                  # one record per output frame
+        {"index", "time_s", "detected", "measured", "status", "confidence", "radius_m",
+         "straight", "curvature_per_m", "offset_m", "lane_width_m", "heading_rad",
+         "time_to_crossing_s", "direction", "departure",
+         "left": null | {"bev_fit": [a, b, c], "line_type", "measured", "n_pixels"},
+         "right": same as left}
+      ]
+    }
+
+Units and signs are those of ``lane.result``: metres, seconds, radians; ``offset_m`` > 0
+means the vehicle is right of the lane centre; ``radius_m`` is null when there is no
+lane and also when the road is straight (then ``straight`` is true).
+``time_s`` = ``index / fps`` on the output's constant-rate timeline.
+
+CSV: one header row and one row per frame with the same per-frame fields flattened
+(``left_a, left_b, left_c, left_type, left_measured, left_n_pixels`` and the same for
+``right``); empty cells for null. The per-video summary is JSON-only (the return value
+of ``annotate_video``).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from .result import Departure, Direction, FrameResult
+
+SCHEMA_VERSION = 1
+STATUSES = ("measured", "partial", "predicted", "lost")
+
+CSV_FIELDS = (
+    "index", "time_s", "detected", "measured", "status", "confidence", "radius_m", "straight",
+    "curvature_per_m", "offset_m", "lane_width_m", "heading_rad", "time_to_crossing_s",
+    "direction", "departure",
+    "left_a", "left_b", "left_c", "left_type", "left_measured", "left_n_pixels",
+    "right_a", "right_b", "right_c", "right_type", "right_measured", "right_n_pixels",
+)
+
+
+def frame_record(index: int, time_s: float, result: FrameResult) -> dict[str, Any]:
+    """Return the JSON per-frame record: ``FrameResult.to_dict()`` plus index and time."""
+    out: dict[str, Any] = {"index": index, "time_s": round(time_s, 4)}
+    # the pipeline's own counter may differ after a reset; the video's index wins
+    out.update((k, v) for k, v in result.to_dict().items() if k != "index")
+    return out
+
+
+def csv_row(record: dict[str, Any]) -> list[Any]:
+    """Flatten a per-frame record into the ``CSV_FIELDS`` order (None -> empty cell)."""
+    row = []
+    for name in CSV_FIELDS[:15]:
+        v = record.get(name)
+        row.append("" if v is None else (int(v) if isinstance(v, bool) else v))
+    for side in ("left", "right"):
+        ln = record.get(side)
+        if ln is None:
+            row += [""] * 6
+        else:
+            a, b, c = ln["bev_fit"]
+            row += [f"{a:.6g}", f"{b:.6g}", f"{c:.6g}", ln["line_type"], int(ln["measured"]),
+                    ln["n_pixels"]]
+    return row
+
+
+class TelemetryRecorder:
+    """Collect per-frame results, stream them to CSV/JSON, and summarise the video.
+
+    Parameters
+    ----------
+    fps : float
+        Output frame rate; ``time_s = index / fps``.
+    json_path, csv_path : str or PathLike, optional
+        Where to write; either, both or neither (the summary is always available).
+    """
+
+    def __init__(self, *, fps: float, json_path=None, csv_path=None):
+        if fps <= 0:
+            raise ValueError("`fps` must be positive")
+        self.fps = float(fps)
+        self.json_path = Path(json_path) if json_path else None
+        self.csv_path = Path(csv_path) if csv_path else None
+        self.frames = 0
+        self.by_status = dict.fromkeys(STATUSES, 0)
+        self.by_direction = dict.fromkeys((d.value for d in Direction), 0)
+        self.events: list[dict[str, Any]] = []
+        self._open_event: dict[str, Any] | None = None
+        self._csv_file = self._csv = None
+        self._spool = None
+        if self.csv_path is not None:
+            self._csv_tmp = _tmp_beside(self.csv_path)
+            self._csv_file = open(self._csv_tmp, "w", newline="", encoding="utf-8")
+            self._csv = csv.writer(self._csv_file)
+            self._csv.writerow(CSV_FIELDS)
+        if self.json_path is not None:
+            self._json_tmp = _tmp_beside(self.json_path)
+            self._spool = tempfile.TemporaryFile("w+", encoding="utf-8")
+
+    def add(self, index: int, result: FrameResult) -> None:
+        """Record one frame (frames must come in order)."""
+        t = index / self.fps
+        self.frames += 1
+        status = result.status if result.status in self.by_status else "lost"
+        self.by_status[status] += 1
+        self.by_direction[result.direction.value] += 1
+        self._track_departure(index, t, result.departure)
+        if self._csv is None and self._spool is None:
+            return
+        rec = frame_record(index, t, result)
+        if self._csv is not None:
+            self._csv.writerow(csv_row(rec))
+        if self._spool is not None:
+            self._spool.write(json.dumps(rec, separators=(",", ":")))
+            self._spool.write("\n")
+
+    def _track_departure(self, index: int, t: float, dep: Departure) -> None:
+        ev = self._open_event
+        if ev is not None and ev["side"] != dep.value:
+            self._close_event()
+        if dep is not Departure.NONE and self._open_event is None:
+            self._open_event = {"side": dep.value, "start_frame": index, "start_s": round(t, 3)}
+        if self._open_event is not None:
+            self._open_event["end_frame"] = index
+
+    def _close_event(self) -> None:
+        ev = self._open_event
+        if ev is None:
+            return
+        ev["end_s"] = round(ev["end_frame"] / self.fps, 3)
+        ev["duration_s"] = round((ev["end_frame"] - ev["start_frame"] + 1) / self.fps, 3)
+        self.events.append(ev)
+        self._open_event = None
+
+    def summary(self) -> dict[str, Any]:
+        """Return the per-video counters (frames, statuses, direction time, events)."""
+        self._close_event()
+        detected = self.frames - self.by_status["lost"]
+        return {
+            "schema_version": SCHEMA_VERSION,
+            "frames_total": self.frames,
+            "frames_by_status": dict(self.by_status),
+            "detection_rate": round(detected / self.frames, 4) if self.frames else 0.0,
+            "direction_time_s": {k: round(v / self.fps, 3) for k, v in self.by_direction.items()},
+            "departure_events": list(self.events),
+        }
+
+    def finish(self, extra: dict[str, Any] | None = None) -> dict[str, Any]:
+        """Write the files and return the full summary (``extra`` keys merged in).
+
+        ``extra`` carries what the recorder cannot know: ``input``, ``output``,
+        ``processing``, ``warnings``.
+        """
+        summary = {"schema_version": SCHEMA_VERSION}
+        summary.update(extra or {})
+        summary.update(self.summary())
+        if self._csv_file is not None:
+            self._csv_file.close()
+            os.replace(self._csv_tmp, self.csv_path)
+            self._csv_file = self._csv = None
+        if self._spool is not None:
+            self._write_json(summary)
+        return summary
+
+    def _write_json(self, summary: dict[str, Any]) -> None:
+        head = json.dumps(summary, indent=1)
+        assert head.endswith("}")
+        self._spool.seek(0)
+        with open(self._json_tmp, "w", encoding="utf-8") as out:
+            # the summary object, then the frames array streamed from the spool
+            out.write(head[:-1].rstrip() + ',\n "frames": [\n')
+            first = True
+            for line in self._spool:
+                if not first:
+                    out.write(",\n")
+                out.write(line.rstrip("\n"))
+                first = False
+            out.write("\n ]\n}\n")
+        self._spool.close()
+        self._spool = None
+        os.replace(self._json_tmp, self.json_path)
+
+    def abort(self) -> None:
+        """Close and delete partial files (idempotent)."""
+        if self._csv_file is not None:
+            self._csv_file.close()
+            _unlink(self._csv_tmp)
+            self._csv_file = self._csv = None
+        if self._spool is not None:
+            self._spool.close()
+            self._spool = None
+            _unlink(self._json_tmp)
+
+
+def split_telemetry_path(path) -> tuple[Path | None, Path | None]:
+    """Map a ``--telemetry`` path to ``(json_path, csv_path)`` by its suffix.
+
+    Raises
+    ------
+    ValueError
+        The suffix is neither ``.json`` nor ``.csv``.
+    """
+    if path is None:
+        return None, None
+    p = Path(path)
+    if p.suffix.lower() == ".json":
+        return p, None
+    if p.suffix.lower() == ".csv":
+        return None, p
+    raise ValueError(f"--telemetry must end in .json or .csv, got {p.name}")
+
+
+def _tmp_beside(path: Path) -> Path:
+    return path.with_name(f".{path.name}.part-{os.getpid()}")
+
+
+def _unlink(path: Path) -> None:
+    try:
+        path.unlink()
+    except FileNotFoundError:
+        pass

@@ -1,0 +1,644 @@
+"""Video in and out through ffmpeg subprocesses (the I/O edge of the package).
+
+Reading
+    ``probe_video`` opens the file with ``ffmpeg -i`` (there is no ffprobe in
+    imageio-ffmpeg) and parses the stream description; the extension is never trusted.
+    ``FrameReader`` runs one ffmpeg decoder piping raw frames and a reader thread that
+    ``readinto``s them and fills a small pool of preallocated BGR buffers (no per-frame
+    allocation, backpressure when the pool is empty). Even-sized video is piped as
+    yuv420p and converted with OpenCV (half the pipe bytes, and OpenCV's SIMD
+    conversion costs ~0.3 ms a 720p frame against ~1 ms in ffmpeg's swscale; on the
+    encoder side ~0.4 ms against ~3.6 ms); odd sizes are piped as bgr24.
+
+Frame rate
+    Constant-rate input is passed through frame for frame (``-fps_mode passthrough``),
+    so the output has exactly the input's frames. Variable-rate input (the container's
+    average rate differs from its base rate ``tbr`` by more than 1 %) is resampled to the
+    base rate with ffmpeg's ``fps`` filter: frames are duplicated across gaps and dropped
+    where they come faster, so the timeline (and the audio sync) is kept and the output
+    is constant-rate at ``VideoInfo.fps``.
+
+Rotation
+    ffmpeg autorotates while decoding, so frames arrive upright; ``VideoInfo.width`` and
+    ``height`` are those of the upright frames and ``rotation`` records the metadata.
+    The output carries no rotation metadata (its pixels are already upright).
+
+Writing
+    ``FrameWriter`` runs one ffmpeg encoder: rawvideo from a pipe as input 0, the source
+    file as input 1 for its audio (``-map 0:v -map 1:a?``), libx264 yuv420p
+    ``+faststart`` into a temporary name that is renamed only after ffmpeg exited 0, so a
+    failure never leaves a file that looks finished. yuv420p needs even sides: an odd
+    width or height is padded by one black column/row at the right/bottom (every input
+    pixel is kept; the output is at most one pixel larger).
+
+Corrupt input
+    Frames that decode are delivered; ffmpeg's error lines are kept as warnings. A read
+    that stalls longer than ``stall_timeout_s`` kills the decoder and raises
+    ``VideoError`` instead of hanging; a file with no decodable frame raises
+    ``VideoError``.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import os
+import queue
+import re
+import subprocess
+import threading
+from dataclasses import dataclass
+from fractions import Fraction
+from pathlib import Path
+from typing import Iterator
+
+import cv2
+import numpy as np
+
+# Frame buffers in flight between decoder, pipeline and encoder: enough to keep all
+# three busy, small enough that memory stays flat (6 x 2.7 MB at 1280x720).
+POOL_SIZE = 6
+# Largest pipe buffer Linux allows by default; fewer syscalls per 2.7 MB frame.
+_PIPE_SIZE = 1 << 20
+_F_SETPIPE_SZ = 1031
+# Rates players and cameras use with a /1001 denominator; the ``-i`` banner rounds them.
+_NTSC_RATES = (24000, 30000, 48000, 60000, 120000)
+# Containers ffmpeg opens for still images: an upload of one is not a video.
+_IMAGE_FORMATS = {"image2", "png_pipe", "jpeg_pipe", "bmp_pipe", "webp_pipe", "tiff_pipe", "gif"}
+_MAX_WARNINGS = 20
+
+
+class VideoError(ValueError):
+    """The input is not a decodable video (the message is meant for the user)."""
+
+
+class EncoderError(RuntimeError):
+    """The ffmpeg encoder failed (not the user's fault: disk full, bad build, ...)."""
+
+
+@dataclass(frozen=True)
+class VideoInfo:
+    """What ``probe_video`` learned about a file.
+
+    Attributes
+    ----------
+    width, height : int
+        Size of the decoded (autorotated, upright) frames, px.
+    fps : float
+        Constant rate at which frames are delivered and written, frames/s.
+    frame_count : int or None
+        Estimated number of frames delivered (duration x fps); None when the duration
+        is unknown. ``count_frames`` gives the exact number when it matters.
+    duration_s : float or None
+        Container duration, s.
+    codec : str
+        Video codec name as ffmpeg reports it (``h264``, ``hevc``, ``vp9``, ...).
+    has_audio : bool
+        The file holds at least one audio stream.
+    rotation : int
+        Clockwise rotation from the display matrix, degrees in {0, 90, 180, 270};
+        already applied to the frames.
+    variable_fps : bool
+        The average rate differs from the base rate: frames are resampled to ``fps``.
+    container : str
+        Demuxer name (``mov,mp4,m4a,3gp,3g2,mj2``, ``matroska,webm``, ...).
+    audio_codec : str or None
+    """
+
+    width: int
+    height: int
+    fps: float
+    frame_count: int | None
+    duration_s: float | None
+    codec: str
+    has_audio: bool
+    rotation: int
+    variable_fps: bool = False
+    container: str = ""
+    audio_codec: str | None = None
+
+    def to_dict(self) -> dict:
+        return {
+            "width": self.width, "height": self.height, "fps": round(self.fps, 4),
+            "frame_count": self.frame_count,
+            "duration_s": None if self.duration_s is None else round(self.duration_s, 3),
+            "codec": self.codec, "has_audio": self.has_audio, "rotation": self.rotation,
+            "variable_fps": self.variable_fps, "container": self.container,
+            "audio_codec": self.audio_codec,
+        }
+
+
+def ffmpeg_exe() -> str:
+    """Return the ffmpeg binary bundled with imageio-ffmpeg (or ``IMAGEIO_FFMPEG_EXE``)."""
+    import imageio_ffmpeg
+
+    return imageio_ffmpeg.get_ffmpeg_exe()
+
+
+# --- probing ------------------------------------------------------------------------------
+
+_RE_INPUT = re.compile(r"^Input #0, (?P<fmt>[^,]+(?:,[^,\s]+)*), from", re.M)
+_RE_DURATION = re.compile(r"Duration: (?P<h>\d+):(?P<m>\d+):(?P<s>\d+(?:\.\d+)?)")
+_RE_VIDEO = re.compile(r"Stream #0:\d+[^:]*: Video: (?P<codec>\w+)(?P<rest>.*)$", re.M)
+_RE_AUDIO = re.compile(r"Stream #0:\d+[^:]*: Audio: (?P<codec>\w+)", re.M)
+_RE_SIZE = re.compile(r"(?<![\w.])(\d{2,5})x(\d{2,5})(?![\w.])")
+_RE_RATE = re.compile(r"(\d+(?:\.\d+)?)(k?) (fps|tbr)")
+_RE_ROT_MATRIX = re.compile(r"rotation of (-?\d+(?:\.\d+)?) degrees")
+_RE_ROT_TAG = re.compile(r"^\s*rotate\s*:\s*(-?\d+)", re.M)
+
+
+def _rate(value: str, kilo: str) -> float:
+    return float(value) * (1000.0 if kilo else 1.0)
+
+
+def parse_ffmpeg_info(stderr: str, *, name: str = "input") -> VideoInfo:
+    """Parse the banner ``ffmpeg -i FILE`` prints into a ``VideoInfo``.
+
+    Parameters
+    ----------
+    stderr : str
+        ffmpeg's standard error for ``ffmpeg -hide_banner -i FILE``.
+    name : str
+        File name used in error messages.
+
+    Raises
+    ------
+    VideoError
+        No input could be opened, it holds no video stream, it is a still image, or its
+        size or frame rate is missing.
+    """
+    m_in = _RE_INPUT.search(stderr)
+    if m_in is None:
+        last = _last_error_line(stderr)
+        raise VideoError(f"{name} is not a readable video ({last})" if last else
+                         f"{name} is not a readable video")
+    container = m_in.group("fmt")
+    m_v = _RE_VIDEO.search(stderr)
+    if m_v is None:
+        raise VideoError(f"{name} holds no video stream")
+    if container in _IMAGE_FORMATS:
+        raise VideoError(f"{name} is a still image ({container}), not a video")
+    codec, rest = m_v.group("codec"), m_v.group("rest")
+    m_size = _RE_SIZE.search(rest)
+    if m_size is None:
+        raise VideoError(f"{name}: the video stream has no frame size")
+    width, height = int(m_size.group(1)), int(m_size.group(2))
+    rates = {kind: _rate(v, k) for v, k, kind in _RE_RATE.findall(rest)}
+    base = rates.get("tbr") or rates.get("fps")
+    avg = rates.get("fps") or base
+    if not base or base <= 0 or base > 1000:
+        raise VideoError(f"{name}: the video stream has no usable frame rate")
+    variable = abs(avg - base) > 0.01 * base
+    fps = _exact_rate(base)
+
+    m_d = _RE_DURATION.search(stderr)
+    duration = None
+    if m_d is not None:
+        duration = int(m_d.group("h")) * 3600 + int(m_d.group("m")) * 60 + float(m_d.group("s"))
+    frame_count = max(1, round(duration * fps)) if duration else None
+
+    rotation = 0
+    # the side data (display matrix) follows the video stream line it belongs to
+    tail = stderr[m_v.end():]
+    nxt = re.search(r"Stream #0:", tail)
+    block = tail[: nxt.start()] if nxt else tail
+    m_rot = _RE_ROT_MATRIX.search(block)
+    if m_rot is not None:
+        # the display matrix angle is counter-clockwise; report clockwise like `rotate`
+        rotation = int(round(-float(m_rot.group(1)))) % 360
+    else:
+        m_tag = _RE_ROT_TAG.search(block)
+        if m_tag is not None:
+            rotation = int(m_tag.group(1)) % 360
+    rotation = (int(round(rotation / 90.0)) * 90) % 360
+    if rotation in (90, 270):
+        width, height = height, width
+
+    m_a = _RE_AUDIO.search(stderr)
+    return VideoInfo(
+        width=width, height=height, fps=fps, frame_count=frame_count, duration_s=duration,
+        codec=codec, has_audio=m_a is not None, rotation=rotation, variable_fps=variable,
+        container=container, audio_codec=m_a.group("codec") if m_a else None,
+    )
+
+
+def _exact_rate(fps: float) -> float:
+    """Undo the banner's rounding of NTSC rates (29.97 -> 30000/1001)."""
+    for num in _NTSC_RATES:
+        exact = num / 1001
+        if abs(fps - exact) < 0.006:
+            return exact
+    return fps
+
+
+def fps_fraction(fps: float) -> str:
+    """Return ``fps`` as the exact fraction string ffmpeg options expect."""
+    for num in _NTSC_RATES:
+        if abs(fps - num / 1001) < 1e-6:
+            return f"{num}/1001"
+    frac = Fraction(fps).limit_denominator(1000)
+    return f"{frac.numerator}/{frac.denominator}"
+
+
+def _last_error_line(stderr: str) -> str:
+    lines = [ln.strip() for ln in stderr.strip().splitlines() if ln.strip()]
+    lines = [ln for ln in lines if "At least one output file" not in ln]
+    return lines[-1][:200] if lines else ""
+
+
+def probe_video(path: str | os.PathLike, *, timeout_s: float = 30.0) -> VideoInfo:
+    """Open ``path`` with ffmpeg and describe its video stream.
+
+    Parameters
+    ----------
+    path : str or PathLike
+        Any container/codec ffmpeg reads; the extension is ignored.
+    timeout_s : float
+        Give up (``VideoError``) when ffmpeg cannot open the file in this time.
+
+    Raises
+    ------
+    VideoError
+        Missing file, not a video, or no video stream.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise VideoError(f"no such file: {p}")
+    if p.stat().st_size == 0:
+        raise VideoError(f"{p.name} is empty")
+    try:
+        proc = subprocess.run(
+            [ffmpeg_exe(), "-hide_banner", "-nostdin", "-i", str(p)],
+            capture_output=True, timeout=timeout_s,
+        )
+    except subprocess.TimeoutExpired as exc:
+        raise VideoError(f"{p.name}: opening the file took longer than {timeout_s:.0f} s") from exc
+    return parse_ffmpeg_info(proc.stderr.decode("utf-8", "replace"), name=p.name)
+
+
+_RE_FRAME = re.compile(r"frame=\s*(\d+)")
+
+
+def count_frames(path: str | os.PathLike, *, decode: bool = False, timeout_s: float = 120.0) -> int:
+    """Return the number of video frames in ``path``.
+
+    Parameters
+    ----------
+    decode : bool
+        False: count packets by demuxing only (fast, exact for intact files).
+        True: decode every frame (slow; what a player would show).
+    """
+    cmd = [ffmpeg_exe(), "-hide_banner", "-nostdin", "-i", str(path), "-map", "0:v:0"]
+    cmd += ["-f", "null", "-"] if decode else ["-c", "copy", "-f", "null", "-"]
+    try:
+        proc = subprocess.run(cmd, capture_output=True, timeout=timeout_s)
+    except subprocess.TimeoutExpired as exc:
+        raise VideoError(f"counting frames of {path} timed out") from exc
+    found = _RE_FRAME.findall(proc.stderr.decode("utf-8", "replace"))
+    if proc.returncode != 0 or not found:
+        raise VideoError(f"cannot count frames of {path}: {_last_error_line(proc.stderr.decode('utf-8', 'replace'))}")
+    return int(found[-1])
+
+
+# --- decoding -----------------------------------------------------------------------------
+
+
+def _grow_pipe(fileobj) -> None:
+    """Enlarge a pipe's kernel buffer (Linux only; a no-op elsewhere)."""
+    try:
+        import fcntl
+
+        fcntl.fcntl(fileobj.fileno(), _F_SETPIPE_SZ, _PIPE_SIZE)
+    except (ImportError, OSError):
+        pass  # not Linux, or the limit is lower: the default buffer still works
+
+
+class _StderrTail(threading.Thread):
+    """Drain a process's stderr (so it can never block on a full pipe), keep the tail."""
+
+    def __init__(self, stream):
+        super().__init__(daemon=True)
+        self._stream = stream
+        self.lines: collections.deque[str] = collections.deque(maxlen=_MAX_WARNINGS)
+
+    def run(self) -> None:
+        for raw in iter(self._stream.readline, b""):
+            line = raw.decode("utf-8", "replace").strip()
+            if line:
+                self.lines.append(line)
+        self._stream.close()
+
+
+_EOF = object()
+
+
+class FrameReader:
+    """Decode a video into BGR frames on a background thread.
+
+    Iterating yields ``(index, frame)`` with ``frame`` an (H, W, 3) uint8 BGR array that
+    is a view into a pooled buffer: hand it back with ``release(frame)`` (``FrameWriter``
+    does that after writing it) or the reader stops once the pool is empty.
+
+    Parameters
+    ----------
+    path : str or PathLike
+    info : VideoInfo
+        From ``probe_video(path)``.
+    max_duration_s : float, optional
+        Stop after this much video time.
+    stall_timeout_s : float
+        Longest wait for one frame before the decoder is killed.
+    pool_size : int
+        Frame buffers shared by decoder, pipeline and encoder.
+    """
+
+    def __init__(self, path, info: VideoInfo, *, max_duration_s: float | None = None,
+                 stall_timeout_s: float = 60.0, pool_size: int = POOL_SIZE):
+        self.info = info
+        self.frame_shape = (info.height, info.width, 3)
+        # Even sizes come through the pipe as yuv420p (half the bytes) and are converted
+        # by OpenCV, several times faster than ffmpeg's bgr24 conversion; odd sizes (no
+        # I420 layout OpenCV accepts) come as bgr24.
+        self.yuv = info.width % 2 == 0 and info.height % 2 == 0
+        self.frame_bytes = info.width * info.height * 3 // (2 if self.yuv else 1)
+        self.stall_timeout_s = stall_timeout_s
+        cmd = [ffmpeg_exe(), "-hide_banner", "-nostdin", "-v", "error", "-i", str(path),
+               "-map", "0:v:0", "-an", "-sn", "-dn"]
+        if info.variable_fps:
+            cmd += ["-vf", f"fps={fps_fraction(info.fps)}"]
+        else:
+            cmd += ["-fps_mode", "passthrough"]
+        if max_duration_s is not None:
+            cmd += ["-t", f"{max_duration_s:.3f}"]
+        cmd += ["-f", "rawvideo", "-pix_fmt", "yuv420p" if self.yuv else "bgr24", "pipe:1"]
+        self._proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                      stderr=subprocess.PIPE, bufsize=0)
+        _grow_pipe(self._proc.stdout)
+        self._stderr = _StderrTail(self._proc.stderr)
+        self._stderr.start()
+        self._free: queue.Queue = queue.Queue()
+        self._pool = [np.empty(self.frame_shape, np.uint8) for _ in range(pool_size)]
+        self._by_id = {id(buf): buf for buf in self._pool}
+        for buf in self._pool:
+            self._free.put(buf)
+        self._ready: queue.Queue = queue.Queue()
+        self._stop = threading.Event()
+        self.frames_read = 0
+        self.partial_tail = False
+        self._thread = threading.Thread(target=self._run, daemon=True, name="frame-reader")
+        self._thread.start()
+
+    def _run(self) -> None:
+        stream = self._proc.stdout
+        h, w = self.frame_shape[:2]
+        yuv = np.empty((h * 3 // 2, w), np.uint8) if self.yuv else None
+        try:
+            while not self._stop.is_set():
+                try:
+                    buf = self._free.get(timeout=0.5)
+                except queue.Empty:
+                    continue
+                view = memoryview((yuv if self.yuv else buf).reshape(-1))
+                got = 0
+                while got < self.frame_bytes:
+                    n = stream.readinto(view[got:])
+                    if not n:
+                        break
+                    got += n
+                if got < self.frame_bytes:
+                    self.partial_tail = got > 0
+                    self._free.put(buf)
+                    break
+                if self.yuv:
+                    cv2.cvtColor(yuv, cv2.COLOR_YUV2BGR_I420, dst=buf)
+                self._ready.put(buf)
+                self.frames_read += 1
+        except (OSError, ValueError) as exc:  # pipe closed under us by close()
+            self._ready.put(exc)
+        finally:
+            self._ready.put(_EOF)
+
+    def __iter__(self) -> Iterator[tuple[int, np.ndarray]]:
+        index = 0
+        while True:
+            try:
+                item = self._ready.get(timeout=self.stall_timeout_s)
+            except queue.Empty:
+                self.close()
+                raise VideoError(f"the decoder produced no frame for {self.stall_timeout_s:.0f} s; "
+                                 "the file may be damaged") from None
+            if item is _EOF:
+                break
+            if isinstance(item, Exception):
+                raise VideoError(f"reading frames failed: {item}") from item
+            yield index, item
+            index += 1
+        self._proc.wait(timeout=self.stall_timeout_s)
+        self._stderr.join(timeout=5)
+
+    def release(self, frame: np.ndarray) -> None:
+        """Return a frame's buffer to the pool (any view of a pooled buffer works)."""
+        base = frame
+        while base.base is not None and id(base) not in self._by_id:
+            base = base.base
+        buf = self._by_id.get(id(base))
+        if buf is not None:
+            self._free.put(buf)
+
+    @property
+    def returncode(self) -> int | None:
+        return self._proc.poll()
+
+    @property
+    def warnings(self) -> list[str]:
+        """ffmpeg's error lines (damaged packets, truncation) plus our own notes."""
+        out = list(self._stderr.lines)
+        if self.partial_tail:
+            out.append("the last frame was incomplete and was dropped")
+        rc = self._proc.poll()
+        if rc not in (None, 0):
+            out.append(f"the decoder exited with status {rc}")
+        return out
+
+    def close(self) -> None:
+        """Stop decoding (idempotent); used on cancel and on errors."""
+        self._stop.set()
+        if self._proc.poll() is None:
+            self._proc.kill()
+        try:
+            self._proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            pass  # a process that ignores SIGKILL is the OS's problem; do not hang on it
+        self._thread.join(timeout=5)
+
+    def __enter__(self) -> "FrameReader":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+# --- encoding -----------------------------------------------------------------------------
+
+
+def even_size(width: int, height: int) -> tuple[int, int]:
+    """Return the output size for a frame size: odd sides grow by one pixel (padding)."""
+    return width + (width % 2), height + (height % 2)
+
+
+def encoder_command(dst: str, *, width: int, height: int, fps: float, preset: str = "veryfast",
+                    audio_src: str | None = None, audio_copy: bool = False,
+                    max_duration_s: float | None = None, crf: int | None = None) -> list[str]:
+    """Build the ffmpeg command that encodes rawvideo BGR from stdin into H.264 MP4.
+
+    Parameters
+    ----------
+    dst : str
+        Output file (written as MP4 whatever its extension).
+    width, height : int
+        Size of the frames, px. Even sizes are piped as yuv420p (converted by
+        ``FrameWriter`` with OpenCV), odd sizes as bgr24 and padded to even by ffmpeg.
+    fps : float
+        Constant output rate.
+    audio_src : str, optional
+        File whose first audio stream is muxed in (re-encoded to AAC unless
+        ``audio_copy``).
+    """
+    yuv = width % 2 == 0 and height % 2 == 0
+    cmd = [ffmpeg_exe(), "-hide_banner", "-nostdin", "-v", "error", "-y",
+           "-f", "rawvideo", "-pix_fmt", "yuv420p" if yuv else "bgr24", "-s", f"{width}x{height}",
+           "-framerate", fps_fraction(fps), "-i", "pipe:0"]
+    if audio_src is not None:
+        if max_duration_s is not None:
+            cmd += ["-t", f"{max_duration_s:.3f}"]
+        cmd += ["-i", str(audio_src), "-map", "0:v:0", "-map", "1:a:0?"]
+        cmd += ["-c:a", "copy"] if audio_copy else ["-c:a", "aac", "-b:a", "128k"]
+    else:
+        cmd += ["-map", "0:v:0"]
+    if width % 2 or height % 2:
+        ow, oh = even_size(width, height)
+        cmd += ["-vf", f"pad={ow}:{oh}:0:0:black"]
+    cmd += ["-c:v", "libx264", "-preset", preset, "-pix_fmt", "yuv420p"]
+    if crf is not None:
+        cmd += ["-crf", str(crf)]
+    cmd += ["-movflags", "+faststart", "-f", "mp4", str(dst)]
+    return cmd
+
+
+class FrameWriter:
+    """Encode BGR frames to H.264 MP4 with one ffmpeg process and a writer thread.
+
+    ``write(frame)`` queues the frame (blocking when ``queue_size`` frames wait) and the
+    thread pipes it to ffmpeg; ``on_written(frame)`` is called after each frame left the
+    process (``FrameReader.release`` to recycle buffers). ``close()`` finishes the file
+    and renames the temporary output to ``dst``; ``abort()`` discards it.
+    """
+
+    def __init__(self, dst, *, width: int, height: int, fps: float, preset: str = "veryfast",
+                 audio_src=None, audio_copy: bool = False, max_duration_s: float | None = None,
+                 on_written=None, queue_size: int = POOL_SIZE - 2, crf: int | None = None):
+        self.dst = Path(dst)
+        self.tmp = self.dst.with_name(f".{self.dst.name}.part-{os.getpid()}-{threading.get_ident()}.mp4")
+        self.yuv = width % 2 == 0 and height % 2 == 0
+        self.frame_bytes = width * height * 3 // (2 if self.yuv else 1)
+        self._shape = (height, width)
+        self.frames_written = 0
+        self._on_written = on_written
+        cmd = encoder_command(str(self.tmp), width=width, height=height, fps=fps, preset=preset,
+                              audio_src=None if audio_src is None else str(audio_src),
+                              audio_copy=audio_copy, max_duration_s=max_duration_s, crf=crf)
+        self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
+                                      stderr=subprocess.PIPE, bufsize=0)
+        _grow_pipe(self._proc.stdin)
+        self._stderr = _StderrTail(self._proc.stderr)
+        self._stderr.start()
+        self._queue: queue.Queue = queue.Queue(maxsize=max(1, queue_size))
+        self.error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, daemon=True, name="frame-writer")
+        self._thread.start()
+
+    def _run(self) -> None:
+        stream = self._proc.stdin
+        h, w = self._shape
+        yuv = np.empty((h * 3 // 2, w), np.uint8) if self.yuv else None
+        while True:
+            frame = self._queue.get()
+            if frame is None:
+                break
+            if self.error is None:
+                try:
+                    if self.yuv:
+                        cv2.cvtColor(frame, cv2.COLOR_BGR2YUV_I420, dst=yuv)
+                        view = memoryview(yuv.reshape(-1))
+                    else:
+                        view = memoryview(np.ascontiguousarray(frame).reshape(-1))
+                    sent = 0
+                    while sent < self.frame_bytes:  # raw pipe writes may be partial
+                        sent += stream.write(view[sent:])
+                    self.frames_written += 1
+                except (OSError, ValueError) as exc:  # encoder died: reported by close()
+                    self.error = exc
+            if self._on_written is not None:
+                self._on_written(frame)
+
+    def write(self, frame: np.ndarray) -> None:
+        """Queue one (H, W, 3) uint8 BGR frame; raises ``EncoderError`` once ffmpeg died."""
+        if self.error is not None:
+            raise EncoderError(self._failure("the encoder stopped accepting frames"))
+        self._queue.put(frame)
+
+    def _failure(self, what: str) -> str:
+        detail = "; ".join(self._stderr.lines) if self._stderr.lines else ""
+        return f"{what}: {detail}" if detail else what
+
+    def close(self, timeout_s: float = 600.0) -> Path:
+        """Flush, wait for ffmpeg, check it, and move the file into place; return ``dst``."""
+        self._queue.put(None)
+        self._thread.join()
+        try:
+            self._proc.stdin.close()
+        except OSError:
+            pass  # already broken: the exit status below tells why
+        try:
+            rc = self._proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            self.abort()
+            raise EncoderError("the encoder did not finish in time") from None
+        self._stderr.join(timeout=5)
+        if rc != 0 or self.error is not None:
+            self.abort()
+            raise EncoderError(self._failure(f"the encoder failed (exit status {rc})"))
+        if self.frames_written == 0 or not self.tmp.is_file() or self.tmp.stat().st_size == 0:
+            self.abort()
+            raise EncoderError("the encoder wrote no video")
+        os.replace(self.tmp, self.dst)
+        return self.dst
+
+    def abort(self) -> None:
+        """Kill the encoder and delete the partial output (idempotent)."""
+        if self._proc.poll() is None:
+            self._proc.kill()
+            try:
+                self._proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                pass  # see FrameReader.close
+        if self._thread.is_alive():
+            # unblock the thread: it drops frames once error is set
+            self.error = self.error or EncoderError("aborted")
+            try:
+                self._queue.put_nowait(None)
+            except queue.Full:
+                pass  # the thread will see the error and the sentinel after draining
+        try:
+            self.tmp.unlink()
+        except FileNotFoundError:
+            pass
+
+
+def estimate_total(info: VideoInfo, max_duration_s: float | None = None) -> int | None:
+    """Frames ``FrameReader`` is expected to deliver (an estimate), or None."""
+    total = info.frame_count
+    if max_duration_s is not None:
+        cap = math.ceil(max_duration_s * info.fps)
+        total = cap if total is None else min(total, cap)
+    return total
