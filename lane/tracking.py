@@ -623,8 +623,9 @@ class LaneTracker:
     def _vote_direction(self, raw: Direction) -> Direction:
         self._votes.append(raw)
         best, n = Counter(self._votes).most_common(1)[0]
-        # Early in a video the window is not full: a plain majority of what was seen.
-        need = min(self.cfg.direction_min_votes, len(self._votes) // 2 + 1)
+        # The first answer comes at once (a still has only one frame); any later change
+        # needs ``direction_min_votes`` of the window, which is the hysteresis.
+        need = 1 if self._direction is Direction.UNKNOWN else self.cfg.direction_min_votes
         if best != self._direction and n >= need:
             self._direction = best
         return self._direction
