@@ -224,7 +224,7 @@ def line_to_px(cbk: tuple[float, float, float], *, m_per_px: float, camera_x_px:
 class _LineTypeVote:
     """Running average of one side's coverage -> solid/dashed with hysteresis."""
 
-    __slots__ = ("avg", "n", "kind")
+    __slots__ = ("avg", "kind", "n")
 
     def __init__(self) -> None:
         self.avg = 0.0
@@ -278,6 +278,8 @@ class LaneTracker:
         self._dep_run = 0
         self._dep_clear = 0
         self._types = [_LineTypeVote(), _LineTypeVote()]
+        self._fq_dt = -1.0  # cache key of (F, Q, F.T)
+        self._fq: tuple[np.ndarray, np.ndarray, np.ndarray] = (_EYE, _EYE, _EYE)
 
     @property
     def m_per_px(self) -> float | None:
@@ -317,7 +319,7 @@ class LaneTracker:
         TrackedLane
         """
         if not isinstance(meas, LaneMeasurement):
-            raise ValueError(f"`meas` must be a LaneMeasurement, got {type(meas).__name__}")
+            raise TypeError(f"`meas` must be a LaneMeasurement, got {type(meas).__name__}")
         if not (isinstance(dt_s, (int, float)) and math.isfinite(dt_s) and dt_s >= 0):
             raise ValueError(f"`dt_s` must be a finite number >= 0 s, got {dt_s!r}")
         cfg = self.cfg
@@ -390,9 +392,13 @@ class LaneTracker:
     # -- Kalman filter -----------------------------------------------------------------------
 
     def _F(self, dt: float) -> np.ndarray:
+        # dt is the same every frame of a video: build F and Q once per distinct dt.
+        if dt == self._fq_dt:
+            return self._fq[0]
         F = _EYE.copy()
         F[OFF, RATE] = dt
         F[RATE, RATE] = math.exp(-dt / self.cfg.rate_decay_s)
+        self._fq_dt, self._fq = dt, (F, self._Q(dt), F.T.copy())
         return F
 
     def _Q(self, dt: float) -> np.ndarray:
@@ -410,8 +416,9 @@ class LaneTracker:
 
     def _predict(self, dt: float) -> None:
         F = self._F(dt)
+        _, Q, Ft = self._fq
         self._x = F @ self._x
-        self._P = F @ self._P @ F.T + self._Q(dt)
+        self._P = F @ self._P @ Ft + Q
 
     def _correct(self, cand, accepted) -> None:
         if all(accepted):
@@ -525,22 +532,22 @@ class LaneTracker:
                 rejected.append(f"{('left', 'right')[i]}: {abs(c[0][0]):.2f} m on the wrong side for a start")
         return [False, False]
 
-    def _line_gates(self, H: np.ndarray, var: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Predicted ``(C, B, K)`` of one line and its innovation variances."""
-        S = H @ self._P @ H.T
-        return H @ self._x, np.diag(S) + var
-
     def _gate(self, cand, rejected: list[str]) -> list[bool]:
         cfg = self.cfg
         ok = [False, False]
         maha = [0.0, 0.0]
-        for i, (name, H) in enumerate((("left", _H_LEFT), ("right", _H_RIGHT))):
+        # Predicted (C, B, K) of both lines and their prior variances, in one go (plain floats
+        # below: element-wise numpy on 3-vectors costs more than it saves).
+        zp_all = (_H_BOTH @ self._x).tolist()
+        pv_all = ((_H_BOTH @ self._P) * _H_BOTH).sum(axis=1).tolist()
+        for i, name in enumerate(("left", "right")):
             c = cand[i]
             if c is None:
                 continue
-            z, var = c
-            zp, s2 = self._line_gates(H, var)
-            d = z - zp
+            z, var = c[0].tolist(), c[1].tolist()
+            zp, pv = zp_all[3 * i : 3 * i + 3], pv_all[3 * i : 3 * i + 3]
+            s2 = [pv[k] + var[k] for k in range(3)]
+            d = [z[k] - zp[k] for k in range(3)]
             g_lat = max(cfg.gate_lateral_m, min(cfg.gate_sigma * math.sqrt(s2[0]), cfg.gate_lateral_max_m))
             g_head = max(cfg.gate_heading_rad, min(cfg.gate_sigma * math.sqrt(s2[1]), 2.0 * cfg.gate_heading_rad))
             g_curv = max(cfg.gate_curvature_per_m, cfg.gate_sigma * math.sqrt(s2[2]))
@@ -553,7 +560,7 @@ class LaneTracker:
                 rejected.append(f"{name}: curvature {d[2]:+.4f} 1/m from prediction")
             else:
                 ok[i] = True
-                maha[i] = float(np.sum(d * d / s2))
+                maha[i] = sum(d[k] * d[k] / s2[k] for k in range(3))
         if all(ok):
             problems = self._pair_problems(cand[0][0], cand[1][0], tracked=True)
             if problems:
@@ -614,7 +621,7 @@ class LaneTracker:
 
     def _fits_from_state(self, x: np.ndarray, geometry: RoadGeometry) -> tuple[Fit, Fit]:
         s = geometry.m_per_px * self._scale_corr
-        kw = dict(m_per_px=s, camera_x_px=float(geometry.camera_x_px), y0_px=float(geometry.bev_size[1] - 1))
+        kw = {"m_per_px": s, "camera_x_px": float(geometry.camera_x_px), "y0_px": float(geometry.bev_size[1] - 1)}
         half_w, half_s = 0.5 * x[WIDTH], 0.5 * x[SPREAD]
         left = line_to_px((-x[OFF] - half_w, x[HEAD] - half_s, x[CURV]), **kw)
         right = line_to_px((-x[OFF] + half_w, x[HEAD] + half_s, x[CURV]), **kw)

@@ -7,6 +7,7 @@ own conversion). Every test runs on two bird's-eye sizes with different scales.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import replace
 
@@ -160,7 +161,7 @@ def test_direction_does_not_flicker_under_noise(geom):
         noise = (rng.normal(0, sigma), rng.normal(0, sigma))
         out = tracker.update(lane(geom, curv=curv, noise=noise), geometry=geom, dt_s=DT)
         directions.append(out.direction)
-    changes = sum(a != b for a, b in zip(directions, directions[1:]))
+    changes = sum(a != b for a, b in itertools.pairwise(directions))
     assert changes <= 3, directions
     assert directions[190] is Direction.STRAIGHT
     assert directions[-1] is Direction.SLIGHT_LEFT
@@ -235,7 +236,7 @@ def test_confidence_falls_with_every_predicted_frame(geom):
     tracker = LaneTracker()
     run(tracker, geom, 10)
     conf = [tracker.update(LaneMeasurement(None, None), geometry=geom, dt_s=DT).confidence for _ in range(6)]
-    assert all(a > b for a, b in zip(conf, conf[1:]))
+    assert all(a > b for a, b in itertools.pairwise(conf))
     assert conf[0] <= TrackingConfig().confidence_predicted
 
 
@@ -359,7 +360,7 @@ def test_invalid_inputs(geom):
     tracker = LaneTracker()
     with pytest.raises(ValueError, match="dt_s"):
         tracker.update(lane(geom), geometry=geom, dt_s=-0.04)
-    with pytest.raises(ValueError, match="meas"):
+    with pytest.raises(TypeError, match="meas"):
         tracker.update(None, geometry=geom, dt_s=DT)
     bad = LineMeasurement((float("nan"), 0.0, 1.0), 10, (0.0, 1.0), 0.5)
     out = tracker.update(LaneMeasurement(bad, None), geometry=geom, dt_s=DT)
@@ -410,7 +411,7 @@ def test_departure_on_drift_towards_a_line_with_hysteresis(geom):
     assert ttcs[first] < cfg.departure_ttc_s + 0.2
     assert Departure.RIGHT not in states
     # One warning episode: no flicker, and it clears once the car is back in the centre.
-    transitions = sum(a != b for a, b in zip(states, states[1:]))
+    transitions = sum(a != b for a, b in itertools.pairwise(states))
     assert transitions == 2, states
     assert states[-1] is Departure.NONE
     assert all(math.isinf(t) for t in ttcs[-5:])
