@@ -13,6 +13,7 @@ the inset is drawn on a canvas the size of the inset.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -120,21 +121,23 @@ def hud_text(result: FrameResult) -> HudText:
     elif status in ("partial", "predicted") and result.detected:
         text, level = "Lane Keeping: not confirmed", "warn"
     else:
-        text, level = "No Lane Found", "info"
+        text, level = "Lane Lost", "info"
 
-    if status == "partial":
+    if not result.detected:
+        note = ""  # the status line already says the lane is lost
+    elif status == "partial":
         note = "One line measured, one inferred"
     elif status == "predicted":
         note = "Lane predicted (no markings seen)"
-    elif status == "lost" or not result.detected:
-        note = "Lane lost"
     else:
         note = ""
-    direction = result.direction if result.detected else Direction.UNKNOWN
+    detected = result.detected
+    direction = result.direction if detected else Direction.UNKNOWN
     return HudText(
         title=TITLES[direction],
-        radius=radius_text(result.radius_m),
-        offset=offset_text(result.offset_m),
+        # numbers without a lane would be stale: show dashes
+        radius=radius_text(result.radius_m if detected else None),
+        offset=offset_text(result.offset_m if detected else None),
         lines=lines_text(result.left, result.right),
         status=text, level=level, note=note, direction=direction,
     )
@@ -209,15 +212,50 @@ def _draw_arrow(frame: np.ndarray, box: tuple[int, int, int, int], bend: float, 
     cv2.fillPoly(frame, [np.round(head).astype(np.int32)], colour, cv2.LINE_AA)
 
 
+@functools.lru_cache(maxsize=512)
+def _text_sprite(text: str, font: float, thick: int, colour: tuple[int, int, int]):
+    """Render ``text`` once, anti-aliased; return (inverse alpha, premultiplied colour, top).
+
+    Anti-aliased ``putText`` costs ~0.4 ms a line at 720p; panel lines repeat from frame
+    to frame, so each distinct string is rendered once and then only blended (two
+    saturating OpenCV ops on a patch the size of the text).
+    """
+    (tw, th), base = cv2.getTextSize(text, FONT, font, thick)
+    alpha = np.zeros((th + base + thick + 2, tw + thick + 2), np.uint8)
+    cv2.putText(alpha, text, (1, th + 1), FONT, font, 255, thick, cv2.LINE_AA)
+    alpha3 = cv2.merge([alpha, alpha, alpha])
+    inv = 255 - alpha3
+    premul = (alpha3.astype(np.uint16) * np.asarray(colour, np.uint16) // 255).astype(np.uint8)
+    for arr in (inv, premul):
+        arr.setflags(write=False)
+    return inv, premul, th + 1
+
+
+def _put_text(frame: np.ndarray, text: str, org: tuple[int, int], font: float, colour, thick: int) -> None:
+    """Blend cached text into ``frame`` with its baseline-left corner at ``org`` (clipped)."""
+    inv, premul, top = _text_sprite(text, font, thick, tuple(int(c) for c in colour))
+    h, w = frame.shape[:2]
+    x0, y0 = org[0] - 1, org[1] - top
+    x1, y1 = min(w, x0 + inv.shape[1]), min(h, y0 + inv.shape[0])
+    if x0 < 0 or y0 < 0 or x1 <= x0 or y1 <= y0:
+        return
+    roi = frame[y0:y1, x0:x1]
+    ph, pw = y1 - y0, x1 - x0
+    cv2.multiply(roi, inv[:ph, :pw], dst=roi, scale=1.0 / 255.0)
+    cv2.add(roi, premul[:ph, :pw], dst=roi)
+
+
 def _draw_panel(frame: np.ndarray, text: HudText, sc: _Scale) -> tuple[int, int, int, int]:
     """Draw the text panel at the top-left; return its rectangle (x, y, w, h)."""
     h, w = frame.shape[:2]
     title_font = sc.font * 1.3
-    title_thick = sc.thick + 1
+    # bolder title and status only where glyphs are big enough not to clog
+    title_thick = max(1, round(2.6 * sc.font / 0.62))
+    status_thick = max(1, round(2.2 * sc.font / 0.62))
     body = [text.radius, text.offset, text.lines]
     rows = [(text.title, title_font, title_thick, WHITE)]
     rows += [(b, sc.font, sc.thick, WHITE) for b in body]
-    rows.append((text.status, sc.font * 1.1, sc.thick + 1, LEVEL_COLOURS[text.level]))
+    rows.append((text.status, sc.font * 1.1, status_thick, LEVEL_COLOURS[text.level]))
     if text.note:
         rows.append((text.note, sc.font * 0.9, sc.thick, AMBER))
     sizes = [cv2.getTextSize(r[0], FONT, r[1], r[2])[0] for r in rows]
@@ -238,7 +276,7 @@ def _draw_panel(frame: np.ndarray, text: HudText, sc: _Scale) -> tuple[int, int,
     y = py + sc.pad
     for (s, f, t, c), sz, p in zip(rows, sizes, pitch):
         y += p
-        cv2.putText(frame, s, (x, y - (p - sz[1]) // 2), FONT, f, c, t, cv2.LINE_AA)
+        _put_text(frame, s, (x, y - (p - sz[1]) // 2), f, c, t)
     return px, py, pw, ph
 
 
@@ -255,7 +293,7 @@ def _draw_inset(frame: np.ndarray, result: FrameResult, sc: _Scale, frac: float)
     ih = min(ih, h // 2)
     iw = round(ih * mw / mh) if ih < round(iw * mh / mw) else iw
     x0, y0 = w - iw - sc.pad, sc.pad
-    small = cv2.resize(mask, (iw, ih), interpolation=cv2.INTER_AREA)
+    small = cv2.resize(mask, (iw, ih), interpolation=cv2.INTER_LINEAR)  # AREA costs ~10x more
     canvas = cv2.merge([small // 2, small, small // 2])  # mask pixels in green-white
     fx, fy = iw / mw, ih / mh
     for wx0, wy0, wx1, wy1 in dbg.windows:
