@@ -99,7 +99,7 @@ class ThresholdConfig:
     yellow_min_b: float = 8.0            # LAB b above both sides: yellow paint on grey concrete
     yellow_abs_b: float = 145.0          # LAB b (128 = neutral) of clearly yellow paint
     dark_floor_l: float = 40.0           # markings are never this dark: shadows and night noise out
-    min_blob_px: int = 4                 # isolated specks (texture, JPEG noise) are not markings
+    min_length_m: float = 0.15           # paint runs along the road: shorter vertical specks are noise
 
 
 @dataclass(frozen=True)
@@ -112,7 +112,6 @@ class GeometryConfig:
     focal_frac: float = 0.9              # assumed focal length / width (~70 deg HFOV dash-cams; CarND ~0.9)
     default_vanishing_point_frac: tuple = (0.5, 0.52)  # fallback VP: dash-cams look level, VP near mid-height
     default_lane_width_frac: float = 0.62  # fallback lane width at the bottom row / width (typical dash-cam)
-    default_camera_height_m: float = 1.4  # only when no lane width is measured: a car's mirror height
     override_vanishing_point_frac: tuple = ()  # (x, y) fractions: skip estimation (source="config")
     override_bottom_frac: float = 0.0    # > 0: lowest road row / height (hood edge), skips hood detection
     override_lane_width_frac: float = 0.0  # > 0: ego lane width at the bottom row / width, sets the scale
@@ -126,10 +125,10 @@ class GeometryConfig:
     vp_min_angle_deg: float = 15.0       # flatter segments (horizon, car edges) are not road lines
     vp_max_angle_deg: float = 80.0       # near-vertical ones are poles and trees
     vp_tolerance_frac: float = 0.012     # a segment votes for a VP within this of its line (width frac)
-    vp_min_support_frac: float = 0.25    # VP needs this much segment length (width fracs): else default
+    vp_min_support_frac: float = 0.12    # VP needs this much depth-weighted segment length (width fracs)
     vp_blend: float = 0.3                # weight of a new estimate against the previous one (stable video)
-    hood_search_frac: float = 0.2        # the hood edge is searched in this bottom fraction
-    hood_min_edge: float = 18.0          # mean |d gray/dy| along the hood edge row (strong, wide edge)
+    hood_search_frac: float = 0.15       # the hood edge is searched in this bottom fraction (CarND: 8 %)
+    hood_min_edge: float = 40.0          # median |d gray/dy| along the hood edge row (CarND ~120; shadows less)
     reestimate_every: int = 50           # frames between geometry re-estimates (2 s at 25 fps)
     warmup_frames: int = 5               # first frames each re-estimate geometry (then blend settles)
 

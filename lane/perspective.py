@@ -1,14 +1,33 @@
 """Road geometry: the bird's-eye transform, found from the video itself.
 
-STUB (issue 2): the dataclass below is the agreed interface; the estimation functions
-are being written.
+The camera is modelled as a pinhole with square pixels, principal point at the frame
+centre and an assumed focal length (``GeometryConfig.focal_frac`` of the width). The road's
+vanishing point (VP) then fixes the camera's pitch and yaw relative to the road, which
+gives a homography from the road plane to the image up to one unknown: the camera height.
+That scale is fixed by assuming the ego lane at the lowest road row is
+``GeometryConfig.lane_width_m`` wide (measured from the lane-line segments, or a default
+fraction of the frame width), so the bird's-eye view is metric and isotropic
+(``m_per_px`` across and along the road) and straight road lines are parallel in it.
+
+Bird's-eye (bev) frame: x to the right, y down, bottom row = nearest visible road
+(the row ``bottom_y`` of the image, above any hood), centre column = the camera's line
+along the road. See ``lane/result.py`` for the other frames and the signs.
 """
 
 from __future__ import annotations
 
+import functools
+import math
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
+
+from .config import GeometryConfig
+
+# VP estimation and hood detection run on a copy of this width: the Hough and edge
+# parameters are then in stable units, and the cost does not grow with the frame.
+_WORK_WIDTH_PX = 640
 
 
 @dataclass(frozen=True, eq=False)
@@ -46,3 +65,412 @@ class RoadGeometry:
     vanishing_point: tuple[float, float]
     bottom_y: float
     source: str = "default"
+    # Added (defaults keep the agreed constructor): what the scale was derived from.
+    lane_width_px: float = 0.0      # ego lane width at image row bottom_y, image px
+    near_distance_m: float = 0.0    # road distance of the bev bottom row from the camera
+
+
+# --------------------------------------------------------------------------------------
+# Building a geometry from a vanishing point
+
+
+def _camera_rotation(vp_xy: tuple[float, float], image_size: tuple[int, int], focal_px: float):
+    """Return road axes (right, down, forward) as unit vectors in camera coordinates.
+
+    Roll is assumed zero: the road's right axis has no vertical image component.
+    """
+    w, h = image_size
+    fwd = np.array([(vp_xy[0] - w / 2.0) / focal_px, (vp_xy[1] - h / 2.0) / focal_px, 1.0])
+    fwd /= np.linalg.norm(fwd)
+    right = np.array([fwd[2], 0.0, -fwd[0]])
+    right /= np.linalg.norm(right)
+    down = np.cross(fwd, right)
+    return right, down, fwd
+
+
+def _image_from_ground(vp_xy, image_size, focal_px, camera_height_m) -> np.ndarray:
+    """Homography (3, 3): road-plane (X_m right, Z_m forward, 1) -> image px."""
+    w, h = image_size
+    k = np.array([[focal_px, 0.0, w / 2.0], [0.0, focal_px, h / 2.0], [0.0, 0.0, 1.0]])
+    right, down, fwd = _camera_rotation(vp_xy, image_size, focal_px)
+    return k @ np.column_stack([right, fwd, camera_height_m * down])
+
+
+def _apply_h(hom: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    pts = np.asarray(pts, dtype=np.float64).reshape(-1, 2)
+    ph = np.column_stack([pts, np.ones(len(pts))]) @ hom.T
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return ph[:, :2] / ph[:, 2:3]
+
+
+def build_geometry(
+    image_size: tuple[int, int],
+    vanishing_point: tuple[float, float],
+    *,
+    cfg: GeometryConfig,
+    bottom_y: float,
+    lane_width_px: float | None = None,
+    source: str = "auto",
+) -> RoadGeometry:
+    """Build the metric bird's-eye geometry for a camera.
+
+    Parameters
+    ----------
+    image_size : (int, int)
+        (width, height) of the frames, px.
+    vanishing_point : (float, float)
+        Image px of the road's vanishing point; must lie above ``bottom_y``.
+    cfg : GeometryConfig
+    bottom_y : float
+        Lowest road row in the image (above a hood), px.
+    lane_width_px : float, optional
+        Ego lane width at row ``bottom_y``, image px; fixes the metre scale. Default:
+        ``cfg.default_lane_width_frac`` of the width.
+    source : str
+        Stored in the result.
+
+    Returns
+    -------
+    RoadGeometry
+
+    Raises
+    ------
+    ValueError
+        If the vanishing point is not above ``bottom_y`` (no road plane below it).
+    """
+    w, h = image_size
+    focal_px = cfg.focal_frac * w
+    vp = (float(vanishing_point[0]), float(vanishing_point[1]))
+    if not bottom_y > vp[1] + 0.02 * h:
+        raise ValueError("`vanishing_point` must lie above the lowest road row")
+    if lane_width_px is None or not lane_width_px > 0:
+        lane_width_px = cfg.default_lane_width_frac * w
+    # Camera height 1 (unit) first; the lane width at the bottom row then gives metres.
+    g_unit = _image_from_ground(vp, image_size, focal_px, 1.0)
+    cx = w / 2.0
+    ends = _apply_h(np.linalg.inv(g_unit), [[cx - lane_width_px / 2, bottom_y], [cx + lane_width_px / 2, bottom_y]])
+    width_units = float(np.hypot(*(ends[1] - ends[0])))
+    camera_height_m = cfg.lane_width_m / max(width_units, 1e-9)
+    image_from_ground = _image_from_ground(vp, image_size, focal_px, camera_height_m)
+    ground_from_image = np.linalg.inv(image_from_ground)
+    near_z_m = float(_apply_h(ground_from_image, [[cx, bottom_y]])[0, 1])
+
+    s = cfg.bev_m_per_px
+    half_w_m = cfg.bev_half_width_lanes * cfg.lane_width_m
+    bev_w = max(8, int(round(2 * half_w_m / s)))
+    bev_h = max(8, int(round(cfg.bev_length_m / s)))
+    ground_from_bev = np.array(
+        [[s, 0.0, -bev_w / 2.0 * s], [0.0, -s, near_z_m + (bev_h - 1) * s], [0.0, 0.0, 1.0]]
+    )
+    image_from_bev = image_from_ground @ ground_from_bev
+    image_from_bev /= image_from_bev[2, 2]
+    bev_from_image = np.linalg.inv(image_from_bev)
+    camera_x_px = float(_apply_h(bev_from_image, [[cx, bottom_y]])[0, 0])
+    return RoadGeometry(
+        image_size=(int(w), int(h)),
+        bev_size=(bev_w, bev_h),
+        bev_from_image=bev_from_image,
+        image_from_bev=image_from_bev,
+        m_per_px=float(s),
+        camera_x_px=camera_x_px,
+        vanishing_point=vp,
+        bottom_y=float(bottom_y),
+        source=source,
+        lane_width_px=float(lane_width_px),
+        near_distance_m=near_z_m,
+    )
+
+
+def default_geometry(image_size: tuple[int, int], *, cfg: GeometryConfig) -> RoadGeometry:
+    """Return the geometry from the configured default fractions (source="default").
+
+    Works for any size >= 1 px: a degenerate frame still gets a valid (if useless) view.
+    """
+    w, h = max(int(image_size[0]), 1), max(int(image_size[1]), 1)
+    fx, fy = cfg.default_vanishing_point_frac
+    return build_geometry((w, h), (fx * w, fy * h), cfg=cfg, bottom_y=h - 0.5, source="default")
+
+
+def _config_geometry(image_size, *, cfg: GeometryConfig) -> RoadGeometry:
+    w, h = image_size
+    fx, fy = cfg.override_vanishing_point_frac
+    bottom = cfg.override_bottom_frac * h if cfg.override_bottom_frac > 0 else h - 0.5
+    width = cfg.override_lane_width_frac * w if cfg.override_lane_width_frac > 0 else None
+    return build_geometry((w, h), (fx * w, fy * h), cfg=cfg, bottom_y=bottom, lane_width_px=width, source="config")
+
+
+# --------------------------------------------------------------------------------------
+# Estimating it from one frame
+
+
+def _segments(gray: np.ndarray, *, cfg: GeometryConfig, bottom_y: float) -> np.ndarray:
+    """Return road-like line segments (N, 4) float64 [x0, y0, x1, y1], work px."""
+    h, w = gray.shape
+    top = int(cfg.vp_search_top_frac * h)
+    bottom = int(min(h, bottom_y))
+    if bottom - top < 8:
+        return np.zeros((0, 4))
+    roi = cv2.GaussianBlur(gray[top:bottom], (5, 5), 0)
+    med = float(np.median(roi))
+    # Canny thresholds follow the frame's own level (dark and bright footage alike).
+    edges = cv2.Canny(roi, max(10.0, 0.5 * med), max(30.0, 1.2 * med))
+    min_len = max(4, int(cfg.vp_min_segment_frac * w))
+    found = cv2.HoughLinesP(edges, 1, np.pi / 180, threshold=max(8, min_len // 2), minLineLength=min_len, maxLineGap=max(2, min_len // 3))
+    if found is None:  # OpenCV hands back None, not an empty array
+        return np.zeros((0, 4))
+    seg = found.reshape(-1, 4).astype(np.float64)
+    seg[:, [1, 3]] += top
+    ang = np.degrees(np.arctan2(np.abs(seg[:, 3] - seg[:, 1]), np.abs(seg[:, 2] - seg[:, 0])))
+    keep = (ang >= cfg.vp_min_angle_deg) & (ang <= cfg.vp_max_angle_deg)
+    return seg[keep]
+
+
+def _vote_vanishing_point(seg: np.ndarray, size: tuple[int, int], *, cfg: GeometryConfig):
+    """Vote for the VP over a grid of candidates; return ((x, y), support_px) or (None, 0)."""
+    w, h = size
+    if len(seg) < 2:
+        return None, 0.0
+    p0, p1 = seg[:, :2], seg[:, 2:]
+    d = p1 - p0
+    length = np.hypot(d[:, 0], d[:, 1])
+    normal = np.column_stack([-d[:, 1], d[:, 0]]) / length[:, None]
+    offs = -(normal * p0).sum(axis=1)
+    mid_y = 0.5 * (p0[:, 1] + p1[:, 1])
+    # Dash-cams look ahead: the road's VP is near the middle, never in a corner.
+    gx = np.linspace(0.3 * w, 0.7 * w, 41)
+    gy = np.linspace(0.25 * h, 0.7 * h, 46)
+    cx, cy = np.meshgrid(gx, gy)
+    cand = np.column_stack([cx.ravel(), cy.ravel()])
+    dist = np.abs(cand @ normal.T + offs)                     # (n_cand, n_seg)
+    tol = cfg.vp_tolerance_frac * w
+    below = mid_y[None, :] > cand[:, 1:2]                     # road lines lie below their VP
+    # Left-of-VP and right-of-VP support counted apart: a pair of converging lines beats
+    # one long line through many candidates.
+    left = (0.5 * (p0[:, 0] + p1[:, 0]))[None, :] < cand[:, 0:1]
+    # Road lines fill the region below their VP; clutter (trees, cars) sits just under a
+    # wrong, high candidate. Weight each segment by its relative depth below the candidate.
+    depth = np.clip((mid_y[None, :] - cand[:, 1:2]) / np.maximum(h - cand[:, 1:2], 1.0), 0.0, 1.0)
+    vote = np.where((dist < tol) & below, length[None, :] * depth, 0.0)
+    sup_l = (vote * left).sum(axis=1)
+    sup_r = (vote * ~left).sum(axis=1)
+    score = np.sqrt(sup_l * sup_r) + 0.25 * (sup_l + sup_r)
+    best = int(np.argmax(score))
+    inl = (dist[best] < 2 * tol) & below[best]
+    if inl.sum() < 2:
+        return None, 0.0
+    # Least-squares intersection of the inlier lines, weighted by length.
+    nrm, off, wt = normal[inl], offs[inl], length[inl]
+    a = (nrm * wt[:, None]).T @ nrm
+    b = -(nrm * wt[:, None]).T @ off
+    if abs(np.linalg.det(a)) < 1e-6 * (wt.sum() ** 2):
+        return tuple(cand[best]), float(score[best])
+    vp = np.linalg.solve(a, b)
+    if np.hypot(*(vp - cand[best])) > 4 * tol:   # ill-conditioned refit: keep the grid vote
+        vp = cand[best]
+    return (float(vp[0]), float(vp[1])), float(min(sup_l[best], sup_r[best]) + 0.25 * (sup_l[best] + sup_r[best]))
+
+
+def _lane_width_from_segments(seg: np.ndarray, vp, bottom_y: float, size, *, cfg: GeometryConfig) -> float | None:
+    """Ego lane width (px) at ``bottom_y`` from segments through the VP, or None."""
+    w, _ = size
+    if len(seg) == 0:
+        return None
+    p0, p1 = seg[:, :2], seg[:, 2:]
+    d = p1 - p0
+    length = np.hypot(d[:, 0], d[:, 1])
+    normal = np.column_stack([-d[:, 1], d[:, 0]]) / length[:, None]
+    offs = -(normal * p0).sum(axis=1)
+    through = np.abs(normal @ np.asarray(vp) + offs) < 2 * cfg.vp_tolerance_frac * w
+    if through.sum() < 2:
+        return None
+    # x where each line through the VP crosses the bottom row
+    mid = 0.5 * (p0 + p1)
+    t = (bottom_y - vp[1]) / np.maximum(mid[:, 1] - vp[1], 1e-6)
+    xb = vp[0] + t * (mid[:, 0] - vp[0])
+    cx = w / 2.0
+    bins = np.linspace(-1.0 * w, 2.0 * w, 151)  # 0.02 w bins, lines may leave the frame sides
+    hist, _ = np.histogram(xb[through], bins=bins, weights=length[through])
+    hist = np.convolve(hist, [0.5, 1.0, 0.5], mode="same")
+    centres = 0.5 * (bins[1:] + bins[:-1])
+
+    def nearest(side_mask):
+        hs = np.where(side_mask, hist, 0.0)
+        if hs.max() <= 0:
+            return None
+        strong = np.nonzero(hs >= 0.4 * hs.max())[0]
+        i = strong[np.argmin(np.abs(centres[strong] - cx))]
+        return float(centres[i])
+
+    xl = nearest((centres < cx - 0.1 * w) & (centres > cx - 1.0 * w))
+    xr = nearest((centres > cx + 0.1 * w) & (centres < cx + 1.0 * w))
+    if xl is None or xr is None:
+        return None
+    width = xr - xl
+    if not 0.3 * w <= width <= 1.6 * w:
+        return None
+    return width
+
+
+def detect_hood_top(gray: np.ndarray, *, cfg: GeometryConfig) -> float | None:
+    """Return the image row (work px) where a hood starts, or None when there is none.
+
+    The hood edge is a strong horizontal edge lit across the whole middle of the bottom
+    band (a median over columns: a lane marking lights only a few of them).
+    """
+    h, w = gray.shape
+    band = max(4, int(cfg.hood_search_frac * h))
+    sub = cv2.GaussianBlur(gray[h - band:], (5, 5), 0).astype(np.float32)
+    x0, x1 = int(0.3 * w), int(0.7 * w)
+    dy = np.abs(cv2.Sobel(sub, cv2.CV_32F, 0, 1, ksize=3))[:, x0:x1]
+    row_edge = np.median(dy, axis=1)
+    row_edge[:2] = 0   # Sobel rows at the band border see the cut, not the scene
+    row_edge[-2:] = 0
+    r = int(np.argmax(row_edge))
+    if row_edge[r] < cfg.hood_min_edge or r >= band - 3:
+        return None
+    return float(h - band + r)
+
+
+def _estimate_auto(frame_bgr: np.ndarray, *, cfg: GeometryConfig):
+    """Return (vp, bottom_y, lane_width_px) in frame px, or None when not found."""
+    h, w = frame_bgr.shape[:2]
+    if w < 32 or h < 32 or w < 0.8 * h:   # tiny or portrait: no road estimate from this
+        return None
+    scale = _WORK_WIDTH_PX / w
+    small = cv2.resize(frame_bgr, (_WORK_WIDTH_PX, max(8, int(round(h * scale)))), interpolation=cv2.INTER_AREA)
+    gray = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY) if small.ndim == 3 else small
+    sh, sw = gray.shape
+    if float(gray.std()) < 3.0:   # flat frame: nothing to see
+        return None
+    if cfg.override_bottom_frac > 0:
+        bottom = cfg.override_bottom_frac * sh
+    else:
+        hood = detect_hood_top(gray, cfg=cfg)
+        bottom = (hood - 0.01 * sh) if hood is not None else sh - 0.5
+    seg = _segments(gray, cfg=cfg, bottom_y=bottom)
+    vp, support = _vote_vanishing_point(seg, (sw, sh), cfg=cfg)
+    if vp is None or support < cfg.vp_min_support_frac * sw or not vp[1] < bottom - 0.1 * sh:
+        return None
+    width = _lane_width_from_segments(seg, vp, bottom, (sw, sh), cfg=cfg)
+    sx, sy = w / sw, h / sh
+    return (vp[0] * sx, vp[1] * sy), bottom * sy, (width * sx if width is not None else None)
+
+
+def estimate_geometry(
+    frame_bgr: np.ndarray,
+    *,
+    cfg: GeometryConfig,
+    previous: RoadGeometry | None = None,
+) -> RoadGeometry:
+    """Estimate the road geometry from one frame, optionally blended with ``previous``.
+
+    Parameters
+    ----------
+    frame_bgr : ndarray (H, W, 3) uint8, BGR (grayscale (H, W) also accepted)
+    cfg : GeometryConfig
+    previous : RoadGeometry, optional
+        Earlier estimate for the same video; the new one is blended into it
+        (``cfg.vp_blend``) and it is kept when this frame gives no estimate.
+
+    Returns
+    -------
+    RoadGeometry
+        source "config" when the config overrides the VP, "auto" when estimated (now or
+        before), "default" when nothing could be estimated. Never raises for bad frames.
+    """
+    h, w = frame_bgr.shape[:2]
+    size = (max(int(w), 1), max(int(h), 1))
+    if previous is not None and tuple(previous.image_size) != size:
+        previous = None
+    if len(cfg.override_vanishing_point_frac) == 2:
+        if previous is not None and previous.source == "config":
+            return previous
+        return _config_geometry(size, cfg=cfg)
+    try:
+        found = _estimate_auto(frame_bgr, cfg=cfg) if frame_bgr.size else None
+    except cv2.error:  # OpenCV rejects odd inputs (e.g. 1-px images): treat as no estimate
+        found = None
+    if found is None:
+        return previous if previous is not None else default_geometry(size, cfg=cfg)
+    vp, bottom, width = found
+    if previous is not None and previous.source == "auto":
+        a = cfg.vp_blend
+        pvx, pvy = previous.vanishing_point
+        vp = (pvx + a * (vp[0] - pvx), pvy + a * (vp[1] - pvy))
+        bottom = previous.bottom_y + a * (bottom - previous.bottom_y)
+        width = previous.lane_width_px if width is None else previous.lane_width_px + a * (width - previous.lane_width_px)
+    try:
+        return build_geometry(size, vp, cfg=cfg, bottom_y=bottom, lane_width_px=width, source="auto")
+    except (ValueError, np.linalg.LinAlgError):
+        return previous if previous is not None else default_geometry(size, cfg=cfg)
+
+
+# --------------------------------------------------------------------------------------
+# Using it
+
+
+@functools.lru_cache(maxsize=16)
+def _bev_maps(geometry: RoadGeometry):
+    """Fixed-point remap tables (cached per geometry object: it is frozen)."""
+    bw, bh = geometry.bev_size
+    xs, ys = np.meshgrid(np.arange(bw, dtype=np.float64), np.arange(bh, dtype=np.float64))
+    img = _apply_h(geometry.image_from_bev, np.column_stack([xs.ravel(), ys.ravel()]))
+    map_x = img[:, 0].reshape(bh, bw).astype(np.float32)
+    map_y = img[:, 1].reshape(bh, bw).astype(np.float32)
+    bad = ~np.isfinite(map_x) | ~np.isfinite(map_y)
+    map_x[bad] = -1.0
+    map_y[bad] = -1.0
+    return cv2.convertMaps(map_x, map_y, cv2.CV_16SC2)
+
+
+def warp_to_bev(image: np.ndarray, geometry: RoadGeometry, *, interpolation: int = cv2.INTER_LINEAR) -> np.ndarray:
+    """Warp an image into the bird's-eye view.
+
+    Parameters
+    ----------
+    image : ndarray (H, W) or (H, W, C), any dtype OpenCV remaps; same size as the geometry
+    geometry : RoadGeometry
+
+    Returns
+    -------
+    ndarray (bev_h, bev_w[, C]) of the same dtype; outside the frame is 0.
+    """
+    m1, m2 = _bev_maps(geometry)
+    return cv2.remap(image, m1, m2, interpolation, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+
+
+def bev_to_image_points(pts_bev: np.ndarray, geometry: RoadGeometry) -> np.ndarray:
+    """Map bird's-eye px (N, 2) [x, y] to image px (N, 2) float64."""
+    return _apply_h(geometry.image_from_bev, pts_bev)
+
+
+def image_to_bev_points(pts_image: np.ndarray, geometry: RoadGeometry) -> np.ndarray:
+    """Map image px (N, 2) [x, y] to bird's-eye px (N, 2) float64."""
+    return _apply_h(geometry.bev_from_image, pts_image)
+
+
+def bev_y_at_distance(distance_m: float, geometry: RoadGeometry) -> float:
+    """Bird's-eye row of the road ``distance_m`` ahead of the camera (may be < 0 or > h)."""
+    bh = geometry.bev_size[1]
+    return (bh - 1) - (distance_m - geometry.near_distance_m) / geometry.m_per_px
+
+
+@functools.lru_cache(maxsize=16)
+def mask_bev_valid(geometry: RoadGeometry) -> np.ndarray:
+    """Return (bev_h, bev_w) bool: bird's-eye px that see the frame (not outside it)."""
+    ones = np.full((geometry.image_size[1], geometry.image_size[0]), 255, np.uint8)
+    return warp_to_bev(ones, geometry, interpolation=cv2.INTER_NEAREST) > 0
+
+
+__all__ = [
+    "RoadGeometry",
+    "build_geometry",
+    "default_geometry",
+    "estimate_geometry",
+    "detect_hood_top",
+    "warp_to_bev",
+    "bev_to_image_points",
+    "image_to_bev_points",
+    "bev_y_at_distance",
+    "mask_bev_valid",
+]

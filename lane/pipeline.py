@@ -1,29 +1,189 @@
-"""PLACEHOLDER: the real pipeline replaces this (issue 2). Reports no lane on every frame."""
+"""The lane pipeline: road geometry + single-frame measurement + one tracker.
+
+``LanePipeline.process`` takes frames of one video in order. It re-estimates the road
+geometry on the first ``warmup_frames`` frames (each blended into the previous estimate)
+and every ``reestimate_every`` frames afterwards, measures the lane lines in the bird's-eye
+view (a band search around the tracker's prediction when it has one, a fresh window search
+otherwise) and lets the tracker decide what is reported.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from .config import LaneConfig
-from .result import FrameResult
+from .detect import measure_lane
+from .perspective import RoadGeometry, bev_y_at_distance, estimate_geometry, image_to_bev_points
+from .result import FrameResult, Line, LineMeasurement
+from .tracking import LaneTracker, TrackedLane
+
+_N_DRAW_POINTS = 48  # samples per reported line: smooth at any size, cheap to map
+
+
+def check_frame(frame: object) -> np.ndarray:
+    """Return ``frame`` as an (H, W, 3) uint8 BGR array, or raise ValueError naming it.
+
+    Grayscale (H, W) / (H, W, 1) and BGRA (H, W, 4) are converted.
+    """
+    if not isinstance(frame, np.ndarray):
+        raise ValueError(f"`frame` must be an (H, W, 3) uint8 BGR array, got {type(frame).__name__}")
+    if frame.dtype != np.uint8:
+        raise ValueError(f"`frame` must be an (H, W, 3) uint8 BGR array, got dtype {frame.dtype}")
+    if frame.ndim not in (2, 3):
+        raise ValueError(f"`frame` must be an (H, W, 3) uint8 BGR array, got {frame.ndim} dimensions")
+    if frame.size == 0:
+        raise ValueError(f"`frame` must be a non-empty (H, W, 3) uint8 BGR array, got shape {frame.shape}")
+    if frame.ndim == 2 or frame.shape[2] == 1:
+        return cv2.cvtColor(np.ascontiguousarray(frame.reshape(frame.shape[:2])), cv2.COLOR_GRAY2BGR)
+    if frame.shape[2] == 4:
+        return cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_BGRA2BGR)
+    if frame.shape[2] != 3:
+        raise ValueError(f"`frame` must be an (H, W, 3) uint8 BGR array, got {frame.shape[2]} channels")
+    return np.ascontiguousarray(frame)
+
+
+def line_image_xy(fit: tuple[float, float, float], geometry: RoadGeometry, *, ahead_m: float) -> np.ndarray:
+    """Map a bird's-eye fit to image px, from the frame's bottom row up to ``ahead_m`` ahead.
+
+    Returns
+    -------
+    ndarray (N, 2) float32, ordered bottom-up (y decreasing); points outside the frame's
+    columns are kept (the caller clips), points at or above the horizon are dropped.
+    """
+    w, h = geometry.image_size
+    y_img_bottom = float(image_to_bev_points(np.array([[w / 2.0, h - 1.0]]), geometry)[0, 1])
+    y_far = bev_y_at_distance(ahead_m, geometry)
+    ys = np.linspace(y_img_bottom, y_far, _N_DRAW_POINTS)
+    a, b, c = fit
+    xs = (a * ys + b) * ys + c
+    pts = np.column_stack([xs, ys, np.ones_like(ys)]) @ geometry.image_from_bev.T
+    ok = pts[:, 2] > 1e-9
+    img = pts[ok, :2] / pts[ok, 2:3]
+    img = img[np.isfinite(img).all(axis=1) & (img[:, 1] > geometry.vanishing_point[1])]
+    return img.astype(np.float32)
 
 
 class LanePipeline:
-    def __init__(self, config: LaneConfig | None = None):
+    """Process the frames of one video in order; see the module docstring.
+
+    Parameters
+    ----------
+    config : LaneConfig, optional
+        Defaults work on any camera and resolution.
+    fps : float
+        Frame rate of the video, for the tracker's time steps (25 when unknown).
+    """
+
+    def __init__(self, config: LaneConfig | None = None, *, fps: float = 25.0):
         self.config = config or LaneConfig()
-        self._index = 0
+        self.fps = float(fps) if fps and fps > 0 else 25.0
+        self._tracker = LaneTracker(self.config.tracking)
+        self.reset()
 
     @classmethod
-    def from_file(cls, path: str | Path) -> "LanePipeline":
-        return cls(LaneConfig.from_file(path))
+    def from_file(cls, path: str | Path, **kwargs) -> "LanePipeline":
+        return cls(LaneConfig.from_file(path), **kwargs)
+
+    @property
+    def geometry(self) -> RoadGeometry | None:
+        """The current road geometry (None before the first frame)."""
+        return self._geometry
 
     def reset(self) -> None:
+        """Forget the geometry and the tracking state (new video)."""
         self._index = 0
+        self._geometry: RoadGeometry | None = None
+        self._since_estimate = 0
+        self._tracker.reset()
 
-    def process(self, frame: np.ndarray) -> FrameResult:
+    def _update_geometry(self, frame: np.ndarray) -> RoadGeometry:
         h, w = frame.shape[:2]
-        res = FrameResult(frame_index=self._index, image_size=(w, h))
+        g = self._geometry
+        gcfg = self.config.geometry
+        if g is not None and tuple(g.image_size) != (w, h):
+            g = None                      # new frame size: a different camera
+            self._tracker.reset()
+        due = (
+            g is None
+            or self._index < gcfg.warmup_frames
+            or self._since_estimate >= gcfg.reestimate_every
+            or (g.source == "default" and self._since_estimate >= gcfg.warmup_frames)
+        )
+        if due:
+            g = estimate_geometry(frame, cfg=gcfg, previous=g)
+            self._since_estimate = 0
+        else:
+            self._since_estimate += 1
+        self._geometry = g
+        return g
+
+    def process(self, frame: np.ndarray, *, dt_s: float | None = None) -> FrameResult:
+        """Measure and track the lane in the next frame.
+
+        Parameters
+        ----------
+        frame : ndarray (H, W, 3) uint8, BGR (also (H, W), (H, W, 1) gray or (H, W, 4) BGRA)
+        dt_s : float, optional
+            Time since the previous frame, s; default 1 / fps.
+
+        Returns
+        -------
+        FrameResult
+
+        Raises
+        ------
+        ValueError
+            When ``frame`` is not an image array (the message names ``frame``).
+        """
+        frame = check_frame(frame)
+        h, w = frame.shape[:2]
+        geometry = self._update_geometry(frame)
+        index = self._index
         self._index += 1
-        return res
+        prior = self._tracker.predicted_fits()
+        meas = measure_lane(frame, geometry, config=self.config, prior=prior, debug=self.config.search.debug)
+        lane = self._tracker.update(meas, geometry=geometry, dt_s=(1.0 / self.fps) if dt_s is None else float(dt_s))
+        return self._result(index, (w, h), geometry, meas.left, meas.right, lane, meas.debug)
+
+    def _result(self, index, size, geometry, meas_left: LineMeasurement | None, meas_right, lane: TrackedLane, debug) -> FrameResult:
+        base = dict(frame_index=index, image_size=size, image_from_bev=geometry.image_from_bev, debug=debug)
+        if not lane.detected or lane.left_fit is None or lane.right_fit is None:
+            return FrameResult(**base)
+        ahead = self.config.geometry.draw_ahead_m
+        lines = []
+        for fit, measured, ltype, lm in (
+            (lane.left_fit, lane.left_measured, lane.left_type, meas_left),
+            (lane.right_fit, lane.right_measured, lane.right_type, meas_right),
+        ):
+            lines.append(
+                Line(
+                    bev_fit=tuple(float(v) for v in fit),
+                    image_xy=line_image_xy(fit, geometry, ahead_m=ahead),
+                    n_pixels=int(lm.n_pixels) if (measured and lm is not None) else 0,
+                    line_type=ltype,
+                    measured=bool(measured),
+                )
+            )
+        return FrameResult(
+            **base,
+            detected=True,
+            measured=lane.status == "measured",
+            left=lines[0],
+            right=lines[1],
+            radius_m=lane.radius_m,
+            curvature_per_m=lane.curvature_per_m,
+            offset_m=lane.offset_m,
+            lane_width_m=lane.lane_width_m,
+            heading_rad=lane.heading_rad,
+            time_to_crossing_s=lane.time_to_crossing_s,
+            direction=lane.direction,
+            departure=lane.departure,
+            confidence=float(lane.confidence),
+            status=lane.status,
+        )
+
+
+__all__ = ["LanePipeline", "check_frame", "line_image_xy"]

@@ -1,0 +1,76 @@
+"""One frame's lane measurement: warp -> threshold -> search (pure, no state)."""
+
+from __future__ import annotations
+
+import functools
+
+import cv2
+import numpy as np
+
+from .config import LaneConfig, ThresholdConfig
+from .perspective import RoadGeometry, mask_bev_valid, warp_to_bev
+from .result import LaneMeasurement
+from .search import search_around, sliding_window_search
+from .threshold import lane_mask, marking_half_width_px
+
+Fit = tuple[float, float, float]
+
+
+@functools.lru_cache(maxsize=16)
+def _valid_core(geometry: RoadGeometry, cfg: ThresholdConfig) -> np.ndarray:
+    """Bird's-eye px far enough inside the frame that both ridge sides see the road."""
+    d = marking_half_width_px(geometry.m_per_px, cfg=cfg)
+    valid = mask_bev_valid(geometry).astype(np.uint8)
+    return cv2.erode(valid, np.ones((1, 2 * d + 3), np.uint8)) > 0
+
+
+def bev_marking_mask(frame_bgr: np.ndarray, geometry: RoadGeometry, *, cfg: ThresholdConfig) -> np.ndarray:
+    """Warp a frame to the bird's-eye view and return its marking mask.
+
+    Parameters
+    ----------
+    frame_bgr : ndarray (H, W, 3) uint8, BGR; same size as ``geometry.image_size``
+    geometry : RoadGeometry
+    cfg : ThresholdConfig
+
+    Returns
+    -------
+    ndarray (bev_h, bev_w) uint8, 0/255
+    """
+    bev = warp_to_bev(frame_bgr, geometry)
+    return lane_mask(bev, cfg=cfg, m_per_px=geometry.m_per_px, valid=_valid_core(geometry, cfg))
+
+
+def measure_lane(
+    frame_bgr: np.ndarray,
+    geometry: RoadGeometry,
+    *,
+    config: LaneConfig,
+    prior: tuple[Fit | None, Fit | None] | None = None,
+    debug: bool = False,
+) -> LaneMeasurement:
+    """Measure the ego lane lines of one frame in bird's-eye px.
+
+    Parameters
+    ----------
+    frame_bgr : ndarray (H, W, 3) uint8, BGR; same size as ``geometry.image_size``
+    geometry : RoadGeometry
+    config : LaneConfig
+    prior : (left_fit, right_fit), optional
+        Predicted fits (bird's-eye px). With any prior a band search runs around it (a side
+        without one gets a window search); without a prior, histogram + sliding windows.
+    debug : bool
+        Attach the bird's-eye mask and search windows (``SearchDebug``).
+
+    Returns
+    -------
+    LaneMeasurement
+    """
+    mask = bev_marking_mask(frame_bgr, geometry, cfg=config.threshold)
+    kw = dict(cfg=config.search, m_per_px=geometry.m_per_px, camera_x_px=geometry.camera_x_px, debug=debug)
+    if prior is not None and (prior[0] is not None or prior[1] is not None):
+        return search_around(mask, prior[0], prior[1], **kw)
+    return sliding_window_search(mask, **kw)
+
+
+__all__ = ["measure_lane", "bev_marking_mask"]

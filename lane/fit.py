@@ -1,0 +1,99 @@
+"""Polynomial fits of lane lines, x as a function of y (lines are near-vertical)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def fit_poly(
+    xs: np.ndarray,
+    ys: np.ndarray,
+    *,
+    weights: np.ndarray | None = None,
+    degree: int = 2,
+) -> tuple[float, float, float]:
+    """Least-squares fit of ``x = a*y**2 + b*y + c``.
+
+    Parameters
+    ----------
+    xs, ys : ndarray (N,) float
+        Pixel coordinates (any frame), N >= degree + 1.
+    weights : ndarray (N,) float, optional
+        Non-negative weight per point (e.g. mask pixels behind a row centroid).
+    degree : int
+        2 (parabola) or 1 (straight line; ``a`` is then 0).
+
+    Returns
+    -------
+    (a, b, c) : tuple of float
+
+    Raises
+    ------
+    ValueError
+        With fewer points than coefficients.
+    """
+    xs = np.asarray(xs, dtype=np.float64)
+    ys = np.asarray(ys, dtype=np.float64)
+    if xs.shape != ys.shape or xs.ndim != 1:
+        raise ValueError("`xs` and `ys` must be 1-D arrays of the same length")
+    if len(xs) < degree + 1:
+        raise ValueError(f"need at least {degree + 1} points to fit, got {len(xs)}")
+    w = np.ones_like(xs) if weights is None else np.sqrt(np.clip(np.asarray(weights, np.float64), 0, None))
+    # Centre and scale y first: a raw y**2 column in px is badly conditioned.
+    y0 = float(ys.mean())
+    ys_ = max(float(np.ptp(ys)), 1.0)
+    t = (ys - y0) / ys_
+    cols = [t**2, t, np.ones_like(t)] if degree == 2 else [t, np.ones_like(t)]
+    a_mat = np.column_stack(cols) * w[:, None]
+    coef, *_ = np.linalg.lstsq(a_mat, xs * w, rcond=None)
+    if degree == 2:
+        p2, p1, p0 = coef
+    else:
+        p2, (p1, p0) = 0.0, coef
+    # Back to x = a*y^2 + b*y + c in the original y.
+    a = p2 / ys_**2
+    b = p1 / ys_ - 2.0 * p2 * y0 / ys_**2
+    c = p0 - p1 * y0 / ys_ + p2 * y0**2 / ys_**2
+    return float(a), float(b), float(c)
+
+
+def fit_poly_robust(
+    xs: np.ndarray,
+    ys: np.ndarray,
+    *,
+    weights: np.ndarray | None = None,
+    max_residual: float,
+    degree: int = 2,
+    iterations: int = 2,
+) -> tuple[tuple[float, float, float], np.ndarray]:
+    """Fit, drop points further than ``max_residual`` (same units as x), refit.
+
+    Returns
+    -------
+    fit : (a, b, c)
+    inliers : ndarray (N,) bool
+    """
+    xs = np.asarray(xs, dtype=np.float64)
+    ys = np.asarray(ys, dtype=np.float64)
+    inl = np.ones(len(xs), dtype=bool)
+    fit = fit_poly(xs, ys, weights=weights, degree=degree)
+    for _ in range(iterations):
+        res = np.abs(eval_poly(fit, ys) - xs)
+        # The gate widens to the residual spread's own scale when the first fit is poor.
+        gate = max(max_residual, 2.5 * float(np.median(res[inl])) if inl.any() else max_residual)
+        new = res <= gate
+        if new.sum() < degree + 1 or np.array_equal(new, inl):
+            break
+        inl = new
+        fit = fit_poly(xs[inl], ys[inl], weights=None if weights is None else np.asarray(weights)[inl], degree=degree)
+    return fit, inl
+
+
+def eval_poly(fit: tuple[float, float, float], ys: np.ndarray) -> np.ndarray:
+    """Return x = a*y**2 + b*y + c at ``ys``."""
+    a, b, c = fit
+    ys = np.asarray(ys, dtype=np.float64)
+    return (a * ys + b) * ys + c
+
+
+__all__ = ["fit_poly", "fit_poly_robust", "eval_poly"]

@@ -1,0 +1,241 @@
+"""Find the two ego lane lines in a bird's-eye marking mask.
+
+Both searches work on per-row prefix sums of the mask (count and sum of x per row), so the
+pixels inside any horizontal band of any row cost O(1) to count: a window or a band around
+a prior fit is a few vector operations over its rows, never a scan of all mask pixels.
+Each line is then fitted to per-row centroids weighted by their pixel counts.
+
+Sizes are given in metres (``SearchConfig``) and converted with the view's ``m_per_px``, so
+the same defaults hold for any camera and view size.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .config import SearchConfig
+from .fit import eval_poly, fit_poly_robust
+from .result import LaneMeasurement, LineMeasurement, SearchDebug
+
+# Without a geometry the view is taken to span 2.5 lanes of 3.7 m (the GeometryConfig default).
+_DEFAULT_VIEW_WIDTH_M = 2.5 * 3.7
+_LANE_WIDTH_M = 3.7  # prior distance between the ego lines when picking histogram peaks
+
+
+class _Prefix:
+    """Row-wise prefix sums of a binary mask: counts and x-sums in any [lo, hi) band."""
+
+    def __init__(self, mask: np.ndarray):
+        on = (mask > 0).astype(np.int32)
+        h, w = on.shape
+        self.h, self.w = h, w
+        self.n = np.zeros((h, w + 1), np.int32)
+        self.sx = np.zeros((h, w + 1), np.int32)
+        np.cumsum(on, axis=1, out=self.n[:, 1:])
+        np.cumsum(on * np.arange(w, dtype=np.int32), axis=1, out=self.sx[:, 1:])
+
+    def band(self, rows: np.ndarray, lo: np.ndarray, hi: np.ndarray):
+        """Counts and x-sums of rows ``rows`` between columns lo (incl.) and hi (excl.)."""
+        lo = np.clip(np.asarray(lo, np.int64), 0, self.w)
+        hi = np.clip(np.asarray(hi, np.int64), 0, self.w)
+        hi = np.maximum(hi, lo)
+        n = self.n[rows, hi] - self.n[rows, lo]
+        sx = self.sx[rows, hi] - self.sx[rows, lo]
+        return n, sx
+
+
+def _scales(shape, m_per_px: float | None, camera_x_px: float | None):
+    h, w = shape
+    m = m_per_px if m_per_px and m_per_px > 0 else _DEFAULT_VIEW_WIDTH_M / max(w, 1)
+    cam = camera_x_px if camera_x_px is not None and np.isfinite(camera_x_px) else w / 2.0
+    return m, float(cam)
+
+
+def _line_from_rows(rows, n, sx, shape, *, cfg: SearchConfig, m_per_px: float) -> LineMeasurement | None:
+    """Fit one line to per-row centroids; None when too little of the view supports it."""
+    h, _ = shape
+    lit = n > 0
+    if lit.sum() < max(3, cfg.min_rows_frac * h):
+        return None
+    ys = rows[lit].astype(np.float64)
+    xs = sx[lit] / n[lit]
+    wts = np.minimum(n[lit], 8).astype(np.float64)  # a blob's width should not outvote the line's length
+    span = float(ys.max() - ys.min())
+    if span < cfg.min_span_frac * h:
+        return None
+    degree = 2 if span >= cfg.straight_if_short_frac * h else 1
+    max_res = cfg.max_residual_m / m_per_px
+    fit, inl = fit_poly_robust(xs, ys, weights=wts, max_residual=max_res, degree=degree)
+    if degree == 2 and abs(fit[0]) > cfg.max_curvature_px:
+        fit, inl = fit_poly_robust(xs, ys, weights=wts, max_residual=max_res, degree=1)
+    if inl.sum() < max(3, cfg.min_rows_frac * h):
+        return None
+    yi = ys[inl]
+    y_top, y_bot = float(yi.min()), float(yi.max())
+    res = eval_poly(fit, yi) - xs[inl]
+    coverage = float(inl.sum()) / max(h - y_top, 1.0)
+    return LineMeasurement(
+        bev_fit=fit,
+        n_pixels=int(n[lit][inl].sum()),
+        y_range=(y_top, y_bot),
+        coverage=float(min(coverage, 1.0)),
+        residual_px=float(np.sqrt(np.mean(res**2))),
+    )
+
+
+def _histogram_peaks(pre: _Prefix, *, cfg: SearchConfig, m_per_px: float, camera_x_px: float):
+    """Start columns of the left and right line (either None) from the lower-half histogram."""
+    h, w = pre.h, pre.w
+    lower = pre.n[h // 2:]
+    hist = np.diff(lower, axis=1).sum(axis=0).astype(np.float64)  # pixels per column
+    k = max(1, int(round(cfg.histogram_smooth_m / m_per_px)))
+    hist = np.convolve(hist, np.ones(k), mode="same")  # pixels within one marking-ish width
+    xs = np.arange(w, dtype=np.float64)
+    half_lane = 0.5 * _LANE_WIDTH_M / m_per_px
+    min_px = cfg.peak_min_px_frac * (h - h // 2)
+    peaks = []
+    for side, expected in ((xs < camera_x_px, camera_x_px - half_lane), (xs >= camera_x_px, camera_x_px + half_lane)):
+        # Prefer peaks near where an ego line would be; a strong far peak still wins.
+        prior = 1.0 / (1.0 + ((xs - expected) / half_lane) ** 2)
+        score = np.where(side & (hist >= min_px), hist * prior, 0.0)
+        peaks.append(int(np.argmax(score)) if score.max() > 0 else None)
+    return peaks[0], peaks[1]
+
+
+def _windows(pre: _Prefix, x_start: int, *, cfg: SearchConfig, m_per_px: float):
+    """Follow one line upwards with sliding windows; return rows, n, sx and the boxes."""
+    h = pre.h
+    n_win = max(1, cfg.n_windows)
+    win_h = h / n_win
+    margin = max(2, int(round(cfg.margin_m / m_per_px)))
+    x_c, drift = float(x_start), 0.0
+    rows_all, n_all, sx_all, boxes = [], [], [], []
+    for i in range(n_win):
+        r1 = int(round(h - i * win_h))
+        r0 = int(round(h - (i + 1) * win_h))
+        rows = np.arange(r0, r1)
+        lo, hi = int(round(x_c - margin)), int(round(x_c + margin)) + 1
+        n, sx = pre.band(rows, np.full(len(rows), lo), np.full(len(rows), hi))
+        boxes.append((lo, r0, hi, r1))
+        if (n > 0).sum() >= cfg.recentre_min_rows_frac * len(rows):
+            new_c = float(sx.sum()) / float(n.sum())
+            drift = new_c - x_c
+            x_c = new_c
+            rows_all.append(rows)
+            n_all.append(n)
+            sx_all.append(sx)
+        else:
+            # A gap between dashes: keep going the way the line was heading.
+            x_c += drift
+            if n.sum() > 0:
+                rows_all.append(rows)
+                n_all.append(n)
+                sx_all.append(sx)
+        if not -margin < x_c < pre.w + margin:
+            break
+    if not rows_all:
+        return np.zeros(0, int), np.zeros(0, int), np.zeros(0, int), boxes
+    return np.concatenate(rows_all), np.concatenate(n_all), np.concatenate(sx_all), boxes
+
+
+def sliding_window_search(
+    bev_mask: np.ndarray,
+    *,
+    cfg: SearchConfig,
+    m_per_px: float | None = None,
+    camera_x_px: float | None = None,
+    debug: bool = False,
+    _sides: tuple[bool, bool] = (True, True),
+    _prefix: _Prefix | None = None,
+) -> LaneMeasurement:
+    """Histogram + sliding-window search for the ego-left and ego-right lines.
+
+    Parameters
+    ----------
+    bev_mask : ndarray (h, w) uint8, 0/255
+        Bird's-eye marking mask.
+    cfg : SearchConfig
+    m_per_px : float, optional
+        Metres per bird's-eye px; default assumes the view spans 2.5 lanes.
+    camera_x_px : float, optional
+        Bird's-eye x of the camera; lines are searched left and right of it. Default: centre.
+    debug : bool
+        Attach a ``SearchDebug`` with the mask and the window boxes.
+
+    Returns
+    -------
+    LaneMeasurement
+        Either line None when not found.
+    """
+    shape = bev_mask.shape[:2]
+    m, cam = _scales(shape, m_per_px, camera_x_px)
+    pre = _prefix if _prefix is not None else _Prefix(bev_mask)
+    starts = _histogram_peaks(pre, cfg=cfg, m_per_px=m, camera_x_px=cam)
+    lines, boxes = [], []
+    for start, wanted in zip(starts, _sides):
+        if start is None or not wanted:
+            lines.append(None)
+            continue
+        rows, n, sx, bx = _windows(pre, start, cfg=cfg, m_per_px=m)
+        boxes.extend(bx)
+        lines.append(_line_from_rows(rows, n, sx, shape, cfg=cfg, m_per_px=m) if len(rows) else None)
+    dbg = SearchDebug(bev_mask=bev_mask, windows=tuple(boxes)) if debug else None
+    return LaneMeasurement(left=lines[0], right=lines[1], debug=dbg)
+
+
+def search_around(
+    bev_mask: np.ndarray,
+    left_fit: tuple[float, float, float] | None,
+    right_fit: tuple[float, float, float] | None,
+    *,
+    cfg: SearchConfig,
+    m_per_px: float | None = None,
+    camera_x_px: float | None = None,
+    debug: bool = False,
+) -> LaneMeasurement:
+    """Search a band around prior fits; a side without a prior gets a window search.
+
+    Parameters
+    ----------
+    bev_mask : ndarray (h, w) uint8, 0/255
+    left_fit, right_fit : (a, b, c) or None
+        Prior fits in bird's-eye px (e.g. the tracker's prediction).
+    cfg, m_per_px, camera_x_px, debug
+        As in :func:`sliding_window_search`; the band half-width is ``cfg.band_margin_m``.
+
+    Returns
+    -------
+    LaneMeasurement
+    """
+    shape = bev_mask.shape[:2]
+    h = shape[0]
+    m, cam = _scales(shape, m_per_px, camera_x_px)
+    pre = _Prefix(bev_mask)
+    band = cfg.band_margin_m / m
+    rows = np.arange(h)
+    lines: list[LineMeasurement | None] = [None, None]
+    boxes: list[tuple[int, int, int, int]] = []
+    for i, fit in enumerate((left_fit, right_fit)):
+        if fit is None:
+            continue
+        x_pred = eval_poly(fit, rows)
+        lo = np.floor(x_pred - band).astype(np.int64)
+        hi = np.ceil(x_pred + band).astype(np.int64) + 1
+        n, sx = pre.band(rows, lo, hi)
+        lines[i] = _line_from_rows(rows, n, sx, shape, cfg=cfg, m_per_px=m)
+        step = max(1, h // max(1, cfg.n_windows))
+        boxes.extend((int(lo[r0:r0 + step].min()), r0, int(hi[r0:r0 + step].max()), min(h, r0 + step)) for r0 in range(0, h, step))
+    missing = (left_fit is None, right_fit is None)
+    if any(missing):
+        found = sliding_window_search(bev_mask, cfg=cfg, m_per_px=m, camera_x_px=cam, debug=debug, _sides=missing, _prefix=pre)
+        if missing[0]:
+            lines[0] = found.left
+        if missing[1]:
+            lines[1] = found.right
+        if found.debug is not None:
+            boxes.extend(found.debug.windows)
+    dbg = SearchDebug(bev_mask=bev_mask, windows=tuple(boxes)) if debug else None
+    return LaneMeasurement(left=lines[0], right=lines[1], debug=dbg)
+
+
+__all__ = ["sliding_window_search", "search_around"]

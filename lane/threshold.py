@@ -1,0 +1,93 @@
+"""Binary mask of lane-marking pixels.
+
+Meant for the small metric bird's-eye colour image (``perspective.warp_to_bev``), where a
+10-15 cm marking has the same width in px on every row, so one width test serves the
+whole view and the cost scales with the small view, not the input frame.
+
+The test is the "feature line section" rule of the brief, written as a separable filter:
+a pixel is paint when it is brighter than the road a marking-width to its LEFT and to its
+RIGHT (a rising edge before it and a falling edge after it, no further apart than a
+marking is wide). Wide bright areas (sunlit concrete, sky, car bodies) fail because one of
+the two sides is bright too; shadows fail because their bright gaps are not brighter
+than the local road level by the relative margin. Yellow paint, which can be as light as
+concrete, is found the same way on the LAB b (blue-yellow) channel.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from .config import ThresholdConfig
+
+
+def _side_contrast(channel: np.ndarray, d_px: int) -> np.ndarray:
+    """Return ``min(c - c[x - d], c - c[x + d])`` per pixel, int16 (0 at the borders)."""
+    c = channel.astype(np.int16)
+    out = np.zeros_like(c)
+    if d_px <= 0 or c.shape[1] <= 2 * d_px:
+        return out
+    mid = c[:, d_px:-d_px]
+    out[:, d_px:-d_px] = np.minimum(mid - c[:, : -2 * d_px], mid - c[:, 2 * d_px:])
+    return out
+
+
+def marking_half_width_px(m_per_px: float, *, cfg: ThresholdConfig) -> int:
+    """Distance (px) from a marking's centre at which the road is sampled on each side."""
+    return max(2, int(math.ceil(0.5 * cfg.marking_max_width_m / max(m_per_px, 1e-6))) + 1)
+
+
+def lane_mask(
+    image_bgr: np.ndarray,
+    *,
+    cfg: ThresholdConfig,
+    m_per_px: float | None = None,
+    valid: np.ndarray | None = None,
+) -> np.ndarray:
+    """Return the lane-marking mask of a colour image.
+
+    Parameters
+    ----------
+    image_bgr : ndarray (H, W, 3) uint8, BGR
+        Best a metric bird's-eye view; a plain frame works with a width-based guess.
+    cfg : ThresholdConfig
+    m_per_px : float, optional
+        Metres per px across the road (bird's-eye view). Default: a marking is taken to be
+        about 1 % of the image width wide (a near-field guess for plain frames).
+    valid : ndarray (H, W) bool, optional
+        Pixels that see the road (e.g. ``perspective.mask_bev_valid``); others are never paint.
+
+    Returns
+    -------
+    mask : ndarray (H, W) uint8, 0 or 255
+    """
+    h, w = image_bgr.shape[:2]
+    if m_per_px is None:
+        m_per_px = cfg.marking_max_width_m / max(0.01 * w, 1.0)
+    d = marking_half_width_px(m_per_px, cfg=cfg)
+    lab = cv2.cvtColor(image_bgr, cv2.COLOR_BGR2LAB)
+    # A 3-px horizontal smoothing first: single-pixel JPEG noise is not an edge.
+    lab = cv2.blur(lab, (3, 1))
+    light, yel = lab[:, :, 0], lab[:, :, 2]
+
+    # Local road level: a wide box (about 6 marking widths) mostly sees road, so the
+    # relative margin follows lighting (bright concrete needs more contrast than asphalt).
+    level = cv2.blur(light, (max(3, 6 * d) | 1, max(3, 2 * d) | 1)).astype(np.float32)
+    need = np.maximum(cfg.ridge_min_contrast, cfg.ridge_rel_contrast * level)
+    white = (_side_contrast(light, d) > need) & (light > cfg.dark_floor_l)
+    yellow = (_side_contrast(yel, d) > cfg.yellow_min_b) & (yel > cfg.yellow_abs_b)
+    paint = white | yellow
+    if valid is not None:
+        paint &= valid
+    mask = paint.astype(np.uint8) * 255
+    # Paint is elongated along the road (vertical in the bird's-eye view): an opening
+    # with a short vertical bar drops specks but keeps every marking.
+    run_px = max(2, int(round(cfg.min_length_m / max(m_per_px, 1e-6))))
+    if run_px > 1 and h > run_px:
+        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((run_px, 1), np.uint8))
+    return mask
+
+
+__all__ = ["lane_mask", "marking_half_width_px"]
