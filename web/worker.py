@@ -1,0 +1,143 @@
+"""The worker process: a huey consumer running jobs, plus periodic maintenance.
+
+``python -m web.worker [--data-dir DIR] [--workers N] [--queue URL]`` runs one on its own
+(for instance on another machine sharing a Redis queue and the data folder); ``python
+app.py`` starts one next to the web server. SIGTERM stops it at once: running jobs are
+interrupted and put back in the queue, so the next start processes them. SIGINT (Ctrl-C)
+lets running jobs finish first; a second Ctrl-C stops at once.
+
+Maintenance (in the consumer's main process, not in the job processes):
+writes this worker's heartbeat (read by ``/api/health``), re-queues or fails jobs whose
+worker died, and deletes jobs past the retention time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import secrets
+import socket
+import sys
+import time
+from typing import Any, Mapping
+
+from huey.consumer import Consumer
+
+from .settings import ensure_data_dir, load_settings
+from .store import JobStore
+from .tasks import JobQueue, enqueue_orphans, make_queue, reclaim_stale_jobs, remove_expired
+
+log = logging.getLogger("lane.worker")
+
+# Heartbeat period of a worker process, s; /api/health calls it alive within 3 periods.
+WORKER_BEAT_S = 2.0
+WORKER_ALIVE_S = 3 * WORKER_BEAT_S
+# Expired jobs are looked for this often, s (retention is counted in hours).
+CLEANUP_EVERY_S = 600.0
+
+
+class Maintenance:
+    """Periodic upkeep, run by the consumer's main loop between its own checks.
+
+    It runs in the main thread on purpose: huey forks job processes from that thread,
+    and a fork while another thread is inside an SQLite transaction would leave the
+    child believing the database is locked forever.
+    """
+
+    def __init__(self, store: JobStore, queue: JobQueue, settings: Mapping[str, Any], processes: int):
+        self.store, self.queue, self.settings = store, queue, settings
+        self.processes = processes
+        self.worker_id = f"{socket.gethostname()}:{os.getpid()}:{secrets.token_hex(3)}"
+        self.started_at = time.time()
+        self.next_beat = 0.0
+        self.next_cleanup = 0.0
+
+    def tick(self) -> None:
+        now = time.monotonic()
+        if now < self.next_beat:
+            return
+        self.next_beat = now + WORKER_BEAT_S
+        # one failing step (database busy, Redis briefly away) must not stop the consumer
+        try:
+            self.store.beat_worker(self.worker_id, pid=os.getpid(), host=socket.gethostname(),
+                                   processes=self.processes, started_at=self.started_at)
+            reclaim_stale_jobs(self.store, self.queue, self.settings)
+            if now >= self.next_cleanup:
+                self.next_cleanup = now + CLEANUP_EVERY_S
+                removed = remove_expired(self.store, self.settings)
+                if removed:
+                    log.info("removed %d job(s) past the retention time", removed)
+        except Exception:
+            log.exception("maintenance step failed; trying again shortly")
+        finally:
+            # no queue connection may be open when huey forks a replacement job process
+            self.queue.huey.storage.close()
+
+    def stop(self) -> None:
+        try:
+            self.store.remove_worker(self.worker_id)
+        except Exception:  # shutting down anyway; the row ages out of /api/health by itself
+            log.exception("could not remove the worker heartbeat")
+
+
+class MaintainedConsumer(Consumer):
+    """A huey consumer whose main loop also runs ``Maintenance.tick``."""
+
+    maintenance: Maintenance
+
+    def loop(self, health_check_ts=None):
+        health_check_ts = super().loop(health_check_ts)
+        self.maintenance.tick()
+        return health_check_ts
+
+
+def run_worker(settings: Mapping[str, Any]) -> int:
+    """Run the consumer until a signal stops it; return the exit status."""
+    paths = ensure_data_dir(settings)
+    queue = make_queue(settings)
+    store = JobStore(paths["db"])
+    processes = settings["WORKERS"]
+    orphans = enqueue_orphans(store, queue)
+    if orphans:
+        log.info("queued %d job(s) that had no task in the queue", orphans)
+    # process workers: a crash inside native code (OpenCV, numpy) takes down one job's
+    # process, which huey replaces, not the consumer; the job is then re-queued by lease.
+    consumer = MaintainedConsumer(queue.huey, workers=processes, worker_type="process", periodic=False,
+                                  check_worker_health=True, health_check_interval=2)
+    consumer.maintenance = Maintenance(store, queue, settings, processes)
+    log.info("worker: %d process(es), %s queue %r, data in %s", processes, queue.backend,
+             settings["QUEUE_NAME"], paths["root"])
+    try:
+        consumer.run()
+    finally:
+        consumer.maintenance.stop()
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m web.worker", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--data-dir", help="data folder (LANE_DATA_DIR, default ./instance)")
+    parser.add_argument("--workers", type=int, help="job processes (LANE_WORKERS, default 1)")
+    parser.add_argument("--queue", help="redis:// URL, or empty for SQLite in the data dir (LANE_QUEUE)")
+    parser.add_argument("--settings-json", help=argparse.SUPPRESS)  # how app.py hands over its settings
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(process)d %(name)s %(levelname)s %(message)s")
+    try:
+        if args.settings_json:
+            settings = json.loads(args.settings_json)
+        else:
+            settings = load_settings({"DATA_DIR": args.data_dir, "WORKERS": args.workers, "QUEUE": args.queue})
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return run_worker(settings)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
