@@ -127,6 +127,9 @@ class GeometryConfig:
     vp_tolerance_frac: float = 0.012     # a segment votes for a VP within this of its line (width frac)
     vp_min_support_frac: float = 0.12    # VP needs this much depth-weighted segment length (width fracs)
     vp_blend: float = 0.3                # weight of a new estimate against the previous one (stable video)
+    vp_jump_frac: float = 0.04           # a new VP further than this (width frac) from the settled one is ignored
+    line_vp_samples: int = 15            # measured frames whose lane-line VPs (median) re-aim the view
+    line_vp_min_shift_frac: float = 0.004  # ...only when the median moved this much (width frac): no churn
     hood_search_frac: float = 0.15       # the hood edge is searched in this bottom fraction (CarND: 8 %)
     hood_min_edge: float = 40.0          # median |d gray/dy| along the hood edge row (CarND ~120; shadows less)
     reestimate_every: int = 50           # frames between geometry re-estimates (2 s at 25 fps)
@@ -146,6 +149,8 @@ class SearchConfig:
     peak_min_px_frac: float = 0.03       # histogram peak must hold pixels in this fraction of lower-half rows
     histogram_smooth_m: float = 0.3      # histogram smoothing: one marking is one peak
     max_residual_m: float = 0.12         # robust fit: rows further than this from the first fit are dropped
+    max_rms_m: float = 0.08              # paint centroids lie within a few cm of a smooth curve; noise does not
+    min_inlier_frac: float = 0.6         # most lit rows must agree with the fit, else it is clutter
     max_curvature_px: float = 0.002      # |a| above this is a hook, not a road (R < ~25 m at 5 cm px)
     straight_if_short_frac: float = 0.4  # lines shorter than this fraction of the view are fitted straight
     debug: bool = True                   # keep the bird's-eye mask + windows for the HUD inset (cheap)

@@ -23,7 +23,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from .config import GeometryConfig
+from .config import GeometryConfig, ThresholdConfig
+from .threshold import lane_mask
 
 # VP estimation and hood detection run on a copy of this width: the Hough and edge
 # parameters are then in stable units, and the cost does not grow with the frame.
@@ -356,11 +357,42 @@ def _estimate_auto(frame_bgr: np.ndarray, *, cfg: GeometryConfig):
     return (vp[0] * sx, vp[1] * sy), bottom * sy, (width * sx if width is not None else None)
 
 
+def _lane_width_from_markings(frame_bgr: np.ndarray, geometry: RoadGeometry, *, cfg: GeometryConfig, tcfg: ThresholdConfig) -> float | None:
+    """Rescale ``geometry.lane_width_px`` so the two ego marking peaks are one lane apart.
+
+    The marking mask of the bird's-eye view is summed over its lower 60 % per column; the
+    strongest peak each side of the camera (favouring one half lane out) gives the lane
+    width in metres under the current scale. Returns the corrected image-px width, or None.
+    """
+    bw, bh = geometry.bev_size
+    s = geometry.m_per_px
+    valid = cv2.erode(mask_bev_valid(geometry).astype(np.uint8), np.ones((1, 9), np.uint8)) > 0
+    mask = lane_mask(warp_to_bev(frame_bgr, geometry), cfg=tcfg, m_per_px=s, valid=valid)
+    hist = (mask[int(0.4 * bh):] > 0).sum(axis=0).astype(np.float64)
+    k = max(1, int(round(0.3 / s)))
+    hist = np.convolve(hist, np.ones(k), mode="same")
+    xs = np.arange(bw, dtype=np.float64)
+    cam = geometry.camera_x_px
+    half = 0.5 * cfg.lane_width_m / s
+    min_px = 0.05 * bh
+    peaks = []
+    for side, expected in ((xs < cam, cam - half), (xs >= cam, cam + half)):
+        score = np.where(side & (hist >= min_px), hist / (1.0 + ((xs - expected) / half) ** 2), 0.0)
+        if score.max() <= 0:
+            return None
+        peaks.append(float(np.argmax(score)))
+    ratio = (peaks[1] - peaks[0]) * s / cfg.lane_width_m
+    if not 0.5 <= ratio <= 2.0:
+        return None
+    return geometry.lane_width_px * ratio
+
+
 def estimate_geometry(
     frame_bgr: np.ndarray,
     *,
     cfg: GeometryConfig,
     previous: RoadGeometry | None = None,
+    threshold_cfg: ThresholdConfig | None = None,
 ) -> RoadGeometry:
     """Estimate the road geometry from one frame, optionally blended with ``previous``.
 
@@ -393,9 +425,23 @@ def estimate_geometry(
     if found is None:
         return previous if previous is not None else default_geometry(size, cfg=cfg)
     vp, bottom, width = found
+    # The segment-based width is a first guess; the marking pixels in the bird's-eye view
+    # (two refinement passes: the view changes with the scale) decide.
+    tcfg = threshold_cfg or ThresholdConfig()
+    try:
+        for _ in range(2):
+            g = build_geometry(size, vp, cfg=cfg, bottom_y=bottom, lane_width_px=width, source="auto")
+            better = _lane_width_from_markings(frame_bgr, g, cfg=cfg, tcfg=tcfg) if frame_bgr.ndim == 3 else None
+            if better is None:
+                break
+            width = better
+    except ValueError:
+        pass
     if previous is not None and previous.source == "auto":
         a = cfg.vp_blend
         pvx, pvy = previous.vanishing_point
+        if math.hypot(vp[0] - pvx, vp[1] - pvy) > cfg.vp_jump_frac * size[0]:
+            return previous   # a single frame's VP far from the settled one is clutter, not a new pitch
         vp = (pvx + a * (vp[0] - pvx), pvy + a * (vp[1] - pvy))
         bottom = previous.bottom_y + a * (bottom - previous.bottom_y)
         width = previous.lane_width_px if width is None else previous.lane_width_px + a * (width - previous.lane_width_px)
@@ -449,6 +495,34 @@ def image_to_bev_points(pts_image: np.ndarray, geometry: RoadGeometry) -> np.nda
     return _apply_h(geometry.bev_from_image, pts_image)
 
 
+def vanishing_point_from_lines(left_fit, right_fit, geometry: RoadGeometry) -> tuple[float, float] | None:
+    """Intersect the near-field tangents of two bird's-eye line fits in the image.
+
+    Lane lines are parallel on the road, so their tangents at the car meet on the horizon
+    (at the VP of the car's current heading). Returns image px (x, y), or None when the
+    tangents are near-parallel in the image or meet outside the frame's middle band.
+    """
+    bw, bh = geometry.bev_size
+    y0, y1 = bh - 1.0, 0.5 * bh
+    lines = []
+    for a, b, c in (left_fit, right_fit):
+        x0 = (a * y0 + b) * y0 + c
+        slope = 2 * a * y0 + b
+        pts = _apply_h(geometry.image_from_bev, [[x0, y0], [x0 + slope * (y1 - y0), y1]])
+        if not np.isfinite(pts).all():
+            return None
+        p, q = pts
+        lines.append(np.cross(np.append(p, 1.0), np.append(q, 1.0)))
+    x = np.cross(lines[0], lines[1])
+    if abs(x[2]) < 1e-9:
+        return None
+    vx, vy = x[0] / x[2], x[1] / x[2]
+    w, h = geometry.image_size
+    if not (0.2 * w < vx < 0.8 * w and 0.2 * h < vy < min(0.8 * h, geometry.bottom_y - 0.05 * h)):
+        return None
+    return float(vx), float(vy)
+
+
 def bev_y_at_distance(distance_m: float, geometry: RoadGeometry) -> float:
     """Bird's-eye row of the road ``distance_m`` ahead of the camera (may be < 0 or > h)."""
     bh = geometry.bev_size[1]
@@ -472,5 +546,6 @@ __all__ = [
     "bev_to_image_points",
     "image_to_bev_points",
     "bev_y_at_distance",
+    "vanishing_point_from_lines",
     "mask_bev_valid",
 ]

@@ -9,6 +9,7 @@ otherwise) and lets the tracker decide what is reported.
 
 from __future__ import annotations
 
+from collections import deque
 from pathlib import Path
 
 import cv2
@@ -16,7 +17,14 @@ import numpy as np
 
 from .config import LaneConfig
 from .detect import measure_lane
-from .perspective import RoadGeometry, bev_y_at_distance, estimate_geometry, image_to_bev_points
+from .perspective import (
+    RoadGeometry,
+    bev_y_at_distance,
+    build_geometry,
+    estimate_geometry,
+    image_to_bev_points,
+    vanishing_point_from_lines,
+)
 from .result import FrameResult, Line, LineMeasurement
 from .tracking import LaneTracker, TrackedLane
 
@@ -97,6 +105,8 @@ class LanePipeline:
         self._index = 0
         self._geometry: RoadGeometry | None = None
         self._since_estimate = 0
+        self._line_vps: deque[tuple[float, float]] = deque(maxlen=max(1, self.config.geometry.line_vp_samples))
+        self._aimed_by_lines = False
         self._tracker.reset()
 
     def _update_geometry(self, frame: np.ndarray) -> RoadGeometry:
@@ -106,10 +116,15 @@ class LanePipeline:
         if g is not None and tuple(g.image_size) != (w, h):
             g = None                      # new frame size: a different camera
             self._tracker.reset()
+            self._line_vps.clear()
+            self._aimed_by_lines = False
+        # Once the tracked lines have aimed the view, they keep it aimed (see _aim_from_lines);
+        # segment votes then only run when the track is lost for good.
+        periodic = self._since_estimate >= gcfg.reestimate_every and not (self._aimed_by_lines and self._tracker.predicted_fits()[0] is not None)
         due = (
             g is None
-            or self._index < gcfg.warmup_frames
-            or self._since_estimate >= gcfg.reestimate_every
+            or (self._index < gcfg.warmup_frames and not self._aimed_by_lines)
+            or periodic
             or (g.source == "default" and self._since_estimate >= gcfg.warmup_frames)
         )
         if due:
@@ -146,7 +161,39 @@ class LanePipeline:
         prior = self._tracker.predicted_fits()
         meas = measure_lane(frame, geometry, config=self.config, prior=prior, debug=self.config.search.debug)
         lane = self._tracker.update(meas, geometry=geometry, dt_s=(1.0 / self.fps) if dt_s is None else float(dt_s))
-        return self._result(index, (w, h), geometry, meas.left, meas.right, lane, meas.debug)
+        result = self._result(index, (w, h), geometry, meas.left, meas.right, lane, meas.debug)
+        if lane.status == "measured" and geometry.source != "config":
+            self._aim_from_lines(lane, geometry)
+        return result
+
+    def _aim_from_lines(self, lane: TrackedLane, geometry: RoadGeometry) -> None:
+        """Re-aim the bird's-eye view at the VP where the tracked lane lines meet.
+
+        The median over ``line_vp_samples`` measured frames replaces the segment-vote VP
+        (the lines are the best evidence of the road's own direction); the geometry is
+        rebuilt only when it moved, so the remap tables are not rebuilt every frame.
+        """
+        vp = vanishing_point_from_lines(lane.left_fit, lane.right_fit, geometry)
+        if vp is None:
+            return
+        self._line_vps.append(vp)
+        gcfg = self.config.geometry
+        if len(self._line_vps) < self._line_vps.maxlen:
+            return
+        med = np.median(np.asarray(self._line_vps), axis=0)
+        self._line_vps.clear()
+        w = geometry.image_size[0]
+        if float(np.hypot(*(med - np.asarray(geometry.vanishing_point)))) < gcfg.line_vp_min_shift_frac * w:
+            self._aimed_by_lines = True
+            return
+        try:
+            self._geometry = build_geometry(
+                geometry.image_size, (float(med[0]), float(med[1])), cfg=gcfg, bottom_y=geometry.bottom_y,
+                lane_width_px=geometry.lane_width_px, source="auto",
+            )
+            self._aimed_by_lines = True
+        except ValueError:
+            return
 
     def _result(self, index, size, geometry, meas_left: LineMeasurement | None, meas_right, lane: TrackedLane, debug) -> FrameResult:
         base = dict(frame_index=index, image_size=size, image_from_bev=geometry.image_from_bev, debug=debug)

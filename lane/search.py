@@ -73,13 +73,17 @@ def _line_from_rows(rows, n, sx, shape, *, cfg: SearchConfig, m_per_px: float) -
     yi = ys[inl]
     y_top, y_bot = float(yi.min()), float(yi.max())
     res = eval_poly(fit, yi) - xs[inl]
+    rms = float(np.sqrt(np.mean(res**2)))
+    # Paint gives centroids on a smooth curve; noise and clutter scatter them over the band.
+    if rms > cfg.max_rms_m / m_per_px or inl.sum() < cfg.min_inlier_frac * lit.sum():
+        return None
     coverage = float(inl.sum()) / max(h - y_top, 1.0)
     return LineMeasurement(
         bev_fit=fit,
         n_pixels=int(n[lit][inl].sum()),
         y_range=(y_top, y_bot),
         coverage=float(min(coverage, 1.0)),
-        residual_px=float(np.sqrt(np.mean(res**2))),
+        residual_px=rms,
     )
 
 
