@@ -240,10 +240,26 @@ def fps_fraction(fps: float) -> str:
     return f"{frac.numerator}/{frac.denominator}"
 
 
+_RE_CONTEXT = re.compile(r"^(\[[^\]]*@ 0x[0-9a-f]+\] ?)+")
+# ffmpeg's terse reasons, with what they usually mean for an upload
+_HINTS = {"moov atom not found": "moov atom not found: the file is truncated or not finished"}
+
+
+def clean_ffmpeg_line(line: str) -> str:
+    """Strip ffmpeg's ``[h264 @ 0x55...]`` context prefixes (noise for a user)."""
+    return _RE_CONTEXT.sub("", line.strip())
+
+
 def _last_error_line(stderr: str) -> str:
-    lines = [ln.strip() for ln in stderr.strip().splitlines() if ln.strip()]
-    lines = [ln for ln in lines if "At least one output file" not in ln]
-    return lines[-1][:200] if lines else ""
+    """Return the most telling line of an ffmpeg failure (its first specific complaint)."""
+    lines = [clean_ffmpeg_line(ln) for ln in stderr.strip().splitlines() if ln.strip()]
+    lines = [ln for ln in lines if ln and "At least one output file" not in ln]
+    specific = [ln for ln in lines if not ln.startswith("Error opening input")]
+    pick = (specific or lines or [""])[0]
+    for key, hint in _HINTS.items():
+        if key in pick:
+            return hint
+    return pick[:200]
 
 
 def probe_video(path: str | os.PathLike, *, timeout_s: float = 30.0) -> VideoInfo:
@@ -323,7 +339,7 @@ class _StderrTail(threading.Thread):
 
     def run(self) -> None:
         for raw in iter(self._stream.readline, b""):
-            line = raw.decode("utf-8", "replace").strip()
+            line = clean_ffmpeg_line(raw.decode("utf-8", "replace"))
             if line:
                 self.lines.append(line)
         self._stream.close()
@@ -470,6 +486,9 @@ class FrameReader:
         except subprocess.TimeoutExpired:
             pass  # a process that ignores SIGKILL is the OS's problem; do not hang on it
         self._thread.join(timeout=5)
+        if not self._thread.is_alive():
+            self._proc.stdout.close()
+        self._stderr.join(timeout=5)
 
     def __enter__(self) -> "FrameReader":
         return self
@@ -616,6 +635,8 @@ class FrameWriter:
 
     def abort(self) -> None:
         """Kill the encoder and delete the partial output (idempotent)."""
+        # the thread drops queued frames once error is set; killing ffmpeg unblocks a write
+        self.error = self.error or EncoderError("aborted")
         if self._proc.poll() is None:
             self._proc.kill()
             try:
@@ -623,12 +644,16 @@ class FrameWriter:
             except subprocess.TimeoutExpired:
                 pass  # see FrameReader.close
         if self._thread.is_alive():
-            # unblock the thread: it drops frames once error is set
-            self.error = self.error or EncoderError("aborted")
             try:
-                self._queue.put_nowait(None)
+                self._queue.put(None, timeout=5)
             except queue.Full:
-                pass  # the thread will see the error and the sentinel after draining
+                pass  # the thread is stuck on a dead pipe; it is a daemon, do not wait on it
+            self._thread.join(timeout=5)
+        try:
+            self._proc.stdin.close()
+        except OSError:
+            pass  # broken pipe to a killed process: nothing left to flush
+        self._stderr.join(timeout=5)
         try:
             self.tmp.unlink()
         except FileNotFoundError:
