@@ -111,7 +111,8 @@ class GeometryConfig:
 
     focal_frac: float = 0.9              # assumed focal length / width (~70 deg HFOV dash-cams; CarND ~0.9)
     default_vanishing_point_frac: tuple = (0.5, 0.52)  # fallback VP: dash-cams look level, VP near mid-height
-    default_lane_width_frac: float = 0.62  # fallback lane width at the bottom row / width (typical dash-cam)
+    default_camera_height_m: float = 1.4  # scale when no lane width is measured: a car's windscreen height
+    camera_height_range_m: tuple = (1.0, 2.4)  # car to van; lane widths implying other heights are wrong pairs
     override_vanishing_point_frac: tuple = ()  # (x, y) fractions: skip estimation (source="config")
     override_bottom_frac: float = 0.0    # > 0: lowest road row / height (hood edge), skips hood detection
     override_lane_width_frac: float = 0.0  # > 0: ego lane width at the bottom row / width, sets the scale

@@ -69,6 +69,7 @@ class RoadGeometry:
     # Added (defaults keep the agreed constructor): what the scale was derived from.
     lane_width_px: float = 0.0      # ego lane width at image row bottom_y, image px
     near_distance_m: float = 0.0    # road distance of the bev bottom row from the camera
+    camera_height_m: float = 0.0    # implied camera height above the road (focal assumed)
 
 
 # --------------------------------------------------------------------------------------
@@ -104,6 +105,24 @@ def _apply_h(hom: np.ndarray, pts: np.ndarray) -> np.ndarray:
         return ph[:, :2] / ph[:, 2:3]
 
 
+def lane_width_px_for_height(vp, image_size, bottom_y: float, camera_height_m: float, *, cfg: GeometryConfig) -> float:
+    """Image px a ``cfg.lane_width_m`` lane spans at row ``bottom_y`` for a camera this high."""
+    w, _ = image_size
+    g = _image_from_ground(vp, image_size, cfg.focal_frac * w, camera_height_m)
+    z = float(_apply_h(np.linalg.inv(g), [[w / 2.0, bottom_y]])[0, 1])
+    ends = _apply_h(g, [[-cfg.lane_width_m / 2, z], [cfg.lane_width_m / 2, z]])
+    return float(abs(ends[1, 0] - ends[0, 0]))
+
+
+def _plausible_width(width_px, vp, image_size, bottom_y, *, cfg: GeometryConfig) -> bool:
+    """True when a lane this wide implies a camera height in ``cfg.camera_height_range_m``."""
+    lo, hi = cfg.camera_height_range_m
+    # Width in px is inversely proportional to camera height.
+    w_at_lo = lane_width_px_for_height(vp, image_size, bottom_y, lo, cfg=cfg)
+    w_at_hi = lane_width_px_for_height(vp, image_size, bottom_y, hi, cfg=cfg)
+    return w_at_hi <= width_px <= w_at_lo
+
+
 def build_geometry(
     image_size: tuple[int, int],
     vanishing_point: tuple[float, float],
@@ -126,7 +145,7 @@ def build_geometry(
         Lowest road row in the image (above a hood), px.
     lane_width_px : float, optional
         Ego lane width at row ``bottom_y``, image px; fixes the metre scale. Default:
-        ``cfg.default_lane_width_frac`` of the width.
+        the width a lane has for a camera ``cfg.default_camera_height_m`` high.
     source : str
         Stored in the result.
 
@@ -144,14 +163,16 @@ def build_geometry(
     vp = (float(vanishing_point[0]), float(vanishing_point[1]))
     if not bottom_y > vp[1] + 0.02 * h:
         raise ValueError("`vanishing_point` must lie above the lowest road row")
-    if lane_width_px is None or not lane_width_px > 0:
-        lane_width_px = cfg.default_lane_width_frac * w
     # Camera height 1 (unit) first; the lane width at the bottom row then gives metres.
     g_unit = _image_from_ground(vp, image_size, focal_px, 1.0)
     cx = w / 2.0
-    ends = _apply_h(np.linalg.inv(g_unit), [[cx - lane_width_px / 2, bottom_y], [cx + lane_width_px / 2, bottom_y]])
-    width_units = float(np.hypot(*(ends[1] - ends[0])))
-    camera_height_m = cfg.lane_width_m / max(width_units, 1e-9)
+    if lane_width_px is None or not lane_width_px > 0:
+        camera_height_m = cfg.default_camera_height_m
+        lane_width_px = lane_width_px_for_height(vp, image_size, bottom_y, camera_height_m, cfg=cfg)
+    else:
+        ends = _apply_h(np.linalg.inv(g_unit), [[cx - lane_width_px / 2, bottom_y], [cx + lane_width_px / 2, bottom_y]])
+        width_units = float(np.hypot(*(ends[1] - ends[0])))
+        camera_height_m = cfg.lane_width_m / max(width_units, 1e-9)
     image_from_ground = _image_from_ground(vp, image_size, focal_px, camera_height_m)
     ground_from_image = np.linalg.inv(image_from_ground)
     near_z_m = float(_apply_h(ground_from_image, [[cx, bottom_y]])[0, 1])
@@ -179,6 +200,7 @@ def build_geometry(
         source=source,
         lane_width_px=float(lane_width_px),
         near_distance_m=near_z_m,
+        camera_height_m=float(camera_height_m),
     )
 
 
@@ -429,10 +451,12 @@ def estimate_geometry(
     # (two refinement passes: the view changes with the scale) decide.
     tcfg = threshold_cfg or ThresholdConfig()
     try:
+        if width is not None and not _plausible_width(width, vp, size, bottom, cfg=cfg):
+            width = None
         for _ in range(2):
             g = build_geometry(size, vp, cfg=cfg, bottom_y=bottom, lane_width_px=width, source="auto")
             better = _lane_width_from_markings(frame_bgr, g, cfg=cfg, tcfg=tcfg) if frame_bgr.ndim == 3 else None
-            if better is None:
+            if better is None or not _plausible_width(better, vp, size, bottom, cfg=cfg):
                 break
             width = better
     except ValueError:
