@@ -1,0 +1,146 @@
+"""HUD: the words chosen per direction/departure/status, and drawing at several sizes."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from lane.config import HudConfig
+from lane.hud import draw_hud, hud_text, lines_text, offset_text, radius_text
+from lane.result import Departure, Direction, FrameResult, Line, LineType, SearchDebug
+from tests.synthetic import SyntheticRoad, draw_road
+
+
+def lane_result(width: int, height: int, *, status: str = "measured", direction=Direction.STRAIGHT,
+                departure=Departure.NONE, radius_m: float | None = math.inf, offset_m: float | None = 0.1,
+                with_debug: bool = True) -> tuple[np.ndarray, FrameResult]:
+    """A synthetic frame and a hand-built result whose lines lie on its markings."""
+    # rendered at the even size above and cropped: odd sizes reach the HUD unchanged
+    spec = SyntheticRoad(width_px=width + width % 2, height_px=height + height % 2, supersample=1)
+    frame = np.ascontiguousarray(draw_road(spec)[:height, :width])
+    rows = np.linspace(height - 1, spec.vanishing_point()[1] + 0.1 * height, 20)
+    lx, rx = spec.line_x_at_rows(rows)
+    detected = status != "lost"
+    left = Line((0.0, 0.0, 100.0), np.stack([lx, rows], 1).astype(np.float32), 400, LineType.DASHED, True)
+    right = Line((0.0, 0.0, 300.0), np.stack([rx, rows], 1).astype(np.float32), 900, LineType.SOLID,
+                 status == "measured")
+    debug = None
+    if with_debug:
+        mask = np.zeros((300, 400), np.uint8)
+        mask[:, 96:104] = 255
+        mask[:, 296:304] = 255
+        debug = SearchDebug(bev_mask=mask, windows=((70, 0, 130, 33), (270, 0, 330, 33)))
+    res = FrameResult(
+        frame_index=0, detected=detected, measured=status == "measured",
+        left=left if detected else None, right=right if detected else None,
+        radius_m=radius_m if detected else None, offset_m=offset_m if detected else None,
+        lane_width_m=3.7 if detected else None, direction=direction if detected else Direction.UNKNOWN,
+        departure=departure, confidence=0.9 if detected else 0.0, status=status,
+        image_size=(width, height), debug=debug)
+    return frame, res
+
+
+@pytest.mark.parametrize("direction, title", [
+    (Direction.STRAIGHT, "Keep Straight Ahead"),
+    (Direction.SLIGHT_LEFT, "Slight Left Curve Ahead"),
+    (Direction.LEFT, "Left Curve Ahead"),
+    (Direction.SLIGHT_RIGHT, "Slight Right Curve Ahead"),
+    (Direction.RIGHT, "Right Curve Ahead"),
+    (Direction.UNKNOWN, "Direction Unknown"),
+])
+def test_title_per_direction(direction, title):
+    _, res = lane_result(320, 180, direction=direction)
+    assert hud_text(res).title == title
+
+
+@pytest.mark.parametrize("status, departure, text, level, note", [
+    ("measured", Departure.NONE, "Good Lane Keeping", "ok", ""),
+    ("measured", Departure.LEFT, "Lane Departure Left", "alert", ""),
+    ("measured", Departure.RIGHT, "Lane Departure Right", "alert", ""),
+    ("partial", Departure.NONE, "Lane Keeping: not confirmed", "warn", "One line measured, one inferred"),
+    ("predicted", Departure.NONE, "Lane Keeping: not confirmed", "warn", "Lane predicted (no markings seen)"),
+    ("predicted", Departure.RIGHT, "Lane Departure Right", "alert", "Lane predicted (no markings seen)"),
+    ("lost", Departure.NONE, "Lane Lost", "info", ""),
+])
+def test_status_good_only_when_measured_without_departure(status, departure, text, level, note):
+    _, res = lane_result(320, 180, status=status, departure=departure)
+    t = hud_text(res)
+    assert (t.status, t.level, t.note) == (text, level, note)
+
+
+def test_lost_frame_shows_no_numbers_and_unknown_direction():
+    _, res = lane_result(320, 180, status="lost")
+    t = hud_text(res)
+    assert (t.radius, t.offset, t.lines, t.title) == ("Radius: --", "Offset: --", "Lines: none | none",
+                                                      "Direction Unknown")
+
+
+@pytest.mark.parametrize("radius, text", [
+    (math.inf, "Radius: straight"), (None, "Radius: --"), (842.4, "Radius: 842 m"),
+    (1234.0, "Radius: 1,230 m"), (-500.0, "Radius: 500 m"),
+])
+def test_radius_text(radius, text):
+    assert radius_text(radius) == text
+
+
+@pytest.mark.parametrize("offset, text", [
+    (0.32, "Offset: 0.32 m right of centre"),   # > 0: vehicle right of centre (lane/result.py)
+    (-0.32, "Offset: 0.32 m left of centre"),
+    (0.001, "Offset: centred in lane"),
+    (None, "Offset: --"),
+])
+def test_offset_text_has_the_side(offset, text):
+    assert offset_text(offset) == text
+
+
+def test_lines_text_marks_predicted_lines():
+    _, res = lane_result(320, 180, status="partial")
+    assert lines_text(res.left, res.right) == "Lines: dashed | solid (pred.)"
+
+
+@pytest.mark.parametrize("size", [(640, 360), (1280, 720), (1920, 1080), (720, 576), (641, 359)])
+@pytest.mark.parametrize("status", ["measured", "predicted", "lost"])
+def test_draw_hud_changes_pixels_in_place(size, status):
+    frame, res = lane_result(*size, status=status, departure=Departure.LEFT if status == "predicted"
+                             else Departure.NONE)
+    before = frame.copy()
+    out = draw_hud(frame, res, cfg=HudConfig())
+    assert out is frame and out.shape == before.shape and out.dtype == np.uint8
+    w, h = size
+    changed = np.any(out != before, axis=2)
+    # the panel sits in the top-left quarter
+    assert changed[: h // 4, : w // 4].mean() > 0.3
+    if status != "lost":
+        # the lane fill covers the road just above the bottom centre
+        assert changed[int(h * 0.9), w // 2]
+
+
+def test_inset_can_be_turned_off():
+    frame, res = lane_result(1280, 720)
+    with_inset = draw_hud(frame.copy(), res, cfg=HudConfig(inset=True))
+    without = draw_hud(frame.copy(), res, cfg=HudConfig(inset=False))
+    corner = (slice(0, 150), slice(1280 - 250, 1280 - 20))
+    assert np.any(with_inset[corner] != frame[corner])
+    assert np.array_equal(without[corner], frame[corner])
+
+
+def test_departure_marks_the_side_it_drifts_to():
+    frame, res = lane_result(640, 360, departure=Departure.RIGHT)
+    out = draw_hud(frame.copy(), res, cfg=HudConfig(inset=False))
+    assert np.all(out[200, -2] == (40, 40, 240))
+    assert not np.all(out[200, 1] == (40, 40, 240))
+
+
+@pytest.mark.parametrize("bad", [np.zeros((10, 10), np.uint8), np.zeros((10, 10, 3), np.float32),
+                                 np.zeros((10, 10, 4), np.uint8)])
+def test_draw_hud_rejects_non_bgr(bad):
+    _, res = lane_result(320, 180)
+    with pytest.raises(ValueError, match="`frame_bgr` must be an"):
+        draw_hud(bad, res)
+
+
+def test_tiny_frames_do_not_crash():
+    frame, res = lane_result(64, 36)
+    draw_hud(frame, res)
