@@ -127,6 +127,7 @@ class GeometryConfig:
     vp_max_angle_deg: float = 80.0       # near-vertical ones are poles and trees
     vp_tolerance_frac: float = 0.012     # a segment votes for a VP within this of its line (width frac)
     vp_min_support_frac: float = 0.12    # VP needs this much depth-weighted segment length (width fracs)
+    vp_min_inlier_frac: float = 0.15     # share of all segment length through the VP: noise has ~none
     vp_blend: float = 0.3                # weight of a new estimate against the previous one (stable video)
     vp_jump_frac: float = 0.04           # a new VP further than this (width frac) from the settled one is ignored
     line_vp_samples: int = 15            # measured frames whose lane-line VPs (median) re-aim the view

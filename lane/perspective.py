@@ -279,7 +279,8 @@ def _vote_vanishing_point(seg: np.ndarray, size: tuple[int, int], *, cfg: Geomet
     score = np.sqrt(sup_l * sup_r) + 0.25 * (sup_l + sup_r)
     best = int(np.argmax(score))
     inl = (dist[best] < 2 * tol) & below[best]
-    if inl.sum() < 2:
+    # Noise and clutter give many segments but few through any one point.
+    if inl.sum() < 2 or length[inl].sum() < cfg.vp_min_inlier_frac * length.sum():
         return None, 0.0
     # Least-squares intersection of the inlier lines, weighted by length.
     nrm, off, wt = normal[inl], offs[inl], length[inl]

@@ -1,0 +1,105 @@
+"""Road geometry on synthetic frames with a known camera, at two resolutions."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from lane.config import GeometryConfig
+from lane.perspective import (
+    bev_to_image_points,
+    build_geometry,
+    estimate_geometry,
+    image_to_bev_points,
+    warp_to_bev,
+)
+from tests.synthetic import SyntheticRoad, draw_road
+
+SIZES = [(640, 360), (960, 540)]
+CFG = GeometryConfig()
+VP_TOL_FRAC = 0.02   # estimated VP within 2 % of the width / height of the drawn one
+
+
+def spec(w, h, **kw):
+    return SyntheticRoad(width_px=w, height_px=h, supersample=1, left_style="solid", **kw)
+
+
+@pytest.mark.parametrize("w,h", SIZES)
+@pytest.mark.parametrize("pitch", [-0.04, 0.05])
+def test_vanishing_point_is_found(w, h, pitch):
+    s = spec(w, h, pitch_rad=pitch)
+    g = estimate_geometry(draw_road(s), cfg=CFG)
+    vx, vy = s.vanishing_point()
+    assert g.source == "auto"
+    assert abs(g.vanishing_point[0] - vx) < VP_TOL_FRAC * w
+    assert abs(g.vanishing_point[1] - vy) < VP_TOL_FRAC * h
+
+
+@pytest.mark.parametrize("w,h", SIZES)
+def test_scale_comes_from_the_lane_width(w, h):
+    s = spec(w, h)
+    g = estimate_geometry(draw_road(s), cfg=CFG)
+    # the lane drawn 3.7 m wide must be ~3.7 m in the bird's-eye view (10 %)
+    ys = np.array([h - 2.0])
+    left, right = s.line_x_at_rows(ys)
+    pts = image_to_bev_points(np.array([[left[0], ys[0]], [right[0], ys[0]]]), g)
+    width_m = (pts[1, 0] - pts[0, 0]) * g.m_per_px
+    assert width_m == pytest.approx(3.7, rel=0.1)
+    assert g.camera_height_m == pytest.approx(s.camera_height_m, rel=0.1)
+
+
+@pytest.mark.parametrize("w,h", SIZES)
+def test_straight_lines_are_parallel_and_vertical_in_the_view(w, h):
+    s = spec(w, h)
+    g = build_geometry((w, h), s.vanishing_point(), cfg=CFG, bottom_y=h - 0.5, lane_width_px=s.bottom_lane_width_px())
+    ys = np.linspace(s.vanishing_point()[1] + 0.1 * h, h - 1, 8)
+    for xs in s.line_x_at_rows(ys):
+        bev = image_to_bev_points(np.column_stack([xs, ys]), g)
+        assert np.ptp(bev[:, 0]) < 1.0          # bev px: vertical within a pixel
+    assert g.m_per_px == pytest.approx(CFG.bev_m_per_px)
+
+
+@pytest.mark.parametrize("w,h", SIZES)
+def test_hood_sets_the_bottom_row(w, h):
+    s = spec(w, h, hood_frac=0.08)
+    g = estimate_geometry(draw_road(s), cfg=CFG)
+    assert g.bottom_y == pytest.approx(h * 0.92, abs=0.03 * h)
+
+
+def test_points_round_trip_and_warp_size():
+    w, h = SIZES[0]
+    g = estimate_geometry(draw_road(spec(w, h)), cfg=CFG)
+    pts = np.array([[10.0, 20.0], [90.0, 500.0]])
+    assert np.allclose(image_to_bev_points(bev_to_image_points(pts, g), g), pts, atol=1e-6)
+    bev = warp_to_bev(draw_road(spec(w, h)), g)
+    assert bev.shape == (g.bev_size[1], g.bev_size[0], 3) and bev.dtype == np.uint8
+    # camera centre column maps near the middle of the view (no yaw in the drawing)
+    assert abs(g.camera_x_px - g.bev_size[0] / 2) < 0.05 * g.bev_size[0]
+
+
+@pytest.mark.parametrize(
+    "frame",
+    [np.zeros((360, 640, 3), np.uint8), np.full((360, 640, 3), 255, np.uint8),
+     np.random.default_rng(0).integers(0, 256, (360, 640, 3), dtype=np.uint8),
+     np.zeros((8, 8, 3), np.uint8), np.zeros((1280, 720, 3), np.uint8)],
+    ids=["black", "white", "noise", "8x8", "portrait"],
+)
+def test_bad_frames_fall_back_to_defaults(frame):
+    g = estimate_geometry(frame, cfg=CFG)
+    assert g.source == "default"
+    assert g.image_size == (frame.shape[1], frame.shape[0])
+
+
+def test_config_override_uses_fractions():
+    cfg = GeometryConfig(override_vanishing_point_frac=(0.5, 0.45), override_bottom_frac=0.9)
+    for w, h in SIZES:
+        g = estimate_geometry(np.zeros((h, w, 3), np.uint8), cfg=cfg)
+        assert g.source == "config"
+        assert g.vanishing_point == pytest.approx((0.5 * w, 0.45 * h))
+        assert g.bottom_y == pytest.approx(0.9 * h)
+
+
+def test_previous_estimate_is_kept_on_a_bad_frame():
+    w, h = SIZES[0]
+    g = estimate_geometry(draw_road(spec(w, h)), cfg=CFG)
+    assert estimate_geometry(np.zeros((h, w, 3), np.uint8), cfg=CFG, previous=g) is g

@@ -1,0 +1,85 @@
+"""The whole pipeline on short synthetic drives with known geometry, at two resolutions."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from lane import Direction, FrameResult, LanePipeline
+from tests.synthetic import SyntheticRoad, road_sequence
+
+SIZES = [(640, 360), (960, 540)]
+N_FRAMES = 8
+
+
+def drive(w, h, **kw) -> tuple[FrameResult, LanePipeline]:
+    spec = SyntheticRoad(width_px=w, height_px=h, supersample=1, **kw)
+    pipe = LanePipeline()
+    res = None
+    with np.errstate(invalid="ignore"):   # synthetic.py: inf*0 above the horizon at odd sizes
+        for frame in road_sequence(spec, N_FRAMES):
+            res = pipe.process(frame)
+    return res, pipe
+
+
+@pytest.mark.parametrize("w,h", SIZES)
+@pytest.mark.parametrize("offset_m", [-0.6, 0.0, 0.6])
+def test_offset_sign_and_size(w, h, offset_m):
+    res, _ = drive(w, h, offset_m=offset_m)
+    assert res.measured and res.detected
+    assert res.offset_m == pytest.approx(offset_m, abs=0.15)       # metres
+    assert res.lane_width_m == pytest.approx(3.7, abs=0.3)
+    assert res.is_straight or abs(res.radius_m) > 1500
+    assert res.direction is Direction.STRAIGHT
+
+
+@pytest.mark.parametrize("w,h", SIZES)
+@pytest.mark.parametrize("curvature", [1 / 300, -1 / 300])
+def test_curve_sign_and_rough_radius(w, h, curvature):
+    res, _ = drive(w, h, curvature_per_m=curvature)
+    assert res.measured
+    assert math.copysign(1, res.curvature_per_m) == math.copysign(1, curvature)
+    assert 150 < res.radius_m < 600                                 # drawn: 300 m
+    assert res.direction is (Direction.RIGHT if curvature > 0 else Direction.LEFT)
+
+
+@pytest.mark.parametrize("w,h", SIZES)
+def test_result_carries_image_lines_and_debug(w, h):
+    res, pipe = drive(w, h, offset_m=0.3)
+    assert res.image_from_bev is not None and res.image_from_bev.shape == (3, 3)
+    assert res.debug is not None and res.debug.bev_mask is not None
+    spec = SyntheticRoad(width_px=w, height_px=h, offset_m=0.3)
+    rows = np.array([0.8 * h, 0.95 * h])
+    want_l, want_r = spec.line_x_at_rows(rows)
+    assert np.abs(res.left.x_at_image_y(rows) - want_l).max() < 0.02 * w
+    assert np.abs(res.right.x_at_image_y(rows) - want_r).max() < 0.02 * w
+    assert res.left.image_xy[0, 1] > res.left.image_xy[-1, 1]      # ordered bottom-up
+    poly = res.lane_polygon()
+    assert poly is not None and poly.dtype == np.int32
+
+
+def test_reset_forgets_the_track():
+    res, pipe = drive(*SIZES[0])
+    pipe.reset()
+    assert pipe.geometry is None
+    res = pipe.process(np.zeros((360, 640, 3), np.uint8))
+    assert res.frame_index == 0 and not res.detected
+
+
+@pytest.mark.parametrize(
+    "frame,problem",
+    [
+        (None, "NoneType"),
+        (np.zeros((36, 64, 3), np.float32), "dtype float32"),
+        (np.zeros(64, np.uint8), "1 dimensions"),
+        (np.zeros((36, 64, 2), np.uint8), "2 channels"),
+        (np.zeros((0, 64, 3), np.uint8), "non-empty"),
+    ],
+    ids=["None", "float32", "1-D", "2 channels", "empty"],
+)
+def test_malformed_frames_raise_value_error(frame, problem):
+    with pytest.raises(ValueError, match="`frame`") as info:
+        LanePipeline().process(frame)
+    assert problem in str(info.value)

@@ -1,0 +1,51 @@
+"""The marking mask keeps paint-wide bright runs and rejects wide bright areas."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from lane.config import ThresholdConfig
+from lane.threshold import lane_mask
+
+CFG = ThresholdConfig()
+M_PER_PX = 0.05
+
+
+def road(h=200, w=180, grey=90):
+    rng = np.random.default_rng(3)
+    img = np.full((h, w, 3), grey, np.float32) + rng.normal(0, 3, (h, w, 1))
+    return img
+
+
+def test_white_and_yellow_markings_pass_wide_bright_areas_do_not():
+    img = road()
+    img[:, 40:43] = 220                       # 15 cm white line
+    img[:, 140:143] = (40, 190, 230)          # 15 cm yellow line (BGR)
+    img[:, 80:120] = 200                      # 2 m wide bright patch (concrete, a car)
+    mask = lane_mask(np.clip(img, 0, 255).astype(np.uint8), cfg=CFG, m_per_px=M_PER_PX)
+    assert mask.dtype == np.uint8 and set(np.unique(mask)) <= {0, 255}
+    cols = (mask > 0).mean(axis=0)
+    assert cols[40:43].max() > 0.9 and cols[140:143].max() > 0.9
+    assert cols[84:116].max() < 0.05          # the inside of the wide patch is never paint
+    assert cols[:30].max() < 0.05             # plain road is not paint
+
+
+def test_yellow_on_bright_concrete():
+    img = road(grey=170)
+    img[:, 60:63] = (60, 185, 205)            # yellow with little lightness contrast
+    mask = lane_mask(np.clip(img, 0, 255).astype(np.uint8), cfg=CFG, m_per_px=M_PER_PX)
+    assert (mask[:, 59:64] > 0).any(axis=1).mean() > 0.9
+
+
+def test_shadow_edges_are_not_paint():
+    img = road(grey=120)
+    img[:, :90] *= 0.4                        # a hard shadow edge down the middle
+    mask = lane_mask(np.clip(img, 0, 255).astype(np.uint8), cfg=CFG, m_per_px=M_PER_PX)
+    assert (mask > 0).mean() < 0.01
+
+
+def test_low_contrast_worn_paint_still_passes():
+    img = road(grey=100)
+    img[:, 50:53] = 125                       # worn paint, +25 grey levels
+    mask = lane_mask(np.clip(img, 0, 255).astype(np.uint8), cfg=CFG, m_per_px=M_PER_PX)
+    assert (mask[:, 49:54] > 0).any(axis=1).mean() > 0.8
