@@ -242,7 +242,7 @@ def fps_fraction(fps: float) -> str:
 
 _RE_CONTEXT = re.compile(r"^(\[[^\]]*@ 0x[0-9a-f]+\] ?)+")
 # ffmpeg's terse reasons, with what they usually mean for an upload
-_HINTS = {"moov atom not found": "moov atom not found: the file is truncated or not finished"}
+_HINTS = {"moov atom not found": "no MP4/MOV index (moov atom): the file is truncated or not a video"}
 
 
 def clean_ffmpeg_line(line: str) -> str:
@@ -254,12 +254,14 @@ def _last_error_line(stderr: str) -> str:
     """Return the most telling line of an ffmpeg failure (its first specific complaint)."""
     lines = [clean_ffmpeg_line(ln) for ln in stderr.strip().splitlines() if ln.strip()]
     lines = [ln for ln in lines if ln and "At least one output file" not in ln]
-    specific = [ln for ln in lines if not ln.startswith("Error opening input")]
-    pick = (specific or lines or [""])[0]
     for key, hint in _HINTS.items():
-        if key in pick:
+        if any(key in ln for ln in lines):
             return hint
-    return pick[:200]
+    for ln in lines:
+        # "Error opening input: Invalid data found when processing input" -> the reason
+        if ln.startswith("Error opening input") and ": " in ln:
+            return ln.rsplit(": ", 1)[1][:200]
+    return lines[-1][:200] if lines else ""
 
 
 def probe_video(path: str | os.PathLike, *, timeout_s: float = 30.0) -> VideoInfo:

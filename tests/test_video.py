@@ -192,8 +192,8 @@ def test_truncated_file_without_index_is_a_clear_error(tmp_path):
     out = tmp_path / "out.mp4"
     proc = run_lane("video", cut, out)
     assert proc.returncode == 1
-    assert proc.stderr.strip() == "error: cut.mp4 is not a readable video (moov atom not found: " \
-                                  "the file is truncated or not finished)"
+    assert proc.stderr.strip() == "error: cut.mp4 is not a readable video (no MP4/MOV index (moov atom): " \
+                                  "the file is truncated or not a video)"
     assert not out.exists()
 
 

@@ -1,0 +1,109 @@
+"""``python -m lane video|image|calibrate`` as a user runs them (real subprocesses)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import pytest
+
+from tests.media import make_road_clip, probe_stream
+from tests.synthetic import SyntheticRoad, draw_road
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def run_lane(*args) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "lane", *map(str, args)], cwd=ROOT,
+                          capture_output=True, text=True, timeout=120)
+
+
+@pytest.fixture(scope="module")
+def clip(tmp_path_factory) -> Path:
+    return make_road_clip(tmp_path_factory.mktemp("cli") / "road.mp4", size=(320, 180), frames=25,
+                          curvature_per_m=-1 / 500)
+
+
+@pytest.mark.parametrize("command", ["video", "image", "calibrate"])
+def test_help(command):
+    proc = run_lane(command, "--help")
+    assert proc.returncode == 0 and proc.stdout.startswith(f"usage: python -m lane {command}")
+
+
+def test_video_with_both_telemetry_files(clip, tmp_path):
+    out, jp, cp = tmp_path / "out.mp4", tmp_path / "t.json", tmp_path / "t.csv"
+    proc = run_lane("video", clip, out, "--telemetry", jp, "--telemetry", cp, "--no-inset",
+                    "--preset", "ultrafast")
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.startswith(f"{out}: 25 frames in ")
+    frames = probe_stream(out)["frames"]
+    doc = json.loads(jp.read_text())
+    assert frames == 25 == doc["frames_total"] == len(doc["frames"])
+    assert doc["output"]["frames"] == 25 and doc["processing"]["inset"] is False
+    assert doc["processing"]["preset"] == "ultrafast"
+    assert [f["index"] for f in doc["frames"]] == list(range(25))
+    assert doc["frames"][24]["time_s"] == pytest.approx(24 / 25)
+    assert sum(doc["frames_by_status"].values()) == 25
+    with cp.open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 25
+    assert [r["status"] for r in rows] == [f["status"] for f in doc["frames"]]
+    assert [r["direction"] for r in rows] == [f["direction"] for f in doc["frames"]]
+
+
+def test_video_summary_json(clip, tmp_path):
+    proc = run_lane("video", clip, tmp_path / "o.mp4", "--summary")
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout)
+    assert summary["input"]["name"] == "road.mp4" and "frames" not in summary
+
+
+def test_image_command(tmp_path):
+    src, dst = tmp_path / "road.png", tmp_path / "out.png"
+    cv2.imwrite(str(src), draw_road(SyntheticRoad(width_px=640, height_px=360, supersample=1)))
+    proc = run_lane("image", src, dst, "--json")
+    assert proc.returncode == 0, proc.stderr
+    record = json.loads(proc.stdout)
+    assert record["index"] == 0 and "status" in record
+    out = cv2.imread(str(dst))
+    assert out.shape == (360, 640, 3)
+    assert (out != cv2.imread(str(src))).any()
+
+
+@pytest.mark.parametrize("args, message", [
+    (["video", "{missing}", "{tmp}/o.mp4"], "error: no such file: {missing}"),
+    (["video", "{text}", "{tmp}/o.mp4"],  # ffmpeg tries MP4 for a .mp4 name and finds no index
+     "error: notes.mp4 is not a readable video (no MP4/MOV index (moov atom): the file is truncated "
+     "or not a video)"),
+    (["video", "{textmkv}", "{tmp}/o.mp4"],
+     "error: notes.mkv is not a readable video (Invalid data found when processing input)"),
+    (["video", "{clip}", "{tmp}/o.mp4", "--telemetry", "{tmp}/t.txt"],
+     "error: --telemetry must end in .json or .csv, got t.txt"),
+    (["video", "{clip}", "{tmp}/o.mp4", "--config", "{tmp}/nope.json"], "error: no such config file: {tmp}/nope.json"),
+    (["video", "{clip}", "{tmp}/o.mp4", "--config", "{badconfig}"], "error: unknown key(s) in `config`: colour"),
+    (["video", "{clip}", "{tmp}/o.mp4", "--camera", "{badconfig}"],
+     "error: {badconfig} is not a camera calibration file ('camera_matrix')"),
+    (["video", "{clip}", "{tmp}/no/such/dir/o.mp4"], "error: no such folder for OUT: {tmp}/no/such/dir"),
+    (["video", "{clip}", "{clip}"], "error: OUT must differ from IN"),
+    (["image", "{missing}", "{tmp}/o.png"], "error: no such file: {missing}"),
+    (["image", "{text}", "{tmp}/o.png"], "error: cannot read {text} as an image"),
+    (["calibrate", "{tmp}/none", "--out", "{tmp}/c.json"], "error: no such folder: {tmp}/none"),
+])
+def test_user_mistakes_are_one_line(clip, tmp_path, args, message):
+    text = tmp_path / "notes.mp4"
+    text.write_text("hello\n" * 100)
+    textmkv = tmp_path / "notes.mkv"
+    textmkv.write_text("hello\n" * 100)
+    badconfig = tmp_path / "bad.json"
+    badconfig.write_text('{"colour": 1}')
+    names = {"tmp": tmp_path, "missing": tmp_path / "missing.mp4", "text": text, "textmkv": textmkv, "clip": clip,
+             "badconfig": badconfig}
+    proc = run_lane(*[a.format(**names) for a in args])
+    assert proc.returncode == 1
+    assert proc.stderr == message.format(**names) + "\n"
+    assert "Traceback" not in proc.stderr
+    assert not (tmp_path / "o.mp4").exists()
