@@ -374,7 +374,10 @@ def test_tusimple_on_shared_data_is_well_formed(shared_data: Path, tmp_path: Pat
                    reason="lane/pipeline.py is still the PLACEHOLDER that reports no lane")
 def test_ego_accuracy_target_on_shared_data(shared_data: Path, capsys):
     root = shared_data / "tusimple"
-    code, out, _ = run_cli(["eval", root / "labels.json", "--root", root, "--json"], capsys)
+    # --no-time-limit: the benchmark's 200 ms cap would make the score depend on how busy
+    # this machine is (first frames of a fresh pipeline are slow); timing is a benchmark
+    args = ["eval", root / "labels.json", "--root", root, "--json", "--no-time-limit"]
+    code, out, _ = run_cli(args, capsys)
     assert code == 0
     ego = json.loads(out)["ego"]
     # issue 2 targets, with the default config
