@@ -40,13 +40,15 @@ class TrackingConfig:
     width_gate_m: float = 0.6            # measured width may differ this much from the tracked width
     parallel_max_rad: float = 0.2        # slope difference of a pair; allows an imperfect bird's-eye pitch
     parallel_gate_rad: float = 0.06      # slope difference vs the tracked spread once tracking
-    curvature_agree_per_m: float = 0.004 # left and right curvature must agree this well (same road)
+    curvature_agree_per_m: float = 0.004 # left and right curvature must agree this well, or within 3 sigma of fit noise
     camera_outside_m: float = 0.6        # a fresh pair must enclose the camera, give or take this
     # --- bridging and (re)acquisition
     max_predicted_frames: int = 12       # ~0.5 s at 25 fps bridged on prediction alone, then lost
     reacquire_frames: int = 4            # a self-consistent pair disagreeing this long replaces the track
     acquire_single_line: bool = True     # a lone line may start a track (stills), with nominal width
     nominal_width_m: float = 3.7         # US/EU highway lane; prior width for a single-line start
+    single_min_coverage: float = 0.6     # a lone starting line must be solid-like: chessboards, cracks are patchy
+    single_min_extent: float = 0.35      # ...and span this fraction of the view height (~10 m; short bits are clutter)
     lane_change_offset_frac: float = 0.3 # lane-change re-labelling only when |offset| > this * width
     # --- Kalman noise (1-sigma); state is offset, offset rate, heading, curvature, width, spread
     meas_lateral_m: float = 0.06         # a line's x at the car from one frame's fit
@@ -96,8 +98,8 @@ class ThresholdConfig:
     marking_max_width_m: float = 0.30    # 10-15 cm paint, blurred/widened by the warp: wider is not paint
     ridge_min_contrast: float = 14.0     # lightness above BOTH sides: faint worn paint still passes
     ridge_rel_contrast: float = 0.12     # ...and this fraction of the local road level (bright concrete)
-    yellow_min_b: float = 8.0            # LAB b above both sides: yellow paint on grey concrete
-    yellow_abs_b: float = 145.0          # LAB b (128 = neutral) of clearly yellow paint
+    yellow_min_b: float = 14.0           # yellowness (R+G)/2-B above both sides: yellow paint on concrete
+    yellow_abs_b: float = 30.0           # yellowness of clearly yellow paint (grey and white are ~0)
     dark_floor_l: float = 40.0           # markings are never this dark: shadows and night noise out
     min_length_m: float = 0.15           # paint runs along the road: shorter vertical specks are noise
 

@@ -323,6 +323,8 @@ class LaneTracker:
         if not (isinstance(dt_s, (int, float)) and math.isfinite(dt_s) and dt_s >= 0):
             raise ValueError(f"`dt_s` must be a finite number >= 0 s, got {dt_s!r}")
         cfg = self.cfg
+        if self._geometry is not None and geometry is not self._geometry and self._x is not None:
+            self._rebase(self._geometry, geometry)
         self._geometry = geometry
         if dt_s > 0:
             self._last_dt = float(dt_s)
@@ -333,8 +335,9 @@ class LaneTracker:
         rejected: list[str] = []
         events: list[str] = []
 
-        # Candidates in metres with their noise; invalid fits count as missing.
-        cand: list[tuple[np.ndarray, np.ndarray] | None] = [None, None]
+        # Candidates (C,B,K in metres, their variances, coverage, extent as a fraction of the
+        # view height); invalid fits count as missing.
+        cand: list[tuple[np.ndarray, np.ndarray, float, float] | None] = [None, None]
         for i, (name, lm) in enumerate((("left", meas.left), ("right", meas.right))):
             if lm is None:
                 continue
@@ -342,14 +345,15 @@ class LaneTracker:
                 rejected.append(f"{name}: invalid fit")
                 continue
             z = np.array(line_to_metres(lm.bev_fit, m_per_px=s, camera_x_px=cx, y0_px=y0))
-            cand[i] = (z, self._noise(lm, y0, bev_h))
+            var, ext = self._noise(lm, y0, bev_h)
+            cand[i] = (z, var, float(lm.coverage), ext)
 
         accepted = [False, False]
         if self._x is not None:
             self._predict(float(dt_s))
             self._maybe_lane_change(cand, events)
             accepted = self._gate(cand, rejected)
-            pair_ok = cand[0] is not None and cand[1] is not None and not self._pair_problems(cand[0][0], cand[1][0])
+            pair_ok = cand[0] is not None and cand[1] is not None and not self._pair_problems(cand[0], cand[1])
             if pair_ok and not all(accepted):
                 self._reject_streak += 1
                 if self._reject_streak >= cfg.reacquire_frames:
@@ -439,24 +443,28 @@ class LaneTracker:
         # Joseph form: stays symmetric positive definite whatever the gain.
         self._P = IKH @ P @ IKH.T + K @ R @ K.T
 
-    def _noise(self, lm: LineMeasurement, y0: float, bev_h: float) -> np.ndarray:
-        """Measurement variances of ``(C, B, K)`` for one line; short/far fits are noisier."""
+    def _noise(self, lm: LineMeasurement, y0: float, bev_h: float) -> tuple[np.ndarray, float]:
+        """Measurement variances of ``(C, B, K)`` for one line (short/far fits are noisier), and its extent."""
         cfg = self.cfg
         y_top, y_bot = (float(v) for v in lm.y_range)
         if not (math.isfinite(y_top) and math.isfinite(y_bot)):
             y_top, y_bot = 0.0, y0
-        ext = min(max(abs(y_bot - y_top) / bev_h, 0.15), 1.0)
+        extent = min(abs(y_bot - y_top) / bev_h, 1.0)
+        ext = max(extent, 0.15)
         gap = min(max((y0 - max(y_top, y_bot)) / bev_h, 0.0), 1.0)
         sc = cfg.meas_lateral_m * (1.0 + 2.0 * gap / ext)
-        sb = cfg.meas_heading_rad / ext
-        sk = cfg.meas_curvature_per_m / (ext * ext)
-        return np.array([sc * sc, sb * sb, sk * sk])
+        # Slope and curvature need support along the line: a dashed line has less of it.
+        patchy = 1.0 / math.sqrt(min(max(float(lm.coverage), 0.1), 1.0))
+        sb = cfg.meas_heading_rad / ext * patchy
+        sk = cfg.meas_curvature_per_m / (ext * ext) * patchy
+        return np.array([sc * sc, sb * sb, sk * sk]), extent
 
     # -- acquisition, gating -----------------------------------------------------------------
 
-    def _pair_problems(self, zl: np.ndarray, zr: np.ndarray, *, tracked: bool = False) -> list[str]:
-        """Why a (left, right) pair is implausible; empty when it is fine."""
+    def _pair_problems(self, cl, cr, *, tracked: bool = False) -> list[str]:
+        """Why a (left, right) pair of candidates is implausible; empty when it is fine."""
         cfg = self.cfg
+        zl, zr = cl[0], cr[0]
         out = []
         width = zr[0] - zl[0]
         if not cfg.width_min_m <= width <= cfg.width_max_m:
@@ -471,14 +479,16 @@ class LaneTracker:
                 out.append(f"width {width:.2f} m vs tracked {self._x[WIDTH]:.2f} m")
         elif abs(spread) > cfg.parallel_max_rad:
             out.append(f"not parallel ({spread:+.3f} rad)")
-        if abs(zl[2] - zr[2]) > cfg.curvature_agree_per_m:
+        # Curvature of a short or dashed fit is poorly known: disagreement must be significant.
+        tol_k = max(cfg.curvature_agree_per_m, cfg.gate_sigma * math.sqrt(cl[1][2] + cr[1][2]))
+        if abs(zl[2] - zr[2]) > tol_k:
             out.append(f"curvatures disagree ({zl[2]:+.4f} vs {zr[2]:+.4f} 1/m)")
         if not tracked and (zl[0] > cfg.camera_outside_m or zr[0] < -cfg.camera_outside_m):
             out.append("camera not between the lines")
         return out
 
     def _init_pair(self, cl, cr) -> None:
-        (zl, vl), (zr, vr) = cl, cr
+        (zl, vl), (zr, vr) = cl[:2], cr[:2]
         x = np.zeros(_N)
         x[OFF] = -0.5 * (zl[0] + zr[0])
         x[WIDTH] = zr[0] - zl[0]
@@ -497,7 +507,7 @@ class LaneTracker:
         self._reject_streak = 0
 
     def _init_single(self, i: int, c) -> None:
-        z, v = c
+        z, v = c[:2]
         w = self.cfg.nominal_width_m
         x = np.zeros(_N)
         x[WIDTH] = w
@@ -510,27 +520,36 @@ class LaneTracker:
         self._reject_streak = 0
 
     def _acquire(self, cand, rejected: list[str], events: list[str]) -> list[bool]:
+        cfg = self.cfg
         cl, cr = cand
         if cl is not None and cr is not None:
-            problems = self._pair_problems(cl[0], cr[0])
+            problems = self._pair_problems(cl, cr)
             if not problems:
                 self._init_pair(cl, cr)
                 events.append("acquired")
                 return [True, True]
             rejected.append("pair: " + "; ".join(problems))
+        if not cfg.acquire_single_line:
             return [False, False]
-        if self.cfg.acquire_single_line:
-            for i, c in enumerate(cand):
-                if c is None:
-                    continue
-                # A lone line must lie beside the camera on its own side, roughly a half-lane away.
-                c_m = c[0][0] if i == 0 else -c[0][0]
-                if -self.cfg.width_max_m <= c_m <= self.cfg.camera_outside_m:
-                    self._init_single(i, c)
-                    events.append("acquired (one line)")
-                    return [i == 0, i == 1]
-                rejected.append(f"{('left', 'right')[i]}: {abs(c[0][0]):.2f} m on the wrong side for a start")
-        return [False, False]
+        # A lone line (or the better line of an implausible pair) may start a track when it
+        # looks like a real marking: long, well covered, a half-lane or so beside the camera.
+        best, best_cov = None, -1.0
+        for i, c in enumerate(cand):
+            if c is None:
+                continue
+            name = ("left", "right")[i]
+            outward = -c[0][0] if i == 0 else c[0][0]  # > 0 when on its own side of the camera
+            if c[2] < cfg.single_min_coverage or c[3] < cfg.single_min_extent:
+                rejected.append(f"{name}: too patchy to start a track alone (coverage {c[2]:.2f}, extent {c[3]:.2f})")
+            elif not (0.5 * cfg.width_min_m - cfg.camera_outside_m <= outward <= 0.5 * cfg.width_max_m + cfg.camera_outside_m):
+                rejected.append(f"{name}: at {c[0][0]:+.2f} m, not where a lane line starts")
+            elif c[2] > best_cov:
+                best, best_cov = i, c[2]
+        if best is None:
+            return [False, False]
+        self._init_single(best, cand[best])
+        events.append("acquired (one line)")
+        return [best == 0, best == 1]
 
     def _gate(self, cand, rejected: list[str]) -> list[bool]:
         cfg = self.cfg
@@ -562,7 +581,7 @@ class LaneTracker:
                 ok[i] = True
                 maha[i] = sum(d[k] * d[k] / s2[k] for k in range(3))
         if all(ok):
-            problems = self._pair_problems(cand[0][0], cand[1][0], tracked=True)
+            problems = self._pair_problems(cand[0], cand[1], tracked=True)
             if problems:
                 worse = 0 if maha[0] > maha[1] else 1
                 ok[worse] = False
@@ -595,6 +614,44 @@ class LaneTracker:
             else:
                 self._types = [self._types[1], _LineTypeVote()]
             events.append("lane change to the " + ("left" if j < 0 else "right"))
+
+    def _rebase(self, old: RoadGeometry, new: RoadGeometry) -> None:
+        """Carry the state over to a new bird's-eye view (re-aimed or rescaled geometry).
+
+        The tracked lines are mapped old bird's-eye -> image -> new bird's-eye and refitted,
+        so the state describes the same road lines in the new view and the next measurement
+        agrees with the prediction (no step that the filter would smear into a fake motion).
+        """
+        if (
+            tuple(old.bev_size) == tuple(new.bev_size)
+            and old.m_per_px == new.m_per_px
+            and old.camera_x_px == new.camera_x_px
+            and np.array_equal(old.bev_from_image, new.bev_from_image)
+        ):
+            return
+        if tuple(old.image_size) != tuple(new.image_size):
+            self._x = self._P = None  # another camera: nothing carries over
+            return
+        h_old = float(old.bev_size[1] - 1)
+        ys = np.linspace(0.0, h_old, 9)
+        to_new = np.asarray(new.bev_from_image, dtype=np.float64) @ np.asarray(old.image_from_bev, dtype=np.float64)
+        s_new = new.m_per_px * self._scale_corr
+        y0_new = float(new.bev_size[1] - 1)
+        z = []
+        for a, b, c in self._fits_from_state(self._x, old):
+            pts = np.column_stack([(a * ys + b) * ys + c, ys, np.ones_like(ys)]) @ to_new.T
+            if not np.all(pts[:, 2] > 1e-9):
+                return  # the old view reaches beyond the new horizon: keep the state as it is
+            xy = pts[:, :2] / pts[:, 2:3]
+            if not np.all(np.isfinite(xy)):
+                return
+            fit = np.polyfit(xy[:, 1], xy[:, 0], 2)
+            z.append(line_to_metres(tuple(fit), m_per_px=s_new, camera_x_px=float(new.camera_x_px), y0_px=y0_new))
+        (cl, bl, kl), (cr, br, kr) = z
+        x = self._x
+        x[OFF], x[WIDTH] = -0.5 * (cl + cr), cr - cl
+        x[HEAD], x[SPREAD] = 0.5 * (bl + br), br - bl
+        x[CURV] = 0.5 * (kl + kr)
 
     # -- scale -------------------------------------------------------------------------------
 

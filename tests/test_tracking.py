@@ -485,7 +485,79 @@ def test_scale_correction_survives_a_new_geometry(geom):
     for _ in range(300):
         tracker.update(lane(start, width=3.7 * 0.9), geometry=start, dt_s=DT)
     assert tracker.m_per_px == pytest.approx(geom.m_per_px, rel=0.01)
-    # A new geometry (coarser view, its own first estimate) keeps the learnt correction factor.
-    again = replace(start, m_per_px=start.m_per_px * 2.0)  # a coarser bird's-eye view
+    # A new geometry (a coarser view with its own first estimate, as far off as the first)
+    # keeps the learnt correction factor.
+    again = _shifted(start, dx_px=0.0, zoom=0.5)
     out = tracker.update(lane(again, width=3.7 * 0.9), geometry=again, dt_s=DT)
+    assert out.status == "measured"
     assert out.lane_width_m == pytest.approx(3.7, abs=0.03)
+    assert out.m_per_px == pytest.approx(2 * geom.m_per_px, rel=0.01)
+
+
+# --- acquisition details, new geometry ---------------------------------------------------------------
+
+
+def test_patchy_lone_line_does_not_start_a_track(geom):
+    """A chessboard edge or a crack alone is not a lane; a long solid line alone is."""
+    y0 = geom.bev_size[1] - 1.0
+    short = LineMeasurement(line_fit(geom, 1.2, 0.06, 0.0), 200, (y0 * 0.6, y0 * 0.9), 0.3)
+    out = LaneTracker().update(LaneMeasurement(None, short), geometry=geom, dt_s=DT)
+    assert out.status == "lost"
+    assert any("patchy" in r for r in out.rejected), out.rejected
+    far = LineMeasurement(line_fit(geom, 3.6, 0.0, 0.0), 900, (0.0, y0), 0.95)
+    assert LaneTracker().update(LaneMeasurement(None, far), geometry=geom, dt_s=DT).status == "lost"
+
+
+def test_implausible_pair_falls_back_to_its_good_line(geom):
+    """A start with a solid line and a wild partner keeps the solid line alone."""
+    good = lane(geom, offset=0.1)
+    y0 = geom.bev_size[1] - 1.0
+    wild = LineMeasurement(line_fit(geom, 5.5, 0.0, 0.0), 300, (0.0, y0), 0.4)
+    out = LaneTracker().update(LaneMeasurement(good.left, wild), geometry=geom, dt_s=DT)
+    assert out.status == "partial" and out.left_measured
+    assert out.offset_m == pytest.approx(0.1, abs=0.02)
+    assert any(r.startswith("pair: width") for r in out.rejected)
+
+
+def test_noisy_short_line_curvature_does_not_block_a_start(geom):
+    """Curvatures must agree within their fit noise: a short dashed fit is allowed more."""
+    y0 = geom.bev_size[1] - 1.0
+    left = LineMeasurement(line_fit(geom, -1.8, 0.0, 0.0007), 1200, (0.0, y0), 0.7)
+    right = LineMeasurement(line_fit(geom, 1.9, 0.0, 0.006), 300, (0.45 * y0, y0), 0.3)
+    out = LaneTracker().update(LaneMeasurement(left, right), geometry=geom, dt_s=DT)
+    assert out.status == "measured"
+    # The long line's curvature dominates the estimate.
+    assert abs(out.curvature_per_m - 0.0007) < abs(out.curvature_per_m - 0.006)
+
+
+def _shifted(geom: RoadGeometry, dx_px: float, zoom: float = 1.0) -> RoadGeometry:
+    """The same road in a bird's-eye view moved right by ``dx_px`` and scaled by ``zoom``."""
+    h = geom.bev_size[1] - 1.0
+    # x' = zoom*(x - cx) + cx + dx ; y' = zoom*(y - h) + h  (bottom row stays the bottom row)
+    T = np.array([[zoom, 0.0, (1 - zoom) * geom.camera_x_px + dx_px], [0.0, zoom, (1 - zoom) * h], [0.0, 0.0, 1.0]])
+    return replace(
+        geom,
+        bev_from_image=T @ geom.bev_from_image,
+        image_from_bev=np.linalg.inv(T @ geom.bev_from_image),
+        m_per_px=geom.m_per_px / zoom,
+        camera_x_px=geom.camera_x_px,
+    )
+
+
+def test_new_geometry_carries_the_track_over(geom):
+    tracker = LaneTracker()
+    run(tracker, geom, 30, offset=0.2, curv=1 / 1000)
+    before = tracker.update(lane(geom, offset=0.2, curv=1 / 1000), geometry=geom, dt_s=DT)
+    # The view is re-aimed: the road moves 15 px right of the camera column (0.17-0.28 m).
+    new = _shifted(geom, dx_px=15.0)
+    shift_m = 15.0 * geom.m_per_px
+    out = tracker.update(lane(new, offset=0.2 - shift_m, curv=1 / 1000), geometry=new, dt_s=DT)
+    assert out.status == "measured" and not out.rejected
+    assert out.offset_m == pytest.approx(0.2 - shift_m, abs=0.01)
+    assert out.offset_rate_mps == pytest.approx(before.offset_rate_mps, abs=0.02)  # no fake lateral motion
+    # A zoomed view (finer px) with its own scale: metres stay metres.
+    zoomed = _shifted(new, dx_px=0.0, zoom=1.5)
+    out = tracker.update(lane(zoomed, offset=0.2 - shift_m, curv=1 / 1000), geometry=zoomed, dt_s=DT)
+    assert out.status == "measured" and not out.rejected
+    assert out.lane_width_m == pytest.approx(3.7, abs=0.02)
+    assert out.curvature_per_m == pytest.approx(1 / 1000, rel=0.05)
