@@ -6,11 +6,9 @@ import cv2
 import numpy as np
 import pytest
 
-import lane.pipeline
 from lane import FrameResult, LanePipeline
 from tests.synthetic import SyntheticRoad, draw_road
 
-PLACEHOLDER = (lane.pipeline.__doc__ or "").startswith("PLACEHOLDER")
 SEED = 1234
 
 
@@ -70,10 +68,6 @@ MALFORMED = {
 }
 FRAME_NAMED = "`frame`"     # STYLE.md: "`frame` must be an (H, W, 3) uint8 BGR array"
 
-placeholder_xfail = pytest.mark.xfail(
-    PLACEHOLDER, strict=False, reason="lane/pipeline.py is still the PLACEHOLDER (no input checks)")
-
-
 @pytest.mark.parametrize("make", BLANK.values(), ids=BLANK.keys())
 def test_blank_frames_are_not_detected(make):
     frame = make()
@@ -91,7 +85,6 @@ def test_other_layouts_never_raise(make):
     assert res.image_size == (frame.shape[1], frame.shape[0])
 
 
-@placeholder_xfail
 @pytest.mark.parametrize("frame", MALFORMED.values(), ids=MALFORMED.keys())
 def test_malformed_arrays_raise_value_error_naming_frame(frame):
     with pytest.raises(ValueError) as info:
@@ -99,7 +92,6 @@ def test_malformed_arrays_raise_value_error_naming_frame(frame):
     assert FRAME_NAMED in str(info.value)
 
 
-@placeholder_xfail
 def test_malformed_array_mid_video_keeps_the_pipeline_usable():
     pipe = LanePipeline()
     pipe.process(road())
