@@ -482,16 +482,23 @@ def estimate_geometry(
 
 @functools.lru_cache(maxsize=16)
 def _bev_maps(geometry: RoadGeometry):
-    """Fixed-point remap tables (cached per geometry object: it is frozen)."""
+    """Fixed-point remap tables and the in-frame mask (cached per geometry: it is frozen)."""
     bw, bh = geometry.bev_size
-    xs, ys = np.meshgrid(np.arange(bw, dtype=np.float64), np.arange(bh, dtype=np.float64))
-    img = _apply_h(geometry.image_from_bev, np.column_stack([xs.ravel(), ys.ravel()]))
-    map_x = img[:, 0].reshape(bh, bw).astype(np.float32)
-    map_y = img[:, 1].reshape(bh, bw).astype(np.float32)
-    bad = ~np.isfinite(map_x) | ~np.isfinite(map_y)
+    hm = geometry.image_from_bev
+    u = np.arange(bw, dtype=np.float64)[None, :]
+    v = np.arange(bh, dtype=np.float64)[:, None]
+    # Broadcast the homography over the grid: no (N, 3) point arrays to build.
+    den = hm[2, 0] * u + hm[2, 1] * v + hm[2, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        map_x = ((hm[0, 0] * u + hm[0, 1] * v + hm[0, 2]) / den).astype(np.float32)
+        map_y = ((hm[1, 0] * u + hm[1, 1] * v + hm[1, 2]) / den).astype(np.float32)
+    w, h = geometry.image_size
+    bad = ~np.isfinite(map_x) | ~np.isfinite(map_y) | (den <= 0)
     map_x[bad] = -1.0
     map_y[bad] = -1.0
-    return cv2.convertMaps(map_x, map_y, cv2.CV_16SC2)
+    valid = (map_x >= 0) & (map_x <= w - 1) & (map_y >= 0) & (map_y <= h - 1)
+    m1, m2 = cv2.convertMaps(map_x, map_y, cv2.CV_16SC2)
+    return m1, m2, valid
 
 
 def warp_to_bev(image: np.ndarray, geometry: RoadGeometry, *, interpolation: int = cv2.INTER_LINEAR) -> np.ndarray:
@@ -506,7 +513,7 @@ def warp_to_bev(image: np.ndarray, geometry: RoadGeometry, *, interpolation: int
     -------
     ndarray (bev_h, bev_w[, C]) of the same dtype; outside the frame is 0.
     """
-    m1, m2 = _bev_maps(geometry)
+    m1, m2, _ = _bev_maps(geometry)
     return cv2.remap(image, m1, m2, interpolation, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
 
 
@@ -554,11 +561,9 @@ def bev_y_at_distance(distance_m: float, geometry: RoadGeometry) -> float:
     return (bh - 1) - (distance_m - geometry.near_distance_m) / geometry.m_per_px
 
 
-@functools.lru_cache(maxsize=16)
 def mask_bev_valid(geometry: RoadGeometry) -> np.ndarray:
     """Return (bev_h, bev_w) bool: bird's-eye px that see the frame (not outside it)."""
-    ones = np.full((geometry.image_size[1], geometry.image_size[0]), 255, np.uint8)
-    return warp_to_bev(ones, geometry, interpolation=cv2.INTER_NEAREST) > 0
+    return _bev_maps(geometry)[2]
 
 
 __all__ = [

@@ -10,7 +10,7 @@ RIGHT (a rising edge before it and a falling edge after it, no further apart tha
 marking is wide). Wide bright areas (sunlit concrete, sky, car bodies) fail because one of
 the two sides is bright too; shadows fail because their bright gaps are not brighter
 than the local road level by the relative margin. Yellow paint, which can be as light as
-concrete, is found the same way on the LAB b (blue-yellow) channel.
+concrete, is found the same way on a yellowness channel, (R + G) / 2 - B.
 """
 
 from __future__ import annotations
@@ -67,10 +67,13 @@ def lane_mask(
     if m_per_px is None:
         m_per_px = cfg.marking_max_width_m / max(0.01 * w, 1.0)
     d = marking_half_width_px(m_per_px, cfg=cfg)
-    lab = cv2.cvtColor(image_bgr, cv2.COLOR_BGR2LAB)
     # A 3-px horizontal smoothing first: single-pixel JPEG noise is not an edge.
-    lab = cv2.blur(lab, (3, 1))
-    light, yel = lab[:, :, 0], lab[:, :, 2]
+    img = cv2.blur(image_bgr, (3, 1))
+    light = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+    # Yellowness (R + G) / 2 - B: ~0 on grey asphalt, concrete and white paint, high on
+    # yellow paint. Cheaper than LAB b and without OpenCV's first-call LAB table set-up.
+    b, g, r = cv2.split(img)
+    yel = cv2.subtract(cv2.addWeighted(r, 0.5, g, 0.5, 0.0), b)   # saturates at 0
 
     # Local road level: a wide box (about 6 marking widths) mostly sees road, so the
     # relative margin follows lighting (bright concrete needs more contrast than asphalt).

@@ -10,6 +10,7 @@ FILE is an image or a video; for a video the listed frames are written (each aft
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -23,10 +24,15 @@ from lane.perspective import warp_to_bev  # noqa: E402
 from lane.pipeline import LanePipeline  # noqa: E402
 
 
-def panel(frame: np.ndarray, pipe: LanePipeline, res) -> np.ndarray:
-    """Return one BGR debug image for a processed frame."""
+def panel(frame: np.ndarray, pipe: LanePipeline, res, gt=None) -> np.ndarray:
+    """Return one BGR debug image for a processed frame (``gt``: TuSimple label line, drawn blue)."""
     g = pipe.geometry
     out = frame.copy()
+    if gt is not None:
+        for lane_xs in gt["lanes"]:
+            for x, y in zip(lane_xs, gt["h_samples"]):
+                if x >= 0:
+                    cv2.circle(out, (int(x), int(y)), 4, (255, 80, 0), -1)
     h, w = out.shape[:2]
     cv2.line(out, (0, int(g.bottom_y)), (w, int(g.bottom_y)), (255, 0, 255), 1)
     cv2.circle(out, (int(g.vanishing_point[0]), int(g.vanishing_point[1])), 6, (255, 0, 255), 2)
@@ -63,10 +69,17 @@ def main(argv=None) -> int:
     ap.add_argument("--warm", type=int, default=10)
     ap.add_argument("--config")
     ap.add_argument("--scale", type=float, default=0.6, help="output scale")
+    ap.add_argument("--labels", help="TuSimple labels: draw the ground truth, feed earlier clip frames first")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     cfg = LaneConfig.from_file(args.config) if args.config else LaneConfig()
+    labels = {}
+    if args.labels:
+        for line in Path(args.labels).read_text().splitlines():
+            if line.strip():
+                rec = json.loads(line)
+                labels[rec["raw_file"]] = rec
     for f in args.files:
         p = Path(f)
         if p.suffix.lower() in (".mp4", ".avi", ".mov", ".mkv"):
@@ -94,9 +107,16 @@ def main(argv=None) -> int:
                 print(f"cannot read {p}", file=sys.stderr)
                 continue
             pipe = LanePipeline(cfg)
+            gt = next((rec for key, rec in labels.items() if str(p).endswith(key)), None)
+            if gt is not None and p.stem.isdigit():
+                for k in range(1, int(p.stem)):
+                    prev = p.with_name(f"{k}{p.suffix}")
+                    earlier = cv2.imread(str(prev), cv2.IMREAD_COLOR) if prev.is_file() else None
+                    if earlier is not None:
+                        pipe.process(earlier)
             res = pipe.process(frame)
             dst = out / f"{p.parent.name}_{p.stem}.png"
-            cv2.imwrite(str(dst), cv2.resize(panel(frame, pipe, res), None, fx=args.scale, fy=args.scale))
+            cv2.imwrite(str(dst), cv2.resize(panel(frame, pipe, res, gt), None, fx=args.scale, fy=args.scale))
             print(dst, res.status)
     return 0
 
