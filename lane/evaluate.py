@@ -4,7 +4,11 @@ Two commands (registered with ``python -m lane``):
 
 ``tusimple LABELS --root DIR --out PRED.jsonl``
     Runs the pipeline on every labelled frame and writes one prediction line per frame.
-    Only ``raw_file`` and ``h_samples`` are read from LABELS, never ``lanes``.
+    Only ``raw_file`` and ``h_samples`` are read from LABELS, never ``lanes``. When the
+    frame's folder holds ``1.jpg`` .. ``n-1.jpg`` (``n.jpg`` labelled) they are fed first, in
+    numeric order, to a fresh pipeline per clip. A labelled image that does not exist stops
+    the command before any work (one-line error: usually a wrong ``--root``); one that exists
+    but cannot be decoded is warned about on stderr and written as two all -2 rows.
 ``eval LABELS --root DIR [--pred PRED.jsonl]``
     Scores predictions (or runs the pipeline first) with the benchmark's rule, for all
     labelled lanes and for the two ego boundaries.

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
 import traceback
 from pathlib import Path
 
@@ -65,3 +68,18 @@ def test_video_first_frames_run_without_exception(shared_data: Path, name: str):
     finally:
         cap.release()
     assert n == VIDEO_FRAMES, f"{name}: only {n} frames decoded"
+
+
+def test_survey_script_reports_every_video_and_folder(shared_data: Path):
+    script = Path(__file__).resolve().parent.parent / "bench" / "survey.py"
+    proc = subprocess.run(
+        [sys.executable, str(script), "--data", str(shared_data), "--max-frames", "20", "--json"],
+        capture_output=True, text=True, timeout=600, check=False)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    report = json.loads(proc.stdout)
+    assert sorted(v["name"] for v in report["videos"]) == sorted(
+        p.name for p in (shared_data / "videos").glob("*.mp4"))
+    assert all(v["frames"] == 20 and v["exceptions"] == 0 for v in report["videos"])
+    folders = {f["name"]: f for f in report["image_folders"]}
+    assert folders["carnd_advanced/camera_cal"]["count"] == 20
+    assert report["failures"] == []
