@@ -460,7 +460,7 @@ def predict_frame(spec: FrameSpec, root: Path, *, make_pipeline: Callable[[], La
     frame = cv2.imread(str(path), cv2.IMREAD_COLOR)
     if frame is None:
         warn(f"cannot decode {path}; written as no lane")
-        return {"raw_file": spec.raw_file, "lanes": [[ABSENT] * len(spec.h_samples)] * 2,
+        return {"raw_file": spec.raw_file, "lanes": [[ABSENT] * len(spec.h_samples) for _ in range(2)],
                 "run_time": 0.0}
     start = time.perf_counter()
     result = pipe.process(frame)
