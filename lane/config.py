@@ -44,7 +44,11 @@ class TrackingConfig:
     camera_outside_m: float = 0.6        # a fresh pair must enclose the camera, give or take this
     # --- bridging and (re)acquisition
     max_predicted_frames: int = 12       # ~0.5 s at 25 fps bridged on prediction alone, then lost
-    reacquire_frames: int = 4            # a self-consistent pair disagreeing this long replaces the track
+    reacquire_frames: int = 4            # a refused self-consistent pair this long replaces the track if as lane-like
+    reacquire_max_frames: int = 10       # ...and in any case after this long (the track is what is wrong)
+    width_prior_sd_m: float = 0.35       # real lanes are 3.3-4.0 m: spread around the nominal width
+    spread_prior_rad: float = 0.05       # a re-aimed view keeps the two lines within ~3 deg of parallel
+    prior_drop_frames: int = 4           # a side unseen this long gets a fresh window search, not a band
     acquire_single_line: bool = True     # a lone line may start a track (stills), with nominal width
     nominal_width_m: float = 3.7         # US/EU highway lane; prior width for a single-line start
     single_min_coverage: float = 0.6     # a lone starting line must be solid-like: chessboards, cracks are patchy

@@ -270,6 +270,7 @@ class LaneTracker:
         self._last_dt = 0.04
         self._n_predicted = 0
         self._n_measured = 0               # consecutive frames with both lines accepted
+        self._missed = [0, 0]              # consecutive frames each side was not accepted
         self._reject_streak = 0            # consecutive frames a self-consistent pair was refused
         self._votes: deque[Direction] = deque(maxlen=max(1, self.cfg.direction_window))
         self._direction = Direction.UNKNOWN
@@ -295,12 +296,17 @@ class LaneTracker:
         -------
         tuple
             Two ``(a, b, c)`` fits (the prior for a search around them), or
-            ``(None, None)`` when the track is lost or not started.
+            ``(None, None)`` when the track is lost or not started. A side that has not
+            been accepted for ``prior_drop_frames`` frames is None too (its band may sit on
+            nothing, e.g. after a wrong start): the pipeline window-searches that side and
+            the gate still checks what it finds.
         """
         if self._x is None or self._geometry is None:
             return None, None
         x = self._F(self._last_dt) @ self._x
-        return self._fits_from_state(x, self._geometry)
+        fits = self._fits_from_state(x, self._geometry)
+        drop = self.cfg.prior_drop_frames
+        return tuple(None if self._missed[i] >= drop else fits[i] for i in range(2))
 
     def update(self, meas: LaneMeasurement, *, geometry: RoadGeometry, dt_s: float) -> TrackedLane:
         """Fold one frame's measurement into the track.
@@ -356,7 +362,14 @@ class LaneTracker:
             pair_ok = cand[0] is not None and cand[1] is not None and not self._pair_problems(cand[0], cand[1])
             if pair_ok and not all(accepted):
                 self._reject_streak += 1
-                if self._reject_streak >= cfg.reacquire_frames:
+                # A refused pair replaces the track when it is at least as lane-like (width
+                # near nominal, lines parallel) as the track, or when it simply persists.
+                zl, zr = cand[0][0], cand[1][0]
+                new_cost = self._lane_cost(zr[0] - zl[0], zr[1] - zl[1])
+                old_cost = self._lane_cost(self._x[WIDTH], self._x[SPREAD])
+                if (self._reject_streak >= cfg.reacquire_frames and new_cost <= old_cost + 1.0) or (
+                    self._reject_streak >= cfg.reacquire_max_frames
+                ):
                     self._init_pair(cand[0], cand[1])
                     accepted = [True, True]
                     rejected.clear()
@@ -386,6 +399,10 @@ class LaneTracker:
         if any(accepted):
             self._n_predicted = 0
         self._n_measured = self._n_measured + 1 if status == "measured" else 0
+        if "acquired (one line)" not in events:
+            self._missed = [0 if accepted[i] else self._missed[i] + 1 for i in range(2)]
+        else:  # the other side was never seen: search for it afresh at once
+            self._missed = [0 if accepted[i] else self.cfg.prior_drop_frames for i in range(2)]
         for i, lm in enumerate((meas.left, meas.right)):
             if accepted[i] and lm is not None:
                 self._types[i].add(lm.coverage, cfg)
@@ -486,6 +503,12 @@ class LaneTracker:
         if not tracked and (zl[0] > cfg.camera_outside_m or zr[0] < -cfg.camera_outside_m):
             out.append("camera not between the lines")
         return out
+
+    def _lane_cost(self, width: float, spread: float) -> float:
+        """How unlike a typical lane a (width m, spread rad) pair is, in squared sigmas."""
+        cfg = self.cfg
+        dw = (width - cfg.scale_lane_width_m) / cfg.width_prior_sd_m
+        return dw * dw + (spread / cfg.spread_prior_rad) ** 2
 
     def _init_pair(self, cl, cr) -> None:
         (zl, vl), (zr, vr) = cl[:2], cr[:2]
