@@ -561,3 +561,36 @@ def test_new_geometry_carries_the_track_over(geom):
     assert out.status == "measured" and not out.rejected
     assert out.lane_width_m == pytest.approx(3.7, abs=0.02)
     assert out.curvature_per_m == pytest.approx(1 / 1000, rel=0.05)
+
+
+def test_a_side_unseen_for_long_gets_a_fresh_search(geom):
+    cfg = TrackingConfig()
+    tracker = LaneTracker(cfg)
+    run(tracker, geom, 10)
+    for k in range(cfg.prior_drop_frames):
+        assert tracker.predicted_fits()[0] is not None, k  # short gaps keep the band search
+        tracker.update(lane(geom, left=False), geometry=geom, dt_s=DT)
+    left, right = tracker.predicted_fits()
+    assert left is None and right is not None
+    tracker.update(lane(geom), geometry=geom, dt_s=DT)
+    assert all(f is not None for f in tracker.predicted_fits())
+    # A track started from one line asks for a search of the other side at once.
+    single = LaneTracker(cfg)
+    single.update(lane(geom, left=False), geometry=geom, dt_s=DT)
+    assert single.predicted_fits()[0] is None and single.predicted_fits()[1] is not None
+
+
+def test_a_less_lane_like_pair_does_not_replace_a_good_track_quickly(geom):
+    """A car edge beside the dashes forms a self-consistent but skewed pair: it must persist
+    much longer than a plausible alternative before it replaces the track."""
+    cfg = TrackingConfig()
+    tracker = LaneTracker(cfg)
+    run(tracker, geom, 20)
+    y0 = geom.bev_size[1] - 1.0
+    right = lane(geom).right
+    skewed = LineMeasurement(line_fit(geom, -2.5, 0.07, 0.0), 500, (0.0, y0), 0.3)  # 4.35 m, 0.07 rad
+    outs = [tracker.update(LaneMeasurement(skewed, right), geometry=geom, dt_s=DT) for _ in range(cfg.reacquire_max_frames - 1)]
+    assert all("re-acquired" not in o.events for o in outs)
+    assert outs[-1].status == "partial" and outs[-1].lane_width_m == pytest.approx(3.7, abs=0.05)
+    out = tracker.update(LaneMeasurement(skewed, right), geometry=geom, dt_s=DT)
+    assert "re-acquired" in out.events  # in the end the persistent evidence wins
