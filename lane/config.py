@@ -105,7 +105,8 @@ class ThresholdConfig:
     yellow_min_b: float = 14.0           # yellowness (R+G)/2-B above both sides: yellow paint on concrete
     yellow_abs_b: float = 30.0           # yellowness of clearly yellow paint (grey and white are ~0)
     dark_floor_l: float = 40.0           # markings are never this dark: shadows and night noise out
-    min_length_m: float = 0.15           # paint runs along the road: shorter vertical specks are noise
+    min_length_m: float = 0.15           # paint runs along the road: shorter vertical specks are noise (0: off)
+    min_blob_m2: float = 0.0             # blobs smaller than this area are noise (0: off); a 10 cm dot ~0.008
 
 
 @dataclass(frozen=True)
@@ -151,6 +152,7 @@ class SearchConfig:
     n_windows: int = 9                   # brief: about 9 windows
     margin_m: float = 0.55               # brief: 100 px at 1280 (lane ~700 px) = 0.14 lane = ~0.5 m
     band_margin_m: float = 0.4           # band around the previous fit: a frame moves the line little
+    refine_band_m: float = 0.2           # second pass this close to the first fit: paint only, no clutter
     recentre_min_rows_frac: float = 0.25 # brief: re-centre on > ~50 px: here >= 25 % of window rows lit
     min_rows_frac: float = 0.08          # a line needs pixels on this fraction of rows (one 3 m dash ~ 10 %)
     min_span_frac: float = 0.2           # ...spread over this fraction of the view height (fits need extent)

@@ -87,6 +87,22 @@ def _line_from_rows(rows, n, sx, shape, *, cfg: SearchConfig, m_per_px: float) -
     )
 
 
+def _refine(pre: "_Prefix", line: LineMeasurement | None, shape, *, cfg: SearchConfig, m_per_px: float) -> LineMeasurement | None:
+    """Refit a line to the pixels in a narrow band around its first fit.
+
+    Window or wide-band centroids mix paint with clutter inside the margin; a second
+    pass over ``cfg.refine_band_m`` either side of the first fit keeps only the paint.
+    """
+    if line is None or cfg.refine_band_m <= 0:
+        return line
+    rows = np.arange(shape[0])
+    x = eval_poly(line.bev_fit, rows)
+    band = cfg.refine_band_m / m_per_px
+    n, sx = pre.band(rows, np.floor(x - band).astype(np.int64), np.ceil(x + band).astype(np.int64) + 1)
+    better = _line_from_rows(rows, n, sx, shape, cfg=cfg, m_per_px=m_per_px)
+    return better if better is not None else line
+
+
 def _histogram_peaks(pre: _Prefix, *, cfg: SearchConfig, m_per_px: float, camera_x_px: float):
     """Start columns of the left and right line (either None) from the lower-half histogram."""
     h, w = pre.h, pre.w
@@ -182,7 +198,8 @@ def sliding_window_search(
             continue
         rows, n, sx, bx = _windows(pre, start, cfg=cfg, m_per_px=m)
         boxes.extend(bx)
-        lines.append(_line_from_rows(rows, n, sx, shape, cfg=cfg, m_per_px=m) if len(rows) else None)
+        line = _line_from_rows(rows, n, sx, shape, cfg=cfg, m_per_px=m) if len(rows) else None
+        lines.append(_refine(pre, line, shape, cfg=cfg, m_per_px=m))
     dbg = SearchDebug(bev_mask=bev_mask, windows=tuple(boxes)) if debug else None
     return LaneMeasurement(left=lines[0], right=lines[1], debug=dbg)
 
@@ -226,7 +243,7 @@ def search_around(
         lo = np.floor(x_pred - band).astype(np.int64)
         hi = np.ceil(x_pred + band).astype(np.int64) + 1
         n, sx = pre.band(rows, lo, hi)
-        lines[i] = _line_from_rows(rows, n, sx, shape, cfg=cfg, m_per_px=m)
+        lines[i] = _refine(pre, _line_from_rows(rows, n, sx, shape, cfg=cfg, m_per_px=m), shape, cfg=cfg, m_per_px=m)
         step = max(1, h // max(1, cfg.n_windows))
         boxes.extend((int(lo[r0:r0 + step].min()), r0, int(hi[r0:r0 + step].max()), min(h, r0 + step)) for r0 in range(0, h, step))
     missing = (left_fit is None, right_fit is None)

@@ -87,9 +87,18 @@ def lane_mask(
     mask = paint.astype(np.uint8) * 255
     # Paint is elongated along the road (vertical in the bird's-eye view): an opening
     # with a short vertical bar drops specks but keeps every marking.
-    run_px = max(2, int(round(cfg.min_length_m / max(m_per_px, 1e-6))))
+    run_px = int(round(cfg.min_length_m / max(m_per_px, 1e-6)))
     if run_px > 1 and h > run_px:
         mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((run_px, 1), np.uint8))
+    min_area_px = cfg.min_blob_m2 / max(m_per_px, 1e-6) ** 2
+    if min_area_px > 1:
+        # Raised pavement markers (Botts' dots) are small blobs, not runs: keep any blob
+        # of a dot's area, drop the single-pixel specks that texture and JPEG leave.
+        n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        if n > 1:
+            keep = (stats[:, cv2.CC_STAT_AREA] >= min_area_px).astype(np.uint8) * 255
+            keep[0] = 0
+            mask = keep[labels]
     return mask
 
 
