@@ -1,0 +1,187 @@
+"""Benchmark annotation against the codec floor (issue 5).
+
+Usage::
+
+    .venv/bin/python bench/bench.py CLIP [--seconds 60] [--runs 2] [--preset veryfast]
+
+1. Loops CLIP to at least ``--seconds`` (``ffmpeg -stream_loop N -c copy``, no re-encode).
+2. Alternates ``--runs`` times: a plain ``ffmpeg -i IN -c:v libx264 -preset P -pix_fmt yuv420p OUT``
+   and our ``python -m lane video IN OUT`` (process start to exit), so both see the same
+   machine load; reports the median of each and their ratio.
+3. Samples the resident memory of our run (the Python process, and with its ffmpeg
+   children) every 50 ms and reports the peaks.
+4. Pipeline only: decodes the first frames into memory and times
+   ``LanePipeline.process`` + ``draw_hud`` per frame (the frame is first copied into a
+   scratch buffer so the stored frames stay clean; that copy is included), median fps
+   over batches.
+
+Prints one block of figures; ``--json`` prints them as JSON instead. A timing script,
+not a test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import psutil
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from lane.video import FrameReader, ffmpeg_exe, probe_video  # noqa: E402
+
+RSS_SAMPLE_S = 0.05
+
+
+def loop_clip(src: Path, dst: Path, seconds: float) -> Path:
+    """Concatenate ``src`` with itself (stream copy) until it lasts at least ``seconds``."""
+    info = probe_video(src)
+    if not info.duration_s:
+        raise SystemExit(f"{src}: duration unknown, cannot loop")
+    loops = max(0, int(np.ceil(seconds / info.duration_s)) - 1)
+    subprocess.run([ffmpeg_exe(), "-v", "error", "-y", "-stream_loop", str(loops), "-i", str(src),
+                    "-c", "copy", str(dst)], check=True)
+    return dst
+
+
+def time_plain_ffmpeg(src: Path, dst: Path, preset: str) -> float:
+    t0 = time.perf_counter()
+    subprocess.run([ffmpeg_exe(), "-v", "error", "-y", "-i", str(src), "-c:v", "libx264", "-preset", preset,
+                    "-pix_fmt", "yuv420p", str(dst)], check=True)
+    return time.perf_counter() - t0
+
+
+def time_ours(src: Path, dst: Path, preset: str) -> tuple[float, int, int]:
+    """Run ``python -m lane video``; return (seconds, peak RSS python, peak RSS with children)."""
+    t0 = time.perf_counter()
+    proc = subprocess.Popen([sys.executable, "-m", "lane", "video", str(src), str(dst), "--preset", preset],
+                            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    peaks = [0, 0]
+    done = threading.Event()
+
+    def sample() -> None:
+        try:
+            ps = psutil.Process(proc.pid)
+            while not done.is_set():
+                try:
+                    own = ps.memory_info().rss
+                    total = own + sum(c.memory_info().rss for c in ps.children(recursive=True))
+                except psutil.NoSuchProcess:
+                    break  # a child just exited between listing and reading it
+                peaks[0] = max(peaks[0], own)
+                peaks[1] = max(peaks[1], total)
+                time.sleep(RSS_SAMPLE_S)
+        except psutil.NoSuchProcess:
+            pass  # finished before the first sample
+
+    sampler = threading.Thread(target=sample, daemon=True)
+    sampler.start()
+    _, err = proc.communicate()
+    elapsed = time.perf_counter() - t0
+    done.set()
+    sampler.join()
+    if proc.returncode != 0:
+        raise SystemExit(f"python -m lane video failed: {err.decode(errors='replace')}")
+    return elapsed, peaks[0], peaks[1]
+
+
+def pipeline_fps(src: Path, *, frames: int, batch: int) -> tuple[float, float]:
+    """Median fps of process + draw_hud over batches; also the HUD's median ms/frame."""
+    from lane.config import LaneConfig
+    from lane.hud import draw_hud
+    from lane.pipeline import LanePipeline
+
+    info = probe_video(src)
+    stored = []
+    with FrameReader(src, info) as reader:
+        for i, frame in reader:
+            stored.append(frame.copy())
+            reader.release(frame)
+            if len(stored) >= frames:
+                break
+    cfg = LaneConfig()
+    pipe = LanePipeline(cfg)
+    scratch = np.empty_like(stored[0])
+    rates, hud_ms = [], []
+    for rep in range(3):  # the clip's frames three times: the tracker sees one jump per pass
+        for start in range(0, len(stored) - batch + 1, batch):
+            t0 = time.perf_counter()
+            t_hud = 0.0
+            for frame in stored[start:start + batch]:
+                np.copyto(scratch, frame)
+                res = pipe.process(scratch)
+                t1 = time.perf_counter()
+                draw_hud(scratch, res, cfg=cfg.hud)
+                t_hud += time.perf_counter() - t1
+            dt = time.perf_counter() - t0
+            if rep > 0:  # first pass warms caches and the geometry estimate
+                rates.append(batch / dt)
+                hud_ms.append(1000 * t_hud / batch)
+    return statistics.median(rates), statistics.median(hud_ms)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("clip", type=Path)
+    ap.add_argument("--seconds", type=float, default=60.0, help="loop the clip to at least this long")
+    ap.add_argument("--runs", type=int, default=2, help="runs of each (median reported)")
+    ap.add_argument("--preset", default="veryfast")
+    ap.add_argument("--frames", type=int, default=100, help="frames held in memory for pipeline-only fps")
+    ap.add_argument("--batch", type=int, default=25)
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+
+    with tempfile.TemporaryDirectory(prefix="lane-bench-") as tmp:
+        tmp = Path(tmp)
+        looped = loop_clip(args.clip, tmp / f"looped{args.clip.suffix or '.mp4'}", args.seconds)
+        info = probe_video(looped)
+        plain, ours, rss_py, rss_all = [], [], [], []
+        for _ in range(args.runs):
+            plain.append(time_plain_ffmpeg(looped, tmp / "plain.mp4", args.preset))
+            t, p, a = time_ours(looped, tmp / "ours.mp4", args.preset)
+            ours.append(t)
+            rss_py.append(p)
+            rss_all.append(a)
+        fps, hud_ms = pipeline_fps(args.clip, frames=args.frames, batch=args.batch)
+
+    frames = info.frame_count or 0
+    plain_s, ours_s = statistics.median(plain), statistics.median(ours)
+    figures = {
+        "clip": str(args.clip), "size": f"{info.width}x{info.height}", "fps": info.fps,
+        "looped_s": info.duration_s, "frames": frames, "preset": args.preset, "runs": args.runs,
+        "cpus": psutil.cpu_count(),
+        "ffmpeg_s": [round(x, 2) for x in plain], "ours_s": [round(x, 2) for x in ours],
+        "ffmpeg_median_s": round(plain_s, 2), "ours_median_s": round(ours_s, 2),
+        "ratio": round(ours_s / plain_s, 3),
+        "ffmpeg_fps": round(frames / plain_s, 1), "ours_fps": round(frames / ours_s, 1),
+        "pipeline_fps_median": round(fps, 1), "hud_ms_median": round(hud_ms, 2),
+        "peak_rss_python_mb": round(max(rss_py) / 2**20), "peak_rss_with_ffmpeg_mb": round(max(rss_all) / 2**20),
+    }
+    if args.json:
+        print(json.dumps(figures, indent=1))
+        return 0
+    print(f"clip            {args.clip} ({figures['size']}, {info.fps:g} fps) looped to "
+          f"{info.duration_s:.1f} s, {frames} frames, preset {args.preset}, {figures['cpus']} CPUs")
+    print(f"ffmpeg only     {figures['ffmpeg_median_s']:.2f} s median of {plain_s and figures['ffmpeg_s']}"
+          f"  ({figures['ffmpeg_fps']} fps)")
+    print(f"lane video      {figures['ours_median_s']:.2f} s median of {figures['ours_s']}"
+          f"  ({figures['ours_fps']} fps)")
+    print(f"ratio           {figures['ratio']:.3f}  (target <= 1.25)")
+    print(f"pipeline only   {figures['pipeline_fps_median']} fps median (process + draw_hud, "
+          f"HUD {figures['hud_ms_median']} ms/frame)")
+    print(f"peak RSS        {figures['peak_rss_python_mb']} MB python, "
+          f"{figures['peak_rss_with_ffmpeg_mb']} MB with its ffmpeg processes")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
