@@ -72,7 +72,8 @@ class TrackingConfig:
     # --- radius and direction (|curvature| thresholds, 1/m)
     straight_curvature_per_m: float = 1.0 / 3000.0  # below this radius_m is inf (straight)
     direction_slight_per_m: float = 1.0 / 2500.0    # R < 2.5 km: a slight curve a driver notices
-    direction_strong_per_m: float = 1.0 / 800.0     # R < 800 m: a real curve (highway minimum ~500 m)
+    direction_strong_per_m: float = 1.0 / 700.0     # R < 700 m: near a 110 km/h highway's design minimum, steady steering
+    direction_hysteresis: float = 0.2    # the class shown keeps its interval 20 % wider: no votes flip at a threshold
     direction_window: int = 10           # frames voted over (brief: ~10)
     direction_min_votes: int = 6         # a new class needs this many of the window to take over
     # --- departure

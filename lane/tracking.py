@@ -718,13 +718,33 @@ class LaneTracker:
         return self._direction
 
     def _classify(self, curvature: float) -> Direction:
+        """One frame's direction class from the signed curvature (1/m).
+
+        The class shown now keeps its interval widened by ``direction_hysteresis`` on each
+        side, so a curvature hovering at a threshold does not feed alternating votes.
+        """
         cfg = self.cfg
-        a = abs(curvature)
-        if a < cfg.direction_slight_per_m:
-            return Direction.STRAIGHT
-        if curvature > 0:
-            return Direction.RIGHT if a >= cfg.direction_strong_per_m else Direction.SLIGHT_RIGHT
-        return Direction.LEFT if a >= cfg.direction_strong_per_m else Direction.SLIGHT_LEFT
+        slight, strong = cfg.direction_slight_per_m, cfg.direction_strong_per_m
+        # Signed intervals [lo, hi) of each class on the curvature axis.
+        bounds = {
+            Direction.LEFT: (-math.inf, -strong),
+            Direction.SLIGHT_LEFT: (-strong, -slight),
+            Direction.STRAIGHT: (-slight, slight),
+            Direction.SLIGHT_RIGHT: (slight, strong),
+            Direction.RIGHT: (strong, math.inf),
+        }
+        current = bounds.get(self._direction)
+        if current is not None:
+            grow = 1.0 + cfg.direction_hysteresis
+            lo, hi = current
+            lo = lo * grow if lo < 0 else lo / grow
+            hi = hi * grow if hi > 0 else hi / grow
+            if lo <= curvature < hi:
+                return self._direction
+        for cls, (lo, hi) in bounds.items():
+            if lo <= curvature < hi:
+                return cls
+        return Direction.UNKNOWN  # NaN
 
     def _depart(self, off: float, rate: float, width: float) -> tuple[Departure, float]:
         """Raw departure state and time to line crossing from offset (m) and rate (m/s)."""

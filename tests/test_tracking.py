@@ -594,3 +594,17 @@ def test_a_less_lane_like_pair_does_not_replace_a_good_track_quickly(geom):
     assert outs[-1].status == "partial" and outs[-1].lane_width_m == pytest.approx(3.7, abs=0.05)
     out = tracker.update(LaneMeasurement(skewed, right), geometry=geom, dt_s=DT)
     assert "re-acquired" in out.events  # in the end the persistent evidence wins
+
+
+def test_direction_holds_when_curvature_hovers_at_a_threshold(geom):
+    cfg = TrackingConfig()
+    rng = np.random.default_rng(21)
+    sigma = np.array([0.03, 0.006, 0.0005])
+    tracker = LaneTracker(cfg)
+    directions = []
+    for _ in range(300):  # 12 s right at the slight/strong boundary (R = 700 m)
+        noise = (rng.normal(0, sigma), rng.normal(0, sigma))
+        out = tracker.update(lane(geom, curv=cfg.direction_strong_per_m, noise=noise), geometry=geom, dt_s=DT)
+        directions.append(out.direction)
+    assert set(directions) <= {Direction.SLIGHT_RIGHT, Direction.RIGHT}
+    assert sum(a != b for a, b in itertools.pairwise(directions)) <= 2
