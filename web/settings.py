@@ -100,6 +100,8 @@ SETTINGS: tuple[Setting, ...] = (
     Setting("JOB_LEASE_S", 60.0, _positive(float),
             "a running job whose heartbeat is older than this is taken as orphaned (worker died)"),
     Setting("PRESET", "veryfast", _text, "default x264 preset for the annotated video"),
+    Setting("PROGRESS_INTERVAL_S", 0.5, _positive(float),
+            "a running job writes progress and heartbeat this often: smooth bars, few writes"),
 )
 
 BY_NAME = {s.name: s for s in SETTINGS}

@@ -24,10 +24,9 @@ from .store import JobStore
 
 log = logging.getLogger("lane.worker")
 
-# How often a running job writes its progress and heartbeat, s. Progress callbacks come
-# faster (every frame batch); only the latest numbers are written, so the database sees
-# a handful of small writes a second whatever the frame rate.
-HEARTBEAT_S = 0.5
+# A running job writes progress and heartbeat every PROGRESS_INTERVAL_S (settings).
+# Progress callbacks come faster; only the latest numbers are written, so the database
+# sees a few small writes a second whatever the frame rate.
 # Longest user-facing error message; the traceback goes to the log.
 MAX_ERROR_CHARS = 300
 
@@ -116,9 +115,9 @@ class _Progress:
 
 
 def _heartbeat(store: JobStore, job_id: str, lease: str, progress: _Progress,
-               stop: threading.Event, lost: threading.Event) -> None:
+               stop: threading.Event, lost: threading.Event, interval_s: float) -> None:
     """Write progress and liveness until stopped; flag ``lost`` when the job was taken away."""
-    while not stop.wait(HEARTBEAT_S):
+    while not stop.wait(interval_s):
         done, total = progress.latest()
         try:
             if not store.heartbeat(job_id, lease, frames_done=done, frames_total=total):
@@ -148,7 +147,7 @@ def run_job(job_id: str, *, settings: Mapping[str, Any], store: JobStore, requeu
     folder = job_dir(settings, job_id)
     progress = _Progress()
     stop, lost = threading.Event(), threading.Event()
-    beat = threading.Thread(target=_heartbeat, args=(store, job_id, lease, progress, stop, lost),
+    beat = threading.Thread(target=_heartbeat, args=(store, job_id, lease, progress, stop, lost, settings["PROGRESS_INTERVAL_S"]),
                             name=f"heartbeat-{job_id[:8]}", daemon=True)
     beat.start()
     log.info("job %s: started (attempt %d)", job_id, job.attempts)
