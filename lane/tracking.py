@@ -328,6 +328,11 @@ class LaneTracker:
             raise TypeError(f"`meas` must be a LaneMeasurement, got {type(meas).__name__}")
         if not (isinstance(dt_s, (int, float)) and math.isfinite(dt_s) and dt_s >= 0):
             raise ValueError(f"`dt_s` must be a finite number >= 0 s, got {dt_s!r}")
+        if not (math.isfinite(geometry.m_per_px) and geometry.m_per_px > 0 and geometry.bev_size[1] >= 2):
+            raise ValueError(
+                f"`geometry` needs m_per_px > 0 and a bird's-eye view at least 2 rows high, "
+                f"got m_per_px={geometry.m_per_px!r}, bev_size={tuple(geometry.bev_size)!r}"
+            )
         cfg = self.cfg
         if self._geometry is not None and geometry is not self._geometry and self._x is not None:
             self._rebase(self._geometry, geometry)

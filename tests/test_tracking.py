@@ -362,6 +362,8 @@ def test_invalid_inputs(geom):
         tracker.update(lane(geom), geometry=geom, dt_s=-0.04)
     with pytest.raises(TypeError, match="meas"):
         tracker.update(None, geometry=geom, dt_s=DT)
+    with pytest.raises(ValueError, match="geometry"):
+        tracker.update(lane(geom), geometry=replace(geom, m_per_px=0.0), dt_s=DT)
     bad = LineMeasurement((float("nan"), 0.0, 1.0), 10, (0.0, 1.0), 0.5)
     out = tracker.update(LaneMeasurement(bad, None), geometry=geom, dt_s=DT)
     assert out.status == "lost" and "left: invalid fit" in out.rejected
