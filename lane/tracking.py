@@ -50,11 +50,26 @@ curvature are within the configured gates (widened to ``gate_sigma`` predicted s
 bridging, capped); a pair must also have a plausible width that agrees with the tracked one,
 be near-parallel relative to the tracked spread, and agree in curvature, else the less
 consistent line is dropped. Without a prediction (start, after a loss) a pair is accepted
-when plausible on its own (width, parallel, curvature, camera between the lines); a lone
-line may start a track with the nominal width. A self-consistent pair that keeps
-disagreeing with the track for ``reacquire_frames`` frames replaces it (the track had
-locked onto something wrong). When the vehicle is near a line and the candidates match the
-neighbouring lane, the track is re-labelled (lane change) instead of rejecting them.
+when plausible on its own (width, parallel, curvature within their fit noise, camera
+between the lines); a lone line (or the good line of an implausible pair) may start a track
+with the nominal width when it is long and solid-like. A self-consistent pair that keeps
+being refused replaces the track after ``reacquire_frames`` frames when it is at least as
+lane-like (width near nominal, parallel) as the track, and after ``reacquire_max_frames``
+in any case (the track had locked onto something wrong). When the vehicle is near a line
+and the candidates match the neighbouring lane, the track is re-labelled (lane change)
+instead of rejecting them. A side not accepted for ``prior_drop_frames`` frames gets no
+prior from ``predicted_fits`` so the pipeline window-searches it afresh.
+
+Direction, departure, line type
+-------------------------------
+Direction: the filtered curvature is classed per frame (thresholds in 1/m; the class shown
+keeps a ``direction_hysteresis`` wider interval), then voted over ``direction_window``
+frames; a new class needs ``direction_min_votes`` (the first answer comes at once). Lost
+frames vote UNKNOWN. Departure: the margin between each car edge (``car_width_m``) and
+its line, and the offset rate, give the time to line crossing; a warning needs
+``departure_enter_frames`` consecutive raw warnings and clears after
+``departure_exit_frames`` clear frames. Line type: a running average of each side's
+coverage on measured frames, solid above ``solid_above``, dashed below ``dashed_below``.
 
 Metre scale
 -----------
