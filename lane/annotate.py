@@ -106,7 +106,7 @@ def annotate_video(src, dst, *, config: LaneConfig | None = None, camera=None, p
         writer = FrameWriter(dst, width=info.width, height=info.height, fps=info.fps, preset=preset,
                              audio_src=src if info.has_audio else None,
                              audio_copy=info.audio_codec == "aac", max_duration_s=max_duration_s,
-                             on_written=reader.release)
+                             on_written=reader.release, sar=info.sar)
         telemetry = TelemetryRecorder(fps=info.fps, json_path=telemetry_json, csv_path=telemetry_csv)
         next_call = 0.0
         done = 0
@@ -149,7 +149,7 @@ def annotate_video(src, dst, *, config: LaneConfig | None = None, camera=None, p
         "input": {"name": src.name, **info.to_dict()},
         "output": {"width": out_w, "height": out_h, "fps": round(info.fps, 4), "frames": done,
                    "codec": "h264", "pix_fmt": "yuv420p",
-                   "padded": (out_w, out_h) != (info.width, info.height),
+                   "padded": (out_w, out_h) != (info.width, info.height), "sar": info.sar,
                    "has_audio": info.has_audio},
         "processing": {"seconds": round(seconds, 3), "fps": round(done / seconds, 2) if seconds else None,
                        "preset": preset, "inset": hud_cfg.inset, "camera": str(camera) if camera else None,

@@ -288,10 +288,14 @@ def _draw_inset(frame: np.ndarray, result: FrameResult, sc: _Scale, frac: float)
         return
     h, w = frame.shape[:2]
     mh, mw = mask.shape
-    iw = max(32, round(frac * w))
-    ih = round(iw * mh / mw)
-    ih = min(ih, h // 2)
-    iw = round(ih * mw / mh) if ih < round(iw * mh / mw) else iw
+    # A schematic, not a measurement: a bird's-eye view is usually tall and narrow, so it
+    # is stretched sideways (up to the box below) to keep lines and windows readable.
+    ih = max(16, round(0.40 * h))
+    iw = int(np.clip(round(ih * mw / mh), round(0.6 * frac * w), round(frac * w)))
+    iw = max(16, min(iw, w - 2 * sc.pad))
+    ih = min(ih, h - 2 * sc.pad)
+    if iw <= 0 or ih <= 0:
+        return
     x0, y0 = w - iw - sc.pad, sc.pad
     small = cv2.resize(mask, (iw, ih), interpolation=cv2.INTER_LINEAR)  # AREA costs ~10x more
     canvas = cv2.merge([small // 2, small, small // 2])  # mask pixels in green-white

@@ -103,6 +103,10 @@ class VideoInfo:
     container : str
         Demuxer name (``mov,mp4,m4a,3gp,3g2,mj2``, ``matroska,webm``, ...).
     audio_codec : str or None
+    sar : str
+        Sample (pixel) aspect ratio "num:den" of the upright frames; "1:1" for square
+        pixels. Kept on the output so anamorphic video (PAL 720x576 shown 16:9) keeps its
+        shape.
     """
 
     width: int
@@ -116,6 +120,7 @@ class VideoInfo:
     variable_fps: bool = False
     container: str = ""
     audio_codec: str | None = None
+    sar: str = "1:1"
 
     def to_dict(self) -> dict:
         return {
@@ -124,7 +129,7 @@ class VideoInfo:
             "duration_s": None if self.duration_s is None else round(self.duration_s, 3),
             "codec": self.codec, "has_audio": self.has_audio, "rotation": self.rotation,
             "variable_fps": self.variable_fps, "container": self.container,
-            "audio_codec": self.audio_codec,
+            "audio_codec": self.audio_codec, "sar": self.sar,
         }
 
 
@@ -143,6 +148,7 @@ _RE_VIDEO = re.compile(r"Stream #0:\d+[^:]*: Video: (?P<codec>\w+)(?P<rest>.*)$"
 _RE_AUDIO = re.compile(r"Stream #0:\d+[^:]*: Audio: (?P<codec>\w+)", re.M)
 _RE_SIZE = re.compile(r"(?<![\w.])(\d{2,5})x(\d{2,5})(?![\w.])")
 _RE_RATE = re.compile(r"(\d+(?:\.\d+)?)(k?) (fps|tbr)")
+_RE_SAR = re.compile(r"SAR (\d+):(\d+)")
 _RE_ROT_MATRIX = re.compile(r"rotation of (-?\d+(?:\.\d+)?) degrees")
 _RE_ROT_TAG = re.compile(r"^\s*rotate\s*:\s*(-?\d+)", re.M)
 
@@ -211,14 +217,21 @@ def parse_ffmpeg_info(stderr: str, *, name: str = "input") -> VideoInfo:
         if m_tag is not None:
             rotation = int(m_tag.group(1)) % 360
     rotation = (int(round(rotation / 90.0)) * 90) % 360
+    sar_num, sar_den = 1, 1
+    m_sar = _RE_SAR.search(rest)
+    if m_sar is not None and int(m_sar.group(1)) > 0 and int(m_sar.group(2)) > 0:
+        sar_num, sar_den = int(m_sar.group(1)), int(m_sar.group(2))
     if rotation in (90, 270):
         width, height = height, width
+        sar_num, sar_den = sar_den, sar_num  # pixels turn with the picture
+    sar = Fraction(sar_num, sar_den)
 
     m_a = _RE_AUDIO.search(stderr)
     return VideoInfo(
         width=width, height=height, fps=fps, frame_count=frame_count, duration_s=duration,
         codec=codec, has_audio=m_a is not None, rotation=rotation, variable_fps=variable,
         container=container, audio_codec=m_a.group("codec") if m_a else None,
+        sar=f"{sar.numerator}:{sar.denominator}",
     )
 
 
@@ -509,7 +522,8 @@ def even_size(width: int, height: int) -> tuple[int, int]:
 
 def encoder_command(dst: str, *, width: int, height: int, fps: float, preset: str = "veryfast",
                     audio_src: str | None = None, audio_copy: bool = False,
-                    max_duration_s: float | None = None, crf: int | None = None) -> list[str]:
+                    max_duration_s: float | None = None, crf: int | None = None,
+                    sar: str = "1:1") -> list[str]:
     """Build the ffmpeg command that encodes rawvideo BGR from stdin into H.264 MP4.
 
     Parameters
@@ -524,6 +538,8 @@ def encoder_command(dst: str, *, width: int, height: int, fps: float, preset: st
     audio_src : str, optional
         File whose first audio stream is muxed in (re-encoded to AAC unless
         ``audio_copy``).
+    sar : str
+        Pixel aspect ratio "num:den" to tag the output with.
     """
     yuv = width % 2 == 0 and height % 2 == 0
     cmd = [ffmpeg_exe(), "-hide_banner", "-nostdin", "-v", "error", "-y",
@@ -536,9 +552,14 @@ def encoder_command(dst: str, *, width: int, height: int, fps: float, preset: st
         cmd += ["-c:a", "copy"] if audio_copy else ["-c:a", "aac", "-b:a", "128k"]
     else:
         cmd += ["-map", "0:v:0"]
+    filters = []
     if width % 2 or height % 2:
         ow, oh = even_size(width, height)
-        cmd += ["-vf", f"pad={ow}:{oh}:0:0:black"]
+        filters.append(f"pad={ow}:{oh}:0:0:black")
+    if sar != "1:1":
+        filters.append(f"setsar={sar.replace(':', '/')}")
+    if filters:
+        cmd += ["-vf", ",".join(filters)]
     cmd += ["-c:v", "libx264", "-preset", preset, "-pix_fmt", "yuv420p"]
     if crf is not None:
         cmd += ["-crf", str(crf)]
@@ -557,7 +578,8 @@ class FrameWriter:
 
     def __init__(self, dst, *, width: int, height: int, fps: float, preset: str = "veryfast",
                  audio_src=None, audio_copy: bool = False, max_duration_s: float | None = None,
-                 on_written=None, queue_size: int = POOL_SIZE - 2, crf: int | None = None):
+                 on_written=None, queue_size: int = POOL_SIZE - 2, crf: int | None = None,
+                 sar: str = "1:1"):
         self.dst = Path(dst)
         self.tmp = self.dst.with_name(f".{self.dst.name}.part-{os.getpid()}-{threading.get_ident()}.mp4")
         self.yuv = width % 2 == 0 and height % 2 == 0
@@ -567,7 +589,7 @@ class FrameWriter:
         self._on_written = on_written
         cmd = encoder_command(str(self.tmp), width=width, height=height, fps=fps, preset=preset,
                               audio_src=None if audio_src is None else str(audio_src),
-                              audio_copy=audio_copy, max_duration_s=max_duration_s, crf=crf)
+                              audio_copy=audio_copy, max_duration_s=max_duration_s, crf=crf, sar=sar)
         self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
                                       stderr=subprocess.PIPE, bufsize=0)
         _grow_pipe(self._proc.stdin)

@@ -51,7 +51,7 @@ def _codec_args(path: Path) -> list[str]:
 
 def make_clip(path, *, size: tuple[int, int] = (320, 240), fps: float = 25, frames: int = 30,
               audio: bool = False, vfr: bool = False, rotation: int = 0,
-              faststart: bool = True, pix_fmt: str | None = None) -> Path:
+              faststart: bool = True, pix_fmt: str | None = None, sar: str | None = None) -> Path:
     """Encode a ``testsrc`` clip (``testsrc2`` cannot make odd sizes).
 
     Parameters
@@ -75,6 +75,8 @@ def make_clip(path, *, size: tuple[int, int] = (320, 240), fps: float = 25, fram
     pix_fmt : str, optional
         Override the codec's pixel format; odd sizes default to yuv444p (4:2:0 cannot
         hold them).
+    sar : str, optional
+        Pixel aspect ratio "num/den" (anamorphic video, e.g. "64/45" for PAL 16:9).
     """
     path = Path(path)
     w, h = size
@@ -83,8 +85,14 @@ def make_clip(path, *, size: tuple[int, int] = (320, 240), fps: float = 25, fram
            "-i", f"testsrc=size={w}x{h}:rate={fps}:duration={dur}"]
     if audio:
         cmd += ["-f", "lavfi", "-i", f"sine=frequency=440:sample_rate=44100:duration={dur}"]
+    filters = []
     if vfr:
-        cmd += ["-vf", "select='not(between(n\\,10\\,19))'", "-fps_mode", "vfr"]
+        filters.append("select='not(between(n\\,10\\,19))'")
+        cmd += ["-fps_mode", "vfr"]
+    if sar:
+        filters.append(f"setsar={sar}")
+    if filters:
+        cmd += ["-vf", ",".join(filters)]
     codec = list(_codec_args(path))
     if pix_fmt is None and (w % 2 or h % 2) and "-pix_fmt" in codec:
         pix_fmt = "yuv444p"

@@ -88,6 +88,12 @@ def test_parse_banner(rates, rot, fps, vfr, size, rotation):
     assert info.has_audio and info.audio_codec == "aac"
 
 
+def test_parse_banner_sar_turns_with_rotation():
+    banner = BANNER.format(rates="25 fps, 25 tbr", rot="-90.00").replace("SAR 1:1 DAR 16:9", "SAR 4:3 DAR 64:27")
+    info = parse_ffmpeg_info(banner)
+    assert (info.width, info.height, info.sar) == (1080, 1920, "3:4")
+
+
 def test_fps_fraction_is_exact_for_ntsc():
     assert fps_fraction(30000 / 1001) == "30000/1001"
     assert fps_fraction(25.0) == "25/1"
@@ -159,6 +165,15 @@ def test_odd_size_is_padded_to_even(tmp_path):
     dst = probe_stream(out)
     # one black column/row is added at the right/bottom: every input pixel is kept
     assert (dst["width"], dst["height"], dst["pix_fmt"], dst["frames"]) == (322, 240, "yuv420p", 12)
+
+
+def test_anamorphic_pixels_keep_their_aspect(tmp_path):
+    clip = make_clip(tmp_path / "pal.mp4", size=(360, 288), frames=5, sar="64/45")
+    assert probe_video(clip).sar == "64:45"
+    out = tmp_path / "out.mp4"
+    summary = annotate_video(clip, out)
+    assert summary["output"]["sar"] == "64:45"
+    assert probe_video(out).sar == "64:45"
 
 
 def test_vfr_input_becomes_constant_rate(tmp_path):
