@@ -42,6 +42,7 @@ class Clips:
     road: Path        # synthetic road, lanes the pipeline finds: 320x180, 25 fps
     road_frames: int
     small: Path       # testsrc, 160x120, 10 frames: the quickest valid video
+    long: Path        # testsrc, 320x180, 750 frames: a job that runs for a few seconds
     jpeg: Path
     audio_only: Path
     random_bytes: Path
@@ -61,6 +62,7 @@ def make_clips(folder: Path) -> Clips:
     road_frames = 150
     road = make_road_clip(folder / "road.mp4", size=(320, 180), frames=road_frames, fps=25)
     small = make_clip(folder / "small.mp4", size=(160, 120), fps=10, frames=10)
+    long = make_clip(folder / "long.mp4", size=(320, 180), fps=25, frames=750)
     jpeg = folder / "photo.jpg"
     _ffmpeg("-f", "lavfi", "-i", "testsrc=size=160x120", "-frames:v", "1", str(jpeg))
     audio = folder / "sound.m4a"
@@ -76,7 +78,7 @@ def make_clips(folder: Path) -> Clips:
     assert mdat > 0, "expected an mdat box in the faststart clip"
     header_only = folder / "header-only.mp4"
     header_only.write_bytes(data[: mdat + 4])
-    return Clips(road=road, road_frames=road_frames, small=small, jpeg=jpeg, audio_only=audio,
+    return Clips(road=road, road_frames=road_frames, small=small, long=long, jpeg=jpeg, audio_only=audio,
                  random_bytes=rnd, truncated_index=truncated, header_only=header_only)
 
 
@@ -147,7 +149,22 @@ class Api:
             time.sleep(POLL_S)
 
     def get(self, url: str, **headers: str):
-        return self.client.get(url, headers={**self.headers, **headers})
+        """GET with the body read and the response closed (file responses hold the file open)."""
+        response = self.client.get(url, headers={**self.headers, **headers})
+        response.get_data()
+        response.close()
+        return response
+
+    def wait_running(self, job_id: str, timeout_s: float = WAIT_S) -> dict[str, Any]:
+        """Poll until the worker reported progress on the job (it is mid-run)."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            job = self.job(job_id)
+            if job["status"] == "running" and job["frames_done"] > 0:
+                return job
+            if job["status"] in ("done", "failed") or time.monotonic() > deadline:
+                raise AssertionError(f"job {job_id} was never seen mid-run: {job}")
+            time.sleep(POLL_S)
 
 
 @pytest.fixture

@@ -147,8 +147,8 @@ def run_job(job_id: str, *, settings: Mapping[str, Any], store: JobStore, requeu
     folder = job_dir(settings, job_id)
     progress = _Progress()
     stop, lost = threading.Event(), threading.Event()
-    beat = threading.Thread(target=_heartbeat, args=(store, job_id, lease, progress, stop, lost, settings["PROGRESS_INTERVAL_S"]),
-                            name=f"heartbeat-{job_id[:8]}", daemon=True)
+    beat = threading.Thread(target=_heartbeat, name=f"heartbeat-{job_id[:8]}", daemon=True,
+                            args=(store, job_id, lease, progress, stop, lost, settings["PROGRESS_INTERVAL_S"]))
     beat.start()
     log.info("job %s: started (attempt %d)", job_id, job.attempts)
     try:
@@ -201,9 +201,10 @@ def run_job(job_id: str, *, settings: Mapping[str, Any], store: JobStore, requeu
         if store.release(job_id, lease):
             requeue(job_id)
         raise
-    except Exception as exc:  # a bug or a broken encoder: this job fails, the worker lives on
-        log.exception("job %s: failed with an internal error", job_id)
-        store.fail(job_id, lease, f"internal error while processing the video: {_short(exc)}")
+    except Exception as exc:  # a bug, a broken encoder, a calibration that does not fit: this job
+        # fails with a short reason, the traceback goes to the log, the worker lives on
+        log.exception("job %s: failed", job_id)
+        store.fail(job_id, lease, f"processing failed: {_short(exc)}")
     finally:
         stop.set()
         beat.join(timeout=5)
