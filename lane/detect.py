@@ -21,7 +21,7 @@ def _valid_core(geometry: RoadGeometry, cfg: ThresholdConfig) -> np.ndarray:
     """Bird's-eye px far enough inside the frame that both ridge sides see the road."""
     d = marking_half_width_px(geometry.m_per_px, cfg=cfg)
     valid = mask_bev_valid(geometry).astype(np.uint8)
-    return cv2.erode(valid, np.ones((1, 2 * d + 3), np.uint8)) > 0
+    return cv2.erode(valid, np.ones((1, 2 * d + 3), np.uint8)) * np.uint8(255)   # uint8 0/255: cheap to AND
 
 
 def bev_marking_mask(frame_bgr: np.ndarray, geometry: RoadGeometry, *, cfg: ThresholdConfig) -> np.ndarray:

@@ -43,13 +43,24 @@ def fit_poly(
     y0 = float(ys.mean())
     ys_ = max(float(np.ptp(ys)), 1.0)
     t = (ys - y0) / ys_
-    cols = [t**2, t, np.ones_like(t)] if degree == 2 else [t, np.ones_like(t)]
-    a_mat = np.column_stack(cols) * w[:, None]
-    coef, *_ = np.linalg.lstsq(a_mat, xs * w, rcond=None)
+    # Weighted normal equations from power sums: a 3x3 solve, far cheaper than lstsq on
+    # (N, 3) and well conditioned because t is in [-1, 1].
+    w2 = w * w
+    k = degree + 1
+    pw = [w2, w2 * t]
+    for _ in range(2 * degree - 1):
+        pw.append(pw[-1] * t)
+    sums = np.array([p.sum() for p in pw])                      # sum w t^j, j = 0 .. 2*degree
+    rhs = np.array([(pw[j] * xs).sum() for j in range(k)])      # sum w x t^j
+    ata = np.array([[sums[i + j] for j in range(k)] for i in range(k)])
+    try:
+        sol = np.linalg.solve(ata, rhs)                          # coefficients of t^0 .. t^degree
+    except np.linalg.LinAlgError:
+        sol = np.linalg.lstsq(ata, rhs, rcond=None)[0]
     if degree == 2:
-        p2, p1, p0 = coef
+        p0, p1, p2 = sol
     else:
-        p2, (p1, p0) = 0.0, coef
+        (p0, p1), p2 = sol, 0.0
     # Back to x = a*y^2 + b*y + c in the original y.
     a = p2 / ys_**2
     b = p1 / ys_ - 2.0 * p2 * y0 / ys_**2

@@ -1,9 +1,10 @@
 """Find the two ego lane lines in a bird's-eye marking mask.
 
-Both searches work on per-row prefix sums of the mask (count and sum of x per row), so the
-pixels inside any horizontal band of any row cost O(1) to count: a window or a band around
-a prior fit is a few vector operations over its rows, never a scan of all mask pixels.
-Each line is then fitted to per-row centroids weighted by their pixel counts.
+The window search works on per-row prefix sums of the mask (count and sum of x per row), so
+the pixels inside any window cost O(its rows) to count, never a scan of all mask pixels per
+window. The band search around a prior fit takes the lit pixels once and keeps those near
+the fit in one vector pass per line. Each line is then fitted to per-row centroids weighted
+by their pixel counts, and refitted in a narrow band around that first fit.
 
 Sizes are given in metres (``SearchConfig``) and converted with the view's ``m_per_px``, so
 the same defaults hold for any camera and view size.
@@ -41,6 +42,28 @@ class _Prefix:
         hi = np.maximum(hi, lo)
         n = self.n[rows, hi] - self.n[rows, lo]
         sx = self.sx[rows, hi] - self.sx[rows, lo]
+        return n, sx
+
+
+class _Pixels:
+    """The mask's lit pixels once (row, column); per-row counts in a curved band in O(lit).
+
+    Used for band searches around a fit (one pass per line); the window search uses
+    ``_Prefix`` instead, where each window costs O(its rows).
+    """
+
+    def __init__(self, mask: np.ndarray):
+        self.h = mask.shape[0]
+        ys, xs = np.nonzero(mask)
+        self.ys = ys.astype(np.int64)
+        self.xs = xs.astype(np.float64)
+
+    def around(self, fit, band_px: float):
+        """Counts and x-sums per row (all rows) of pixels within ``band_px`` of ``fit``."""
+        x_pred = eval_poly(fit, np.arange(self.h))
+        sel = np.abs(self.xs - x_pred[self.ys]) <= band_px
+        n = np.bincount(self.ys[sel], minlength=self.h)
+        sx = np.bincount(self.ys[sel], weights=self.xs[sel], minlength=self.h)
         return n, sx
 
 
@@ -87,7 +110,7 @@ def _line_from_rows(rows, n, sx, shape, *, cfg: SearchConfig, m_per_px: float) -
     )
 
 
-def _refine(pre: "_Prefix", line: LineMeasurement | None, shape, *, cfg: SearchConfig, m_per_px: float) -> LineMeasurement | None:
+def _refine(pix: _Pixels, line: LineMeasurement | None, shape, *, cfg: SearchConfig, m_per_px: float) -> LineMeasurement | None:
     """Refit a line to the pixels in a narrow band around its first fit.
 
     Window or wide-band centroids mix paint with clutter inside the margin; a second
@@ -95,11 +118,8 @@ def _refine(pre: "_Prefix", line: LineMeasurement | None, shape, *, cfg: SearchC
     """
     if line is None or cfg.refine_band_m <= 0:
         return line
-    rows = np.arange(shape[0])
-    x = eval_poly(line.bev_fit, rows)
-    band = cfg.refine_band_m / m_per_px
-    n, sx = pre.band(rows, np.floor(x - band).astype(np.int64), np.ceil(x + band).astype(np.int64) + 1)
-    better = _line_from_rows(rows, n, sx, shape, cfg=cfg, m_per_px=m_per_px)
+    n, sx = pix.around(line.bev_fit, cfg.refine_band_m / m_per_px)
+    better = _line_from_rows(np.arange(shape[0]), n, sx, shape, cfg=cfg, m_per_px=m_per_px)
     return better if better is not None else line
 
 
@@ -166,7 +186,7 @@ def sliding_window_search(
     camera_x_px: float | None = None,
     debug: bool = False,
     _sides: tuple[bool, bool] = (True, True),
-    _prefix: _Prefix | None = None,
+    _pixels: _Pixels | None = None,
 ) -> LaneMeasurement:
     """Histogram + sliding-window search for the ego-left and ego-right lines.
 
@@ -189,7 +209,8 @@ def sliding_window_search(
     """
     shape = bev_mask.shape[:2]
     m, cam = _scales(shape, m_per_px, camera_x_px)
-    pre = _prefix if _prefix is not None else _Prefix(bev_mask)
+    pre = _Prefix(bev_mask)
+    pix = _pixels if _pixels is not None else _Pixels(bev_mask)
     starts = _histogram_peaks(pre, cfg=cfg, m_per_px=m, camera_x_px=cam)
     lines, boxes = [], []
     for start, wanted in zip(starts, _sides):
@@ -199,7 +220,7 @@ def sliding_window_search(
         rows, n, sx, bx = _windows(pre, start, cfg=cfg, m_per_px=m)
         boxes.extend(bx)
         line = _line_from_rows(rows, n, sx, shape, cfg=cfg, m_per_px=m) if len(rows) else None
-        lines.append(_refine(pre, line, shape, cfg=cfg, m_per_px=m))
+        lines.append(_refine(pix, line, shape, cfg=cfg, m_per_px=m))
     dbg = SearchDebug(bev_mask=bev_mask, windows=tuple(boxes)) if debug else None
     return LaneMeasurement(left=lines[0], right=lines[1], debug=dbg)
 
@@ -231,7 +252,7 @@ def search_around(
     shape = bev_mask.shape[:2]
     h = shape[0]
     m, cam = _scales(shape, m_per_px, camera_x_px)
-    pre = _Prefix(bev_mask)
+    pix = _Pixels(bev_mask)
     band = cfg.band_margin_m / m
     rows = np.arange(h)
     lines: list[LineMeasurement | None] = [None, None]
@@ -239,16 +260,18 @@ def search_around(
     for i, fit in enumerate((left_fit, right_fit)):
         if fit is None:
             continue
-        x_pred = eval_poly(fit, rows)
-        lo = np.floor(x_pred - band).astype(np.int64)
-        hi = np.ceil(x_pred + band).astype(np.int64) + 1
-        n, sx = pre.band(rows, lo, hi)
-        lines[i] = _refine(pre, _line_from_rows(rows, n, sx, shape, cfg=cfg, m_per_px=m), shape, cfg=cfg, m_per_px=m)
-        step = max(1, h // max(1, cfg.n_windows))
-        boxes.extend((int(lo[r0:r0 + step].min()), r0, int(hi[r0:r0 + step].max()), min(h, r0 + step)) for r0 in range(0, h, step))
+        n, sx = pix.around(fit, band)
+        lines[i] = _refine(pix, _line_from_rows(rows, n, sx, shape, cfg=cfg, m_per_px=m), shape, cfg=cfg, m_per_px=m)
+        if debug:
+            x_pred = eval_poly(fit, rows)
+            step = max(1, h // max(1, cfg.n_windows))
+            boxes.extend(
+                (int(np.floor(x_pred[r0:r0 + step].min() - band)), r0, int(np.ceil(x_pred[r0:r0 + step].max() + band)), min(h, r0 + step))
+                for r0 in range(0, h, step)
+            )
     missing = (left_fit is None, right_fit is None)
     if any(missing):
-        found = sliding_window_search(bev_mask, cfg=cfg, m_per_px=m, camera_x_px=cam, debug=debug, _sides=missing, _prefix=pre)
+        found = sliding_window_search(bev_mask, cfg=cfg, m_per_px=m, camera_x_px=cam, debug=debug, _sides=missing, _pixels=pix)
         if missing[0]:
             lines[0] = found.left
         if missing[1]:

@@ -24,13 +24,16 @@ from .config import ThresholdConfig
 
 
 def _side_contrast(channel: np.ndarray, d_px: int) -> np.ndarray:
-    """Return ``min(c - c[x - d], c - c[x + d])`` per pixel, int16 (0 at the borders)."""
-    c = channel.astype(np.int16)
-    out = np.zeros_like(c)
-    if d_px <= 0 or c.shape[1] <= 2 * d_px:
+    """Return ``min(c - c[x - d], c - c[x + d])`` per pixel, saturated to uint8 (0 at borders).
+
+    Saturating subtraction keeps it all in uint8 OpenCV calls: only positive contrast
+    (brighter than both sides) matters.
+    """
+    out = np.zeros_like(channel)
+    if d_px <= 0 or channel.shape[1] <= 2 * d_px:
         return out
-    mid = c[:, d_px:-d_px]
-    out[:, d_px:-d_px] = np.minimum(mid - c[:, : -2 * d_px], mid - c[:, 2 * d_px:])
+    mid = channel[:, d_px:-d_px]
+    out[:, d_px:-d_px] = cv2.min(cv2.subtract(mid, channel[:, : -2 * d_px]), cv2.subtract(mid, channel[:, 2 * d_px:]))
     return out
 
 
@@ -56,7 +59,7 @@ def lane_mask(
     m_per_px : float, optional
         Metres per px across the road (bird's-eye view). Default: a marking is taken to be
         about 1 % of the image width wide (a near-field guess for plain frames).
-    valid : ndarray (H, W) bool, optional
+    valid : ndarray (H, W) bool or uint8 0/255, optional
         Pixels that see the road (e.g. ``perspective.mask_bev_valid``); others are never paint.
 
     Returns
@@ -77,14 +80,28 @@ def lane_mask(
 
     # Local road level: a wide box (about 6 marking widths) mostly sees road, so the
     # relative margin follows lighting (bright concrete needs more contrast than asphalt).
-    level = cv2.blur(light, (max(3, 6 * d) | 1, max(3, 2 * d) | 1)).astype(np.float32)
-    need = np.maximum(cfg.ridge_min_contrast, cfg.ridge_rel_contrast * level)
-    white = (_side_contrast(light, d) > need) & (light > cfg.dark_floor_l)
-    yellow = (_side_contrast(yel, d) > cfg.yellow_min_b) & (yel > cfg.yellow_abs_b)
-    paint = white | yellow
+    level = cv2.blur(light, (max(3, 6 * d) | 1, max(3, 2 * d) | 1))
+    need = cv2.max(cv2.convertScaleAbs(level, alpha=cfg.ridge_rel_contrast), float(cfg.ridge_min_contrast))
+    white = cv2.bitwise_and(
+        cv2.compare(_side_contrast(light, d), need, cv2.CMP_GT),
+        cv2.compare(light, float(cfg.dark_floor_l), cv2.CMP_GT),
+    )
+    yellow = cv2.bitwise_and(
+        cv2.compare(_side_contrast(yel, d), float(cfg.yellow_min_b), cv2.CMP_GT),
+        cv2.compare(yel, float(cfg.yellow_abs_b), cv2.CMP_GT),
+    )
+    mask = cv2.bitwise_or(white, yellow)
+    if cfg.dark_line_contrast > 0:
+        # Concrete highways mark lanes with slab joints and raised dots: the joint is a
+        # thin DARK line (darker than both sides by a marking width).
+        need_dark = cv2.max(cv2.convertScaleAbs(level, alpha=0.5 * cfg.ridge_rel_contrast), float(cfg.dark_line_contrast))
+        dark = cv2.bitwise_and(
+            cv2.compare(_side_contrast(cv2.bitwise_not(light), d), need_dark, cv2.CMP_GT),
+            cv2.compare(level, float(cfg.dark_line_min_level), cv2.CMP_GT),
+        )
+        mask = cv2.bitwise_or(mask, dark)
     if valid is not None:
-        paint &= valid
-    mask = paint.astype(np.uint8) * 255
+        mask = cv2.bitwise_and(mask, valid if valid.dtype == np.uint8 else valid.astype(np.uint8) * 255)
     # Paint is elongated along the road (vertical in the bird's-eye view): an opening
     # with a short vertical bar drops specks but keeps every marking.
     run_px = int(round(cfg.min_length_m / max(m_per_px, 1e-6)))
