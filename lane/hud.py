@@ -183,12 +183,14 @@ def _draw_line(frame: np.ndarray, line: Line, colour, thick: int) -> None:
     pts = np.round(line.image_xy).astype(np.int32)
     if len(pts) < 2:
         return
+    # anti-aliasing a 4+ px line costs 4x and hardly shows: only thin lines get it
+    kind = cv2.LINE_AA if thick < 4 else cv2.LINE_8
     if line.measured:
-        cv2.polylines(frame, [pts], False, colour, thick, cv2.LINE_AA)
+        cv2.polylines(frame, [pts], False, colour, thick, kind)
         return
     # a predicted line is drawn dashed so it is never mistaken for a measured one
     for i in range(0, len(pts) - 1, 2):
-        cv2.line(frame, tuple(map(int, pts[i])), tuple(map(int, pts[i + 1])), colour, thick, cv2.LINE_AA)
+        cv2.line(frame, tuple(map(int, pts[i])), tuple(map(int, pts[i + 1])), colour, thick, kind)
 
 
 def _draw_arrow(frame: np.ndarray, box: tuple[int, int, int, int], bend: float, colour) -> None:
