@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import secrets
 import shutil
+import signal
 import threading
 import time
 from dataclasses import dataclass
@@ -93,8 +94,26 @@ def make_queue(settings: Mapping[str, Any]) -> JobQueue:
         run_job(job_id, settings=frozen, store=store, requeue=lambda jid: queue.enqueue(jid))
 
     task = huey.task(name="process_job")(process_job)
+    huey.on_startup(name="die_with_consumer")(die_with_parent)
     queue = JobQueue(huey=huey, process_job=task, backend=backend)
     return queue
+
+
+def die_with_parent() -> None:
+    """Make this job process die when its consumer dies (Linux; elsewhere a no-op).
+
+    Without it a job process outlives a killed consumer and goes on taking jobs,
+    unsupervised. Dying instead leaves its job with a stale heartbeat, which the next
+    worker retries.
+    """
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        pr_set_pdeathsig = 1
+        libc.prctl(pr_set_pdeathsig, signal.SIGKILL)
+    except (OSError, AttributeError):
+        pass  # not Linux: the stale-heartbeat path still recovers the job
 
 
 class _Progress:

@@ -1,0 +1,145 @@
+"""Worker processes for real: restart survival, dead workers, shutdown, Redis, ``python app.py``."""
+
+from __future__ import annotations
+
+import json
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+import urllib.request
+import uuid
+from pathlib import Path
+
+import pytest
+
+from tests.webhelpers import (ROOT, WAIT_S, Api, clips, free_port, make_app, redis_url_or_skip,  # noqa: F401
+                              running_worker, stop_process, worker_env)
+from web.store import JobStore
+
+
+def db(data_dir: Path) -> JobStore:
+    return JobStore(data_dir / "jobs.sqlite3")
+
+
+def test_job_queued_while_no_worker_runs_is_processed_when_one_starts(tmp_path, clips):
+    data = tmp_path / "data"
+    api = Api(make_app(data).test_client())
+    job = api.upload(clips.small).get_json()
+    # the app "restarts": a new app object on the same files, still no worker
+    api = Api(make_app(data).test_client())
+    assert api.job(job["id"])["status"] == "queued"
+    assert api.get("/api/health").get_json()["workers"]["alive"] is False
+    with running_worker(data, tmp_path / "worker.log"):
+        final, _ = api.wait(job["id"])
+    assert final["status"] == "done" and final["attempts"] == 1
+
+
+def test_job_of_a_killed_worker_is_retried_by_the_next_one(tmp_path, clips):
+    data = tmp_path / "data"
+    api = Api(make_app(data).test_client())
+    job = api.upload(clips.long).get_json()
+    with running_worker(data, tmp_path / "w1.log") as first:
+        api.wait_running(job["id"])
+        stop_process(first, signal.SIGKILL)  # no clean-up at all: the job stays "running"
+    assert api.job(job["id"])["status"] == "running"
+    # a short lease so the next worker gives up on the dead one quickly
+    with running_worker(data, tmp_path / "w2.log", JOB_LEASE_S=1):
+        final, _ = api.wait(job["id"])
+    assert final["status"] == "done" and final["attempts"] == 2
+    assert final["frames_done"] == final["frames_total"] == 750
+
+
+def test_job_whose_worker_died_twice_is_failed_with_a_reason(tmp_path, clips):
+    data = tmp_path / "data"
+    api = Api(make_app(data).test_client())
+    job = api.upload(clips.small).get_json()
+    store = db(data)
+    # as a dead worker leaves it on its second attempt: running, heartbeat long stale
+    assert store.claim(job["id"], "dead-worker", now=time.time() - 3600) is not None
+    with sqlite3.connect(data / "jobs.sqlite3") as conn:
+        conn.execute("UPDATE jobs SET attempts = 2 WHERE id = ?", (job["id"],))
+    with running_worker(data, tmp_path / "worker.log", JOB_LEASE_S=1):
+        final, _ = api.wait(job["id"])
+    assert final["status"] == "failed"
+    assert final["error"] == "the worker processing this video stopped (twice); giving up"
+
+
+def test_sigterm_puts_the_running_job_back_in_the_queue(tmp_path, clips):
+    data = tmp_path / "data"
+    api = Api(make_app(data).test_client())
+    job = api.upload(clips.long).get_json()
+    with running_worker(data, tmp_path / "w1.log") as first:
+        api.wait_running(job["id"])
+        assert stop_process(first, signal.SIGTERM) == 0
+    back = api.job(job["id"])
+    assert (back["status"], back["attempts"], back["frames_done"]) == ("queued", 0, 0)
+    assert not list((data / "jobs" / job["id"]).glob("*.part*")), "partial output left behind"
+    with running_worker(data, tmp_path / "w2.log"):
+        final, _ = api.wait(job["id"])
+    assert final["status"] == "done" and final["attempts"] == 1
+
+
+def test_redis_queue_runs_the_same_job_flow(tmp_path, clips):
+    url = redis_url_or_skip()
+    import redis
+
+    name = f"lanetest{uuid.uuid4().hex[:12]}"  # this run's own keys, removed afterwards
+    data = tmp_path / "data"
+    app = make_app(data, QUEUE=url, QUEUE_NAME=name)
+    api = Api(app.test_client())
+    try:
+        job = api.upload(clips.small).get_json()
+        health = api.get("/api/health").get_json()
+        assert health["queue"]["backend"] == "redis" and health["queue"]["depth"] == 1
+        with running_worker(data, tmp_path / "worker.log", QUEUE=url, QUEUE_NAME=name):
+            final, _ = api.wait(job["id"])
+        assert final["status"] == "done" and final["frames_done"] == 10
+        assert api.get(final["links"]["video"], Range="bytes=0-99").status_code == 206
+    finally:
+        client = redis.Redis.from_url(url)
+        keys = list(client.scan_iter(match=f"huey.*{name}*"))
+        if keys:
+            client.delete(*keys)
+
+
+def _wait_for_health(port: int, proc: subprocess.Popen) -> dict:
+    deadline = time.monotonic() + WAIT_S
+    while True:
+        if proc.poll() is not None:
+            raise AssertionError(f"app.py exited with {proc.returncode}")
+        try:
+            with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/health", timeout=2) as r:
+                health = json.load(r)
+            if health["workers"]["alive"]:
+                return health
+        except OSError:
+            pass  # not listening yet
+        if time.monotonic() > deadline:
+            raise AssertionError("app.py did not become healthy")
+        time.sleep(0.1)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+def test_app_py_serves_and_stops_cleanly(tmp_path, sig):
+    port = free_port()
+    data = tmp_path / "data"
+    log = open(tmp_path / "app.log", "wb")
+    proc = subprocess.Popen([sys.executable, "app.py", "--port", str(port), "--data-dir", str(data)],
+                            cwd=ROOT, env=worker_env(), stdout=log, stderr=subprocess.STDOUT,
+                            start_new_session=True)
+    try:
+        health = _wait_for_health(port, proc)
+        assert health["queue"]["backend"] == "sqlite"
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=5) as r:
+            assert "Drop a video here" in r.read().decode()
+        proc.send_signal(sig)  # what Ctrl-C or a service manager sends
+        assert proc.wait(timeout=45) == 0
+    finally:
+        stop_process(proc)
+        log.close()
+    output = (tmp_path / "app.log").read_text()
+    assert f"serving on http://127.0.0.1:{port}" in output and "lane: stopped" in output
+    # the worker went too: it removed its heartbeat on the way out
+    assert db(data).live_workers(within_s=3600) == []
