@@ -99,7 +99,7 @@ class _Bar:
         if self._bar is None:
             from tqdm import tqdm
 
-            self._bar = tqdm(total=total, unit="frame", dynamic_ncols=True, file=sys.stderr)
+            self._bar = tqdm(total=total, unit="frame", file=sys.stderr)
         if total is not None and self._bar.total != total:
             self._bar.total = total
         self._bar.update(done - self._done)
