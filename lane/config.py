@@ -92,6 +92,22 @@ class TrackingConfig:
     confidence_partial: float = 0.6      # one line measured, the other inferred from the width
     confidence_predicted: float = 0.45   # first bridged frame; falls linearly to 0 at the limit
 
+    def __post_init__(self) -> None:
+        # Values that would silently break the tracker (divisions, empty ranges) fail here.
+        for name in ("gate_lateral_m", "gate_heading_rad", "meas_lateral_m", "meas_heading_rad",
+                     "meas_curvature_per_m", "rate_decay_s", "scale_lane_width_m", "nominal_width_m",
+                     "width_prior_sd_m", "spread_prior_rad"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"`tracking.{name}` must be > 0, got {getattr(self, name)!r}")
+        if not 0 < self.width_min_m < self.width_max_m:
+            raise ValueError("`tracking.width_min_m` must be > 0 and below `tracking.width_max_m`")
+        if not 0 <= self.direction_slight_per_m < self.direction_strong_per_m:
+            raise ValueError("`tracking.direction_slight_per_m` must be >= 0 and below `direction_strong_per_m`")
+        if not 0 <= self.dashed_below <= self.solid_above <= 1:
+            raise ValueError("`tracking.dashed_below` <= `tracking.solid_above` must lie in 0..1")
+        if self.scale_max_correction < 1 or self.scale_max_step < 0:
+            raise ValueError("`tracking.scale_max_correction` must be >= 1 and `scale_max_step` >= 0")
+
 
 @dataclass(frozen=True)
 class ThresholdConfig:

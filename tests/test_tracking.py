@@ -113,6 +113,10 @@ def test_config_section_is_part_of_lane_config():
     assert cfg.tracking.max_predicted_frames == 8
     with pytest.raises(ValueError, match="tracking"):
         LaneConfig.from_dict({"tracking": {"gate_lateral": 0.4}})
+    with pytest.raises(ValueError, match="tracking.width_min_m"):
+        LaneConfig.from_dict({"tracking": {"width_min_m": 5.5}})
+    with pytest.raises(ValueError, match="tracking.gate_lateral_m"):
+        LaneConfig.from_dict({"tracking": {"gate_lateral_m": 0}})
 
 
 # --- offset, curvature, direction ------------------------------------------------------------
