@@ -54,6 +54,7 @@ class TrackingConfig:
     single_min_coverage: float = 0.6     # a lone starting line must be solid-like: chessboards, cracks are patchy
     single_min_extent: float = 0.35      # ...and span this fraction of the view height (~10 m; short bits are clutter)
     lane_change_offset_frac: float = 0.3 # lane-change re-labelling only when |offset| > this * width
+    lane_change_margin_m: float = 0.1    # the car centre this far past a line puts it in the next lane (no toggling)
     # --- Kalman noise (1-sigma); state is offset, offset rate, heading, curvature, width, spread
     meas_lateral_m: float = 0.06         # a line's x at the car from one frame's fit
     meas_heading_rad: float = 0.012      # a line's slope at the car from one frame's fit
@@ -149,6 +150,10 @@ class GeometryConfig:
     draw_ahead_m: float = 60.0           # fitted lines are drawn/reported this far ahead (extrapolated)
     vp_search_top_frac: float = 0.25     # line segments are looked for below this row fraction (sky out)
     vp_min_segment_frac: float = 0.025   # Hough segment length / width: shorter is texture
+    vp_canny_low: float = 0.5            # Canny thresholds as multiples of the frame's median grey:
+    vp_canny_high: float = 1.2           # ...dark and bright footage give similar edge density
+    vp_max_gap_frac: float = 0.008       # Hough joins collinear edge pieces this close (width frac)
+    vp_retry_edge_scale: float = 0.66    # no VP found: retry once with Canny thresholds scaled by this
     vp_min_angle_deg: float = 15.0       # flatter segments (horizon, car edges) are not road lines
     vp_max_angle_deg: float = 80.0       # near-vertical ones are poles and trees
     vp_tolerance_frac: float = 0.012     # a segment votes for a VP within this of its line (width frac)

@@ -226,7 +226,7 @@ def _config_geometry(image_size, *, cfg: GeometryConfig) -> RoadGeometry:
 # Estimating it from one frame
 
 
-def _segments(gray: np.ndarray, *, cfg: GeometryConfig, bottom_y: float) -> np.ndarray:
+def _segments(gray: np.ndarray, *, cfg: GeometryConfig, bottom_y: float, edge_scale: float = 1.0) -> np.ndarray:
     """Return road-like line segments (N, 4) float64 [x0, y0, x1, y1], work px."""
     h, w = gray.shape
     top = int(cfg.vp_search_top_frac * h)
@@ -236,9 +236,9 @@ def _segments(gray: np.ndarray, *, cfg: GeometryConfig, bottom_y: float) -> np.n
     roi = cv2.GaussianBlur(gray[top:bottom], (5, 5), 0)
     med = float(np.median(roi))
     # Canny thresholds follow the frame's own level (dark and bright footage alike).
-    edges = cv2.Canny(roi, max(10.0, 0.5 * med), max(30.0, 1.2 * med))
+    edges = cv2.Canny(roi, max(10.0, edge_scale * cfg.vp_canny_low * med), max(20.0, edge_scale * cfg.vp_canny_high * med))
     min_len = max(4, int(cfg.vp_min_segment_frac * w))
-    found = cv2.HoughLinesP(edges, 1, np.pi / 180, threshold=max(8, min_len // 2), minLineLength=min_len, maxLineGap=max(2, min_len // 3))
+    found = cv2.HoughLinesP(edges, 1, np.pi / 180, threshold=max(8, min_len // 2), minLineLength=min_len, maxLineGap=max(2, int(cfg.vp_max_gap_frac * w)))
     if found is None:  # OpenCV hands back None, not an empty array
         return np.zeros((0, 4))
     seg = found.reshape(-1, 4).astype(np.float64)
@@ -371,9 +371,14 @@ def _estimate_auto(frame_bgr: np.ndarray, *, cfg: GeometryConfig):
     else:
         hood = detect_hood_top(gray, cfg=cfg)
         bottom = (hood - 0.01 * sh) if hood is not None else sh - 0.5
-    seg = _segments(gray, cfg=cfg, bottom_y=bottom)
-    vp, support = _vote_vanishing_point(seg, (sw, sh), cfg=cfg)
-    if vp is None or support < cfg.vp_min_support_frac * sw or not vp[1] < bottom - 0.1 * sh:
+    # Low-contrast frames (concrete, haze) give too few edges at the normal thresholds:
+    # one retry with lower ones before giving up.
+    for edge_scale in (1.0, cfg.vp_retry_edge_scale):
+        seg = _segments(gray, cfg=cfg, bottom_y=bottom, edge_scale=edge_scale)
+        vp, support = _vote_vanishing_point(seg, (sw, sh), cfg=cfg)
+        if vp is not None and support >= cfg.vp_min_support_frac * sw and vp[1] < bottom - 0.1 * sh:
+            break
+    else:
         return None
     width = _lane_width_from_segments(seg, vp, bottom, (sw, sh), cfg=cfg)
     sx, sy = w / sw, h / sh

@@ -160,11 +160,39 @@ class LanePipeline:
         self._index += 1
         prior = self._tracker.predicted_fits()
         meas = measure_lane(frame, geometry, config=self.config, prior=prior, debug=self.config.search.debug)
+        if prior[0] is None and prior[1] is None and not self._aimed_by_lines and meas.found_both:
+            geometry, meas = self._aim_at_measured_lines(frame, geometry, meas)
         lane = self._tracker.update(meas, geometry=geometry, dt_s=(1.0 / self.fps) if dt_s is None else float(dt_s))
         result = self._result(index, (w, h), geometry, meas.left, meas.right, lane, meas.debug)
         if lane.status == "measured" and geometry.source != "config":
             self._aim_from_lines(lane, geometry)
         return result
+
+    def _aim_at_measured_lines(self, frame, geometry: RoadGeometry, meas):
+        """On a fresh start, re-aim the view at the VP of the two lines just measured.
+
+        A single still has no track to learn from; its own two lines are the best VP
+        evidence (segment votes are easily pulled by clutter). The frame is measured once
+        more in the re-aimed view, which is kept when both lines are found again.
+        """
+        vp = vanishing_point_from_lines(meas.left.bev_fit, meas.right.bev_fit, geometry)
+        if vp is None or geometry.source == "config":
+            return geometry, meas
+        w = geometry.image_size[0]
+        if float(np.hypot(vp[0] - geometry.vanishing_point[0], vp[1] - geometry.vanishing_point[1])) < self.config.geometry.line_vp_min_shift_frac * w:
+            return geometry, meas
+        try:
+            aimed = build_geometry(
+                geometry.image_size, vp, cfg=self.config.geometry, bottom_y=geometry.bottom_y,
+                lane_width_px=geometry.lane_width_px, source="auto",
+            )
+        except ValueError:
+            return geometry, meas
+        again = measure_lane(frame, aimed, config=self.config, prior=None, debug=self.config.search.debug)
+        if not again.found_both:
+            return geometry, meas
+        self._geometry = aimed
+        return aimed, again
 
     def _aim_from_lines(self, lane: TrackedLane, geometry: RoadGeometry) -> None:
         """Re-aim the bird's-eye view at the VP where the tracked lane lines meet.

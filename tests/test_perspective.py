@@ -103,3 +103,22 @@ def test_previous_estimate_is_kept_on_a_bad_frame():
     w, h = SIZES[0]
     g = estimate_geometry(draw_road(spec(w, h)), cfg=CFG)
     assert estimate_geometry(np.zeros((h, w, 3), np.uint8), cfg=CFG, previous=g) is g
+
+
+@pytest.mark.parametrize("w,h", SIZES)
+def test_lines_give_the_vanishing_point_even_in_a_mis_aimed_view(w, h):
+    from lane.fit import fit_poly
+    from lane.perspective import vanishing_point_from_lines
+
+    s = spec(w, h)
+    vx, vy = s.vanishing_point()
+    wrong = build_geometry((w, h), (vx + 0.05 * w, vy - 0.04 * h), cfg=CFG, bottom_y=h - 0.5,
+                           lane_width_px=s.bottom_lane_width_px())
+    ys = np.linspace(vy + 0.15 * h, h - 1, 12)
+    fits = []
+    for xs in s.line_x_at_rows(ys):
+        bev = image_to_bev_points(np.column_stack([xs, ys]), wrong)
+        fits.append(fit_poly(bev[:, 0], bev[:, 1]))
+    got = vanishing_point_from_lines(fits[0], fits[1], wrong)
+    assert got is not None
+    assert abs(got[0] - vx) < 0.01 * w and abs(got[1] - vy) < 0.01 * h
