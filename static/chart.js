@@ -112,7 +112,8 @@ const LaneChart = (() => {
       panel(ctx, top, "Offset from lane centre (m, + = right)", COLORS.offset);
       const oTicks = [];
       for (let v = -oMax; v <= oMax + 1e-9; v += oStep) oTicks.push(Number(v.toFixed(3)));
-      yTicks(ctx, top, oTicks, yo, (v) => v.toFixed(oStep < 1 ? 1 : 0));
+      const decimals = oStep >= 1 ? 0 : oStep >= 0.1 && Number.isInteger(oStep * 10) ? 1 : 2;
+      yTicks(ctx, top, oTicks, yo, (v) => (v > 0 ? "+" : "") + v.toFixed(decimals));
       ctx.strokeStyle = COLORS.zero;
       ctx.beginPath();
       ctx.moveTo(left, yo(0));

@@ -41,6 +41,7 @@ SEED = 1234
 class Clips:
     road: Path        # synthetic road, lanes the pipeline finds: 320x180, 25 fps
     road_frames: int
+    curve: Path       # synthetic right curve (R 500 m), car 0.35 m right: 480x270, 150 frames
     small: Path       # testsrc, 160x120, 10 frames: the quickest valid video
     long: Path        # testsrc, 320x180, 750 frames: a job that runs for a few seconds
     jpeg: Path
@@ -61,6 +62,8 @@ def make_clips(folder: Path) -> Clips:
     folder.mkdir(parents=True, exist_ok=True)
     road_frames = 150
     road = make_road_clip(folder / "road.mp4", size=(320, 180), frames=road_frames, fps=25)
+    curve = make_road_clip(folder / "curve.mp4", size=(480, 270), frames=road_frames, fps=25,
+                           curvature_per_m=1 / 500, offset_m=0.35)
     small = make_clip(folder / "small.mp4", size=(160, 120), fps=10, frames=10)
     long = make_clip(folder / "long.mp4", size=(320, 180), fps=25, frames=750)
     jpeg = folder / "photo.jpg"
@@ -78,7 +81,7 @@ def make_clips(folder: Path) -> Clips:
     assert mdat > 0, "expected an mdat box in the faststart clip"
     header_only = folder / "header-only.mp4"
     header_only.write_bytes(data[: mdat + 4])
-    return Clips(road=road, road_frames=road_frames, small=small, long=long, jpeg=jpeg, audio_only=audio,
+    return Clips(road=road, road_frames=road_frames, curve=curve, small=small, long=long, jpeg=jpeg, audio_only=audio,
                  random_bytes=rnd, truncated_index=truncated, header_only=header_only)
 
 

@@ -1,0 +1,116 @@
+"""A real browser on the real app: ``python app.py`` in a subprocess, headless Chromium.
+
+Uploads a clip through the page's file input, waits for the result and checks that the
+<video> element loaded a playable duration. Screenshots go to the test's tmp folder and
+to docs/screenshot.png (the README shows it).
+"""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tests.webhelpers import ROOT, clips, free_port, stop_process, worker_env  # noqa: F401 (fixtures)
+from tests.test_worker import _wait_for_health
+
+CHROMIUM = Path("/usr/bin/chromium")
+CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking"]
+DOCS_SCREENSHOT = ROOT / "docs" / "screenshot.png"
+# Longest wait for the page to show the result (upload + processing + video metadata), ms.
+RESULT_TIMEOUT_MS = 90_000
+
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
+
+
+@pytest.fixture
+def server(tmp_path):
+    port = free_port()
+    log = open(tmp_path / "app.log", "wb")
+    proc = subprocess.Popen([sys.executable, "app.py", "--port", str(port), "--data-dir", str(tmp_path / "data")],
+                            cwd=ROOT, env=worker_env(), stdout=log, stderr=subprocess.STDOUT,
+                            start_new_session=True)
+    try:
+        _wait_for_health(port, proc)
+        yield f"http://127.0.0.1:{port}"
+    finally:
+        stop_process(proc)
+        log.close()
+
+
+@pytest.fixture
+def page():
+    if not CHROMIUM.exists():
+        pytest.skip(f"{CHROMIUM} not found: install Debian's chromium (apt-get install chromium) for the browser test")
+    sync_api = pytest.importorskip("playwright.sync_api")
+    with sync_api.sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
+        try:
+            context = browser.new_context(viewport={"width": 1100, "height": 900}, device_scale_factor=1)
+            yield context.new_page()
+        finally:
+            browser.close()
+
+
+def test_upload_in_the_browser_plays_the_result(server, page, clips, tmp_path):
+    errors: list[str] = []
+    page.on("pageerror", lambda exc: errors.append(str(exc)))
+    page.on("console", lambda msg: errors.append(msg.text) if msg.type == "error" else None)
+
+    page.goto(server + "/")
+    assert page.locator("#drop-zone").get_attribute("tabindex") == "0"  # keyboard reachable
+    assert page.locator("#upload-button").is_disabled()
+    page.set_input_files("#video-input", str(clips.curve))
+    assert "curve.mp4" in page.locator("#chosen-file").inner_text()
+    page.click("#upload-button")
+
+    page.wait_for_selector("#result-panel:not([hidden])", timeout=RESULT_TIMEOUT_MS)
+    page.wait_for_function("document.getElementById('result-video').readyState >= 1", timeout=RESULT_TIMEOUT_MS)
+    duration = page.eval_on_selector("#result-video", "v => v.duration")
+    assert duration == pytest.approx(clips.road_frames / 25, abs=0.1)
+    assert "/jobs/" in page.url  # the address bar points at the job: reload shows it again
+
+    # downloads, summary and chart are filled in
+    assert page.get_attribute("#dl-video", "href").endswith("/video?download=1")
+    assert page.get_attribute("#dl-csv", "href").endswith("format=csv&download=1")
+    assert "Frames" in page.inner_text("#summary")
+    assert page.locator("#direction-table tbody tr").count() == 6
+    page.wait_for_function("document.getElementById('chart-caption').textContent.length > 0")
+    assert "Offset from the lane centre" in page.inner_text("#chart-caption")
+
+    # show a frame (not a black box or a spinner) in the screenshot
+    page.eval_on_selector("#result-video", """v => new Promise(done => {
+        v.preload = "auto";
+        v.addEventListener("seeked", () => done(), { once: true });
+        v.currentTime = 3.0;
+    })""")
+    # fully buffered and idle: Chromium's controls stop showing their loading spinner
+    page.wait_for_function("(v => v.readyState >= 3 && v.networkState === 1)(document.getElementById('result-video'))",
+                           timeout=RESULT_TIMEOUT_MS)
+    # headless Chromium keeps drawing the controls' loading spinner over a paused video;
+    # the screenshot is of the page, so show the frame without the native controls
+    page.eval_on_selector("#result-video", "v => v.removeAttribute('controls')")
+    shot = tmp_path / "result.png"
+    page.screenshot(path=str(shot), full_page=True)
+    DOCS_SCREENSHOT.parent.mkdir(exist_ok=True)
+    shutil.copyfile(shot, DOCS_SCREENSHOT)
+    page.eval_on_selector("#result-video", "v => v.setAttribute('controls', '')")
+
+    # the jobs list shows it as done
+    page.goto(server + "/jobs")
+    page.wait_for_selector("#jobs-table tbody tr")
+    assert "Done" in page.inner_text("#jobs-table tbody")
+    assert errors == []
+
+
+def test_page_explains_a_refused_upload(server, page, clips):
+    page.goto(server + "/")
+    page.set_input_files("#video-input", str(clips.jpeg))
+    page.click("#upload-button")
+    page.wait_for_selector("#error-box:not([hidden])", timeout=RESULT_TIMEOUT_MS)
+    message = page.inner_text("#error-box")
+    assert "not a video we can read" in message and "still image" in message
+    assert page.is_visible("#upload-panel")
