@@ -375,6 +375,7 @@ class LaneTracker:
             cand[i] = (z, var, float(lm.coverage), ext)
 
         accepted = [False, False]
+        lms = [meas.left, meas.right]
         if self._x is not None:
             self._predict(float(dt_s))
             self._maybe_lane_change(cand, events)
@@ -398,6 +399,13 @@ class LaneTracker:
                 self._reject_streak = 0
             if any(accepted) and "re-acquired" not in events:
                 self._correct(cand, accepted)
+            # The band search follows the physical lines: once the car centre is past one,
+            # re-label so the lane the car is in is the ego lane (the crossed line changes side).
+            j = self._follow_lane_change(events)
+            if j < 0:
+                accepted, cand, lms = [False, accepted[0]], [None, cand[0]], [None, lms[0]]
+            elif j > 0:
+                accepted, cand, lms = [accepted[1], False], [cand[1], None], [lms[1], None]
         else:
             accepted = self._acquire(cand, rejected, events)
 
@@ -423,7 +431,7 @@ class LaneTracker:
             self._missed = [0 if accepted[i] else self._missed[i] + 1 for i in range(2)]
         else:  # the other side was never seen: search for it afresh at once
             self._missed = [0 if accepted[i] else self.cfg.prior_drop_frames for i in range(2)]
-        for i, lm in enumerate((meas.left, meas.right)):
+        for i, lm in enumerate(lms):
             if accepted[i] and lm is not None:
                 self._types[i].add(lm.coverage, cfg)
         if status == "measured":
@@ -650,13 +658,30 @@ class LaneTracker:
 
         e_stay, e_shift = err(x[OFF]), err(x[OFF] - j * w)
         if e_shift < cfg.gate_lateral_m and e_shift < e_stay:
-            x[OFF] -= j * w
-            # The crossed line changes side; the line type history goes with it.
-            if j < 0:
-                self._types = [_LineTypeVote(), self._types[0]]
-            else:
-                self._types = [self._types[1], _LineTypeVote()]
-            events.append("lane change to the " + ("left" if j < 0 else "right"))
+            self._shift_lane(j, events)
+
+    def _shift_lane(self, j: int, events: list[str]) -> None:
+        """Make the lane ``j`` lanes to the right (-1: left) the ego lane."""
+        x = self._x
+        x[OFF] -= j * x[WIDTH]
+        # The crossed line changes side and takes its line-type history and gap count along;
+        # the new far line has never been seen.
+        if j < 0:
+            self._types = [_LineTypeVote(), self._types[0]]
+            self._missed = [0, self._missed[0]]
+        else:
+            self._types = [self._types[1], _LineTypeVote()]
+            self._missed = [self._missed[1], 0]
+        events.append("lane change to the " + ("left" if j < 0 else "right"))
+
+    def _follow_lane_change(self, events: list[str]) -> int:
+        """Re-label once the car centre is past a line; return the shift (-1 left, 0, +1 right)."""
+        x = self._x
+        half = 0.5 * x[WIDTH] + self.cfg.lane_change_margin_m
+        j = -1 if x[OFF] < -half else 1 if x[OFF] > half else 0
+        if j:
+            self._shift_lane(j, events)
+        return j
 
     def _rebase(self, old: RoadGeometry, new: RoadGeometry) -> None:
         """Carry the state over to a new bird's-eye view (re-aimed or rescaled geometry).
@@ -777,13 +802,15 @@ class LaneTracker:
             side, ttc = 0, max(margin[0], 0.0) / -rate
         elif rate > cfg.departure_min_rate_mps:
             side, ttc = 1, max(margin[1], 0.0) / rate
-        warn = [m <= cfg.departure_margin_m for m in margin]
+        # Over a line but moving away from it (finishing a lane change) is no warning.
+        away = (rate > cfg.departure_min_rate_mps, rate < -cfg.departure_min_rate_mps)
+        warn = [margin[i] <= cfg.departure_margin_m and not away[i] for i in range(2)]
         if side is not None and ttc < cfg.departure_ttc_s:
             warn[side] = True
         if warn[0] and warn[1]:
             warn[0 if margin[0] < margin[1] else 1] = False
-        if margin[0] <= 0 or margin[1] <= 0:
-            ttc = 0.0
+        if any(margin[i] <= 0 and not away[i] for i in range(2)):
+            ttc = 0.0  # already over a line and not leaving it
         raw = Departure.LEFT if warn[0] else Departure.RIGHT if warn[1] else Departure.NONE
         return raw, ttc
 

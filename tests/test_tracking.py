@@ -614,3 +614,39 @@ def test_direction_holds_when_curvature_hovers_at_a_threshold(geom):
         directions.append(out.direction)
     assert set(directions) <= {Direction.SLIGHT_RIGHT, Direction.RIGHT}
     assert sum(a != b for a, b in itertools.pairwise(directions)) <= 2
+
+
+def test_lane_change_when_the_search_keeps_following_the_same_lines(geom):
+    """A band search sticks to the physical lines: past the left line the tracker re-labels.
+
+    The car drifts left at 0.6 m/s; the measurements keep describing the old lane (offset
+    beyond -w/2, the crossed line now right of the camera). Once the car centre is past the
+    line the crossed line becomes the right line of the new ego lane, whose left line is
+    measured again a few frames later.
+    """
+    tracker = LaneTracker()
+    run(tracker, geom, 10)
+    outs, truth = [], []
+    changed_at = None
+    for k in range(1, 130):
+        off_old = -0.024 * k  # offset relative to the old lane
+        if changed_at is None:
+            meas = lane(geom, offset=off_old)
+        else:
+            # Right line = the crossed line; new left line found again 3 frames after the change.
+            meas = lane(geom, offset=off_old + 3.7, left=k > changed_at + 3)
+        out = tracker.update(meas, geometry=geom, dt_s=DT)
+        if changed_at is None and "lane change to the left" in out.events:
+            changed_at = k
+            assert -0.024 * k < -1.85  # only once the car centre is past the line
+            assert out.status == "partial" and out.right_measured and not out.left_measured
+        outs.append(out)
+        truth.append(off_old if changed_at is None else off_old + 3.7)
+    assert changed_at is not None
+    assert all(o.status != "lost" for o in outs)
+    assert [o.offset_m for o in outs[-20:]] == pytest.approx(truth[-20:], abs=0.05)
+    assert outs[-1].status == "measured"
+    # Warned while crossing; no warning for the line being left behind afterwards.
+    assert Departure.LEFT in [o.departure for o in outs[:changed_at]]
+    assert all(o.departure is Departure.NONE for o in outs[changed_at + 10 :])
+    assert all(o.time_to_crossing_s > 0 for o in outs[changed_at + 10 :])
