@@ -186,6 +186,7 @@ class SearchConfig:
     max_rms_m: float = 0.08              # paint centroids lie within a few cm of a smooth curve; noise does not
     min_inlier_frac: float = 0.6         # most lit rows must agree with the fit, else it is clutter
     max_curvature_px: float = 0.002      # |a| above this is a hook, not a road (R < ~25 m at 5 cm px)
+    shared_curvature: bool = True        # both lines refitted with one bend: clutter on one side is outvoted
     straight_if_short_frac: float = 0.4  # lines shorter than this fraction of the view are fitted straight
     debug: bool = True                   # keep the bird's-eye mask + windows for the HUD inset (cheap)
 

@@ -123,6 +123,52 @@ def _refine(pix: _Pixels, line: LineMeasurement | None, shape, *, cfg: SearchCon
     return better if better is not None else line
 
 
+def _shared_curvature(pix: _Pixels, left: LineMeasurement | None, right: LineMeasurement | None, shape, *, cfg: SearchConfig, m_per_px: float):
+    """Refit both lines with one shared quadratic term (they bound the same road).
+
+    Each line keeps its own slope and position (the view may make them diverge a little),
+    but the bend is the road's: clutter pulling one line's far end (a car, a shadow) is
+    outvoted by the other line. Returns the two lines, unchanged when either is missing.
+    """
+    if left is None or right is None or not cfg.shared_curvature:
+        return left, right
+    h = shape[0]
+    band = cfg.refine_band_m / m_per_px
+    t_all, x_all, w_all, side_all = [], [], [], []
+    for side, line in enumerate((left, right)):
+        n, sx = pix.around(line.bev_fit, band)
+        lit = n > 0
+        ys = np.nonzero(lit)[0].astype(np.float64)
+        t_all.append(ys)
+        x_all.append(sx[lit] / n[lit])
+        w_all.append(np.minimum(n[lit], 8).astype(np.float64))
+        side_all.append(np.full(len(ys), side))
+    ys = np.concatenate(t_all)
+    xs = np.concatenate(x_all)
+    wt = np.concatenate(w_all)
+    side = np.concatenate(side_all)
+    if len(ys) < 6:
+        return left, right
+    y0, ys_ = 0.5 * h, 0.5 * h     # t in [-1, 1] over the view
+    t = (ys - y0) / ys_
+    a_mat = np.column_stack([t**2, np.where(side == 0, t, 0.0), side == 0, np.where(side == 1, t, 0.0), side == 1]).astype(np.float64)
+    sw = np.sqrt(wt)
+    coef, *_ = np.linalg.lstsq(a_mat * sw[:, None], xs * sw, rcond=None)
+    p2 = coef[0]
+    out = []
+    for line, (p1, p0) in zip((left, right), ((coef[1], coef[2]), (coef[3], coef[4]))):
+        a = p2 / ys_**2
+        b = p1 / ys_ - 2.0 * p2 * y0 / ys_**2
+        c = p0 - p1 * y0 / ys_ + p2 * y0**2 / ys_**2
+        if abs(a) > cfg.max_curvature_px:
+            return left, right
+        out.append(
+            LineMeasurement(bev_fit=(float(a), float(b), float(c)), n_pixels=line.n_pixels, y_range=line.y_range,
+                            coverage=line.coverage, residual_px=line.residual_px)
+        )
+    return out[0], out[1]
+
+
 def _histogram_peaks(pre: _Prefix, *, cfg: SearchConfig, m_per_px: float, camera_x_px: float):
     """Start columns of the left and right line (either None) from the lower-half histogram."""
     h, w = pre.h, pre.w
@@ -221,6 +267,8 @@ def sliding_window_search(
         boxes.extend(bx)
         line = _line_from_rows(rows, n, sx, shape, cfg=cfg, m_per_px=m) if len(rows) else None
         lines.append(_refine(pix, line, shape, cfg=cfg, m_per_px=m))
+    if all(_sides):
+        lines = list(_shared_curvature(pix, lines[0], lines[1], shape, cfg=cfg, m_per_px=m))
     dbg = SearchDebug(bev_mask=bev_mask, windows=tuple(boxes)) if debug else None
     return LaneMeasurement(left=lines[0], right=lines[1], debug=dbg)
 
@@ -278,6 +326,7 @@ def search_around(
             lines[1] = found.right
         if found.debug is not None:
             boxes.extend(found.debug.windows)
+    lines = list(_shared_curvature(pix, lines[0], lines[1], shape, cfg=cfg, m_per_px=m))
     dbg = SearchDebug(bev_mask=bev_mask, windows=tuple(boxes)) if debug else None
     return LaneMeasurement(left=lines[0], right=lines[1], debug=dbg)
 
