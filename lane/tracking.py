@@ -298,6 +298,15 @@ class LaneTracker:
         self._fq: tuple[np.ndarray, np.ndarray, np.ndarray] = (_EYE, _EYE, _EYE)
 
     @property
+    def is_tracking(self) -> bool:
+        """A track exists (measured, partial or bridged); False when lost or not started.
+
+        Use this, not ``predicted_fits()[0] is not None``: one side's prior is dropped
+        after ``prior_drop_frames`` unseen frames while the track goes on.
+        """
+        return self._x is not None
+
+    @property
     def m_per_px(self) -> float | None:
         """The refined scale, m per bird's-eye px (None before the first frame)."""
         if self._geometry is None:

@@ -255,6 +255,7 @@ def test_both_lines_missing_too_long_is_lost_then_reacquired(geom):
     assert lost.offset_m is None and lost.radius_m is None and lost.left_fit is None
     assert lost.confidence == 0.0
     assert tracker.predicted_fits() == (None, None)
+    assert not tracker.is_tracking
     # A fresh pair somewhere else is accepted on its own (no prediction to compare with).
     out = tracker.update(lane(geom, offset=0.5), geometry=geom, dt_s=DT)
     assert out.status == "measured"
@@ -578,6 +579,7 @@ def test_a_side_unseen_for_long_gets_a_fresh_search(geom):
         tracker.update(lane(geom, left=False), geometry=geom, dt_s=DT)
     left, right = tracker.predicted_fits()
     assert left is None and right is not None
+    assert tracker.is_tracking
     tracker.update(lane(geom), geometry=geom, dt_s=DT)
     assert all(f is not None for f in tracker.predicted_fits())
     # A track started from one line asks for a search of the other side at once.
