@@ -652,3 +652,53 @@ def test_lane_change_when_the_search_keeps_following_the_same_lines(geom):
     assert Departure.LEFT in [o.departure for o in outs[:changed_at]]
     assert all(o.departure is Departure.NONE for o in outs[changed_at + 10 :])
     assert all(o.time_to_crossing_s > 0 for o in outs[changed_at + 10 :])
+
+
+# --- real footage (../shared/data) -----------------------------------------------------------------
+
+# What is known about each shared clip by looking at it: the drivers stay in their lane, the
+# line types of the ego lane, and whether the road is straight.
+REAL_VIDEOS = {
+    "carnd_p1_solidWhiteRight.mp4": {"types": (LineType.DASHED, LineType.SOLID), "straight": True},
+    "carnd_p1_challenge_720x576.mp4": {"types": (LineType.SOLID, LineType.DASHED), "straight": False},
+    "carnd_adv_project_video_shadow_segment.mp4": {"types": (LineType.SOLID, LineType.DASHED), "straight": None},
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(REAL_VIDEOS))
+def test_tracking_on_real_video(shared_data, name):
+    import cv2
+
+    from lane import LanePipeline
+
+    path = shared_data / "videos" / name
+    if not path.is_file():
+        pytest.skip(f"{path} not found")
+    cap = cv2.VideoCapture(str(path))
+    assert cap.isOpened(), f"cannot open {path}"
+    fps = cap.get(cv2.CAP_PROP_FPS) or 25.0
+    pipe = LanePipeline(fps=fps)
+    results = []
+    while True:
+        ok, frame = cap.read()
+        if not ok:
+            break
+        results.append(pipe.process(frame))
+    cap.release()
+    assert len(results) > 100
+    known = REAL_VIDEOS[name]
+    # The gates do not refuse real lines: nearly every frame keeps both lines measured.
+    assert sum(r.measured for r in results) >= 0.95 * len(results)
+    assert all(r.departure is Departure.NONE for r in results)
+    directions = [r.direction for r in results]
+    assert sum(a != b for a, b in itertools.pairwise(directions)) <= 2
+    if known["straight"] is True:
+        assert directions.count(Direction.STRAIGHT) >= 0.9 * len(results)
+    elif known["straight"] is False:
+        assert Direction.STRAIGHT not in directions[len(results) // 2 :]
+    last = results[-1]
+    assert (last.left.line_type, last.right.line_type) == known["types"]
+    widths = np.array([r.lane_width_m for r in results if r.measured])
+    assert widths.std() <= 0.1
+    assert np.median(np.abs(np.diff([r.offset_m for r in results]))) <= 0.02
