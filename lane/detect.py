@@ -67,10 +67,10 @@ def measure_lane(
     LaneMeasurement
     """
     mask = bev_marking_mask(frame_bgr, geometry, cfg=config.threshold)
-    kw = dict(cfg=config.search, m_per_px=geometry.m_per_px, camera_x_px=geometry.camera_x_px, debug=debug)
+    kw = {"cfg": config.search, "m_per_px": geometry.m_per_px, "camera_x_px": geometry.camera_x_px, "debug": debug}
     if prior is not None and (prior[0] is not None or prior[1] is not None):
         return search_around(mask, prior[0], prior[1], **kw)
     return sliding_window_search(mask, **kw)
 
 
-__all__ = ["measure_lane", "bev_marking_mask"]
+__all__ = ["bev_marking_mask", "measure_lane"]

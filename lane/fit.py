@@ -107,4 +107,4 @@ def eval_poly(fit: tuple[float, float, float], ys: np.ndarray) -> np.ndarray:
     return (a * ys + b) * ys + c
 
 
-__all__ = ["fit_poly", "fit_poly_robust", "eval_poly"]
+__all__ = ["eval_poly", "fit_poly", "fit_poly_robust"]

@@ -179,8 +179,8 @@ def build_geometry(
 
     s = cfg.bev_m_per_px
     half_w_m = cfg.bev_half_width_lanes * cfg.lane_width_m
-    bev_w = max(8, int(round(2 * half_w_m / s)))
-    bev_h = max(8, int(round(cfg.bev_length_m / s)))
+    bev_w = max(8, round(2 * half_w_m / s))
+    bev_h = max(8, round(cfg.bev_length_m / s))
     ground_from_bev = np.array(
         [[s, 0.0, -bev_w / 2.0 * s], [0.0, -s, near_z_m + (bev_h - 1) * s], [0.0, 0.0, 1.0]]
     )
@@ -361,7 +361,7 @@ def _estimate_auto(frame_bgr: np.ndarray, *, cfg: GeometryConfig):
     if w < 32 or h < 32 or w < 0.8 * h:   # tiny or portrait: no road estimate from this
         return None
     scale = _WORK_WIDTH_PX / w
-    small = cv2.resize(frame_bgr, (_WORK_WIDTH_PX, max(8, int(round(h * scale)))), interpolation=cv2.INTER_AREA)
+    small = cv2.resize(frame_bgr, (_WORK_WIDTH_PX, max(8, round(h * scale))), interpolation=cv2.INTER_AREA)
     gray = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY) if small.ndim == 3 else small
     sh, sw = gray.shape
     if float(gray.std()) < 3.0:   # flat frame: nothing to see
@@ -397,7 +397,7 @@ def _lane_width_from_markings(frame_bgr: np.ndarray, geometry: RoadGeometry, *, 
     valid = cv2.erode(mask_bev_valid(geometry).astype(np.uint8), np.ones((1, 9), np.uint8)) > 0
     mask = lane_mask(warp_to_bev(frame_bgr, geometry), cfg=tcfg, m_per_px=s, valid=valid)
     hist = (mask[int(0.4 * bh):] > 0).sum(axis=0).astype(np.float64)
-    k = max(1, int(round(0.3 / s)))
+    k = max(1, round(0.3 / s))
     hist = np.convolve(hist, np.ones(k), mode="same")
     xs = np.arange(bw, dtype=np.float64)
     cam = geometry.camera_x_px
@@ -539,7 +539,7 @@ def vanishing_point_from_lines(left_fit, right_fit, geometry: RoadGeometry) -> t
     (at the VP of the car's current heading). Returns image px (x, y), or None when the
     tangents are near-parallel in the image or meet outside the frame's middle band.
     """
-    bw, bh = geometry.bev_size
+    _bw, bh = geometry.bev_size
     y0, y1 = bh - 1.0, 0.5 * bh
     lines = []
     for a, b, c in (left_fit, right_fit):
@@ -573,14 +573,14 @@ def mask_bev_valid(geometry: RoadGeometry) -> np.ndarray:
 
 __all__ = [
     "RoadGeometry",
+    "bev_to_image_points",
+    "bev_y_at_distance",
     "build_geometry",
     "default_geometry",
-    "estimate_geometry",
     "detect_hood_top",
-    "warp_to_bev",
-    "bev_to_image_points",
+    "estimate_geometry",
     "image_to_bev_points",
-    "bev_y_at_distance",
-    "vanishing_point_from_lines",
     "mask_bev_valid",
+    "vanishing_point_from_lines",
+    "warp_to_bev",
 ]

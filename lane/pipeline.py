@@ -37,7 +37,7 @@ def check_frame(frame: object) -> np.ndarray:
     Grayscale (H, W) / (H, W, 1) and BGRA (H, W, 4) are converted.
     """
     if not isinstance(frame, np.ndarray):
-        raise ValueError(f"`frame` must be an (H, W, 3) uint8 BGR array, got {type(frame).__name__}")
+        raise ValueError(f"`frame` must be an (H, W, 3) uint8 BGR array, got {type(frame).__name__}")  # noqa: TRY004 (the agreed contract: ValueError for every bad frame)
     if frame.dtype != np.uint8:
         raise ValueError(f"`frame` must be an (H, W, 3) uint8 BGR array, got dtype {frame.dtype}")
     if frame.ndim not in (2, 3):
@@ -92,7 +92,7 @@ class LanePipeline:
         self.reset()
 
     @classmethod
-    def from_file(cls, path: str | Path, **kwargs) -> "LanePipeline":
+    def from_file(cls, path: str | Path, **kwargs) -> LanePipeline:
         return cls(LaneConfig.from_file(path), **kwargs)
 
     @property
@@ -224,7 +224,7 @@ class LanePipeline:
             return
 
     def _result(self, index, size, geometry, meas_left: LineMeasurement | None, meas_right, lane: TrackedLane, debug) -> FrameResult:
-        base = dict(frame_index=index, image_size=size, image_from_bev=geometry.image_from_bev, debug=debug)
+        base = {"frame_index": index, "image_size": size, "image_from_bev": geometry.image_from_bev, "debug": debug}
         if not lane.detected or lane.left_fit is None or lane.right_fit is None:
             return FrameResult(**base)
         ahead = self.config.geometry.draw_ahead_m

@@ -68,7 +68,7 @@ class _Pixels:
 
 
 def _scales(shape, m_per_px: float | None, camera_x_px: float | None):
-    h, w = shape
+    _h, w = shape
     m = m_per_px if m_per_px and m_per_px > 0 else _DEFAULT_VIEW_WIDTH_M / max(w, 1)
     cam = camera_x_px if camera_x_px is not None and np.isfinite(camera_x_px) else w / 2.0
     return m, float(cam)
@@ -174,7 +174,7 @@ def _histogram_peaks(pre: _Prefix, *, cfg: SearchConfig, m_per_px: float, camera
     h, w = pre.h, pre.w
     lower = pre.n[h // 2:]
     hist = np.diff(lower, axis=1).sum(axis=0).astype(np.float64)  # pixels per column
-    k = max(1, int(round(cfg.histogram_smooth_m / m_per_px)))
+    k = max(1, round(cfg.histogram_smooth_m / m_per_px))
     hist = np.convolve(hist, np.ones(k), mode="same")  # pixels within one marking-ish width
     xs = np.arange(w, dtype=np.float64)
     half_lane = 0.5 * _LANE_WIDTH_M / m_per_px
@@ -193,14 +193,14 @@ def _windows(pre: _Prefix, x_start: int, *, cfg: SearchConfig, m_per_px: float):
     h = pre.h
     n_win = max(1, cfg.n_windows)
     win_h = h / n_win
-    margin = max(2, int(round(cfg.margin_m / m_per_px)))
+    margin = max(2, round(cfg.margin_m / m_per_px))
     x_c, drift = float(x_start), 0.0
     rows_all, n_all, sx_all, boxes = [], [], [], []
     for i in range(n_win):
-        r1 = int(round(h - i * win_h))
-        r0 = int(round(h - (i + 1) * win_h))
+        r1 = round(h - i * win_h)
+        r0 = round(h - (i + 1) * win_h)
         rows = np.arange(r0, r1)
-        lo, hi = int(round(x_c - margin)), int(round(x_c + margin)) + 1
+        lo, hi = round(x_c - margin), round(x_c + margin) + 1
         n, sx = pre.band(rows, np.full(len(rows), lo), np.full(len(rows), hi))
         boxes.append((lo, r0, hi, r1))
         if (n > 0).sum() >= cfg.recentre_min_rows_frac * len(rows):
@@ -331,4 +331,4 @@ def search_around(
     return LaneMeasurement(left=lines[0], right=lines[1], debug=dbg)
 
 
-__all__ = ["sliding_window_search", "search_around"]
+__all__ = ["search_around", "sliding_window_search"]

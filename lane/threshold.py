@@ -39,7 +39,7 @@ def _side_contrast(channel: np.ndarray, d_px: int) -> np.ndarray:
 
 def marking_half_width_px(m_per_px: float, *, cfg: ThresholdConfig) -> int:
     """Distance (px) from a marking's centre at which the road is sampled on each side."""
-    return max(2, int(math.ceil(0.5 * cfg.marking_max_width_m / max(m_per_px, 1e-6))) + 1)
+    return max(2, math.ceil(0.5 * cfg.marking_max_width_m / max(m_per_px, 1e-6)) + 1)
 
 
 def lane_mask(
@@ -104,7 +104,7 @@ def lane_mask(
         mask = cv2.bitwise_and(mask, valid if valid.dtype == np.uint8 else valid.astype(np.uint8) * 255)
     # Paint is elongated along the road (vertical in the bird's-eye view): an opening
     # with a short vertical bar drops specks but keeps every marking.
-    run_px = int(round(cfg.min_length_m / max(m_per_px, 1e-6)))
+    run_px = round(cfg.min_length_m / max(m_per_px, 1e-6))
     if run_px > 1 and h > run_px:
         mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((run_px, 1), np.uint8))
     min_area_px = cfg.min_blob_m2 / max(m_per_px, 1e-6) ** 2

@@ -71,7 +71,7 @@ class SyntheticRoad:
     seed: int = 0
     supersample: int = 2
 
-    def with_(self, **changes) -> "SyntheticRoad":
+    def with_(self, **changes) -> SyntheticRoad:
         """Return a copy with some fields changed."""
         return replace(self, **changes)
 
@@ -202,7 +202,7 @@ def draw_road(spec: SyntheticRoad) -> np.ndarray:
     rng = np.random.default_rng(spec.seed)
     out += rng.normal(0.0, spec.noise_sigma, size=out.shape[:2])[..., None].astype(np.float32)
     if spec.hood_frac > 0:
-        out[int(round(spec.height_px * (1.0 - spec.hood_frac))):] = HOOD_BGR
+        out[round(spec.height_px * (1.0 - spec.hood_frac)):] = HOOD_BGR
     return np.clip(out, 0, 255).astype(np.uint8)
 
 

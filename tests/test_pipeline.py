@@ -47,7 +47,7 @@ def test_curve_sign_and_rough_radius(w, h, curvature):
 
 @pytest.mark.parametrize("w,h", SIZES)
 def test_result_carries_image_lines_and_debug(w, h):
-    res, pipe = drive(w, h, offset_m=0.3)
+    res, _pipe = drive(w, h, offset_m=0.3)
     assert res.image_from_bev is not None and res.image_from_bev.shape == (3, 3)
     assert res.debug is not None and res.debug.bev_mask is not None
     spec = SyntheticRoad(width_px=w, height_px=h, offset_m=0.3)

@@ -46,7 +46,8 @@ def test_window_search_finds_both_lines(dashed):
     assert m.debug is not None and m.debug.bev_mask is not None and len(m.debug.windows) >= CFG.n_windows
     # coverage tells solid from dashed
     if dashed[0] and not dashed[1]:
-        assert m.left.coverage < 0.5 < 0.9 < m.right.coverage
+        assert m.left.coverage < 0.5
+        assert m.right.coverage > 0.9
 
 
 def test_band_search_follows_the_prior_and_ignores_far_clutter():

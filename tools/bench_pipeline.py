@@ -18,8 +18,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from lane.detect import measure_lane  # noqa: E402
-from lane.pipeline import LanePipeline  # noqa: E402
+from lane.detect import measure_lane
+from lane.pipeline import LanePipeline
 
 DEFAULT = Path(__file__).resolve().parent.parent.parent / "shared/data/videos/carnd_adv_project_video_shadow_segment.mp4"
 

@@ -19,9 +19,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from lane.config import LaneConfig  # noqa: E402
-from lane.perspective import warp_to_bev  # noqa: E402
-from lane.pipeline import LanePipeline  # noqa: E402
+from lane.config import LaneConfig
+from lane.perspective import warp_to_bev
+from lane.pipeline import LanePipeline
 
 
 def panel(frame: np.ndarray, pipe: LanePipeline, res, gt=None) -> np.ndarray:
