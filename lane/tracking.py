@@ -313,8 +313,14 @@ class LaneTracker:
             return None
         return self._geometry.m_per_px * self._scale_corr
 
-    def predicted_fits(self) -> tuple[Fit | None, Fit | None]:
+    def predicted_fits(self, geometry: RoadGeometry | None = None) -> tuple[Fit | None, Fit | None]:
         """Return the predicted ``(left, right)`` bird's-eye px fits for the next frame.
+
+        Parameters
+        ----------
+        geometry : RoadGeometry, optional
+            The view the next frame will be measured in, when it may differ from the last
+            one passed to ``update`` (a re-estimated geometry); the fits are mapped into it.
 
         Returns
         -------
@@ -328,7 +334,12 @@ class LaneTracker:
         if self._x is None or self._geometry is None:
             return None, None
         x = self._F(self._last_dt) @ self._x
-        fits = self._fits_from_state(x, self._geometry)
+        view = self._geometry
+        if geometry is not None and tuple(geometry.image_size) == tuple(view.image_size):
+            mapped = self._state_in(x, view, geometry)
+            if mapped is not None:
+                x, view = mapped, geometry
+        fits = self._fits_from_state(x, view)
         drop = self.cfg.prior_drop_frames
         return tuple(None if self._missed[i] >= drop else fits[i] for i in range(2))
 
@@ -699,36 +710,47 @@ class LaneTracker:
         so the state describes the same road lines in the new view and the next measurement
         agrees with the prediction (no step that the filter would smear into a fake motion).
         """
-        if (
-            tuple(old.bev_size) == tuple(new.bev_size)
-            and old.m_per_px == new.m_per_px
-            and old.camera_x_px == new.camera_x_px
-            and np.array_equal(old.bev_from_image, new.bev_from_image)
-        ):
-            return
         if tuple(old.image_size) != tuple(new.image_size):
             self._x = self._P = None  # another camera: nothing carries over
             return
+        x = self._state_in(self._x, old, new)
+        if x is not None:
+            self._x = x
+
+    @staticmethod
+    def _same_view(a: RoadGeometry, b: RoadGeometry) -> bool:
+        return a is b or (
+            tuple(a.bev_size) == tuple(b.bev_size)
+            and a.m_per_px == b.m_per_px
+            and a.camera_x_px == b.camera_x_px
+            and np.array_equal(a.bev_from_image, b.bev_from_image)
+        )
+
+    def _state_in(self, x: np.ndarray, old: RoadGeometry, new: RoadGeometry) -> np.ndarray | None:
+        """Return state ``x`` (expressed in view ``old``) expressed in view ``new``; None if unmappable."""
+        if self._same_view(old, new):
+            return x
         h_old = float(old.bev_size[1] - 1)
         ys = np.linspace(0.0, h_old, 9)
         to_new = np.asarray(new.bev_from_image, dtype=np.float64) @ np.asarray(old.image_from_bev, dtype=np.float64)
         s_new = new.m_per_px * self._scale_corr
         y0_new = float(new.bev_size[1] - 1)
         z = []
-        for a, b, c in self._fits_from_state(self._x, old):
+        for a, b, c in self._fits_from_state(x, old):
             pts = np.column_stack([(a * ys + b) * ys + c, ys, np.ones_like(ys)]) @ to_new.T
             if not np.all(pts[:, 2] > 1e-9):
-                return  # the old view reaches beyond the new horizon: keep the state as it is
+                return None  # the old view reaches beyond the new horizon
             xy = pts[:, :2] / pts[:, 2:3]
             if not np.all(np.isfinite(xy)):
-                return
+                return None
             fit = np.polyfit(xy[:, 1], xy[:, 0], 2)
             z.append(line_to_metres(tuple(fit), m_per_px=s_new, camera_x_px=float(new.camera_x_px), y0_px=y0_new))
         (cl, bl, kl), (cr, br, kr) = z
-        x = self._x
+        x = x.copy()
         x[OFF], x[WIDTH] = -0.5 * (cl + cr), cr - cl
         x[HEAD], x[SPREAD] = 0.5 * (bl + br), br - bl
         x[CURV] = 0.5 * (kl + kr)
+        return x
 
     # -- scale -------------------------------------------------------------------------------
 

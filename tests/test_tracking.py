@@ -702,3 +702,16 @@ def test_tracking_on_real_video(shared_data, name):
     widths = np.array([r.lane_width_m for r in results if r.measured])
     assert widths.std() <= 0.1
     assert np.median(np.abs(np.diff([r.offset_m for r in results]))) <= 0.02
+
+
+def test_predicted_fits_in_a_new_geometry(geom):
+    tracker = LaneTracker()
+    run(tracker, geom, 10, offset=0.2)
+    new = _shifted(geom, dx_px=12.0)
+    left_old, right_old = tracker.predicted_fits()
+    left, right = tracker.predicted_fits(new)
+    # Same road lines, 12 px further right in the new view (a pure shift here).
+    assert left[2] == pytest.approx(left_old[2] + 12.0, abs=0.05)
+    assert right[2] == pytest.approx(right_old[2] + 12.0, abs=0.05)
+    assert left[0] == pytest.approx(left_old[0], abs=1e-9)
+    assert tracker.predicted_fits() == (left_old, right_old)  # nothing changed inside
