@@ -114,7 +114,7 @@ const Lane = (() => {
     if (s < 60) return s.toFixed(s < 10 ? 1 : 0) + " s";
     const m = Math.floor(s / 60);
     const rest = Math.round(s - 60 * m);
-    return m + " min " + String(rest).padStart(2, "0") + " s";
+    return rest === 0 ? m + " min" : m + " min " + String(rest).padStart(2, "0") + " s";
   }
 
   function formatDate(iso) {

@@ -10,9 +10,12 @@ from pathlib import Path
 import pytest
 
 from tests.media import probe_stream
-from tests.webhelpers import Api, app, client, clips, make_app, running_worker  # noqa: F401 (fixtures)
+from tests.webhelpers import Api, make_app, running_worker
 
 ORDER = ("queued", "running", "done")
+
+# fixtures: app, client, api, clips
+pytest_plugins = ("tests.webfixtures",)
 
 
 @pytest.fixture(scope="module")
@@ -90,7 +93,7 @@ def test_upload_runs_to_done_with_progress_and_results(api, clips, tmp_path):
     assert telemetry["frames_total"] == clips.road_frames
     rows = list(csv.DictReader(io.StringIO(api.get(final["links"]["telemetry_csv"]).get_data(as_text=True))))
     assert len(rows) == clips.road_frames
-    for row, frame in zip(rows, frames):
+    for row, frame in zip(rows, frames, strict=True):
         assert int(row["index"]) == frame["index"]
         assert (float(row["offset_m"]) if row["offset_m"] else None) == frame["offset_m"]
     # the synthetic road has lanes: the numbers are real, not all empty

@@ -14,8 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from tests.webhelpers import ROOT, clips, free_port, stop_process, worker_env  # noqa: F401 (fixtures)
 from tests.test_worker import _wait_for_health
+from tests.webhelpers import ROOT, free_port, stop_process, worker_env
 
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking"]
@@ -24,6 +24,9 @@ DOCS_SCREENSHOT = ROOT / "docs" / "screenshot.png"
 RESULT_TIMEOUT_MS = 90_000
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
+
+# fixtures: app, client, api, clips
+pytest_plugins = ("tests.webfixtures",)
 
 
 @pytest.fixture

@@ -13,10 +13,13 @@ from pathlib import Path
 
 import pytest
 
-from tests.webhelpers import Api, api, app, client, clips, make_app  # noqa: F401 (fixtures)
+from tests.webhelpers import Api, make_app
 from web.store import JobStore
 
 JOB_ID = re.compile(r"^[A-Za-z0-9_-]{22}$")
+
+# fixtures: app, client, api, clips
+pytest_plugins = ("tests.webfixtures",)
 
 
 def assert_error(response, status: int, code: str, message_part: str = "") -> dict:
@@ -52,7 +55,8 @@ BAD_UPLOADS = [
      "song.mp4 holds no video stream"),
     ("options not JSON", dict(clip="small", options="{inset: yes"), 400, "bad_options", "not valid JSON"),
     ("options not an object", dict(clip="small", options="[1, 2]"), 400, "bad_options", "JSON object"),
-    ("unknown option", dict(clip="small", options='{"speed": 2}'), 400, "bad_options", "unknown key(s) in `options`: speed"),
+    ("unknown option", dict(clip="small", options='{"speed": 2}'), 400, "bad_options",
+     "unknown key(s) in `options`: speed"),
     ("inset not a bool", dict(clip="small", options='{"inset": "no"}'), 400, "bad_options", "`options.inset`"),
     ("unknown preset", dict(clip="small", options='{"preset": "warp"}'), 400, "bad_options", "`options.preset`"),
     ("unknown config key", dict(clip="small", options='{"config": {"hud": {"glow": 1}}}'), 400,

@@ -12,15 +12,43 @@ import urllib.request
 import uuid
 from pathlib import Path
 
+import psutil
 import pytest
 
-from tests.webhelpers import (ROOT, WAIT_S, Api, clips, free_port, make_app, redis_url_or_skip,  # noqa: F401
-                              running_worker, stop_process, worker_env)
+from tests.webhelpers import (
+    ROOT,
+    WAIT_S,
+    Api,
+    free_port,
+    make_app,
+    redis_url_or_skip,
+    running_worker,
+    stop_process,
+    worker_env,
+)
 from web.store import JobStore
+
+# fixtures: app, client, api, clips
+pytest_plugins = ("tests.webfixtures",)
 
 
 def db(data_dir: Path) -> JobStore:
     return JobStore(data_dir / "jobs.sqlite3")
+
+
+def wait_until_gone(marker: str, timeout_s: float = 20) -> bool:
+    """Wait until no process has ``marker`` in its command line."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        alive = []
+        for proc in psutil.process_iter(["cmdline", "status"]):
+            cmdline = proc.info["cmdline"] or []
+            if any(marker in part for part in cmdline) and proc.info["status"] != psutil.STATUS_ZOMBIE:
+                alive.append(proc)
+        if not alive:
+            return True
+        time.sleep(0.1)
+    return False
 
 
 def test_job_queued_while_no_worker_runs_is_processed_when_one_starts(tmp_path, clips):
@@ -42,7 +70,10 @@ def test_job_of_a_killed_worker_is_retried_by_the_next_one(tmp_path, clips):
     job = api.upload(clips.long).get_json()
     with running_worker(data, tmp_path / "w1.log") as first:
         api.wait_running(job["id"])
-        stop_process(first, signal.SIGKILL)  # no clean-up at all: the job stays "running"
+        first.send_signal(signal.SIGKILL)  # the consumer only, no clean-up at all
+        first.wait(timeout=10)
+        # its job and scheduler processes die with it instead of running on unsupervised
+        assert wait_until_gone(str(data)), "processes of the killed worker are still running"
     assert api.job(job["id"])["status"] == "running"
     # a short lease so the next worker gives up on the dead one quickly
     with running_worker(data, tmp_path / "w2.log", JOB_LEASE_S=1):

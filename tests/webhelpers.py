@@ -1,7 +1,8 @@
 """Fixtures and helpers for the web tests: the app on a temporary data dir, a real worker
 process, a tiny API client (upload, wait, download) and the clips the tests upload.
 
-Test modules import the fixtures they use by name (``from tests.webhelpers import ...``).
+The fixtures built on these (``app``, ``client``, ``api``, ``clips``) are in
+``tests/webfixtures.py``, which test modules load with ``pytest_plugins``.
 Clips are real files encoded by the bundled ffmpeg (``tests.media``), made once a session.
 """
 
@@ -15,10 +16,11 @@ import socket
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import pytest
 from werkzeug.datastructures import FileStorage, MultiDict
@@ -85,11 +87,6 @@ def make_clips(folder: Path) -> Clips:
                  random_bytes=rnd, truncated_index=truncated, header_only=header_only)
 
 
-@pytest.fixture(scope="session")
-def clips(tmp_path_factory) -> Clips:
-    return make_clips(tmp_path_factory.mktemp("clips"))
-
-
 # --- app and client -------------------------------------------------------------------
 
 
@@ -97,16 +94,6 @@ def make_app(data_dir: Path, **config: Any):
     from app import create_app
 
     return create_app({"DATA_DIR": str(data_dir), "TESTING": True, **config})
-
-
-@pytest.fixture
-def app(tmp_path):
-    return make_app(tmp_path / "data")
-
-
-@pytest.fixture
-def client(app):
-    return app.test_client()
 
 
 @dataclass
@@ -121,7 +108,8 @@ class Api:
         form: dict[str, Any] = {}
         if path is not None or data is not None:
             body = data if data is not None else Path(path).read_bytes()
-            form[field_name] = FileStorage(io.BytesIO(body), filename=name or (Path(path).name if path else "upload.mp4"),
+            filename = name or (Path(path).name if path else "upload.mp4")
+            form[field_name] = FileStorage(io.BytesIO(body), filename=filename,
                                            content_type="application/octet-stream")
         if options is not None:
             form["options"] = options
@@ -168,11 +156,6 @@ class Api:
             if job["status"] in ("done", "failed") or time.monotonic() > deadline:
                 raise AssertionError(f"job {job_id} was never seen mid-run: {job}")
             time.sleep(POLL_S)
-
-
-@pytest.fixture
-def api(client) -> Api:
-    return Api(client)
 
 
 # --- a real worker process ------------------------------------------------------------

@@ -20,7 +20,8 @@ def _job_response(description: str) -> dict[str, Any]:
 _JOB_ID = {"name": "job_id", "in": "path", "required": True, "description": "job id (server-generated)",
            "schema": {"type": "string", "pattern": "^[A-Za-z0-9_-]{22}$"}}
 _DOWNLOAD = {"name": "download", "in": "query", "required": False,
-             "description": "1: send as an attachment (Content-Disposition)", "schema": {"type": "integer", "enum": [0, 1]}}
+             "description": "1: send as an attachment (Content-Disposition)",
+             "schema": {"type": "integer", "enum": [0, 1]}}
 _UNAUTHORIZED = _error("an API token is configured and was not sent")
 _NOT_FOUND = _error("no job with this id")
 _NOT_READY = _error("the job is not done yet (code not_ready)")
@@ -105,8 +106,8 @@ PATHS: dict[str, Any] = {
                 {"name": "page", "in": "query", "schema": {"type": "integer", "minimum": 1, "default": 1}},
                 {"name": "per_page", "in": "query",
                  "schema": {"type": "integer", "minimum": 1, "maximum": 100, "default": 20}}],
-            "responses": {"200": {"description": "one page",
-                                  "content": {"application/json": {"schema": {"$ref": "#/components/schemas/JobPage"}}}},
+            "responses": {"200": {"description": "one page", "content": {
+                                      "application/json": {"schema": {"$ref": "#/components/schemas/JobPage"}}}},
                           "400": _error("bad paging parameters"), "401": _UNAUTHORIZED},
         },
     },

@@ -15,10 +15,11 @@ from __future__ import annotations
 import json
 import sqlite3
 import time
+from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 STATUSES = ("queued", "running", "done", "failed")
 ACTIVE = ("queued", "running")

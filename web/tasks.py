@@ -13,9 +13,10 @@ import shutil
 import signal
 import threading
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 from huey import RedisHuey, SqliteHuey
 from huey.api import Huey, TaskWrapper

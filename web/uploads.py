@@ -20,11 +20,11 @@ import logging
 import os
 import secrets
 import subprocess
-import unicodedata
-from pathlib import Path
-from typing import Any, Mapping
-
 import tempfile
+import unicodedata
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
 
 from flask import Request, current_app
 from werkzeug.datastructures import FileStorage

@@ -21,13 +21,14 @@ import secrets
 import socket
 import sys
 import time
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
-from huey.consumer import Consumer
+from huey.consumer import Consumer, Scheduler
 
 from .settings import ensure_data_dir, load_settings
 from .store import JobStore
-from .tasks import JobQueue, enqueue_orphans, make_queue, reclaim_stale_jobs, remove_expired
+from .tasks import JobQueue, die_with_parent, enqueue_orphans, make_queue, reclaim_stale_jobs, remove_expired
 
 log = logging.getLogger("lane.worker")
 
@@ -82,9 +83,18 @@ class Maintenance:
             log.exception("could not remove the worker heartbeat")
 
 
+class _Scheduler(Scheduler):
+    """huey's scheduler process, made to die with the consumer like the job processes."""
+
+    def initialize(self) -> None:
+        super().initialize()
+        die_with_parent()
+
+
 class MaintainedConsumer(Consumer):
     """A huey consumer whose main loop also runs ``Maintenance.tick``."""
 
+    scheduler_class = _Scheduler
     maintenance: Maintenance
 
     def loop(self, health_check_ts=None):
