@@ -558,37 +558,28 @@ class LaneTracker:
         dw = (width - cfg.scale_lane_width_m) / cfg.width_prior_sd_m
         return dw * dw + (spread / cfg.spread_prior_rad) ** 2
 
-    def _init_pair(self, cl, cr) -> None:
-        (zl, vl), (zr, vr) = cl[:2], cr[:2]
+    def _init_from(self, cand, use: list[bool], *, width_sd_m: float, spread_sd: float) -> None:
+        """Start a track: a vague prior corrected by the chosen lines (proper weighting).
+
+        With both lines, offset/width/heading/spread follow exactly and the curvature is the
+        variance-weighted mean of the two fits; with one line the width (and spread) come
+        from the prior around the nominal lane.
+        """
         x = np.zeros(_N)
-        x[OFF] = -0.5 * (zl[0] + zr[0])
-        x[WIDTH] = zr[0] - zl[0]
-        x[HEAD] = 0.5 * (zl[1] + zr[1])
-        x[SPREAD] = zr[1] - zl[1]
-        x[CURV] = 0.5 * (zl[2] + zr[2])
-        p = np.zeros(_N)
-        p[OFF] = 0.25 * (vl[0] + vr[0])
-        p[WIDTH] = vl[0] + vr[0]
-        p[HEAD] = 0.25 * (vl[1] + vr[1])
-        p[SPREAD] = vl[1] + vr[1]
-        p[CURV] = 0.25 * (vl[2] + vr[2])
-        p[RATE] = 0.5**2  # lateral speed unknown at the start: a slow drift is plausible
-        self._x, self._P = x, np.diag(p)
+        x[WIDTH] = self.cfg.nominal_width_m
+        # 1-sigma prior: anywhere across 5 m, any heading, any curvature above R = 20 m.
+        sd = np.array([5.0, 0.5, 1.0, 0.05, width_sd_m, spread_sd])  # rate: lateral speed unknown
+        self._x, self._P = x, np.diag(sd * sd)
+        self._correct(cand, use)
         self._n_predicted = 0
         self._reject_streak = 0
 
+    def _init_pair(self, cl, cr) -> None:
+        self._init_from([cl, cr], [True, True], width_sd_m=5.0, spread_sd=0.5)
+
     def _init_single(self, i: int, c) -> None:
-        z, v = c[:2]
-        w = self.cfg.nominal_width_m
-        x = np.zeros(_N)
-        x[WIDTH] = w
-        x[OFF] = -(z[0] + (0.5 * w if i == 0 else -0.5 * w))
-        x[HEAD] = z[1]
-        x[CURV] = z[2]
-        p = np.array([v[0] + 0.1, 0.5**2, v[1], v[2], 0.4**2, 0.05**2])
-        self._x, self._P = x, np.diag(p)
-        self._n_predicted = 0
-        self._reject_streak = 0
+        cand = [c, None] if i == 0 else [None, c]
+        self._init_from(cand, [i == 0, i == 1], width_sd_m=0.4, spread_sd=0.05)
 
     def _acquire(self, cand, rejected: list[str], events: list[str]) -> list[bool]:
         cfg = self.cfg

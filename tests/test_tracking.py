@@ -390,7 +390,7 @@ def test_single_line_start_uses_nominal_width(geom):
     tracker = LaneTracker()
     out = tracker.update(lane(geom, offset=0.2, left=False), geometry=geom, dt_s=DT)
     assert out.status == "partial" and out.right_measured and not out.left_measured
-    assert out.lane_width_m == pytest.approx(3.7)
+    assert out.lane_width_m == pytest.approx(3.7, abs=0.01)
     assert out.offset_m == pytest.approx(0.2, abs=0.01)
     no_single = LaneTracker(replace(TrackingConfig(), acquire_single_line=False))
     assert no_single.update(lane(geom, left=False), geometry=geom, dt_s=DT).status == "lost"
