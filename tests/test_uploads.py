@@ -202,3 +202,48 @@ def test_delete_of_a_queued_job_removes_record_and_files(app, api, clips):
     assert api.client.delete(f"/api/jobs/{job['id']}").status_code == 204
     assert not folder.exists()
     assert_error(api.get(f"/api/jobs/{job['id']}"), 404, "job_not_found")
+
+
+def test_unexpected_error_is_json_500_with_the_traceback_in_the_log(tmp_path, caplog):
+    app = make_app(tmp_path / "data", TESTING=False)  # TESTING would re-raise instead of answering
+
+    def boom():
+        raise RuntimeError("kaboom")
+
+    app.add_url_rule("/api/boom", "boom", boom)
+    response = app.test_client().get("/api/boom")
+    assert_error(response, 500, "internal_error", "server log")
+    assert "kaboom" not in response.get_data(as_text=True)
+    assert any(r.exc_info and "kaboom" in str(r.exc_info[1]) for r in caplog.records)
+
+
+def test_settings_come_from_defaults_instance_config_environment_then_overrides(tmp_path, monkeypatch):
+    from web.settings import load_settings
+
+    data = tmp_path / "data"
+    data.mkdir()
+    (data / "config.json").write_text(json.dumps({"max_upload_bytes": "2M", "workers": 3, "port": 6000}))
+    monkeypatch.setenv("LANE_DATA_DIR", str(data))
+    monkeypatch.setenv("LANE_WORKERS", "4")
+    monkeypatch.setenv("LANE_MAX_DURATION_S", "120")
+    settings = load_settings({"PORT": 7000})
+    assert settings["DATA_DIR"] == str(data.resolve())
+    assert settings["MAX_UPLOAD_BYTES"] == 2 * 1024 * 1024      # instance config
+    assert settings["WORKERS"] == 4                             # environment beats instance config
+    assert settings["MAX_DURATION_S"] == 120.0                  # environment
+    assert settings["PORT"] == 7000                             # overrides (flags) beat everything
+    assert settings["RETENTION_HOURS"] == 168.0                 # default
+    app = make_app(data)
+    assert app.config["MAX_UPLOAD_BYTES"] == 2 * 1024 * 1024 and app.config["WORKERS"] == 4
+
+
+@pytest.mark.parametrize("source, message", [
+    ({"LANE_WORKERS": "many"}, "setting WORKERS from the environment"),
+    ({"LANE_MAX_UPLOAD_BYTES": "12 parsecs"}, "is not a size"),
+    ({"LANE_PORT": "70000"}, "must be 0..65535"),
+])
+def test_bad_setting_is_named(tmp_path, source, message):
+    from web.settings import load_settings
+
+    with pytest.raises(ValueError, match=re.escape(message)):
+        load_settings({"DATA_DIR": str(tmp_path)}, environ=source)

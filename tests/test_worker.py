@@ -174,3 +174,20 @@ def test_app_py_serves_and_stops_cleanly(tmp_path, sig):
     assert f"serving on http://127.0.0.1:{port}" in output and "lane: stopped" in output
     # the worker went too: it removed its heartbeat on the way out
     assert db(data).live_workers(within_s=3600) == []
+
+
+def test_finished_jobs_past_the_retention_time_are_removed(tmp_path, clips):
+    from web.settings import load_settings
+    from web.tasks import remove_expired
+
+    data = tmp_path / "data"
+    api = Api(make_app(data, RETENTION_HOURS=1).test_client())
+    old, active = (api.upload(clips.small).get_json()["id"] for _ in range(2))
+    store = db(data)
+    store.claim(old, "lease")
+    store.finish(old, "lease", summary={}, frames_done=10)
+    settings = load_settings({"DATA_DIR": str(data), "RETENTION_HOURS": 1})
+    assert remove_expired(store, settings, now=time.time() + 1800) == 0   # half an hour: kept
+    assert remove_expired(store, settings, now=time.time() + 7200) == 1   # two hours: gone
+    assert store.get(old) is None and not (data / "jobs" / old).exists()
+    assert store.get(active).status == "queued" and (data / "jobs" / active / "input").exists()
