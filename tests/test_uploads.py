@@ -247,3 +247,14 @@ def test_bad_setting_is_named(tmp_path, source, message):
 
     with pytest.raises(ValueError, match=re.escape(message)):
         load_settings({"DATA_DIR": str(tmp_path)}, environ=source)
+
+
+def test_unreachable_queue_is_503_and_keeps_nothing(tmp_path, clips):
+    # port 1 on loopback: nothing listens there, the connection is refused at once
+    app = make_app(tmp_path / "data", QUEUE="redis://127.0.0.1:1/0")
+    api = Api(app.test_client())
+    response = api.upload(clips.small)
+    assert_error(response, 503, "queue_unavailable", "not reachable")
+    assert response.headers["Retry-After"] == "30"
+    assert nothing_stored(app)
+    assert_error(api.get("/api/health"), 503, "queue_unavailable", "not reachable")

@@ -133,8 +133,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "from the environment and <data dir>/config.json; flags win.")
     for s in SETTINGS:
         if s.flag:
+            default = s.default if s.default not in (None, "") else "none"
             parser.add_argument(s.flag, dest=s.name, metavar=s.name.split("_")[-1],
-                                help=f"{s.help} (LANE_{s.name}, default {s.default})")
+                                help=f"{s.help} (LANE_{s.name}, default {default})")
     parser.add_argument("--no-worker", action="store_true",
                         help="serve only; run workers elsewhere with `python -m web.worker`")
     return parser
