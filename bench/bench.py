@@ -8,6 +8,8 @@ Usage::
 2. Alternates ``--runs`` times: a plain ``ffmpeg -i IN -c:v libx264 -preset P -pix_fmt yuv420p OUT``
    and our ``python -m lane video IN OUT`` (process start to exit), so both see the same
    machine load; reports the median of each and their ratio.
+   CPU seconds (user + system, children included) are reported too: unlike wall time
+   they barely change when other work shares the machine.
 3. Samples the resident memory of our run (the Python process, and with its ffmpeg
    children) every 50 ms and reports the peaks.
 4. Pipeline only: decodes the first frames into memory and times
@@ -23,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import resource
 import statistics
 import subprocess
 import sys
@@ -53,16 +56,23 @@ def loop_clip(src: Path, dst: Path, seconds: float) -> Path:
     return dst
 
 
-def time_plain_ffmpeg(src: Path, dst: Path, preset: str) -> float:
-    t0 = time.perf_counter()
+def _children_cpu_s() -> float:
+    """CPU seconds (user + system) of all finished children and their reaped descendants."""
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
+def time_plain_ffmpeg(src: Path, dst: Path, preset: str) -> tuple[float, float]:
+    """Return (wall seconds, CPU seconds) of the plain transcode."""
+    c0, t0 = _children_cpu_s(), time.perf_counter()
     subprocess.run([ffmpeg_exe(), "-v", "error", "-y", "-i", str(src), "-c:v", "libx264", "-preset", preset,
                     "-pix_fmt", "yuv420p", str(dst)], check=True)
-    return time.perf_counter() - t0
+    return time.perf_counter() - t0, _children_cpu_s() - c0
 
 
-def time_ours(src: Path, dst: Path, preset: str) -> tuple[float, int, int]:
-    """Run ``python -m lane video``; return (seconds, peak RSS python, peak RSS with children)."""
-    t0 = time.perf_counter()
+def time_ours(src: Path, dst: Path, preset: str) -> tuple[float, float, int, int]:
+    """Run ``python -m lane video``; return (wall s, CPU s, peak RSS python, peak RSS with children)."""
+    c0, t0 = _children_cpu_s(), time.perf_counter()
     proc = subprocess.Popen([sys.executable, "-m", "lane", "video", str(src), str(dst), "--preset", preset],
                             cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     peaks = [0, 0]
@@ -87,11 +97,12 @@ def time_ours(src: Path, dst: Path, preset: str) -> tuple[float, int, int]:
     sampler.start()
     _, err = proc.communicate()
     elapsed = time.perf_counter() - t0
+    cpu = _children_cpu_s() - c0  # includes the ffmpeg processes our child reaped
     done.set()
     sampler.join()
     if proc.returncode != 0:
         raise SystemExit(f"python -m lane video failed: {err.decode(errors='replace')}")
-    return elapsed, peaks[0], peaks[1]
+    return elapsed, cpu, peaks[0], peaks[1]
 
 
 def pipeline_fps(src: Path, *, frames: int, batch: int) -> tuple[float, float]:
@@ -144,11 +155,14 @@ def main(argv: list[str] | None = None) -> int:
         tmp = Path(tmp)
         looped = loop_clip(args.clip, tmp / f"looped{args.clip.suffix or '.mp4'}", args.seconds)
         info = probe_video(looped)
-        plain, ours, rss_py, rss_all = [], [], [], []
+        plain, ours, plain_cpu, ours_cpu, rss_py, rss_all = [], [], [], [], [], []
         for _ in range(args.runs):
-            plain.append(time_plain_ffmpeg(looped, tmp / "plain.mp4", args.preset))
-            t, p, a = time_ours(looped, tmp / "ours.mp4", args.preset)
+            t, c = time_plain_ffmpeg(looped, tmp / "plain.mp4", args.preset)
+            plain.append(t)
+            plain_cpu.append(c)
+            t, c, p, a = time_ours(looped, tmp / "ours.mp4", args.preset)
             ours.append(t)
+            ours_cpu.append(c)
             rss_py.append(p)
             rss_all.append(a)
         fps, hud_ms = pipeline_fps(args.clip, frames=args.frames, batch=args.batch)
@@ -162,6 +176,11 @@ def main(argv: list[str] | None = None) -> int:
         "ffmpeg_s": [round(x, 2) for x in plain], "ours_s": [round(x, 2) for x in ours],
         "ffmpeg_median_s": round(plain_s, 2), "ours_median_s": round(ours_s, 2),
         "ratio": round(ours_s / plain_s, 3),
+        # each run against the ffmpeg run just before it: less sensitive to load drifting
+        "pair_ratios": [round(o / p, 3) for o, p in zip(ours, plain)],
+        # CPU seconds are what a busy machine does not inflate much
+        "ffmpeg_cpu_s": round(statistics.median(plain_cpu), 2), "ours_cpu_s": round(statistics.median(ours_cpu), 2),
+        "cpu_ratio": round(statistics.median(ours_cpu) / statistics.median(plain_cpu), 3),
         "ffmpeg_fps": round(frames / plain_s, 1), "ours_fps": round(frames / ours_s, 1),
         "pipeline_fps_median": round(fps, 1), "hud_ms_median": round(hud_ms, 2),
         "peak_rss_python_mb": round(max(rss_py) / 2**20), "peak_rss_with_ffmpeg_mb": round(max(rss_all) / 2**20),
@@ -171,11 +190,13 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     print(f"clip            {args.clip} ({figures['size']}, {info.fps:g} fps) looped to "
           f"{info.duration_s:.1f} s, {frames} frames, preset {args.preset}, {figures['cpus']} CPUs")
-    print(f"ffmpeg only     {figures['ffmpeg_median_s']:.2f} s median of {plain_s and figures['ffmpeg_s']}"
+    print(f"ffmpeg only     {figures['ffmpeg_median_s']:.2f} s median of {figures['ffmpeg_s']}"
           f"  ({figures['ffmpeg_fps']} fps)")
     print(f"lane video      {figures['ours_median_s']:.2f} s median of {figures['ours_s']}"
           f"  ({figures['ours_fps']} fps)")
-    print(f"ratio           {figures['ratio']:.3f}  (target <= 1.25)")
+    print(f"ratio           {figures['ratio']:.3f}  (target <= 1.25); per pair {figures['pair_ratios']}")
+    print(f"CPU time        ffmpeg {figures['ffmpeg_cpu_s']} s, ours {figures['ours_cpu_s']} s (incl. its ffmpeg "
+          f"processes), ratio {figures['cpu_ratio']}")
     print(f"pipeline only   {figures['pipeline_fps_median']} fps median (process + draw_hud, "
           f"HUD {figures['hud_ms_median']} ms/frame)")
     print(f"peak RSS        {figures['peak_rss_python_mb']} MB python, "

@@ -224,7 +224,12 @@ def _text_sprite(text: str, font: float, thick: int, colour: tuple[int, int, int
     """
     (tw, th), base = cv2.getTextSize(text, FONT, font, thick)
     alpha = np.zeros((th + base + thick + 2, tw + thick + 2), np.uint8)
-    cv2.putText(alpha, text, (1, th + 1), FONT, font, 255, thick, cv2.LINE_AA)
+    # OpenCV's anti-aliased strokes thicker than 1 px take a slow path (~8x): draw 1 px
+    # and grow the strokes by a dilation instead, which looks the same
+    pen = thick // 2
+    cv2.putText(alpha, text, (1 + pen, th + 1), FONT, font, 255, 1, cv2.LINE_AA)
+    if thick > 1:
+        alpha = cv2.dilate(alpha, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (thick, thick)))
     alpha3 = cv2.merge([alpha, alpha, alpha])
     inv = 255 - alpha3
     premul = (alpha3.astype(np.uint16) * np.asarray(colour, np.uint16) // 255).astype(np.uint8)
