@@ -9,9 +9,9 @@ import numpy as np
 
 from .config import LaneConfig, ThresholdConfig
 from .perspective import RoadGeometry, mask_bev_valid, warp_to_bev
-from .result import LaneMeasurement
+from .result import LaneMeasurement, SearchDebug
 from .search import search_around, sliding_window_search
-from .threshold import lane_mask, marking_half_width_px
+from .threshold import joint_mask, lane_mask, marking_half_width_px
 
 Fit = tuple[float, float, float]
 
@@ -66,11 +66,29 @@ def measure_lane(
     -------
     LaneMeasurement
     """
-    mask = bev_marking_mask(frame_bgr, geometry, cfg=config.threshold)
+    tcfg = config.threshold
+    bev = warp_to_bev(frame_bgr, geometry)
+    valid = _valid_core(geometry, tcfg)
+    mask = lane_mask(bev, cfg=tcfg, m_per_px=geometry.m_per_px, valid=valid)
     kw = {"cfg": config.search, "m_per_px": geometry.m_per_px, "camera_x_px": geometry.camera_x_px, "debug": debug}
-    if prior is not None and (prior[0] is not None or prior[1] is not None):
-        return search_around(mask, prior[0], prior[1], **kw)
-    return sliding_window_search(mask, **kw)
+    has_prior = prior is not None and (prior[0] is not None or prior[1] is not None)
+    meas = search_around(mask, prior[0], prior[1], **kw) if has_prior else sliding_window_search(mask, **kw)
+    if meas.found_both or not tcfg.use_joints:
+        return meas
+    # A side without paint may be a concrete road marked only by dots along the slab
+    # joints: look for the joint on that side alone (paint always wins where present).
+    missing = (meas.left is None, meas.right is None)
+    joints = joint_mask(bev, cfg=tcfg, m_per_px=geometry.m_per_px, valid=valid)
+    if has_prior:
+        extra = search_around(joints, prior[0], prior[1], sides=missing, **kw)
+    else:
+        extra = sliding_window_search(joints, sides=missing, **kw)
+    left = meas.left if meas.left is not None else extra.left
+    right = meas.right if meas.right is not None else extra.right
+    dbg = meas.debug
+    if dbg is not None and extra.debug is not None:
+        dbg = SearchDebug(bev_mask=cv2.bitwise_or(mask, joints), windows=dbg.windows + extra.debug.windows)
+    return LaneMeasurement(left=left, right=right, debug=dbg)
 
 
 __all__ = ["bev_marking_mask", "measure_lane"]

@@ -231,7 +231,7 @@ def sliding_window_search(
     m_per_px: float | None = None,
     camera_x_px: float | None = None,
     debug: bool = False,
-    _sides: tuple[bool, bool] = (True, True),
+    sides: tuple[bool, bool] = (True, True),
     _pixels: _Pixels | None = None,
 ) -> LaneMeasurement:
     """Histogram + sliding-window search for the ego-left and ego-right lines.
@@ -247,6 +247,8 @@ def sliding_window_search(
         Bird's-eye x of the camera; lines are searched left and right of it. Default: centre.
     debug : bool
         Attach a ``SearchDebug`` with the mask and the window boxes.
+    sides : (bool, bool)
+        Which of (left, right) to search; an unsearched side is None.
 
     Returns
     -------
@@ -259,7 +261,7 @@ def sliding_window_search(
     pix = _pixels if _pixels is not None else _Pixels(bev_mask)
     starts = _histogram_peaks(pre, cfg=cfg, m_per_px=m, camera_x_px=cam)
     lines, boxes = [], []
-    for start, wanted in zip(starts, _sides):
+    for start, wanted in zip(starts, sides):
         if start is None or not wanted:
             lines.append(None)
             continue
@@ -267,7 +269,7 @@ def sliding_window_search(
         boxes.extend(bx)
         line = _line_from_rows(rows, n, sx, shape, cfg=cfg, m_per_px=m) if len(rows) else None
         lines.append(_refine(pix, line, shape, cfg=cfg, m_per_px=m))
-    if all(_sides):
+    if all(sides):
         lines = list(_shared_curvature(pix, lines[0], lines[1], shape, cfg=cfg, m_per_px=m))
     dbg = SearchDebug(bev_mask=bev_mask, windows=tuple(boxes)) if debug else None
     return LaneMeasurement(left=lines[0], right=lines[1], debug=dbg)
@@ -282,6 +284,7 @@ def search_around(
     m_per_px: float | None = None,
     camera_x_px: float | None = None,
     debug: bool = False,
+    sides: tuple[bool, bool] = (True, True),
 ) -> LaneMeasurement:
     """Search a band around prior fits; a side without a prior gets a window search.
 
@@ -290,7 +293,7 @@ def search_around(
     bev_mask : ndarray (h, w) uint8, 0/255
     left_fit, right_fit : (a, b, c) or None
         Prior fits in bird's-eye px (e.g. the tracker's prediction).
-    cfg, m_per_px, camera_x_px, debug
+    cfg, m_per_px, camera_x_px, debug, sides
         As in :func:`sliding_window_search`; the band half-width is ``cfg.band_margin_m``.
 
     Returns
@@ -306,7 +309,7 @@ def search_around(
     lines: list[LineMeasurement | None] = [None, None]
     boxes: list[tuple[int, int, int, int]] = []
     for i, fit in enumerate((left_fit, right_fit)):
-        if fit is None:
+        if fit is None or not sides[i]:
             continue
         n, sx = pix.around(fit, band)
         lines[i] = _refine(pix, _line_from_rows(rows, n, sx, shape, cfg=cfg, m_per_px=m), shape, cfg=cfg, m_per_px=m)
@@ -317,16 +320,17 @@ def search_around(
                 (int(np.floor(x_pred[r0:r0 + step].min() - band)), r0, int(np.ceil(x_pred[r0:r0 + step].max() + band)), min(h, r0 + step))
                 for r0 in range(0, h, step)
             )
-    missing = (left_fit is None, right_fit is None)
+    missing = (left_fit is None and sides[0], right_fit is None and sides[1])
     if any(missing):
-        found = sliding_window_search(bev_mask, cfg=cfg, m_per_px=m, camera_x_px=cam, debug=debug, _sides=missing, _pixels=pix)
+        found = sliding_window_search(bev_mask, cfg=cfg, m_per_px=m, camera_x_px=cam, debug=debug, sides=missing, _pixels=pix)
         if missing[0]:
             lines[0] = found.left
         if missing[1]:
             lines[1] = found.right
         if found.debug is not None:
             boxes.extend(found.debug.windows)
-    lines = list(_shared_curvature(pix, lines[0], lines[1], shape, cfg=cfg, m_per_px=m))
+    if all(sides):
+        lines = list(_shared_curvature(pix, lines[0], lines[1], shape, cfg=cfg, m_per_px=m))
     dbg = SearchDebug(bev_mask=bev_mask, windows=tuple(boxes)) if debug else None
     return LaneMeasurement(left=lines[0], right=lines[1], debug=dbg)
 

@@ -91,15 +91,6 @@ def lane_mask(
         cv2.compare(yel, float(cfg.yellow_abs_b), cv2.CMP_GT),
     )
     mask = cv2.bitwise_or(white, yellow)
-    if cfg.dark_line_contrast > 0:
-        # Concrete highways mark lanes with slab joints and raised dots: the joint is a
-        # thin DARK line (darker than both sides by a marking width).
-        need_dark = cv2.max(cv2.convertScaleAbs(level, alpha=0.5 * cfg.ridge_rel_contrast), float(cfg.dark_line_contrast))
-        dark = cv2.bitwise_and(
-            cv2.compare(_side_contrast(cv2.bitwise_not(light), d), need_dark, cv2.CMP_GT),
-            cv2.compare(level, float(cfg.dark_line_min_level), cv2.CMP_GT),
-        )
-        mask = cv2.bitwise_or(mask, dark)
     if valid is not None:
         mask = cv2.bitwise_and(mask, valid if valid.dtype == np.uint8 else valid.astype(np.uint8) * 255)
     # Paint is elongated along the road (vertical in the bird's-eye view): an opening
@@ -107,16 +98,52 @@ def lane_mask(
     run_px = round(cfg.min_length_m / max(m_per_px, 1e-6))
     if run_px > 1 and h > run_px:
         mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((run_px, 1), np.uint8))
-    min_area_px = cfg.min_blob_m2 / max(m_per_px, 1e-6) ** 2
-    if min_area_px > 1:
-        # Raised pavement markers (Botts' dots) are small blobs, not runs: keep any blob
-        # of a dot's area, drop the single-pixel specks that texture and JPEG leave.
-        n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
-        if n > 1:
-            keep = (stats[:, cv2.CC_STAT_AREA] >= min_area_px).astype(np.uint8) * 255
-            keep[0] = 0
-            mask = keep[labels]
     return mask
 
 
-__all__ = ["lane_mask", "marking_half_width_px"]
+def joint_mask(
+    image_bgr: np.ndarray,
+    *,
+    cfg: ThresholdConfig,
+    m_per_px: float,
+    valid: np.ndarray | None = None,
+) -> np.ndarray:
+    """Return a mask of thin DARK lines on bright road: concrete slab joints.
+
+    Concrete highways often mark lanes only with raised dots (Botts' dots) along the slab
+    joints; the joint is a continuous thin line darker than the slab on both sides. Tar
+    seams and cracks look alike, so the pipeline uses this only for a side where no
+    paint was found, and only on bright (concrete) road.
+
+    Parameters
+    ----------
+    image_bgr : ndarray (H, W, 3) uint8, BGR (a metric bird's-eye view)
+    cfg : ThresholdConfig
+    m_per_px : float
+        Metres per px across the road.
+    valid : ndarray (H, W) bool or uint8 0/255, optional
+
+    Returns
+    -------
+    mask : ndarray (H, W) uint8, 0 or 255
+    """
+    h = image_bgr.shape[0]
+    d = marking_half_width_px(m_per_px, cfg=cfg)
+    light = cv2.cvtColor(cv2.blur(image_bgr, (3, 1)), cv2.COLOR_BGR2GRAY)
+    level = cv2.blur(light, (max(3, 6 * d) | 1, max(3, 2 * d) | 1))
+    need = cv2.max(cv2.convertScaleAbs(level, alpha=0.5 * cfg.ridge_rel_contrast), float(cfg.joint_min_contrast))
+    mask = cv2.bitwise_and(
+        cv2.compare(_side_contrast(cv2.bitwise_not(light), d), need, cv2.CMP_GT),
+        cv2.compare(level, float(cfg.joint_min_level), cv2.CMP_GT),
+    )
+    if valid is not None:
+        mask = cv2.bitwise_and(mask, valid if valid.dtype == np.uint8 else valid.astype(np.uint8) * 255)
+    run_px = round(cfg.joint_min_length_m / max(m_per_px, 1e-6))
+    if run_px > 1 and h > run_px:
+        # A joint is long and straight; an opening with a longer bar than for paint
+        # keeps it and drops the texture's dark specks.
+        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((run_px, 1), np.uint8))
+    return mask
+
+
+__all__ = ["joint_mask", "lane_mask", "marking_half_width_px"]

@@ -49,3 +49,17 @@ def test_low_contrast_worn_paint_still_passes():
     img[:, 50:53] = 125                       # worn paint, +25 grey levels
     mask = lane_mask(np.clip(img, 0, 255).astype(np.uint8), cfg=CFG, m_per_px=M_PER_PX)
     assert (mask[:, 49:54] > 0).any(axis=1).mean() > 0.8
+
+
+def test_joint_mask_finds_thin_dark_lines_on_concrete_only():
+    from lane.threshold import joint_mask
+
+    concrete = road(grey=160)
+    concrete[:, 70:72] = 135                  # a slab joint, 10 cm, 25 levels darker
+    asphalt = road(grey=80)
+    asphalt[:, 70:72] = 55                    # a tar seam on asphalt is not a lane cue
+    got = joint_mask(np.clip(concrete, 0, 255).astype(np.uint8), cfg=CFG, m_per_px=M_PER_PX)
+    assert (got[:, 68:74] > 0).any(axis=1).mean() > 0.8
+    assert (got[:, :60] > 0).mean() < 0.01
+    none = joint_mask(np.clip(asphalt, 0, 255).astype(np.uint8), cfg=CFG, m_per_px=M_PER_PX)
+    assert (none > 0).mean() < 0.01
