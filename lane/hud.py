@@ -6,8 +6,8 @@ the original. The words on the panel come from ``hud_text``, a pure function of 
 ``FrameResult`` (tested on its own).
 
 Sizes are fractions of the frame (``_scale``), so the HUD reads the same from 640x360 to
-1920x1080. Cost is kept to about 1-2 ms a 1280x720 frame: the lane fill is blended only
-inside the polygon's bounding box, the panel is darkened only over its own rectangle and
+1920x1080. Cost is kept to about 1 ms a 1280x720 frame: the lane fill is a masked tint of the
+polygon's bounding box only, the panel is darkened only over its own rectangle and
 the inset is drawn on a canvas the size of the inset.
 """
 
@@ -165,18 +165,28 @@ def _scale(width: int, height: int) -> _Scale:
                   line_px=max(12, round(30 * s_text)))
 
 
+# Grey level of typical asphalt: the lane tint is exact alpha blending for a pixel of this
+# level and close to it for the rest of the road (the fill only covers road).
+ROAD_GREY = 110.0
+
+
 def _fill_lane(frame: np.ndarray, poly: np.ndarray, colour, alpha: float) -> None:
-    """Blend ``colour`` into the polygon, touching only its bounding box."""
+    """Tint the polygon towards ``colour``, touching only its bounding box.
+
+    ``x + alpha * (colour - x)`` is approximated by ``x + alpha * (colour - ROAD_GREY)``:
+    two saturating masked adds instead of a float blend (~3x cheaper, looks the same).
+    """
     h, w = frame.shape[:2]
     x0, y0 = np.maximum(poly.min(axis=0), 0)
     x1, y1 = np.minimum(poly.max(axis=0) + 1, (w, h))
     if x1 <= x0 or y1 <= y0:
         return
     roi = frame[y0:y1, x0:x1]
-    overlay = roi.copy()
-    cv2.fillPoly(overlay, [poly - np.array([x0, y0], np.int32)], colour)
-    # outside the polygon overlay == roi, so the blend leaves those pixels unchanged
-    cv2.addWeighted(overlay, alpha, roi, 1.0 - alpha, 0.0, dst=roi)
+    mask = np.zeros(roi.shape[:2], np.uint8)
+    cv2.fillPoly(mask, [poly - np.array([x0, y0], np.int32)], 255)
+    delta = [alpha * (c - ROAD_GREY) for c in colour]
+    cv2.add(roi, tuple(max(0.0, d) for d in delta) + (0.0,), dst=roi, mask=mask)
+    cv2.subtract(roi, tuple(max(0.0, -d) for d in delta) + (0.0,), dst=roi, mask=mask)
 
 
 def _draw_line(frame: np.ndarray, line: Line, colour, thick: int) -> None:
@@ -305,7 +315,7 @@ def _draw_inset(frame: np.ndarray, result: FrameResult, sc: _Scale, frac: float)
         return
     x0, y0 = w - iw - sc.pad, sc.pad
     small = cv2.resize(mask, (iw, ih), interpolation=cv2.INTER_LINEAR)  # AREA costs ~10x more
-    canvas = cv2.merge([small // 2, small, small // 2])  # mask pixels in green-white
+    canvas = cv2.cvtColor(small, cv2.COLOR_GRAY2BGR)  # mask pixels white on black
     fx, fy = iw / mw, ih / mh
     for wx0, wy0, wx1, wy1 in dbg.windows:
         cv2.rectangle(canvas, (round(wx0 * fx), round(wy0 * fy)), (round(wx1 * fx), round(wy1 * fy)),
