@@ -23,7 +23,7 @@ class HudConfig:
 
 @dataclass(frozen=True)
 class TrackingConfig:
-    """Kalman tracking, gating, scale, direction, departure and line type (lane/tracking.py).
+    """Kalman tracking, gating, scale (lane/tracking.py); direction, departure, line type (lane/votes.py).
 
     Lengths in metres, angles in radians (slopes; small-angle), curvature in 1/m, times in s.
     """

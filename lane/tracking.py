@@ -60,8 +60,8 @@ and the candidates match the neighbouring lane, the track is re-labelled (lane c
 instead of rejecting them. A side not accepted for ``prior_drop_frames`` frames gets no
 prior from ``predicted_fits`` so the pipeline window-searches it afresh.
 
-Direction, departure, line type
--------------------------------
+Direction, departure, line type (lane/votes.py)
+-----------------------------------------------
 Direction: the filtered curvature is classed per frame (thresholds in 1/m; the class shown
 keeps a ``direction_hysteresis`` wider interval), then voted over ``direction_window``
 frames; a new class needs ``direction_min_votes`` (the first answer comes at once). Lost
@@ -84,7 +84,6 @@ refined bird's-eye view) keeps the learnt correction.
 from __future__ import annotations
 
 import math
-from collections import Counter, deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -92,6 +91,7 @@ import numpy as np
 from .config import TrackingConfig
 from .perspective import RoadGeometry
 from .result import Departure, Direction, LaneMeasurement, LineMeasurement, LineType
+from .votes import DepartureMonitor, DirectionVote, LineTypeVote
 
 Fit = tuple[float, float, float]
 
@@ -236,31 +236,6 @@ def line_to_px(cbk: tuple[float, float, float], *, m_per_px: float, camera_x_px:
 # --- the tracker --------------------------------------------------------------------------
 
 
-class _LineTypeVote:
-    """Running average of one side's coverage -> solid/dashed with hysteresis."""
-
-    __slots__ = ("avg", "kind", "n")
-
-    def __init__(self) -> None:
-        self.avg = 0.0
-        self.n = 0
-        self.kind = LineType.UNKNOWN
-
-    def add(self, coverage: float, cfg: TrackingConfig) -> None:
-        cov = min(max(float(coverage), 0.0), 1.0)
-        self.avg = cov if self.n == 0 else self.avg + cfg.line_type_gain * (cov - self.avg)
-        self.n += 1
-        if self.n < cfg.line_type_min_frames:
-            return
-        if self.kind is LineType.UNKNOWN:
-            mid = 0.5 * (cfg.solid_above + cfg.dashed_below)
-            self.kind = LineType.SOLID if self.avg >= mid else LineType.DASHED
-        elif self.kind is LineType.SOLID and self.avg < cfg.dashed_below:
-            self.kind = LineType.DASHED
-        elif self.kind is LineType.DASHED and self.avg > cfg.solid_above:
-            self.kind = LineType.SOLID
-
-
 class LaneTracker:
     """Kalman tracking of the ego lane in metres, with gating, bridging and voting.
 
@@ -287,13 +262,9 @@ class LaneTracker:
         self._n_measured = 0               # consecutive frames with both lines accepted
         self._missed = [0, 0]              # consecutive frames each side was not accepted
         self._reject_streak = 0            # consecutive frames a self-consistent pair was refused
-        self._votes: deque[Direction] = deque(maxlen=max(1, self.cfg.direction_window))
-        self._direction = Direction.UNKNOWN
-        self._departure = Departure.NONE
-        self._dep_raw = Departure.NONE
-        self._dep_run = 0
-        self._dep_clear = 0
-        self._types = [_LineTypeVote(), _LineTypeVote()]
+        self._direction = DirectionVote(self.cfg)
+        self._departure = DepartureMonitor(self.cfg)
+        self._types = [LineTypeVote(), LineTypeVote()]
         self._fq_dt = -1.0  # cache key of (F, Q, F.T)
         self._fq: tuple[np.ndarray, np.ndarray, np.ndarray] = (_EYE, _EYE, _EYE)
 
@@ -678,10 +649,10 @@ class LaneTracker:
         # The crossed line changes side and takes its line-type history and gap count along;
         # the new far line has never been seen.
         if j < 0:
-            self._types = [_LineTypeVote(), self._types[0]]
+            self._types = [LineTypeVote(), self._types[0]]
             self._missed = [0, self._missed[0]]
         else:
-            self._types = [self._types[1], _LineTypeVote()]
+            self._types = [self._types[1], LineTypeVote()]
             self._missed = [self._missed[1], 0]
         events.append("lane change to the " + ("left" if j < 0 else "right"))
 
@@ -774,98 +745,17 @@ class LaneTracker:
         right = line_to_px((-x[OFF] + half_w, x[HEAD] + half_s, x[CURV]), **kw)
         return left, right
 
-    def _vote_direction(self, raw: Direction) -> Direction:
-        self._votes.append(raw)
-        best, n = Counter(self._votes).most_common(1)[0]
-        # The first answer comes at once (a still has only one frame); any later change
-        # needs ``direction_min_votes`` of the window, which is the hysteresis.
-        need = 1 if self._direction is Direction.UNKNOWN else self.cfg.direction_min_votes
-        if best != self._direction and n >= need:
-            self._direction = best
-        return self._direction
-
-    def _classify(self, curvature: float) -> Direction:
-        """One frame's direction class from the signed curvature (1/m).
-
-        The class shown now keeps its interval widened by ``direction_hysteresis`` on each
-        side, so a curvature hovering at a threshold does not feed alternating votes.
-        """
-        cfg = self.cfg
-        slight, strong = cfg.direction_slight_per_m, cfg.direction_strong_per_m
-        # Signed intervals [lo, hi) of each class on the curvature axis.
-        bounds = {
-            Direction.LEFT: (-math.inf, -strong),
-            Direction.SLIGHT_LEFT: (-strong, -slight),
-            Direction.STRAIGHT: (-slight, slight),
-            Direction.SLIGHT_RIGHT: (slight, strong),
-            Direction.RIGHT: (strong, math.inf),
-        }
-        current = bounds.get(self._direction)
-        if current is not None:
-            grow = 1.0 + cfg.direction_hysteresis
-            lo, hi = current
-            lo = lo * grow if lo < 0 else lo / grow
-            hi = hi * grow if hi > 0 else hi / grow
-            if lo <= curvature < hi:
-                return self._direction
-        for cls, (lo, hi) in bounds.items():
-            if lo <= curvature < hi:
-                return cls
-        return Direction.UNKNOWN  # NaN
-
-    def _depart(self, off: float, rate: float, width: float) -> tuple[Departure, float]:
-        """Raw departure state and time to line crossing from offset (m) and rate (m/s)."""
-        cfg = self.cfg
-        half_car = 0.5 * cfg.car_width_m
-        margin = (0.5 * width + off - half_car, 0.5 * width - off - half_car)  # left, right, m
-        ttc = math.inf
-        side = None
-        if rate < -cfg.departure_min_rate_mps:
-            side, ttc = 0, max(margin[0], 0.0) / -rate
-        elif rate > cfg.departure_min_rate_mps:
-            side, ttc = 1, max(margin[1], 0.0) / rate
-        # Over a line but moving away from it (finishing a lane change) is no warning.
-        away = (rate > cfg.departure_min_rate_mps, rate < -cfg.departure_min_rate_mps)
-        warn = [margin[i] <= cfg.departure_margin_m and not away[i] for i in range(2)]
-        if side is not None and ttc < cfg.departure_ttc_s:
-            warn[side] = True
-        if warn[0] and warn[1]:
-            warn[0 if margin[0] < margin[1] else 1] = False
-        if any(margin[i] <= 0 and not away[i] for i in range(2)):
-            ttc = 0.0  # already over a line and not leaving it
-        raw = Departure.LEFT if warn[0] else Departure.RIGHT if warn[1] else Departure.NONE
-        return raw, ttc
-
-    def _hysteresis(self, raw: Departure) -> Departure:
-        cfg = self.cfg
-        self._dep_run = self._dep_run + 1 if raw == self._dep_raw else 1
-        self._dep_raw = raw
-        if self._departure is Departure.NONE:
-            if raw is not Departure.NONE and self._dep_run >= cfg.departure_enter_frames:
-                self._departure = raw
-            return self._departure
-        if raw == self._departure:
-            self._dep_clear = 0
-            return self._departure
-        self._dep_clear += 1
-        if raw is not Departure.NONE and self._dep_run >= cfg.departure_enter_frames:
-            self._departure, self._dep_clear = raw, 0
-        elif self._dep_clear >= cfg.departure_exit_frames:
-            self._departure, self._dep_clear = Departure.NONE, 0
-        return self._departure
-
     def _report(self, status, accepted, geometry, rejected, events) -> TrackedLane:
         cfg = self.cfg
         s = geometry.m_per_px * self._scale_corr
         types = (self._types[0].kind, self._types[1].kind)
         if status == "lost":
-            self._dep_run, self._dep_clear = 0, 0
-            self._dep_raw = self._departure = Departure.NONE
+            self._departure.clear()
             return TrackedLane(
                 status=status, left_fit=None, right_fit=None, left_measured=False, right_measured=False,
                 left_type=types[0], right_type=types[1], offset_m=None, offset_rate_mps=None,
                 heading_rad=None, curvature_per_m=None, radius_m=None, lane_width_m=None,
-                time_to_crossing_s=None, direction=self._vote_direction(Direction.UNKNOWN),
+                time_to_crossing_s=None, direction=self._direction.update(None),
                 departure=Departure.NONE, confidence=0.0, rejected=tuple(rejected), events=tuple(events),
                 m_per_px=s, frames_predicted=self._n_predicted,
             )
@@ -874,7 +764,7 @@ class LaneTracker:
         slope = float(x[HEAD])
         curvature = float(x[CURV]) / (1.0 + slope * slope) ** 1.5
         radius = math.inf if abs(curvature) < cfg.straight_curvature_per_m else 1.0 / abs(curvature)
-        raw_dep, ttc = self._depart(float(x[OFF]), float(x[RATE]), float(x[WIDTH]))
+        departure, ttc = self._departure.update(float(x[OFF]), float(x[RATE]), float(x[WIDTH]))
         if status == "measured":
             conf = 0.75 + 0.25 * min(1.0, self._n_measured / 5.0)
         elif status == "partial":
@@ -887,7 +777,7 @@ class LaneTracker:
             left_type=types[0], right_type=types[1],
             offset_m=float(x[OFF]), offset_rate_mps=float(x[RATE]), heading_rad=math.atan(slope),
             curvature_per_m=curvature, radius_m=radius, lane_width_m=float(x[WIDTH]),
-            time_to_crossing_s=ttc, direction=self._vote_direction(self._classify(curvature)),
-            departure=self._hysteresis(raw_dep), confidence=float(min(max(conf, 0.0), 1.0)),
+            time_to_crossing_s=ttc, direction=self._direction.update(curvature),
+            departure=departure, confidence=float(min(max(conf, 0.0), 1.0)),
             rejected=tuple(rejected), events=tuple(events), m_per_px=s, frames_predicted=self._n_predicted,
         )
