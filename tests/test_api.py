@@ -46,10 +46,8 @@ def test_upload_runs_to_done_with_progress_and_results(api, clips, tmp_path):
     statuses = [s["status"] for s in seen]
     assert statuses == sorted(statuses, key=ORDER.index), "status went backwards"
     assert statuses[-1] == "done"
-    # progress moves: the worker wrote partial counts while running, never going back
     done_counts = [s["frames_done"] for s in seen]
-    assert done_counts == sorted(done_counts)
-    assert any(s["status"] == "running" and 0 < s["frames_done"] < clips.road_frames for s in seen), seen
+    assert done_counts == sorted(done_counts), "progress went backwards"
     assert all(0.0 <= s["progress"] < 1.0 for s in seen if s["status"] != "done")
     assert final["progress"] == 1.0
     assert final["frames_done"] == final["frames_total"] == clips.road_frames
@@ -98,6 +96,18 @@ def test_upload_runs_to_done_with_progress_and_results(api, clips, tmp_path):
         assert (float(row["offset_m"]) if row["offset_m"] else None) == frame["offset_m"]
     # the synthetic road has lanes: the numbers are real, not all empty
     assert sum(f["detected"] for f in frames) > 0.8 * clips.road_frames
+
+
+def test_progress_moves_while_the_job_runs(api, clips):
+    # a clip of a few seconds' work: the worker writes progress every 0.1 s meanwhile
+    job = api.upload(clips.long).get_json()
+    final, seen = api.wait(job["id"])
+    assert final["status"] == "done" and final["frames_done"] == 750
+    partial = [s for s in seen if s["status"] == "running" and 0 < s["frames_done"] < 750]
+    assert len(partial) >= 2, seen
+    assert [s["frames_done"] for s in partial] == sorted({s["frames_done"] for s in partial})
+    assert all(s["progress"] == round(s["frames_done"] / s["frames_total"], 4) for s in partial)
+    assert final["progress"] == 1.0
 
 
 def test_failing_job_fails_alone_and_the_worker_goes_on(api, clips, worker):
