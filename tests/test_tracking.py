@@ -715,3 +715,37 @@ def test_predicted_fits_in_a_new_geometry(geom):
     assert right[2] == pytest.approx(right_old[2] + 12.0, abs=0.05)
     assert left[0] == pytest.approx(left_old[0], abs=1e-9)
     assert tracker.predicted_fits() == (left_old, right_old)  # nothing changed inside
+
+
+# --- votes (lane/votes.py) -----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("offset", "rate", "expected", "ttc"),
+    [
+        (-0.45, -0.6, Departure.LEFT, 0.5 / 0.6),  # left edge 0.5 m from the line, closing at 0.6 m/s
+        (-0.45, -0.2, Departure.NONE, 2.5),    # same place, slower: 2.5 s away
+        (0.45, 0.6, Departure.RIGHT, 0.5 / 0.6),
+        (0.0, 0.05, Departure.NONE, math.inf),  # drift below the noise floor is no approach
+        (-1.0, 0.0, Departure.LEFT, 0.0),      # edge 0.05 m over the left line, not moving
+        (-1.0, 0.5, Departure.NONE, 3.9),      # over it but moving back: 3.9 s to the right line
+    ],
+)
+def test_departure_assessment_and_time_to_crossing(offset, rate, expected, ttc):
+    from lane.votes import DepartureMonitor
+
+    raw, t = DepartureMonitor(TrackingConfig()).assess(offset, rate, 3.7)
+    assert raw is expected
+    assert t == pytest.approx(ttc)
+
+
+def test_direction_vote_needs_a_majority_to_change():
+    from lane.votes import DirectionVote
+
+    cfg = TrackingConfig()
+    vote = DirectionVote(cfg)
+    assert vote.update(0.0) is Direction.STRAIGHT  # the first answer at once
+    shown = [vote.update(-1 / 1000) for _ in range(cfg.direction_min_votes)]
+    assert shown[: cfg.direction_min_votes - 1] == [Direction.STRAIGHT] * (cfg.direction_min_votes - 1)
+    assert shown[-1] is Direction.SLIGHT_LEFT
+    assert vote.update(None) is Direction.SLIGHT_LEFT  # one frame without a lane changes nothing
