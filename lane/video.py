@@ -293,9 +293,9 @@ def probe_video(path: str | os.PathLike, *, timeout_s: float = 30.0) -> VideoInf
         Missing file, not a video, or no video stream.
     """
     p = Path(path)
-    if not p.is_file():
+    if not p.exists() or p.is_dir():
         raise VideoError(f"no such file: {p}")
-    if p.stat().st_size == 0:
+    if p.is_file() and p.stat().st_size == 0:
         raise VideoError(f"{p.name} is empty")
     try:
         proc = subprocess.run(
@@ -464,7 +464,10 @@ class FrameReader:
                 raise VideoError(f"reading frames failed: {item}") from item
             yield index, item
             index += 1
-        self._proc.wait(timeout=self.stall_timeout_s)
+        try:
+            self._proc.wait(timeout=self.stall_timeout_s)
+        except subprocess.TimeoutExpired:
+            self.close()  # its output ended but it does not exit: do not wait for it
         self._stderr.join(timeout=5)
 
     def release(self, frame: np.ndarray) -> None:
@@ -570,8 +573,8 @@ def encoder_command(dst: str, *, width: int, height: int, fps: float, preset: st
 class FrameWriter:
     """Encode BGR frames to H.264 MP4 with one ffmpeg process and a writer thread.
 
-    ``write(frame)`` queues the frame (blocking when ``queue_size`` frames wait) and the
-    thread pipes it to ffmpeg; ``on_written(frame)`` is called after each frame left the
+    ``write(frame)`` queues the frame (blocking when ``queue_size`` frames wait, at most
+    ``stall_timeout_s``) and the thread pipes it to ffmpeg; ``on_written(frame)`` is called after each frame left the
     process (``FrameReader.release`` to recycle buffers). ``close()`` finishes the file
     and renames the temporary output to ``dst``; ``abort()`` discards it.
     """
@@ -579,13 +582,14 @@ class FrameWriter:
     def __init__(self, dst, *, width: int, height: int, fps: float, preset: str = "veryfast",
                  audio_src=None, audio_copy: bool = False, max_duration_s: float | None = None,
                  on_written=None, queue_size: int = POOL_SIZE - 2, crf: int | None = None,
-                 sar: str = "1:1"):
+                 sar: str = "1:1", stall_timeout_s: float = 60.0):
         self.dst = Path(dst)
         self.tmp = self.dst.with_name(f".{self.dst.name}.part-{os.getpid()}-{threading.get_ident()}.mp4")
         self.yuv = width % 2 == 0 and height % 2 == 0
         self.frame_bytes = width * height * 3 // (2 if self.yuv else 1)
         self._shape = (height, width)
         self.frames_written = 0
+        self.stall_timeout_s = stall_timeout_s
         self._on_written = on_written
         cmd = encoder_command(str(self.tmp), width=width, height=height, fps=fps, preset=preset,
                               audio_src=None if audio_src is None else str(audio_src),
@@ -628,7 +632,10 @@ class FrameWriter:
         """Queue one (H, W, 3) uint8 BGR frame; raises ``EncoderError`` once ffmpeg died."""
         if self.error is not None:
             raise EncoderError(self._failure("the encoder stopped accepting frames"))
-        self._queue.put(frame)
+        try:
+            self._queue.put(frame, timeout=self.stall_timeout_s)
+        except queue.Full:
+            raise EncoderError(f"the encoder took no frame for {self.stall_timeout_s:.0f} s") from None
 
     def _failure(self, what: str) -> str:
         detail = "; ".join(self._stderr.lines) if self._stderr.lines else ""

@@ -253,3 +253,21 @@ def test_max_duration_cuts_video_and_audio(road_clip, tmp_path):
     summary = annotate_video(road_clip, out, max_duration_s=0.4)
     assert summary["frames_total"] == probe_stream(out)["frames"] == 10
     assert any("only the first" in w for w in summary["warnings"])
+
+
+def test_a_stalled_source_is_an_error_not_a_hang(tmp_path):
+    import os
+
+    from lane.video import VideoInfo
+
+    fifo = tmp_path / "never.mp4"
+    os.mkfifo(fifo)  # ffmpeg blocks opening it: nobody ever writes
+    with pytest.raises(VideoError, match="took longer than 1 s"):
+        probe_video(fifo, timeout_s=1)
+    info = VideoInfo(width=64, height=48, fps=25.0, frame_count=None, duration_s=None, codec="h264",
+                     has_audio=False, rotation=0)
+    reader = FrameReader(fifo, info, stall_timeout_s=1)
+    with pytest.raises(VideoError, match="the decoder produced no frame for 1 s"):
+        for _ in reader:
+            pass
+    reader.close()
