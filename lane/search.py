@@ -12,6 +12,7 @@ the same defaults hold for any camera and view size.
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 from .config import SearchConfig
@@ -54,9 +55,11 @@ class _Pixels:
 
     def __init__(self, mask: np.ndarray):
         self.h = mask.shape[0]
-        ys, xs = np.nonzero(mask)
-        self.ys = ys.astype(np.int64)
-        self.xs = xs.astype(np.float64)
+        pts = cv2.findNonZero(mask)   # (N, 1, 2) int32 [x, y]; None when the mask is empty
+        if pts is None:
+            pts = np.zeros((0, 1, 2), np.int32)
+        self.ys = pts[:, 0, 1].astype(np.intp)
+        self.xs = pts[:, 0, 0].astype(np.float64)
 
     def around(self, fit, band_px: float):
         """Counts and x-sums per row (all rows) of pixels within ``band_px`` of ``fit``."""
@@ -74,7 +77,7 @@ def _scales(shape, m_per_px: float | None, camera_x_px: float | None):
     return m, float(cam)
 
 
-def _line_from_rows(rows, n, sx, shape, *, cfg: SearchConfig, m_per_px: float) -> LineMeasurement | None:
+def _line_from_rows(rows, n, sx, shape, *, cfg: SearchConfig, m_per_px: float, iterations: int = 2) -> LineMeasurement | None:
     """Fit one line to per-row centroids; None when too little of the view supports it."""
     h, _ = shape
     lit = n > 0
@@ -88,9 +91,9 @@ def _line_from_rows(rows, n, sx, shape, *, cfg: SearchConfig, m_per_px: float) -
         return None
     degree = 2 if span >= cfg.straight_if_short_frac * h else 1
     max_res = cfg.max_residual_m / m_per_px
-    fit, inl = fit_poly_robust(xs, ys, weights=wts, max_residual=max_res, degree=degree)
+    fit, inl = fit_poly_robust(xs, ys, weights=wts, max_residual=max_res, degree=degree, iterations=iterations)
     if degree == 2 and abs(fit[0]) > cfg.max_curvature_px:
-        fit, inl = fit_poly_robust(xs, ys, weights=wts, max_residual=max_res, degree=1)
+        fit, inl = fit_poly_robust(xs, ys, weights=wts, max_residual=max_res, degree=1, iterations=iterations)
     if inl.sum() < max(3, cfg.min_rows_frac * h):
         return None
     yi = ys[inl]
@@ -119,7 +122,8 @@ def _refine(pix: _Pixels, line: LineMeasurement | None, shape, *, cfg: SearchCon
     if line is None or cfg.refine_band_m <= 0:
         return line
     n, sx = pix.around(line.bev_fit, cfg.refine_band_m / m_per_px)
-    better = _line_from_rows(np.arange(shape[0]), n, sx, shape, cfg=cfg, m_per_px=m_per_px)
+    # One robust pass is enough here: the narrow band has already dropped the clutter.
+    better = _line_from_rows(np.arange(shape[0]), n, sx, shape, cfg=cfg, m_per_px=m_per_px, iterations=1)
     return better if better is not None else line
 
 
