@@ -19,6 +19,9 @@ from typing import Any
 class HudConfig:
     inset: bool = True                 # bird's-eye inset on by default (issue 3)
     lane_alpha: float = 0.3            # lane-area fill opacity: road stays visible under it
+    inset_width_frac: float = 0.24     # widest inset as a share of frame width: leaves the road ahead free
+    panel_keep: float = 0.35           # share of the picture kept under the panel: text contrast, scene still visible
+    min_text_scale: float = 0.5        # text never shrinks below half of its 720p size: Hershey glyphs blur below
 
 
 @dataclass(frozen=True)
@@ -180,6 +183,7 @@ class SearchConfig:
     refine_band_m: float = 0.2           # second pass this close to the first fit: paint only, no clutter
     recentre_min_rows_frac: float = 0.25 # brief: re-centre on > ~50 px: here >= 25 % of window rows lit
     min_rows_frac: float = 0.08          # a line needs pixels on this fraction of rows (one 3 m dash ~ 10 %)
+    sparse_min_rows_frac: float = 0.04   # dots/joints fallback: a line of sparse dots lights fewer rows
     min_span_frac: float = 0.2           # ...spread over this fraction of the view height (fits need extent)
     peak_min_px_frac: float = 0.03       # histogram peak must hold pixels in this fraction of lower-half rows
     histogram_smooth_m: float = 0.3      # histogram smoothing: one marking is one peak

@@ -155,11 +155,11 @@ class _Scale:
     line_px: int       # row pitch of body text, px
 
 
-def _scale(width: int, height: int) -> _Scale:
+def _scale(width: int, height: int, min_text_scale: float = 0.5) -> _Scale:
     # the smaller of the two ratios so a portrait or 4:3 frame keeps the panel inside
     s = min(width / 1280.0, height / 720.0)
     # below ~0.5 Hershey glyphs stop being legible: keep a floor (the panel grows relatively)
-    s_text = max(s, 0.5)
+    s_text = max(s, min_text_scale)
     font = 0.62 * s_text
     return _Scale(s=s, font=font, thick=max(1, round(1.6 * s_text)), pad=max(4, round(12 * s_text)),
                   line_px=max(12, round(30 * s_text)))
@@ -262,7 +262,7 @@ def _put_text(frame: np.ndarray, text: str, org: tuple[int, int], font: float, c
     cv2.add(roi, premul[:ph, :pw], dst=roi)
 
 
-def _draw_panel(frame: np.ndarray, text: HudText, sc: _Scale) -> tuple[int, int, int, int]:
+def _draw_panel(frame: np.ndarray, text: HudText, sc: _Scale, keep: float = 0.35) -> tuple[int, int, int, int]:
     """Draw the text panel at the top-left; return its rectangle (x, y, w, h)."""
     h, w = frame.shape[:2]
     title_font = sc.font * 1.3
@@ -284,7 +284,7 @@ def _draw_panel(frame: np.ndarray, text: HudText, sc: _Scale) -> tuple[int, int,
     px, py = sc.pad, sc.pad
     roi = frame[py:py + ph, px:px + pw]
     # darken the panel area only (a cheap translucent background)
-    cv2.addWeighted(roi, 0.35, roi, 0.0, 0.0, dst=roi)
+    cv2.addWeighted(roi, keep, roi, 0.0, 0.0, dst=roi)
     if text.level == "alert":
         cv2.rectangle(frame, (px, py), (px + pw - 1, py + ph - 1), RED, max(2, sc.thick + 1))
     arrow_colour = GREY if text.direction is Direction.UNKNOWN else WHITE
@@ -354,7 +354,7 @@ def draw_hud(frame_bgr: np.ndarray, result: FrameResult, *, cfg: HudConfig | Non
         raise ValueError("`frame_bgr` must be an (H, W, 3) uint8 BGR array")
     cfg = cfg or HudConfig()
     h, w = frame_bgr.shape[:2]
-    sc = _scale(w, h)
+    sc = _scale(w, h, cfg.min_text_scale)
     text = hud_text(result)
     poly = result.lane_polygon()
     if poly is not None and len(poly) >= 3 and result.detected:
@@ -370,8 +370,8 @@ def draw_hud(frame_bgr: np.ndarray, result: FrameResult, *, cfg: HudConfig | Non
         if ln is not None and result.detected:
             _draw_line(frame_bgr, ln, colour, thick)
     if cfg.inset:
-        _draw_inset(frame_bgr, result, sc, 0.24)
-    _draw_panel(frame_bgr, text, sc)
+        _draw_inset(frame_bgr, result, sc, cfg.inset_width_frac)
+    _draw_panel(frame_bgr, text, sc, cfg.panel_keep)
     if result.departure is not Departure.NONE:
         # a red bar on the side the car drifts to, visible without reading the panel
         bar = max(4, round(14 * sc.s))
