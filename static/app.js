@@ -302,6 +302,7 @@
   $("limit-duration").textContent = Lane.formatSeconds(MAX_DURATION);
   Lane.initTokenForm(() => {
     if (main.dataset.jobId) poll();
+    else if (chosen) $("upload-form").requestSubmit();   // retry the upload the token stopped
   });
   window.addEventListener("popstate", () => window.location.reload());
   if (main.dataset.jobId) {

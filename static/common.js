@@ -61,7 +61,9 @@ const Lane = (() => {
   function explain(err) {
     const hint = ERROR_HINTS[err.code];
     if (!hint) return err.message || String(err);
-    return err.message && err.code !== "network" ? hint + " (" + err.message + ")" : hint;
+    // the hint says it all for these; the server's wording would only repeat it
+    const selfExplained = ["network", "unauthorized", "job_not_found"];
+    return err.message && !selfExplained.includes(err.code) ? hint + " (" + err.message + ")" : hint;
   }
 
   function showError(err) {

@@ -30,18 +30,29 @@ pytest_plugins = ("tests.webfixtures",)
 
 
 @pytest.fixture
-def server(tmp_path):
-    port = free_port()
-    log = open(tmp_path / "app.log", "wb")
-    proc = subprocess.Popen([sys.executable, "app.py", "--port", str(port), "--data-dir", str(tmp_path / "data")],
-                            cwd=ROOT, env=worker_env(), stdout=log, stderr=subprocess.STDOUT,
-                            start_new_session=True)
-    try:
+def start_server(tmp_path):
+    """Start ``python app.py`` (with extra LANE_* settings) and return its base URL."""
+    started: list[tuple[subprocess.Popen, object]] = []
+
+    def start(**settings) -> str:
+        port = free_port()
+        log = open(tmp_path / f"app-{port}.log", "wb")
+        proc = subprocess.Popen([sys.executable, "app.py", "--port", str(port), "--data-dir", str(tmp_path / "data")],
+                                cwd=ROOT, env=worker_env(**settings), stdout=log, stderr=subprocess.STDOUT,
+                                start_new_session=True)
+        started.append((proc, log))
         _wait_for_health(port, proc)
-        yield f"http://127.0.0.1:{port}"
-    finally:
+        return f"http://127.0.0.1:{port}"
+
+    yield start
+    for proc, log in started:
         stop_process(proc)
         log.close()
+
+
+@pytest.fixture
+def server(start_server) -> str:
+    return start_server()
 
 
 @pytest.fixture
@@ -117,3 +128,18 @@ def test_page_explains_a_refused_upload(server, page, clips):
     message = page.inner_text("#error-box")
     assert "not a video we can read" in message and "still image" in message
     assert page.is_visible("#upload-panel")
+
+
+def test_page_asks_for_the_token_and_then_uses_it(start_server, page, clips):
+    server = start_server(API_TOKEN="s3cret")
+    page.goto(server + "/")
+    page.set_input_files("#video-input", str(clips.small))
+    page.click("#upload-button")
+    page.wait_for_selector("#token-panel:not([hidden])", timeout=RESULT_TIMEOUT_MS)
+    assert page.inner_text("#error-box") == "This server needs an API token."
+    page.fill("#token-input", "s3cret")
+    page.click("#token-form button")   # saves the cookie and retries the upload
+    page.wait_for_selector("#result-panel:not([hidden])", timeout=RESULT_TIMEOUT_MS)
+    # the <video> element fetches with the cookie too
+    page.wait_for_function("document.getElementById('result-video').readyState >= 1", timeout=RESULT_TIMEOUT_MS)
+    assert page.eval_on_selector("#result-video", "v => v.duration") == pytest.approx(1.0, abs=0.1)
