@@ -16,7 +16,9 @@ Frame rate
     average rate differs from its base rate ``tbr`` by more than 1 %) is resampled to the
     base rate with ffmpeg's ``fps`` filter: frames are duplicated across gaps and dropped
     where they come faster, so the timeline (and the audio sync) is kept and the output
-    is constant-rate at ``VideoInfo.fps``.
+    is constant-rate at ``VideoInfo.fps``. When the base rate is implausible (above
+    1.5x the average or above ``MAX_VFR_RATE``, as phones write 120 tbr for 30 fps
+    video) the average rate is used instead.
 
 Rotation
     ffmpeg autorotates while decoding, so frames arrive upright; ``VideoInfo.width`` and
@@ -66,6 +68,8 @@ _NTSC_RATES = (24000, 30000, 48000, 60000, 120000)
 # Containers ffmpeg opens for still images: an upload of one is not a video.
 _IMAGE_FORMATS = {"image2", "png_pipe", "jpeg_pipe", "bmp_pipe", "webp_pipe", "tiff_pipe", "gif"}
 _MAX_WARNINGS = 20
+# Variable-rate input is resampled to its base rate only up to this (frames/s).
+MAX_VFR_RATE = 60.0
 
 
 class VideoError(ValueError):
@@ -196,6 +200,10 @@ def parse_ffmpeg_info(stderr: str, *, name: str = "input") -> VideoInfo:
         raise VideoError(f"{name}: the video stream has no usable frame rate")
     variable = abs(avg - base) > 0.01 * base
     fps = _exact_rate(base)
+    if variable and (base > 1.5 * avg or base > MAX_VFR_RATE):
+        # phones often report a base rate (tbr) of 90 or 120 for 30 fps video: resampling
+        # to it would multiply the frames; the average rate is the honest constant rate
+        fps = _snap_rate(avg)
 
     m_d = _RE_DURATION.search(stderr)
     duration = None
@@ -242,6 +250,17 @@ def _exact_rate(fps: float) -> float:
         if abs(fps - exact) < 0.006:
             return exact
     return fps
+
+
+_STANDARD_RATES = (24000 / 1001, 24.0, 25.0, 30000 / 1001, 30.0, 50.0, 60000 / 1001, 60.0)
+
+
+def _snap_rate(fps: float, tol: float = 0.003) -> float:
+    """Snap a measured average rate to a standard one within ``tol`` (relative)."""
+    for std in _STANDARD_RATES:
+        if abs(fps - std) <= tol * std:
+            return std
+    return round(fps, 3)
 
 
 def fps_fraction(fps: float) -> str:

@@ -76,6 +76,8 @@ BANNER = """Input #0, mov,mp4,m4a,3gp,3g2,mj2, from 'x.mp4':
     ("29.97 fps, 29.97 tbr, 30k tbn", "-90.00", 30000 / 1001, False, (1080, 1920), 90),
     ("59.94 fps, 59.94 tbr, 60k tbn", "180.00", 60000 / 1001, False, (1920, 1080), 180),
     ("27.43 fps, 30 tbr, 90k tbn", "90.00", 30.0, True, (1080, 1920), 270),
+    ("29.5 fps, 120 tbr, 90k tbn", "0.00", 29.5, True, (1920, 1080), 0),   # phone: tbr is no rate
+    ("29.96 fps, 120 tbr, 90k tbn", "0.00", 30000 / 1001, True, (1920, 1080), 0),
 ])
 def test_parse_banner(rates, rot, fps, vfr, size, rotation):
     info = parse_ffmpeg_info(BANNER.format(rates=rates, rot=rot))
