@@ -273,3 +273,12 @@ def test_a_stalled_source_is_an_error_not_a_hang(tmp_path):
         for _ in reader:
             pass
     reader.close()
+
+
+@pytest.mark.parametrize("name", ["a.webm", "a.avi"])
+def test_audio_mp4_cannot_hold_is_reencoded_to_aac(tmp_path, name):
+    clip = make_clip(tmp_path / name, frames=10, audio=True)  # opus / pcm_s16le
+    out = tmp_path / "out.mp4"
+    annotate_video(clip, out)
+    dst = probe_stream(out)
+    assert (dst["codec"], dst["audio"], dst["frames"]) == ("h264", "aac", 10)
