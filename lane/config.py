@@ -125,9 +125,10 @@ class ThresholdConfig:
     ridge_rel_contrast: float = 0.12     # ...and this fraction of the local road level (bright concrete)
     yellow_min_b: float = 14.0           # yellowness (R+G)/2-B above both sides: yellow paint on concrete
     yellow_abs_b: float = 30.0           # yellowness of clearly yellow paint (grey and white are ~0)
-    use_joints: bool = False             # opt-in: a side without paint may follow a concrete slab joint (Botts' dots roads); off: joints are confused with cracks
+    use_joints: bool = True              # a side without paint may follow raised dots + concrete slab joints (Botts' dots roads)
     joint_min_contrast: float = 8.0      # a joint is this much darker than the slab on both sides
     joint_min_level: float = 110.0       # ...only on bright road (concrete); asphalt seams and tar are darker
+    sparse_max_fill: float = 0.02        # dots+joints fallback only when they light < 2 % of the view (roads ~0.5 %, noise 10 %+)
     joint_min_length_m: float = 0.5      # joints are long straight cuts: shorter dark specks are texture
     dark_floor_l: float = 40.0           # markings are never this dark: shadows and night noise out
     min_length_m: float = 0.15           # paint runs along the road: shorter vertical specks are noise (0: off)

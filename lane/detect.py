@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import cv2
@@ -79,6 +80,13 @@ def measure_lane(
     # joints: look for the joint on that side alone (paint always wins where present).
     missing = (meas.left is None, meas.right is None)
     joints = joint_mask(bev, cfg=tcfg, m_per_px=geometry.m_per_px, valid=valid)
+    # Raised dots next to the joint: bright blobs, kept without the paint's length test.
+    dots = lane_mask(bev, cfg=dataclasses.replace(tcfg, min_length_m=0.0), m_per_px=geometry.m_per_px, valid=valid)
+    joints = cv2.bitwise_or(joints, dots)
+    # Sparse cues are trusted only in a sparse mask: texture and noise light up everywhere.
+    if cv2.countNonZero(joints) > tcfg.sparse_max_fill * max(cv2.countNonZero(valid), 1):
+        return meas
+    kw["cfg"] = dataclasses.replace(config.search, min_rows_frac=config.search.sparse_min_rows_frac)
     if has_prior:
         extra = search_around(joints, prior[0], prior[1], sides=missing, **kw)
     else:
