@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import signal
+import socket
 import sqlite3
 import subprocess
 import sys
@@ -157,7 +158,8 @@ def test_app_py_serves_and_stops_cleanly(tmp_path, sig):
     port = free_port()
     data = tmp_path / "data"
     log = open(tmp_path / "app.log", "wb")
-    proc = subprocess.Popen([sys.executable, "app.py", "--port", str(port), "--data-dir", str(data)],
+    proc = subprocess.Popen([sys.executable, "app.py", "--port", str(port), "--data-dir", str(data),
+                             "--max-upload", "1M"],
                             cwd=ROOT, env=worker_env(), stdout=log, stderr=subprocess.STDOUT,
                             start_new_session=True)
     try:
@@ -165,6 +167,17 @@ def test_app_py_serves_and_stops_cleanly(tmp_path, sig):
         assert health["queue"]["backend"] == "sqlite"
         with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=5) as r:
             assert "Drop a video here" in r.read().decode()
+        # far over the limit: refused by waitress from the headers alone, still in the JSON shape
+        with socket.create_connection(("127.0.0.1", port), timeout=10) as conn:
+            conn.sendall(b"POST /api/jobs HTTP/1.1\r\nHost: t\r\nContent-Type: multipart/form-data; boundary=b\r\n"
+                         b"Content-Length: 50000000\r\n\r\n")
+            answer = b""
+            while chunk := conn.recv(65536):  # "Connection: close": read to the end
+                answer += chunk
+            head, _, body = answer.partition(b"\r\n\r\n")
+        assert head.startswith(b"HTTP/1.1 413") and b"Content-Type: application/json" in head
+        assert json.loads(body)["error"] == {"code": "too_large",
+                                             "message": "the upload is larger than the limit of 1.0 MiB"}
         proc.send_signal(sig)  # what Ctrl-C or a service manager sends
         assert proc.wait(timeout=45) == 0
     finally:

@@ -52,7 +52,7 @@ def _is_api_request() -> bool:
     return request.path == API_PREFIX or request.path.startswith(API_PREFIX + "/")
 
 
-def _human_size(n: int) -> str:
+def human_size(n: int) -> str:
     for unit in ("bytes", "KiB", "MiB", "GiB"):
         if n < 1024 or unit == "GiB":
             return f"{n:.0f} {unit}" if unit == "bytes" else f"{n:.1f} {unit}"
@@ -62,7 +62,7 @@ def _human_size(n: int) -> str:
 
 def _message(exc: HTTPException) -> str:
     if exc.code == 413:
-        return f"the upload is larger than the limit of {_human_size(current_app.config['MAX_UPLOAD_BYTES'])}"
+        return f"the upload is larger than the limit of {human_size(current_app.config['MAX_UPLOAD_BYTES'])}"
     if exc.code == 404:
         return "no such resource"
     if exc.code == 405:

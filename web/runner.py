@@ -22,7 +22,10 @@ from typing import Any
 
 from flask import Flask
 from waitress import create_server
+from waitress.channel import HTTPChannel
+from waitress.task import ErrorTask
 
+from .errors import CODES, human_size
 from .settings import BY_NAME, SETTINGS
 
 log = logging.getLogger("lane.runner")
@@ -90,6 +93,30 @@ class WorkerSupervisor(threading.Thread):
         log.info("worker process %d stopped", proc.pid)
 
 
+class JsonErrorTask(ErrorTask):
+    """waitress's own error answers (a body over its size limit, a malformed request) in the
+    API's one error shape, so no client ever gets text or HTML from the server."""
+
+    def execute(self) -> None:
+        error = self.request.error
+        code = CODES.get(error.code, "bad_request")
+        message = str(error.body).strip() or error.reason
+        if error.code == 413:
+            limit = getattr(self.channel.server, "upload_limit_bytes", None)
+            message = ("the upload is larger than the limit" +
+                       (f" of {human_size(limit)}" if limit else ""))
+        body = json.dumps({"error": {"code": code, "message": message}}).encode()
+        self.status = f"{error.code} {error.reason}"
+        self.response_headers.append(("Content-Type", "application/json"))
+        self.set_close_on_finish()
+        self.content_length = len(body)
+        self.write(body)
+
+
+class JsonErrorChannel(HTTPChannel):
+    error_task_class = JsonErrorTask
+
+
 def _raise_interrupt(signum: int, frame: Any) -> None:
     raise KeyboardInterrupt(signal.Signals(signum).name)
 
@@ -103,6 +130,8 @@ def serve(app: Flask, *, with_worker: bool = True) -> int:
         max_request_body_size=cfg["MAX_CONTENT_LENGTH"] + (1 << 20),
         clear_untrusted_proxy_headers=True,
     )
+    server.channel_class = JsonErrorChannel  # one listening socket: a plain TcpWSGIServer
+    server.upload_limit_bytes = cfg["MAX_UPLOAD_BYTES"]  # for JsonErrorTask's message
     supervisor = WorkerSupervisor(cfg) if with_worker else None
     signal.signal(signal.SIGTERM, _raise_interrupt)
     signal.signal(signal.SIGINT, _raise_interrupt)
