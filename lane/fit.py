@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import numpy.ma  # np.median imports it lazily (~30 ms): pay at import, not in the first frame
 
 
 def fit_poly(
