@@ -12,7 +12,7 @@ from .config import LaneConfig, ThresholdConfig
 from .perspective import RoadGeometry, mask_bev_valid, warp_to_bev
 from .result import LaneMeasurement, SearchDebug
 from .search import search_around, sliding_window_search
-from .threshold import joint_mask, lane_mask, marking_half_width_px
+from .threshold import lane_mask, marking_half_width_px, sparse_cue_mask
 
 Fit = tuple[float, float, float]
 
@@ -79,12 +79,8 @@ def measure_lane(
     # A side without paint may be a concrete road marked only by dots along the slab
     # joints: look for the joint on that side alone (paint always wins where present).
     missing = (meas.left is None, meas.right is None)
-    joints = joint_mask(bev, cfg=tcfg, m_per_px=geometry.m_per_px, valid=valid)
-    # Raised dots next to the joint: bright blobs, kept without the paint's length test.
-    dots = lane_mask(bev, cfg=dataclasses.replace(tcfg, min_length_m=0.0), m_per_px=geometry.m_per_px, valid=valid)
-    joints = cv2.bitwise_or(joints, dots)
-    # Sparse cues are trusted only in a sparse mask: texture and noise light up everywhere.
-    if cv2.countNonZero(joints) > tcfg.sparse_max_fill * max(cv2.countNonZero(valid), 1):
+    joints = sparse_cue_mask(bev, cfg=tcfg, m_per_px=geometry.m_per_px, valid=valid)
+    if cv2.countNonZero(joints) == 0:
         return meas
     kw["cfg"] = dataclasses.replace(config.search, min_rows_frac=config.search.sparse_min_rows_frac)
     if has_prior:

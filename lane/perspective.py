@@ -24,7 +24,7 @@ import cv2
 import numpy as np
 
 from .config import GeometryConfig, ThresholdConfig
-from .threshold import lane_mask
+from .threshold import lane_mask, sparse_cue_mask
 
 # VP estimation and hood detection run on a copy of this width: the Hough and edge
 # parameters are then in stable units, and the cost does not grow with the frame.
@@ -394,21 +394,35 @@ def _lane_width_from_markings(frame_bgr: np.ndarray, geometry: RoadGeometry, *, 
     """
     bw, bh = geometry.bev_size
     s = geometry.m_per_px
-    valid = cv2.erode(mask_bev_valid(geometry).astype(np.uint8), np.ones((1, 9), np.uint8)) > 0
-    mask = lane_mask(warp_to_bev(frame_bgr, geometry), cfg=tcfg, m_per_px=s, valid=valid)
-    hist = (mask[int(0.4 * bh):] > 0).sum(axis=0).astype(np.float64)
+    valid = cv2.erode(mask_bev_valid(geometry).astype(np.uint8), np.ones((1, 9), np.uint8)) * np.uint8(255)
+    bev = warp_to_bev(frame_bgr, geometry)
     k = max(1, round(0.3 / s))
-    hist = np.convolve(hist, np.ones(k), mode="same")
+
+    def column_hist(mask):
+        hist = (mask[int(0.4 * bh):] > 0).sum(axis=0).astype(np.float64)
+        return np.convolve(hist, np.ones(k), mode="same")
+
+    hists = [column_hist(lane_mask(bev, cfg=tcfg, m_per_px=s, valid=valid))]
     xs = np.arange(bw, dtype=np.float64)
     cam = geometry.camera_x_px
     half = 0.5 * cfg.lane_width_m / s
     min_px = 0.05 * bh
     peaks = []
     for side, expected in ((xs < cam, cam - half), (xs >= cam, cam + half)):
-        score = np.where(side & (hist >= min_px), hist / (1.0 + ((xs - expected) / half) ** 2), 0.0)
-        if score.max() <= 0:
+        peak = None
+        for i in range(2):
+            if i == 1:
+                if not tcfg.use_joints:
+                    break
+                if len(hists) == 1:   # the sparse cues (dots, joints) only when paint is missing
+                    hists.append(column_hist(sparse_cue_mask(bev, cfg=tcfg, m_per_px=s, valid=valid)))
+            score = np.where(side & (hists[i] >= min_px), hists[i] / (1.0 + ((xs - expected) / half) ** 2), 0.0)
+            if score.max() > 0:
+                peak = float(np.argmax(score))
+                break
+        if peak is None:
             return None
-        peaks.append(float(np.argmax(score)))
+        peaks.append(peak)
     ratio = (peaks[1] - peaks[0]) * s / cfg.lane_width_m
     if not 0.5 <= ratio <= 2.0:
         return None

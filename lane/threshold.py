@@ -15,6 +15,7 @@ concrete, is found the same way on a yellowness channel, (R + G) / 2 - B.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import cv2
@@ -146,4 +147,28 @@ def joint_mask(
     return mask
 
 
-__all__ = ["joint_mask", "lane_mask", "marking_half_width_px"]
+def sparse_cue_mask(
+    image_bgr: np.ndarray,
+    *,
+    cfg: ThresholdConfig,
+    m_per_px: float,
+    valid: np.ndarray | None = None,
+) -> np.ndarray:
+    """Return raised dots + slab joints, the cues of roads marked without paint lines.
+
+    Dots are the paint test without its length rule (a dot is short); joints come from
+    :func:`joint_mask`. The mask is returned empty when it lights more than
+    ``cfg.sparse_max_fill`` of the view: sparse cues are trusted only where they are sparse
+    (road texture, noise and gravel light up everywhere).
+
+    Parameters and returns as :func:`joint_mask`.
+    """
+    dots = lane_mask(image_bgr, cfg=dataclasses.replace(cfg, min_length_m=0.0), m_per_px=m_per_px, valid=valid)
+    mask = cv2.bitwise_or(dots, joint_mask(image_bgr, cfg=cfg, m_per_px=m_per_px, valid=valid))
+    area = mask.size if valid is None else int(np.count_nonzero(valid))
+    if cv2.countNonZero(mask) > cfg.sparse_max_fill * max(area, 1):
+        return np.zeros_like(mask)
+    return mask
+
+
+__all__ = ["joint_mask", "lane_mask", "marking_half_width_px", "sparse_cue_mask"]
