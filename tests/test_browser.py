@@ -14,8 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.test_worker import _wait_for_health
-from tests.webhelpers import ROOT, free_port, stop_process, worker_env
+from tests.webhelpers import ROOT, free_port, stop_process, wait_for_app, worker_env
 
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking"]
@@ -41,7 +40,7 @@ def start_server(tmp_path):
                                 cwd=ROOT, env=worker_env(**settings), stdout=log, stderr=subprocess.STDOUT,
                                 start_new_session=True)
         started.append((proc, log))
-        _wait_for_health(port, proc)
+        wait_for_app(port, proc)
         return f"http://127.0.0.1:{port}"
 
     yield start

@@ -25,6 +25,7 @@ from tests.webhelpers import (
     redis_url_or_skip,
     running_worker,
     stop_process,
+    wait_for_app,
     worker_env,
 )
 from web.store import JobStore
@@ -136,23 +137,6 @@ def test_redis_queue_runs_the_same_job_flow(tmp_path, clips):
             client.delete(*keys)
 
 
-def _wait_for_health(port: int, proc: subprocess.Popen) -> dict:
-    deadline = time.monotonic() + WAIT_S
-    while True:
-        if proc.poll() is not None:
-            raise AssertionError(f"app.py exited with {proc.returncode}")
-        try:
-            with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/health", timeout=2) as r:
-                health = json.load(r)
-            if health["workers"]["alive"]:
-                return health
-        except OSError:
-            pass  # not listening yet
-        if time.monotonic() > deadline:
-            raise AssertionError("app.py did not become healthy")
-        time.sleep(0.1)
-
-
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
 def test_app_py_serves_and_stops_cleanly(tmp_path, sig):
     port = free_port()
@@ -163,7 +147,7 @@ def test_app_py_serves_and_stops_cleanly(tmp_path, sig):
                             cwd=ROOT, env=worker_env(), stdout=log, stderr=subprocess.STDOUT,
                             start_new_session=True)
     try:
-        health = _wait_for_health(port, proc)
+        health = wait_for_app(port, proc)
         assert health["queue"]["backend"] == "sqlite"
         with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=5) as r:
             assert "Drop a video here" in r.read().decode()
@@ -204,3 +188,18 @@ def test_finished_jobs_past_the_retention_time_are_removed(tmp_path, clips):
     assert remove_expired(store, settings, now=time.time() + 7200) == 1   # two hours: gone
     assert store.get(old) is None and not (data / "jobs" / old).exists()
     assert store.get(active).status == "queued" and (data / "jobs" / active / "input").exists()
+
+
+def test_two_worker_processes_run_two_jobs_at_once(tmp_path, clips):
+    data = tmp_path / "data"
+    api = Api(make_app(data).test_client())
+    ids = [api.upload(clips.long).get_json()["id"] for _ in range(2)]
+    with running_worker(data, tmp_path / "worker.log", WORKERS=2):
+        deadline = time.monotonic() + WAIT_S
+        while not all(api.job(i)["status"] == "running" for i in ids):
+            assert not any(api.job(i)["status"] == "done" for i in ids), "jobs ran one after the other"
+            assert time.monotonic() < deadline
+            time.sleep(0.02)
+        assert api.get("/api/health").get_json()["workers"]["processes"] == 2
+        finals = [api.wait(i)[0] for i in ids]
+    assert [f["status"] for f in finals] == ["done", "done"]

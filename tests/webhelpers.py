@@ -9,6 +9,7 @@ Clips are real files encoded by the bundled ffmpeg (``tests.media``), made once 
 from __future__ import annotations
 
 import io
+import json
 import os
 import random
 import signal
@@ -16,6 +17,7 @@ import socket
 import subprocess
 import sys
 import time
+import urllib.request
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -202,6 +204,24 @@ def stop_process(proc: subprocess.Popen, sig: int = signal.SIGTERM, timeout_s: f
             os.killpg(proc.pid, signal.SIGKILL)  # the process group we created for it
             proc.wait(timeout=10)
     return proc.returncode
+
+
+def wait_for_app(port: int, proc: subprocess.Popen) -> dict:
+    """Wait until ``python app.py`` answers /api/health with a live worker; return the health."""
+    deadline = time.monotonic() + WAIT_S
+    while True:
+        if proc.poll() is not None:
+            raise AssertionError(f"app.py exited with {proc.returncode}")
+        try:
+            with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/health", timeout=2) as r:
+                health = json.load(r)
+            if health["workers"]["alive"]:
+                return health
+        except OSError:
+            pass  # not listening yet
+        if time.monotonic() > deadline:
+            raise AssertionError("app.py did not become healthy")
+        time.sleep(0.1)
 
 
 def free_port() -> int:
