@@ -54,13 +54,15 @@ class SyntheticRoad:
     heading_rad: float = 0.0           # > 0: lane heads right of the camera axis
     lane_width_m: float = 3.7
     marking_width_m: float = 0.15
-    left_style: str = "dashed"         # "solid" | "dashed" | "none"
+    left_style: str = "dashed"         # "solid" | "dashed" | "dots" | "none"
     right_style: str = "solid"
     left_colour: str = "yellow"        # "white" | "yellow"
     right_colour: str = "white"
     neighbour_lines: bool = True       # draw the outer lines of the adjacent lanes (dashed white)
     dash_length_m: float = 3.0         # US interstate: 10 ft dash
     dash_gap_m: float = 9.0            # US interstate: 30 ft gap
+    dot_spacing_m: float = 1.2         # Botts' dots: one every ~4 ft
+    road_bgr: tuple = (95, 95, 100)    # asphalt grey; e.g. (150, 155, 155) for concrete
     travelled_m: float = 0.0           # shifts the dash phase: use for moving sequences
     camera_height_m: float = 1.5
     focal_frac: float = 0.9            # focal length / frame width (square pixels)
@@ -161,6 +163,10 @@ def _marking_mask(spec: SyntheticRoad, x_m, z_m, valid) -> tuple[np.ndarray, np.
         paint = near & valid & (z_m < spec.max_range_m)
         if style == "dashed":
             paint &= dash_on
+        elif style == "dots":
+            # Raised pavement markers (Botts' dots): 10 cm round, every 1.2 m
+            zz = np.mod(np.where(valid, z_m, 0.0) + spec.travelled_m, spec.dot_spacing_m)
+            paint &= zz < spec.marking_width_m
         if colour == "yellow":
             yellow |= paint
         else:
@@ -193,7 +199,7 @@ def draw_road(spec: SyntheticRoad) -> np.ndarray:
     white, yellow = _marking_mask(spec, x_m, z_m, valid)
     # Far road fades into the horizon colour so the horizon is not a hard synthetic edge.
     fade = np.clip(np.where(valid, z_m, np.inf) / spec.max_range_m, 0.0, 1.0)[..., None]
-    road = np.asarray(ASPHALT_BGR, np.float32) * (1 - fade) + np.asarray(SKY_BGR, np.float32) * fade
+    road = np.asarray(spec.road_bgr, np.float32) * (1 - fade) + np.asarray(SKY_BGR, np.float32) * fade
     low = np.where(valid[..., None], road, img[first:])
     low[white] = WHITE_BGR
     low[yellow] = YELLOW_BGR

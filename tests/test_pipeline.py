@@ -83,3 +83,21 @@ def test_malformed_frames_raise_value_error(frame, problem):
     with pytest.raises(ValueError, match="`frame`") as info:
         LanePipeline().process(frame)
     assert problem in str(info.value)
+
+
+@pytest.mark.parametrize("w,h", SIZES)
+def test_a_line_of_raised_dots_on_concrete_is_measured(w, h):
+    # Geometry given in the config (fractions): this isolates the dots fallback.
+    from lane import LaneConfig
+
+    spec = SyntheticRoad(width_px=w, height_px=h, supersample=1, left_style="dots", left_colour="white",
+                         road_bgr=(150, 155, 155), offset_m=0.4)
+    vx, vy = spec.vanishing_point()
+    cfg = LaneConfig.from_dict({"geometry": {"override_vanishing_point_frac": [vx / w, vy / h],
+                                             "override_lane_width_frac": spec.bottom_lane_width_px() / w}})
+    pipe = LanePipeline(cfg)
+    for frame in road_sequence(spec, N_FRAMES):
+        res = pipe.process(frame)
+    assert pipe.geometry.source == "config"
+    assert res.measured and res.left.measured
+    assert res.offset_m == pytest.approx(0.4, abs=0.15)

@@ -63,3 +63,15 @@ def test_joint_mask_finds_thin_dark_lines_on_concrete_only():
     assert (got[:, :60] > 0).mean() < 0.01
     none = joint_mask(np.clip(asphalt, 0, 255).astype(np.uint8), cfg=CFG, m_per_px=M_PER_PX)
     assert (none > 0).mean() < 0.01
+
+
+def test_sparse_cues_are_dropped_when_they_light_everything():
+    from lane.threshold import sparse_cue_mask
+
+    noise = np.random.default_rng(5).integers(0, 256, (200, 180, 3), dtype=np.uint8)
+    assert not sparse_cue_mask(noise, cfg=CFG, m_per_px=M_PER_PX).any()
+    img = road(grey=150)
+    for y in range(0, 200, 24):               # 10 cm dots every 1.2 m
+        img[y:y + 2, 60:62] = 230
+    got = sparse_cue_mask(np.clip(img, 0, 255).astype(np.uint8), cfg=CFG, m_per_px=M_PER_PX)
+    assert (got[:, 58:64] > 0).any(axis=1).sum() >= 8 * 2 - 2
