@@ -9,11 +9,13 @@ from __future__ import annotations
 
 import json
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
-from tests.webhelpers import Api, make_app
+from tests.webhelpers import ROOT, Api, make_app
 from web.store import JobStore
 
 JOB_ID = re.compile(r"^[A-Za-z0-9_-]{22}$")
@@ -258,3 +260,27 @@ def test_unreachable_queue_is_503_and_keeps_nothing(tmp_path, clips):
     assert response.headers["Retry-After"] == "30"
     assert nothing_stored(app)
     assert_error(api.get("/api/health"), 503, "queue_unavailable", "not reachable")
+
+
+def test_web_process_never_loads_the_job_code(tmp_path, clips):
+    # a fresh interpreter: what the web process has imported after taking an upload
+    script = f"""
+import json, sys
+from app import create_app
+from tests.webhelpers import Api
+app = create_app({{"DATA_DIR": {str(tmp_path / "data")!r}}})
+assert Api(app.test_client()).upload(__import__("pathlib").Path({str(clips.small)!r})).status_code == 202
+print(json.dumps(sorted(m for m in sys.modules if m.startswith(("lane", "web", "flask")))))
+"""
+    out = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    loaded = set(json.loads(out.stdout.strip().splitlines()[-1]))
+    assert "lane.video" in loaded and "lane.config" in loaded          # probing and option checks
+    assert not loaded & {"lane.annotate", "lane.hud", "lane.telemetry"}  # the job runs in a worker
+
+
+def test_worker_code_never_loads_flask():
+    # the job function and the worker know nothing of requests
+    script = "import sys, web.worker, web.tasks; print('flask' in sys.modules, 'werkzeug' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert out.stdout.split() == ["False", "False"], out.stderr
