@@ -208,6 +208,8 @@ def run_job(job_id: str, *, settings: Mapping[str, Any], store: JobStore, requeu
             return
         if isinstance(summary.get("input"), dict):
             summary["input"]["name"] = job.input.get("filename")  # theirs, not our stored name
+        if isinstance(summary.get("processing"), dict) and summary["processing"].get("camera"):
+            summary["processing"]["camera"] = "uploaded calibration"  # not a server path
         done, _ = progress.latest()
         if not store.finish(job_id, lease, summary=summary, frames_done=done):
             log.info("job %s: finished but no longer ours (deleted?)", job_id)
