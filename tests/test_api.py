@@ -131,6 +131,17 @@ def test_options_reach_the_job(api, clips):
     assert final["status"] == "done"
     assert final["summary"]["processing"]["inset"] is False
     assert final["summary"]["processing"]["preset"] == "ultrafast"
+    assert final["summary"]["processing"]["camera"] is None
+
+
+def test_camera_calibration_is_applied(api, clips):
+    camera = {"image_size": [320, 240], "camera_matrix": [[300, 0, 160], [0, 300, 120], [0, 0, 1]],
+              "dist_coeffs": [-0.2, 0.05, 0, 0, 0]}
+    job = api.upload(clips.small, options=json.dumps({"camera": camera})).get_json()
+    assert job["options"] == {"camera": True}
+    final, _ = api.wait(job["id"])
+    assert final["status"] == "done", final["error"]
+    assert final["summary"]["processing"]["camera"] == "uploaded calibration"
 
 
 def test_jobs_are_listed_newest_first_in_pages(api, clips):
