@@ -163,6 +163,8 @@ class GeometryConfig:
     vp_max_angle_deg: float = 80.0       # near-vertical ones are poles and trees
     vp_tolerance_frac: float = 0.012     # a segment votes for a VP within this of its line (width frac)
     vp_min_support_frac: float = 0.12    # VP needs this much depth-weighted segment length (width fracs)
+    fallback_horizon_fracs: tuple = (0.3, 0.38, 0.46, 0.54, 0.62)  # no VP found: horizons tried (pitch search by parallel lines)
+    vp_min_side_frac: float = 0.02       # depth-weighted segment length each side of the VP must reach (width frac)
     vp_min_inlier_frac: float = 0.15     # share of all segment length through the VP: noise has ~none
     vp_blend: float = 0.3                # weight of a new estimate against the previous one (stable video)
     vp_jump_frac: float = 0.04           # a new VP further than this (width frac) from the settled one is ignored

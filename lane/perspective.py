@@ -278,6 +278,9 @@ def _vote_vanishing_point(seg: np.ndarray, size: tuple[int, int], *, cfg: Geomet
     sup_r = (vote * ~left).sum(axis=1)
     score = np.sqrt(sup_l * sup_r) + 0.25 * (sup_l + sup_r)
     best = int(np.argmax(score))
+    # A VP needs converging lines from both sides; one long line is met by every point on it.
+    if min(sup_l[best], sup_r[best]) < cfg.vp_min_side_frac * w:
+        return None, 0.0
     inl = (dist[best] < 2 * tol) & below[best]
     # Noise and clutter give many segments but few through any one point.
     if inl.sum() < 2 or length[inl].sum() < cfg.vp_min_inlier_frac * length.sum():

@@ -156,6 +156,8 @@ class LanePipeline:
         frame = check_frame(frame)
         h, w = frame.shape[:2]
         geometry = self._update_geometry(frame)
+        if geometry.source == "default" and self._since_estimate == 0:
+            geometry = self._pitch_from_lines(frame, geometry)
         index = self._index
         self._index += 1
         prior = self._tracker.predicted_fits()
@@ -167,6 +169,38 @@ class LanePipeline:
         if lane.status == "measured" and geometry.source != "config":
             self._aim_from_lines(lane, geometry)
         return result
+
+    def _pitch_from_lines(self, frame: np.ndarray, geometry: RoadGeometry) -> RoadGeometry:
+        """No VP from line segments: try a few horizon rows, keep the one whose view makes
+        the two measured lines parallel at a plausible lane width.
+
+        Only the true horizon makes road-parallel lines parallel in the bird's-eye view,
+        so this needs no segment votes, just the two lines. Runs on the frames where the
+        estimate just fell back to defaults (a few measurements, a few ms each).
+        """
+        w, h = geometry.image_size
+        gcfg = self.config.geometry
+        best, best_score = geometry, np.inf
+        for vy_frac in gcfg.fallback_horizon_fracs:
+            try:
+                g = build_geometry((w, h), (0.5 * w, vy_frac * h), cfg=gcfg, bottom_y=geometry.bottom_y, source="auto")
+            except ValueError:
+                continue
+            meas = measure_lane(frame, g, config=self.config, debug=False)
+            if not meas.found_both:
+                continue
+            y0 = g.bev_size[1] - 1.0
+            slopes = [2 * lm.bev_fit[0] * y0 + lm.bev_fit[1] for lm in (meas.left, meas.right)]
+            xs = [(lm.bev_fit[0] * y0 + lm.bev_fit[1]) * y0 + lm.bev_fit[2] for lm in (meas.left, meas.right)]
+            width_m = (xs[1] - xs[0]) * g.m_per_px
+            if not self.config.tracking.width_min_m <= width_m <= self.config.tracking.width_max_m:
+                continue
+            score = abs(slopes[1] - slopes[0])
+            if score < best_score:
+                best, best_score = g, score
+        if best is not geometry:
+            self._geometry = best
+        return best
 
     def _aim_at_measured_lines(self, frame, geometry: RoadGeometry, meas):
         """On a fresh start, re-aim the view at the VP of the two lines just measured.
