@@ -128,6 +128,7 @@ class ThresholdConfig:
     use_joints: bool = True              # a side without paint may follow raised dots + concrete slab joints (Botts' dots roads)
     joint_min_contrast: float = 8.0      # a joint is this much darker than the slab on both sides
     joint_min_level: float = 110.0       # ...only on bright road (concrete); asphalt seams and tar are darker
+    paint_max_fill: float = 0.10         # paint lights <= 6 % of a road view (measured on all videos); noise 15 %+
     sparse_max_fill: float = 0.02        # dots+joints fallback only when they light < 2 % of the view (roads ~0.5 %, noise 10 %+)
     joint_min_length_m: float = 0.5      # joints are long straight cuts: shorter dark specks are texture
     dark_floor_l: float = 40.0           # markings are never this dark: shadows and night noise out

@@ -72,6 +72,9 @@ def measure_lane(
     valid = _valid_core(geometry, tcfg)
     mask = lane_mask(bev, cfg=tcfg, m_per_px=geometry.m_per_px, valid=valid)
     kw = {"cfg": config.search, "m_per_px": geometry.m_per_px, "camera_x_px": geometry.camera_x_px, "debug": debug}
+    if cv2.countNonZero(mask) > tcfg.paint_max_fill * max(cv2.countNonZero(valid), 1):
+        # Paint is a few thin lines; a view this full is noise or texture, not a road.
+        return LaneMeasurement(left=None, right=None, debug=SearchDebug(bev_mask=mask) if debug else None)
     has_prior = prior is not None and (prior[0] is not None or prior[1] is not None)
     meas = search_around(mask, prior[0], prior[1], **kw) if has_prior else sliding_window_search(mask, **kw)
     if meas.found_both or not tcfg.use_joints:
