@@ -120,7 +120,8 @@ class LanePipeline:
             self._aimed_by_lines = False
         # Once the tracked lines have aimed the view, they keep it aimed (see _aim_from_lines);
         # segment votes then only run when the track is lost for good.
-        periodic = self._since_estimate >= gcfg.reestimate_every and not (self._aimed_by_lines and self._tracker.predicted_fits()[0] is not None)
+        tracking = any(f is not None for f in self._tracker.predicted_fits())
+        periodic = self._since_estimate >= gcfg.reestimate_every and not (self._aimed_by_lines and tracking)
         due = (
             g is None
             or (self._index < gcfg.warmup_frames and not self._aimed_by_lines)
@@ -160,7 +161,7 @@ class LanePipeline:
             geometry = self._pitch_from_lines(frame, geometry)
         index = self._index
         self._index += 1
-        prior = self._tracker.predicted_fits()
+        prior = self._tracker.predicted_fits(geometry)  # mapped into this view if it was re-aimed
         meas = measure_lane(frame, geometry, config=self.config, prior=prior, debug=self.config.search.debug)
         if prior[0] is None and prior[1] is None and not self._aimed_by_lines and meas.found_both:
             geometry, meas = self._aim_at_measured_lines(frame, geometry, meas)
