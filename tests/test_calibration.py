@@ -158,3 +158,30 @@ def test_shared_carnd_chessboards(shared_data):
     assert model.rms_px < 1.5
     assert model.dist_coeffs[0] < -0.1  # visible barrel distortion of that camera
     assert math.isfinite(model.camera_matrix[0, 0])
+
+
+def test_camera_option_undistorts_video_frames(boards, tmp_path):
+    from lane.annotate import annotate_video
+    from lane.config import HudConfig, LaneConfig
+    from tests.media import make_clip
+
+    camera = tmp_path / "cam.json"
+    calibrate_dir(boards, rows=ROWS, cols=COLS).save(camera)
+    clip = make_clip(tmp_path / "clip.mp4", size=(320, 240), frames=3)
+    config = LaneConfig(hud=HudConfig(inset=False))
+    plain, fixed = tmp_path / "plain.mp4", tmp_path / "fixed.mp4"
+    annotate_video(clip, plain, config=config)
+    summary = annotate_video(clip, fixed, config=config, camera=camera)
+    assert summary["processing"]["camera"] == str(camera)
+
+    def first_frame(path):
+        from lane.video import FrameReader, probe_video
+
+        with FrameReader(path, probe_video(path)) as reader:
+            for _, frame in reader:
+                return frame.copy()
+
+    a, b = first_frame(plain), first_frame(fixed)
+    # barrel distortion removed: the corners move, the centre stays (the panel covers the top)
+    assert np.abs(a[-20:, :20].astype(int) - b[-20:, :20]).mean() > 5
+    assert np.abs(a[110:130, 150:170].astype(int) - b[110:130, 150:170]).mean() < 12
