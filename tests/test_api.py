@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from tests.media import probe_stream
-from tests.webhelpers import Api, make_app, running_worker
+from tests.webhelpers import LONG_FRAMES, Api, make_app, running_worker
 
 ORDER = ("queued", "running", "done")
 
@@ -102,11 +102,12 @@ def test_progress_moves_while_the_job_runs(api, clips):
     # a clip of a few seconds' work: the worker writes progress every 0.1 s meanwhile
     job = api.upload(clips.long).get_json()
     final, seen = api.wait(job["id"])
-    assert final["status"] == "done" and final["frames_done"] == 750
-    partial = [s for s in seen if s["status"] == "running" and 0 < s["frames_done"] < 750]
+    assert final["status"] == "done" and final["frames_done"] == LONG_FRAMES
+    partial = [s for s in seen if s["status"] == "running" and 0 < s["frames_done"] < LONG_FRAMES]
     assert len(partial) >= 2, seen
     assert [s["frames_done"] for s in partial] == sorted({s["frames_done"] for s in partial})
-    assert all(s["progress"] == round(s["frames_done"] / s["frames_total"], 4) for s in partial)
+    # frames_total is the container's estimate: progress stops short of 1 until the job is done
+    assert all(s["progress"] == round(min(s["frames_done"] / s["frames_total"], 0.99), 4) for s in partial)
     assert final["progress"] == 1.0
 
 

@@ -17,6 +17,7 @@ import psutil
 import pytest
 
 from tests.webhelpers import (
+    LONG_FRAMES,
     ROOT,
     WAIT_S,
     Api,
@@ -81,7 +82,7 @@ def test_job_of_a_killed_worker_is_retried_by_the_next_one(tmp_path, clips):
     with running_worker(data, tmp_path / "w2.log", JOB_LEASE_S=1):
         final, _ = api.wait(job["id"])
     assert final["status"] == "done" and final["attempts"] == 2
-    assert final["frames_done"] == final["frames_total"] == 750
+    assert final["frames_done"] == final["frames_total"] == LONG_FRAMES
 
 
 def test_job_whose_worker_died_twice_is_failed_with_a_reason(tmp_path, clips):

@@ -36,6 +36,8 @@ ROOT = Path(__file__).resolve().parent.parent
 WAIT_S = 90.0
 POLL_S = 0.02
 SEED = 1234
+# Frames of the "long" clip: about two seconds of work, long enough to catch a job mid-run.
+LONG_FRAMES = 400
 
 
 # --- clips ----------------------------------------------------------------------------
@@ -47,7 +49,7 @@ class Clips:
     road_frames: int
     curve: Path       # synthetic right curve (R 500 m), car 0.35 m right: 480x270, 150 frames
     small: Path       # testsrc, 160x120, 10 frames: the quickest valid video
-    long: Path        # testsrc, 320x180, 750 frames: a job that runs for a few seconds
+    long: Path        # testsrc, 320x180, LONG_FRAMES frames: a job that runs for a few seconds
     jpeg: Path
     audio_only: Path
     random_bytes: Path
@@ -69,7 +71,7 @@ def make_clips(folder: Path) -> Clips:
     curve = make_road_clip(folder / "curve.mp4", size=(480, 270), frames=road_frames, fps=25,
                            curvature_per_m=1 / 500, offset_m=0.35)
     small = make_clip(folder / "small.mp4", size=(160, 120), fps=10, frames=10)
-    long = make_clip(folder / "long.mp4", size=(320, 180), fps=25, frames=750)
+    long = make_clip(folder / "long.mp4", size=(320, 180), fps=25, frames=LONG_FRAMES)
     jpeg = folder / "photo.jpg"
     _ffmpeg("-f", "lavfi", "-i", "testsrc=size=160x120", "-frames:v", "1", str(jpeg))
     audio = folder / "sound.m4a"
