@@ -67,6 +67,10 @@ def line_image_xy(fit: tuple[float, float, float], geometry: RoadGeometry, *, ah
     ys = np.linspace(y_img_bottom, y_far, _N_DRAW_POINTS)
     a, b, c = fit
     xs = (a * ys + b) * ys + c
+    # Beyond the view's far edge (y < 0) nothing was measured: continue along the tangent
+    # there instead of letting the parabola's bend grow with distance.
+    far = ys < 0
+    xs[far] = c + b * ys[far]
     pts = np.column_stack([xs, ys, np.ones_like(ys)]) @ geometry.image_from_bev.T
     ok = pts[:, 2] > 1e-9
     img = pts[ok, :2] / pts[ok, 2:3]
