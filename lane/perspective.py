@@ -211,7 +211,8 @@ def default_geometry(image_size: tuple[int, int], *, cfg: GeometryConfig) -> Roa
     """
     w, h = max(int(image_size[0]), 1), max(int(image_size[1]), 1)
     fx, fy = cfg.default_vanishing_point_frac
-    return build_geometry((w, h), (fx * w, fy * h), cfg=cfg, bottom_y=h - 0.5, source="default")
+    # max(): a 1-px-high frame still has its "road" row below the VP
+    return build_geometry((w, h), (fx * w, fy * h), cfg=cfg, bottom_y=max(h - 0.5, (fy + 0.05) * h), source="default")
 
 
 def _config_geometry(image_size, *, cfg: GeometryConfig) -> RoadGeometry:
@@ -457,6 +458,12 @@ def estimate_geometry(
     """
     h, w = frame_bgr.shape[:2]
     size = (max(int(w), 1), max(int(h), 1))
+    if frame_bgr.ndim == 3 and frame_bgr.shape[2] in (1, 4) and frame_bgr.size:
+        # gray (H, W, 1) and BGRA are accepted like the pipeline accepts them
+        code = cv2.COLOR_GRAY2BGR if frame_bgr.shape[2] == 1 else cv2.COLOR_BGRA2BGR
+        frame_bgr = cv2.cvtColor(np.ascontiguousarray(frame_bgr), code)
+    elif frame_bgr.ndim == 2 and frame_bgr.size:
+        frame_bgr = cv2.cvtColor(np.ascontiguousarray(frame_bgr), cv2.COLOR_GRAY2BGR)
     if previous is not None and tuple(previous.image_size) != size:
         previous = None
     if len(cfg.override_vanishing_point_frac) == 2:

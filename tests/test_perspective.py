@@ -81,8 +81,9 @@ def test_points_round_trip_and_warp_size():
     "frame",
     [np.zeros((360, 640, 3), np.uint8), np.full((360, 640, 3), 255, np.uint8),
      np.random.default_rng(0).integers(0, 256, (360, 640, 3), dtype=np.uint8),
-     np.zeros((8, 8, 3), np.uint8), np.zeros((1280, 720, 3), np.uint8)],
-    ids=["black", "white", "noise", "8x8", "portrait"],
+     np.zeros((8, 8, 3), np.uint8), np.zeros((1280, 720, 3), np.uint8), np.zeros((360, 640), np.uint8),
+     np.zeros((360, 640, 4), np.uint8), np.zeros((1, 1, 3), np.uint8)],
+    ids=["black", "white", "noise", "8x8", "portrait", "gray 2-D", "BGRA", "1x1"],
 )
 def test_bad_frames_fall_back_to_defaults(frame):
     g = estimate_geometry(frame, cfg=CFG)
