@@ -35,6 +35,8 @@ log = logging.getLogger("lane.worker")
 # Heartbeat period of a worker process, s; /api/health calls it alive within 3 periods.
 WORKER_BEAT_S = 2.0
 WORKER_ALIVE_S = 3 * WORKER_BEAT_S
+# Longest pause between two looks at an empty SQLite queue, s (Redis blocks instead).
+POLL_MAX_S = 1.0
 # Expired jobs are looked for this often, s (retention is counted in hours).
 CLEANUP_EVERY_S = 600.0
 
@@ -114,8 +116,10 @@ def run_worker(settings: Mapping[str, Any]) -> int:
         log.info("queued %d job(s) that had no task in the queue", orphans)
     # process workers: a crash inside native code (OpenCV, numpy) takes down one job's
     # process, which huey replaces, not the consumer; the job is then re-queued by lease.
+    # max_delay: an idle worker polls the SQLite queue at least once a second (huey's default
+    # backs off to 10 s, which a person waiting for their upload to start would notice)
     consumer = MaintainedConsumer(queue.huey, workers=processes, worker_type="process", periodic=False,
-                                  check_worker_health=True, health_check_interval=2)
+                                  check_worker_health=True, health_check_interval=2, max_delay=POLL_MAX_S)
     consumer.maintenance = Maintenance(store, queue, settings, processes)
     log.info("worker: %d process(es), %s queue %r, data in %s", processes, queue.backend,
              settings["QUEUE_NAME"], paths["root"])
