@@ -187,14 +187,14 @@ class SearchConfig:
     refine_band_m: float = 0.2           # second pass this close to the first fit: paint only, no clutter
     recentre_min_rows_frac: float = 0.25 # brief: re-centre on > ~50 px: here >= 25 % of window rows lit
     min_rows_frac: float = 0.08          # a line needs pixels on this fraction of rows (one 3 m dash ~ 10 %)
-    sparse_min_rows_frac: float = 0.04   # dots/joints fallback: a line of sparse dots lights fewer rows
     min_span_frac: float = 0.2           # ...spread over this fraction of the view height (fits need extent)
+    sparse_min_rows_frac: float = 0.04   # dots/joints fallback: a line of sparse dots lights fewer rows
     peak_min_px_frac: float = 0.03       # histogram peak must hold pixels in this fraction of lower-half rows
     histogram_smooth_m: float = 0.3      # histogram smoothing: one marking is one peak
     max_residual_m: float = 0.12         # robust fit: rows further than this from the first fit are dropped
     max_rms_m: float = 0.08              # paint centroids lie within a few cm of a smooth curve; noise does not
     min_inlier_frac: float = 0.6         # most lit rows must agree with the fit, else it is clutter
-    max_curvature_px: float = 0.002      # |a| above this is a hook, not a road (R < ~25 m at 5 cm px)
+    max_curvature_px: float = 0.002      # |a| above this is a hook, not a road (R < ~12 m at 5 cm px)
     shared_curvature: bool = True        # both lines refitted with one bend: clutter on one side is outvoted
     straight_if_short_frac: float = 0.4  # lines shorter than this fraction of the view are fitted straight
     debug: bool = True                   # keep the bird's-eye mask + windows for the HUD inset (cheap)
