@@ -164,7 +164,9 @@ class GeometryConfig:
     vp_max_angle_deg: float = 80.0       # near-vertical ones are poles and trees
     vp_tolerance_frac: float = 0.012     # a segment votes for a VP within this of its line (width frac)
     vp_min_support_frac: float = 0.12    # VP needs this much depth-weighted segment length (width fracs)
-    fallback_horizon_fracs: tuple = (0.3, 0.38, 0.46, 0.54, 0.62)  # no VP found: horizons tried (pitch search by parallel lines)
+    fallback_horizon_fracs: tuple = (0.3, 0.36, 0.42, 0.48, 0.54, 0.6)  # no usable VP: horizon rows tried (TuSimple ~0.33, CarND ~0.58)
+    fallback_horizon_step: float = 0.03  # ...then the best row's neighbours this far up and down
+    fallback_max_spread: float = 0.04    # ...one wins only if its two lines are this parallel (slope difference)
     vp_min_side_frac: float = 0.02       # depth-weighted segment length each side of the VP must reach (width frac)
     vp_min_inlier_frac: float = 0.15     # share of all segment length through the VP: noise has ~none
     vp_blend: float = 0.3                # weight of a new estimate against the previous one (stable video)

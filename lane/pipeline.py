@@ -161,13 +161,22 @@ class LanePipeline:
         frame = check_frame(frame)
         h, w = frame.shape[:2]
         geometry = self._update_geometry(frame)
-        if geometry.source == "default" and self._since_estimate == 0:
+        just_estimated = self._since_estimate == 0
+        if geometry.source == "default" and just_estimated:
             geometry = self._pitch_from_lines(frame, geometry)
         index = self._index
         self._index += 1
         prior = self._tracker.predicted_fits(geometry)  # mapped into this view if it was re-aimed
-        meas = measure_lane(frame, geometry, config=self.config, prior=prior, debug=self.config.search.debug)
-        if prior[0] is None and prior[1] is None and not self._aimed_by_lines and meas.found_both:
+        debug = self.config.search.debug
+        meas = measure_lane(frame, geometry, config=self.config, prior=prior, debug=debug)
+        fresh = prior[0] is None and prior[1] is None and not self._aimed_by_lines and geometry.source != "config"
+        if fresh and not meas.found_both and just_estimated and geometry.source == "auto":
+            # The segment VP gave no lane pair: let the lines themselves choose the horizon.
+            searched = self._pitch_from_lines(frame, geometry)
+            if searched is not geometry:
+                geometry = searched
+                meas = measure_lane(frame, geometry, config=self.config, prior=prior, debug=debug)
+        if fresh and meas.found_both:
             geometry, meas = self._aim_at_measured_lines(frame, geometry, meas)
         lane = self._tracker.update(meas, geometry=geometry, dt_s=(1.0 / self.fps) if dt_s is None else float(dt_s))
         result = self._result(index, (w, h), geometry, meas.left, meas.right, lane, meas.debug)
@@ -176,35 +185,49 @@ class LanePipeline:
         return result
 
     def _pitch_from_lines(self, frame: np.ndarray, geometry: RoadGeometry) -> RoadGeometry:
-        """No VP from line segments: try a few horizon rows, keep the one whose view makes
-        the two measured lines parallel at a plausible lane width.
+        """No (usable) VP from line segments: search the horizon row whose view makes the
+        two measured lines parallel at a plausible lane width.
 
         Only the true horizon makes road-parallel lines parallel in the bird's-eye view,
-        so this needs no segment votes, just the two lines. Runs on the frames where the
-        estimate just fell back to defaults (a few measurements, a few ms each).
+        so this needs no segment votes, just the two lines. Coarse rows first, then the
+        neighbours of the best one (``fallback_horizon_step``); a row wins only when its
+        lines are parallel within ``fallback_max_spread``. Runs only on frames where a
+        fresh estimate gave no lane pair (a few measurements, a few ms each).
         """
         w, h = geometry.image_size
         gcfg = self.config.geometry
-        best, best_score = geometry, np.inf
-        for vy_frac in gcfg.fallback_horizon_fracs:
+        # An estimated VP keeps its column (the road's direction); a default one is centred.
+        vx = geometry.vanishing_point[0] if geometry.source == "auto" else 0.5 * w
+        tried: dict[float, tuple[float, RoadGeometry | None]] = {}
+
+        def spread(vy_frac: float) -> float:
+            if vy_frac in tried:
+                return tried[vy_frac][0]
+            tried[vy_frac] = (np.inf, None)
             try:
-                g = build_geometry((w, h), (0.5 * w, vy_frac * h), cfg=gcfg, bottom_y=geometry.bottom_y, source="auto")
+                g = build_geometry((w, h), (vx, vy_frac * h), cfg=gcfg, bottom_y=geometry.bottom_y, source="auto")
             except ValueError:
-                continue
+                return np.inf
             meas = measure_lane(frame, g, config=self.config, debug=False)
             if not meas.found_both:
-                continue
+                return np.inf
             y0 = g.bev_size[1] - 1.0
             slopes = [2 * lm.bev_fit[0] * y0 + lm.bev_fit[1] for lm in (meas.left, meas.right)]
             xs = [(lm.bev_fit[0] * y0 + lm.bev_fit[1]) * y0 + lm.bev_fit[2] for lm in (meas.left, meas.right)]
             width_m = (xs[1] - xs[0]) * g.m_per_px
             if not self.config.tracking.width_min_m <= width_m <= self.config.tracking.width_max_m:
-                continue
-            score = abs(slopes[1] - slopes[0])
-            if score < best_score:
-                best, best_score = g, score
-        if best is not geometry:
-            self._geometry = best
+                return np.inf
+            tried[vy_frac] = (abs(slopes[1] - slopes[0]), g)
+            return tried[vy_frac][0]
+
+        coarse = min(gcfg.fallback_horizon_fracs, key=spread)
+        if np.isfinite(spread(coarse)):
+            step = gcfg.fallback_horizon_step
+            min((coarse - step, coarse, coarse + step), key=spread)
+        score, best = min(tried.values(), key=lambda t: t[0])
+        if best is None or score > gcfg.fallback_max_spread:
+            return geometry
+        self._geometry = best
         return best
 
     def _aim_at_measured_lines(self, frame, geometry: RoadGeometry, meas):
