@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from lane import Direction, FrameResult, LanePipeline
-from tests.synthetic import SyntheticRoad, road_sequence
+from tests.synthetic import SyntheticRoad, draw_road, road_sequence
 
 SIZES = [(640, 360), (960, 540)]
 N_FRAMES = 8
@@ -101,3 +101,21 @@ def test_a_line_of_raised_dots_on_concrete_is_measured(w, h):
     assert pipe.geometry.source == "config"
     assert res.measured and res.left.measured
     assert res.offset_m == pytest.approx(0.4, abs=0.15)
+
+
+@pytest.mark.parametrize("w,h", SIZES)
+@pytest.mark.parametrize(
+    "scene",
+    [dict(left_style="dots", left_colour="white", road_bgr=(150, 155, 155)),  # few segments: no VP vote
+     dict(pitch_rad=0.1), dict(pitch_rad=-0.08)],                             # horizon high / low
+    ids=["dots on concrete", "pitched down", "pitched up"],
+)
+def test_a_single_still_finds_its_own_geometry(w, h, scene):
+    spec = SyntheticRoad(width_px=w, height_px=h, supersample=1, offset_m=0.4, **scene)
+    pipe = LanePipeline()
+    with np.errstate(invalid="ignore"):
+        res = pipe.process(draw_road(spec))
+    vx, vy = spec.vanishing_point()
+    assert res.measured
+    assert res.offset_m == pytest.approx(0.4, abs=0.15)
+    assert pipe.geometry.vanishing_point == pytest.approx((vx, vy), abs=0.02 * w)
