@@ -106,8 +106,8 @@ def test_a_line_of_raised_dots_on_concrete_is_measured(w, h):
 @pytest.mark.parametrize("w,h", SIZES)
 @pytest.mark.parametrize(
     "scene",
-    [dict(left_style="dots", left_colour="white", road_bgr=(150, 155, 155)),  # few segments: no VP vote
-     dict(pitch_rad=0.1), dict(pitch_rad=-0.08)],                             # horizon high / low
+    [{"left_style": "dots", "left_colour": "white", "road_bgr": (150, 155, 155)},  # few segments: no VP vote
+     {"pitch_rad": 0.1}, {"pitch_rad": -0.08}],                             # horizon high / low
     ids=["dots on concrete", "pitched down", "pitched up"],
 )
 def test_a_single_still_finds_its_own_geometry(w, h, scene):
