@@ -54,7 +54,7 @@ def check_frame(frame: object) -> np.ndarray:
 
 
 def line_image_xy(fit: tuple[float, float, float], geometry: RoadGeometry, *, ahead_m: float) -> np.ndarray:
-    """Map a bird's-eye fit to image px, from the frame's bottom row up to ``ahead_m`` ahead.
+    """Map a bird's-eye fit to image px, from the lowest road row up to ``ahead_m`` ahead.
 
     Returns
     -------
@@ -62,7 +62,9 @@ def line_image_xy(fit: tuple[float, float, float], geometry: RoadGeometry, *, ah
     columns are kept (the caller clips), points at or above the horizon are dropped.
     """
     w, h = geometry.image_size
-    y_img_bottom = float(image_to_bev_points(np.array([[w / 2.0, h - 1.0]]), geometry)[0, 1])
+    # Down to the frame's last row, or to the hood edge when a hood hides the road there.
+    last_row = h - 1.0 if geometry.bottom_y >= h - 0.03 * h else geometry.bottom_y
+    y_img_bottom = float(image_to_bev_points(np.array([[w / 2.0, last_row]]), geometry)[0, 1])
     y_far = bev_y_at_distance(ahead_m, geometry)
     ys = np.linspace(y_img_bottom, y_far, _N_DRAW_POINTS)
     a, b, c = fit
