@@ -21,6 +21,7 @@ when a target fails. Timing is a benchmark figure, never a pass/fail criterion.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import math
 import sys
@@ -37,9 +38,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))  # a script, not an installed package: make `lane` importable
 
-from lane import LanePipeline  # noqa: E402
-from lane.config import LaneConfig  # noqa: E402
-from lane.result import FrameResult  # noqa: E402
+from lane import LanePipeline
+from lane.config import LaneConfig
+from lane.result import FrameResult
 
 MIN_MEASURED_FRAC = 0.90     # issue 2: both lines measured on >= 90 % of frames
 MAX_WIDTH_STD_M = 0.25       # issue 2: lane-width standard deviation
@@ -75,7 +76,7 @@ def video_stats(frames: Sequence[FrameRecord]) -> dict:
     n = len(frames)
     widths = [f.lane_width_m for f in frames if f.measured and f.lane_width_m is not None]
     # consecutive pairs only: a gap (no offset) breaks the chain rather than spanning it
-    doffsets = [abs(b.offset_m - a.offset_m) for a, b in zip(frames, frames[1:])
+    doffsets = [abs(b.offset_m - a.offset_m) for a, b in itertools.pairwise(frames)
                 if a.offset_m is not None and b.offset_m is not None]
     radii = [f.radius_m for f in frames if f.detected and f.radius_m is not None]
     return {
@@ -150,7 +151,7 @@ def survey_video(path: Path, *, make_pipeline: Callable[[], LanePipeline],
                 break       # end of stream (a decode error also ends it; frames count shows it)
             try:
                 rep.frames.append(timed_process(pipe, frame))
-            except Exception as exc:  # reported with traceback and a non-zero exit, not hidden
+            except Exception as exc:  # noqa: BLE001 - reported with traceback, exit 1
                 rep.failures.append(Failure(f"{path.name} frame {len(rep.frames)}",
                                             f"{type(exc).__name__}: {exc}", traceback.format_exc()))
                 break
@@ -185,7 +186,7 @@ def survey_images(name: str, paths: Sequence[Path], *,
             continue
         try:
             rec = timed_process(make_pipeline(), frame)
-        except Exception as exc:  # reported with traceback and a non-zero exit, not hidden
+        except Exception as exc:  # noqa: BLE001 - reported with traceback, exit 1
             rep.failures.append(Failure(path.name, f"{type(exc).__name__}: {exc}",
                                         traceback.format_exc()))
             continue
@@ -249,8 +250,8 @@ def build_report(videos: Sequence[VideoReport], folders: Sequence[FolderReport])
 def format_report(rep: dict) -> str:
     """Return the human-readable survey tables."""
     lines = ["VIDEOS (fresh pipeline per video)",
-             f"{'video':44s} {'size':>9s} {'frames':>6s} {'measured':>8s} {'detected':>8s} "
-             f"{'width':>6s} {'w.std':>6s} {'|doff|':>6s} {'radius':>8s} {'ms':>6s} {'exc':>3s}"]
+             (f"{'video':44s} {'size':>9s} {'frames':>6s} {'measured':>8s} {'detected':>8s} "
+              f"{'width':>6s} {'w.std':>6s} {'|doff|':>6s} {'radius':>8s} {'ms':>6s} {'exc':>3s}")]
     for v in rep["videos"]:
         lines.append(
             f"{v['name'][:44]:44s} {v['size'][0]:>4d}x{v['size'][1]:<4d} {v['frames']:6d} "

@@ -322,7 +322,7 @@ def line_to_row(line: Line | None, h_samples: Sequence[float], *, image_width: i
     xs = line.x_at_image_y(np.asarray(h_samples, dtype=np.float64))
     # x outside the frame is not a visible lane point; the labels use -2 there too
     ok = np.isfinite(xs) & (xs >= 0) & (xs <= image_width - 1)
-    return [int(round(float(x))) if k else ABSENT for x, k in zip(xs, ok)]
+    return [round(float(x)) if k else ABSENT for x, k in zip(xs, ok)]
 
 
 def lanes_from_result(result: FrameResult, h_samples: Sequence[float],
@@ -363,7 +363,8 @@ def _json_lines(path: Path, what: str) -> Iterator[tuple[int, dict]]:
             except json.JSONDecodeError as exc:
                 raise ValueError(f"{what} {path} line {n}: not JSON ({exc.msg})") from exc
             if not isinstance(record, dict):
-                raise ValueError(f"{what} {path} line {n}: expected a JSON object")
+                # ValueError, not TypeError: a bad input file, shown as one line by the CLI
+                raise ValueError(f"{what} {path} line {n}: expected a JSON object")  # noqa: TRY004
             yield n, record
 
 
@@ -499,8 +500,7 @@ def _cmd_tusimple(args: argparse.Namespace) -> int:
     records = _predict_all(args.labels, args.root, args.config)
     out = Path(args.out)
     with open(out, "w", encoding="utf-8") as fh:
-        for rec in records:
-            fh.write(json.dumps(rec, separators=(",", ":")) + "\n")
+        fh.writelines(json.dumps(rec, separators=(",", ":")) + "\n" for rec in records)
     print(f"wrote {len(records)} prediction lines to {out}")
     return 0
 

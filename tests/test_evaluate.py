@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
+from typing import ClassVar
 
 import cv2
 import numpy as np
@@ -231,7 +232,7 @@ def test_eval_rejects_bad_prediction_files(labelled, tmp_path, capsys, records, 
 class RecordingPipeline:
     """Stands in for LanePipeline: records what it was fed, reports fixed lines."""
 
-    made: list["RecordingPipeline"] = []
+    made: ClassVar[list[RecordingPipeline]] = []
 
     def __init__(self, left: Line | None, right: Line | None):
         self.left, self.right, self.fed = left, right, []
@@ -241,7 +242,7 @@ class RecordingPipeline:
         self.fed.clear()
 
     def process(self, frame: np.ndarray) -> FrameResult:
-        self.fed.append(int(round(float(frame.mean()) / 10)))   # frames are k*10 grey
+        self.fed.append(round(float(frame.mean()) / 10))   # frames are k*10 grey
         return FrameResult(frame_index=len(self.fed) - 1, left=self.left, right=self.right)
 
 

@@ -32,7 +32,7 @@ def test_every_image_runs_without_exception(shared_data: Path):
         assert frame is not None, f"cannot decode {path}"
         try:
             res = LanePipeline().process(frame)     # a still: fresh pipeline, nothing learnt
-        except Exception:  # collected so one run names every failing image
+        except Exception:  # noqa: BLE001 - collected so one run names every failing image
             failures.append(f"{path.relative_to(shared_data)}:\n{traceback.format_exc()}")
             continue
         assert isinstance(res, FrameResult)
