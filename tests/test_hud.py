@@ -100,7 +100,7 @@ def test_lines_text_marks_predicted_lines():
     assert lines_text(res.left, res.right) == "Lines: dashed | solid (pred.)"
 
 
-@pytest.mark.parametrize("size", [(640, 360), (1280, 720), (1920, 1080), (720, 576), (641, 359)])
+@pytest.mark.parametrize("size", [(640, 360), (1280, 720), (1920, 1080), (720, 576), (641, 359), (360, 640)])
 @pytest.mark.parametrize("status", ["measured", "predicted", "lost"])
 def test_draw_hud_changes_pixels_in_place(size, status):
     frame, res = lane_result(*size, status=status, departure=Departure.LEFT if status == "predicted"
