@@ -110,6 +110,17 @@ class _Bar:
             self._bar.close()
 
 
+def _terminate_as_interrupt() -> None:
+    """Make SIGTERM unwind like Ctrl-C, so the ffmpeg processes are stopped and the
+    temporary output is deleted (the default SIGTERM exit skips all cleanup)."""
+    import signal
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, handler)
+
+
 def _cmd_video(args: argparse.Namespace) -> int:
     from .annotate import annotate_video
     from .video import EncoderError, probe_video
@@ -122,6 +133,7 @@ def _cmd_video(args: argparse.Namespace) -> int:
     if not Path(args.output).resolve().parent.is_dir():
         raise ValueError(f"no such folder for OUT: {Path(args.output).parent}")
     probe_video(args.input)  # a clear error before anything starts
+    _terminate_as_interrupt()
     bar = _Bar(sys.stderr.isatty())
     try:
         summary = annotate_video(

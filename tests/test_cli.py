@@ -107,3 +107,36 @@ def test_user_mistakes_are_one_line(clip, tmp_path, args, message):
     assert proc.stderr == message.format(**names) + "\n"
     assert "Traceback" not in proc.stderr
     assert not (tmp_path / "o.mp4").exists()
+
+
+@pytest.mark.parametrize("signame", ["SIGINT", "SIGTERM"])
+def test_interrupt_stops_ffmpeg_and_leaves_no_file(tmp_path, signame):
+    import signal
+    import time
+
+    import psutil
+
+    from tests.media import make_clip
+
+    clip = make_clip(tmp_path / "long.mp4", size=(1280, 720), frames=400)
+    out_dir = tmp_path / "out"
+    out_dir.mkdir()
+    proc = subprocess.Popen([sys.executable, "-m", "lane", "video", str(clip), str(out_dir / "o.mp4")],
+                            cwd=ROOT, stderr=subprocess.PIPE, text=True)
+    try:
+        # wait until the encoder has started writing (its temporary file exists)
+        for _ in range(600):
+            if list(out_dir.iterdir()) or proc.poll() is not None:
+                break
+            time.sleep(0.05)
+        kids = psutil.Process(proc.pid).children()
+        assert kids, "the ffmpeg processes should be running"
+        proc.send_signal(getattr(signal, signame))
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130 and err == "interrupted\n"
+    assert list(out_dir.iterdir()) == []
+    psutil.wait_procs(kids, timeout=10)
+    assert not [k for k in kids if k.is_running() and k.status() != psutil.STATUS_ZOMBIE]
