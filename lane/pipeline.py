@@ -1,10 +1,18 @@
 """The lane pipeline: road geometry + single-frame measurement + one tracker.
 
-``LanePipeline.process`` takes frames of one video in order. It re-estimates the road
-geometry on the first ``warmup_frames`` frames (each blended into the previous estimate)
-and every ``reestimate_every`` frames afterwards, measures the lane lines in the bird's-eye
-view (a band search around the tracker's prediction when it has one, a fresh window search
-otherwise) and lets the tracker decide what is reported.
+``LanePipeline.process`` takes the frames of one video in order:
+
+1. Geometry. The vanishing point (VP) is voted from line segments on the first
+   ``warmup_frames`` frames (each blended into the previous estimate), and again every
+   ``reestimate_every`` frames while no track aims the view. When a fresh estimate gives
+   no lane pair, a short search over horizon rows picks the one that makes the two
+   measured lines parallel; when a fresh start measures both lines, the view is re-aimed
+   at the VP of those two lines (a single still needs no earlier frames). While tracking,
+   the median VP of the tracked lines over ``line_vp_samples`` frames re-aims the view.
+2. Measurement (``detect.measure_lane``): a band search around the tracker's prediction
+   when it has one, histogram + sliding windows otherwise.
+3. Tracking (``tracking.LaneTracker``): decides what is reported (measured, partial,
+   predicted or lost) and the metric values; the pipeline maps its fits to image px.
 """
 
 from __future__ import annotations
@@ -135,7 +143,7 @@ class LanePipeline:
             or (g.source == "default" and self._since_estimate >= gcfg.warmup_frames)
         )
         if due:
-            g = estimate_geometry(frame, cfg=gcfg, previous=g)
+            g = estimate_geometry(frame, cfg=gcfg, previous=g, threshold_cfg=self.config.threshold)
             self._since_estimate = 0
         else:
             self._since_estimate += 1
