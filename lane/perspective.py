@@ -442,13 +442,19 @@ def estimate_geometry(
 ) -> RoadGeometry:
     """Estimate the road geometry from one frame, optionally blended with ``previous``.
 
+    The VP is voted from line segments; the lane width at the bottom row (the metre
+    scale) comes from the two ego marking peaks in the bird's-eye view, else from the
+    segments, else from a camera ``cfg.default_camera_height_m`` high.
+
     Parameters
     ----------
-    frame_bgr : ndarray (H, W, 3) uint8, BGR (grayscale (H, W) also accepted)
+    frame_bgr : ndarray (H, W, 3) uint8, BGR (gray (H, W) / (H, W, 1) and BGRA accepted)
     cfg : GeometryConfig
     previous : RoadGeometry, optional
         Earlier estimate for the same video; the new one is blended into it
         (``cfg.vp_blend``) and it is kept when this frame gives no estimate.
+    threshold_cfg : ThresholdConfig, optional
+        Marking mask settings for the lane-width measurement (defaults when omitted).
 
     Returns
     -------
