@@ -1,7 +1,29 @@
-"""Classic computer-vision lane detection for dash-cam video (no Flask in here)."""
+"""Classic computer-vision lane detection for dash-cam video (no Flask in here).
 
-from .config import LaneConfig
-from .pipeline import LanePipeline
-from .result import Departure, Direction, FrameResult, Line, LineType
+The public names are imported lazily, so that a process that only needs
+``lane.video.probe_video`` (the web server) does not load the pipeline.
+"""
 
-__all__ = ["LaneConfig", "LanePipeline", "FrameResult", "Line", "LineType", "Direction", "Departure"]
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_EXPORTS = {
+    "LaneConfig": "lane.config",
+    "LanePipeline": "lane.pipeline",
+    "FrameResult": "lane.result",
+    "Line": "lane.result",
+    "LineType": "lane.result",
+    "Direction": "lane.result",
+    "Departure": "lane.result",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'lane' has no attribute {name!r}")
+    return getattr(importlib.import_module(module), name)

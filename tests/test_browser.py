@@ -1,12 +1,14 @@
 """A real browser on the real app: ``python app.py`` in a subprocess, headless Chromium.
 
 Uploads a clip through the page's file input, waits for the result and checks that the
-<video> element loaded a playable duration. Screenshots go to the test's tmp folder and
-to docs/screenshot.png (the README shows it).
+<video> element loaded a playable duration. Screenshots go to the test's tmp folder; with
+``LANE_UPDATE_SCREENSHOT=1`` the result page is also copied to docs/screenshot.png (the
+README shows it), so an ordinary test run never dirties the work tree.
 """
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 import sys
@@ -108,8 +110,9 @@ def test_upload_in_the_browser_plays_the_result(server, page, clips, tmp_path):
     page.eval_on_selector("#result-video", "v => v.removeAttribute('controls')")
     shot = tmp_path / "result.png"
     page.screenshot(path=str(shot), full_page=True)
-    DOCS_SCREENSHOT.parent.mkdir(exist_ok=True)
-    shutil.copyfile(shot, DOCS_SCREENSHOT)
+    if os.environ.get("LANE_UPDATE_SCREENSHOT") == "1":
+        DOCS_SCREENSHOT.parent.mkdir(exist_ok=True)
+        shutil.copyfile(shot, DOCS_SCREENSHOT)
     page.eval_on_selector("#result-video", "v => v.setAttribute('controls', '')")
 
     # the jobs list shows it as done
