@@ -275,8 +275,8 @@ print(json.dumps(sorted(m for m in sys.modules if m.startswith(("lane", "web", "
     out = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     loaded = set(json.loads(out.stdout.strip().splitlines()[-1]))
-    assert "lane.video" in loaded and "lane.config" in loaded          # probing and option checks
-    assert not loaded & {"lane.annotate", "lane.hud", "lane.telemetry"}  # the job runs in a worker
+    assert "lane.video" in loaded                                        # probing
+    assert not loaded & {"lane.annotate", "lane.pipeline", "lane.hud", "lane.telemetry"}  # the job runs in a worker
 
 
 def test_worker_code_never_loads_flask():
