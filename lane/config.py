@@ -130,6 +130,8 @@ class ThresholdConfig:
     joint_min_level: float = 110.0       # ...only on bright road (concrete); asphalt seams and tar are darker
     paint_max_fill: float = 0.10         # paint lights <= 6 % of a road view (measured on all videos); noise 15 %+
     sparse_max_fill: float = 0.02        # dots+joints fallback only when they light < 2 % of the view (roads ~0.5 %, noise 10 %+)
+    dot_max_length_m: float = 1.5        # raised dots are 10-15 cm long (stretched far away): longer bright runs are paint
+    joint_max_width_m: float = 0.08      # joints are cuts a few cm wide: wider dark bands (tyre tracks) are not
     joint_min_length_m: float = 0.5      # joints are long straight cuts: shorter dark specks are texture
     dark_floor_l: float = 40.0           # markings are never this dark: shadows and night noise out
     min_length_m: float = 0.15           # paint runs along the road: shorter vertical specks are noise (0: off)

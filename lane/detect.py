@@ -9,10 +9,10 @@ import cv2
 import numpy as np
 
 from .config import LaneConfig, ThresholdConfig
-from .perspective import RoadGeometry, mask_bev_valid, warp_to_bev
-from .result import LaneMeasurement, SearchDebug
+from .perspective import RoadGeometry, mask_bev_valid, sparse_cues_bev, warp_to_bev
+from .result import LaneMeasurement, LineMeasurement, SearchDebug
 from .search import search_around, sliding_window_search
-from .threshold import lane_mask, marking_half_width_px, sparse_cue_mask
+from .threshold import lane_mask, marking_half_width_px
 
 Fit = tuple[float, float, float]
 
@@ -77,25 +77,59 @@ def measure_lane(
         return LaneMeasurement(left=None, right=None, debug=SearchDebug(bev_mask=mask) if debug else None)
     has_prior = prior is not None and (prior[0] is not None or prior[1] is not None)
     meas = search_around(mask, prior[0], prior[1], **kw) if has_prior else sliding_window_search(mask, **kw)
-    if meas.found_both or not tcfg.use_joints:
+    if not tcfg.use_joints or (meas.found_both and _plausible_pair(meas.left, meas.right, geometry, config)):
         return meas
-    # A side without paint may be a concrete road marked only by dots along the slab
-    # joints: look for the joint on that side alone (paint always wins where present).
-    missing = (meas.left is None, meas.right is None)
-    joints = sparse_cue_mask(bev, cfg=tcfg, m_per_px=geometry.m_per_px, valid=valid)
+    # A side without paint, or a pair of "paint" lines that cannot be one lane (a car's
+    # bright edge, a kerb), may be a concrete road marked only by dots along the slab
+    # joints: search those cues too, and keep paint wherever it makes a plausible lane.
+    joints = sparse_cues_bev(frame_bgr, geometry, cfg=tcfg, valid=valid)
     if cv2.countNonZero(joints) == 0:
         return meas
+    # The paint lines found are candidates already: the cues must offer other lines.
+    joints = _without_lines(joints, (meas.left, meas.right), half_width_px=0.5 / geometry.m_per_px)
     kw["cfg"] = dataclasses.replace(config.search, min_rows_frac=config.search.sparse_min_rows_frac)
     if has_prior:
-        extra = search_around(joints, prior[0], prior[1], sides=missing, **kw)
+        extra = search_around(joints, prior[0], prior[1], **kw)
     else:
-        extra = sliding_window_search(joints, sides=missing, **kw)
-    left = meas.left if meas.left is not None else extra.left
-    right = meas.right if meas.right is not None else extra.right
+        extra = sliding_window_search(joints, **kw)
+    left, right = _choose_pair((meas.left, extra.left), (meas.right, extra.right), geometry, config)
     dbg = meas.debug
     if dbg is not None and extra.debug is not None:
         dbg = SearchDebug(bev_mask=cv2.bitwise_or(mask, joints), windows=dbg.windows + extra.debug.windows)
     return LaneMeasurement(left=left, right=right, debug=dbg)
+
+
+def _without_lines(mask: np.ndarray, lines, *, half_width_px: float) -> np.ndarray:
+    """Return a copy of ``mask`` with a band around each line's bird's-eye fit cleared."""
+    out = mask.copy()
+    y = np.arange(0, mask.shape[0], 4, dtype=np.float64)
+    for line in lines:
+        if line is None:
+            continue
+        a, b, c = line.bev_fit
+        pts = np.column_stack([(a * y + b) * y + c, y]).round().astype(np.int32)
+        cv2.polylines(out, [pts], False, 0, thickness=max(1, round(2 * half_width_px)))
+    return out
+
+
+def _plausible_pair(left: LineMeasurement, right: LineMeasurement, geometry: RoadGeometry, config: LaneConfig) -> bool:
+    """Whether two lines can bound one lane: their distance at the nearest row (metres)."""
+    y = geometry.bev_size[1] - 1.0
+    xl = (left.bev_fit[0] * y + left.bev_fit[1]) * y + left.bev_fit[2]
+    xr = (right.bev_fit[0] * y + right.bev_fit[1]) * y + right.bev_fit[2]
+    width_m = (xr - xl) * geometry.m_per_px
+    return config.tracking.width_min_m <= width_m <= config.tracking.width_max_m
+
+
+def _choose_pair(lefts, rights, geometry: RoadGeometry, config: LaneConfig):
+    """Pick (left, right) from (paint, sparse) candidates per side: the first plausible
+    lane with paint preferred; else paint where found, sparse cues where not."""
+    for left, right in ((lefts[0], rights[1]), (lefts[1], rights[0]), (lefts[1], rights[1])):
+        if left is not None and right is not None and _plausible_pair(left, right, geometry, config):
+            return left, right
+    if lefts[0] is not None and rights[0] is not None:
+        return lefts[0], rights[0]          # paint on both sides: the tracker judges the pair
+    return (lefts[0] if lefts[0] is not None else lefts[1]), (rights[0] if rights[0] is not None else rights[1])
 
 
 __all__ = ["bev_marking_mask", "measure_lane"]

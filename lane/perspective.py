@@ -24,7 +24,7 @@ import cv2
 import numpy as np
 
 from .config import GeometryConfig, ThresholdConfig
-from .threshold import lane_mask, sparse_cue_mask
+from .threshold import lane_mask, thin_cues
 
 # VP estimation and hood detection run on a copy of this width: the Hough and edge
 # parameters are then in stable units, and the cost does not grow with the frame.
@@ -419,7 +419,7 @@ def _lane_width_from_markings(frame_bgr: np.ndarray, geometry: RoadGeometry, *, 
                 if not tcfg.use_joints:
                     break
                 if len(hists) == 1:   # the sparse cues (dots, joints) only when paint is missing
-                    hists.append(column_hist(sparse_cue_mask(bev, cfg=tcfg, m_per_px=s, valid=valid)))
+                    hists.append(column_hist(sparse_cues_bev(frame_bgr, geometry, cfg=tcfg, valid=valid)))
             score = np.where(side & (hists[i] >= min_px), hists[i] / (1.0 + ((xs - expected) / half) ** 2), 0.0)
             if score.max() > 0:
                 peak = float(np.argmax(score))
@@ -552,6 +552,92 @@ def warp_to_bev(image: np.ndarray, geometry: RoadGeometry, *, interpolation: int
     return cv2.remap(image, m1, m2, interpolation, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
 
 
+@functools.lru_cache(maxsize=16)
+def _cue_bands(geometry: RoadGeometry, max_ratio: float = 1.5) -> tuple[tuple[int, int, float], ...]:
+    """Image row bands of the bird's-eye view's road, each with one scale.
+
+    Returns ((y0, y1, px_per_bev_px), ...): image rows [y0, y1) over which the image px
+    per bird's-eye px (across the road) changes by at most ``max_ratio``.
+    """
+    bw, bh = geometry.bev_size
+    rows = np.arange(bh - 1, -1, -1, dtype=np.float64)     # nearest road first
+    left = _apply_h(geometry.image_from_bev, np.column_stack([np.zeros_like(rows), rows]))
+    right = _apply_h(geometry.image_from_bev, np.column_stack([np.full_like(rows, bw - 1.0), rows]))
+    foot = (right[:, 0] - left[:, 0]) / (bw - 1.0)
+    img_y = left[:, 1]
+    h = geometry.image_size[1]
+    bands = []
+    start = 0
+    for i in range(1, len(rows) + 1):
+        if i == len(rows) or not foot[i] > foot[start] / max_ratio:
+            y1 = min(h, math.ceil(img_y[start]) + 2)
+            y0 = max(0, math.floor(img_y[i - 1]) - 1)
+            if y1 - y0 >= 2 and np.isfinite(foot[start:i]).all() and foot[start] > 0:
+                bands.append((y0, y1, float(np.median(foot[start:i]))))
+            start = i
+    return tuple(bands)
+
+
+def sparse_cues_bev(
+    frame_bgr: np.ndarray,
+    geometry: RoadGeometry,
+    *,
+    cfg: ThresholdConfig,
+    valid: np.ndarray | None = None,
+) -> np.ndarray:
+    """Return the bird's-eye mask of raised dots and slab joints, found in the frame.
+
+    Roads marked only with dots along the concrete slab joints: both cues are a few cm
+    wide, below one bird's-eye px near the car, so warping the colour frame would alias
+    them away. They are found in the frame band by band (``threshold.thin_cues``), each
+    band's mask widened to one bird's-eye px before it is warped. Joints must run
+    ``cfg.joint_min_length_m`` along the road; bright runs longer than
+    ``cfg.dot_max_length_m`` are paint, not dots, and left out. The mask is returned empty when it lights
+    more than ``cfg.sparse_max_fill`` of the view: such cues are trusted only where they
+    are sparse (road texture, noise and gravel light up everywhere).
+
+    Parameters
+    ----------
+    frame_bgr : ndarray (H, W, 3) uint8, BGR; same size as ``geometry.image_size``
+    geometry : RoadGeometry
+    cfg : ThresholdConfig
+    valid : ndarray (bev_h, bev_w) bool or uint8 0/255, optional
+
+    Returns
+    -------
+    ndarray (bev_h, bev_w) uint8, 0 or 255
+    """
+    gray = cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2GRAY) if frame_bgr.ndim == 3 else frame_bgr
+    dots = np.zeros_like(gray)
+    joints = np.zeros_like(gray)
+    s = geometry.m_per_px
+    for y0, y1, foot in _cue_bands(geometry):
+        band_dots, band_joints = thin_cues(gray[y0:y1], cfg=cfg, px_per_m=foot / s)
+        k = math.ceil(foot)
+        if k > 1:   # one bird's-eye px wide: a nearest-neighbour warp cannot miss it
+            kernel = np.ones((1, k), np.uint8)
+            band_dots = cv2.dilate(band_dots, kernel)
+            band_joints = cv2.dilate(band_joints, kernel)
+        dots[y0:y1] = band_dots
+        joints[y0:y1] = band_joints
+    bev_joints = warp_to_bev(joints, geometry, interpolation=cv2.INTER_NEAREST)
+    run_px = round(cfg.joint_min_length_m / max(s, 1e-6))
+    if run_px > 1 and bev_joints.shape[0] > run_px:
+        bev_joints = cv2.morphologyEx(bev_joints, cv2.MORPH_OPEN, np.ones((run_px, 1), np.uint8))
+    bev_dots = warp_to_bev(dots, geometry, interpolation=cv2.INTER_NEAREST)
+    paint_px = round(cfg.dot_max_length_m / max(s, 1e-6))
+    if paint_px > 1 and bev_dots.shape[0] > paint_px:
+        # Long bright runs are painted lines (the paint mask's business), not dots.
+        bev_dots = cv2.subtract(bev_dots, cv2.morphologyEx(bev_dots, cv2.MORPH_OPEN, np.ones((paint_px, 1), np.uint8)))
+    mask = cv2.bitwise_or(bev_dots, bev_joints)
+    if valid is not None:
+        mask = cv2.bitwise_and(mask, valid if valid.dtype == np.uint8 else valid.astype(np.uint8) * 255)
+    area = mask.size if valid is None else int(np.count_nonzero(valid))
+    if cv2.countNonZero(mask) > cfg.sparse_max_fill * max(area, 1):
+        return np.zeros_like(mask)
+    return mask
+
+
 def bev_to_image_points(pts_bev: np.ndarray, geometry: RoadGeometry) -> np.ndarray:
     """Map bird's-eye px (N, 2) [x, y] to image px (N, 2) float64."""
     return _apply_h(geometry.image_from_bev, pts_bev)
@@ -611,6 +697,7 @@ __all__ = [
     "estimate_geometry",
     "image_to_bev_points",
     "mask_bev_valid",
+    "sparse_cues_bev",
     "vanishing_point_from_lines",
     "warp_to_bev",
 ]

@@ -15,7 +15,6 @@ concrete, is found the same way on a yellowness channel, (R + G) / 2 - B.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import cv2
@@ -36,6 +35,56 @@ def _side_contrast(channel: np.ndarray, d_px: int) -> np.ndarray:
     mid = channel[:, d_px:-d_px]
     out[:, d_px:-d_px] = cv2.min(cv2.subtract(mid, channel[:, : -2 * d_px]), cv2.subtract(mid, channel[:, 2 * d_px:]))
     return out
+
+
+def _road_level(light: np.ndarray, d_px: int) -> np.ndarray:
+    """Local road lightness: a wide box (about 6 marking widths) mostly sees road, so
+    relative margins follow the lighting (bright concrete needs more contrast than asphalt)."""
+    return cv2.blur(light, (max(3, 6 * d_px) | 1, max(3, 2 * d_px) | 1))
+
+
+def _bright_ridges(light: np.ndarray, level: np.ndarray, d_px: int, *, cfg: ThresholdConfig) -> np.ndarray:
+    """Pixels brighter than the road ``d_px`` to their left and right (paint, raised dots)."""
+    need = cv2.max(cv2.convertScaleAbs(level, alpha=cfg.ridge_rel_contrast), float(cfg.ridge_min_contrast))
+    return cv2.bitwise_and(
+        cv2.compare(_side_contrast(light, d_px), need, cv2.CMP_GT),
+        cv2.compare(light, float(cfg.dark_floor_l), cv2.CMP_GT),
+    )
+
+
+def _dark_ridges(light: np.ndarray, level: np.ndarray, d_px: int, *, cfg: ThresholdConfig) -> np.ndarray:
+    """Thin lines darker than the road on both sides, on bright (concrete) road only: slab joints."""
+    need = cv2.max(cv2.convertScaleAbs(level, alpha=0.5 * cfg.ridge_rel_contrast), float(cfg.joint_min_contrast))
+    return cv2.bitwise_and(
+        cv2.compare(_side_contrast(cv2.bitwise_not(light), d_px), need, cv2.CMP_GT),
+        cv2.compare(level, float(cfg.joint_min_level), cv2.CMP_GT),
+    )
+
+
+def thin_cues(light: np.ndarray, *, cfg: ThresholdConfig, px_per_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Return (dots, joints) masks of a gray image strip seen at one scale.
+
+    Raised dots and slab joints are a few cm wide: in the metric bird's-eye view they
+    shrink below one pixel near the car, so they are found in the frame itself, one band
+    of rows at a time (``px_per_m``: image px per metre across the road in that band).
+
+    Parameters
+    ----------
+    light : ndarray (H, W) uint8, gray
+    cfg : ThresholdConfig
+    px_per_m : float
+
+    Returns
+    -------
+    dots, joints : ndarray (H, W) uint8, 0 or 255
+    """
+    d = marking_half_width_px(1.0 / max(px_per_m, 1e-6), cfg=cfg)
+    light = cv2.blur(light, (3, 1)) if px_per_m * cfg.marking_max_width_m >= 6 else light
+    level = _road_level(light, d)
+    # A joint is a cut, much narrower than paint: wider dark bands (tyre tracks, the
+    # edges of shadows and patches) fail the narrower two-sided test.
+    d_joint = max(2, math.ceil(0.5 * cfg.joint_max_width_m * px_per_m) + 1)
+    return _bright_ridges(light, level, d, cfg=cfg), _dark_ridges(light, level, d_joint, cfg=cfg)
 
 
 def marking_half_width_px(m_per_px: float, *, cfg: ThresholdConfig) -> int:
@@ -79,14 +128,7 @@ def lane_mask(
     b, g, r = cv2.split(img)
     yel = cv2.subtract(cv2.addWeighted(r, 0.5, g, 0.5, 0.0), b)   # saturates at 0
 
-    # Local road level: a wide box (about 6 marking widths) mostly sees road, so the
-    # relative margin follows lighting (bright concrete needs more contrast than asphalt).
-    level = cv2.blur(light, (max(3, 6 * d) | 1, max(3, 2 * d) | 1))
-    need = cv2.max(cv2.convertScaleAbs(level, alpha=cfg.ridge_rel_contrast), float(cfg.ridge_min_contrast))
-    white = cv2.bitwise_and(
-        cv2.compare(_side_contrast(light, d), need, cv2.CMP_GT),
-        cv2.compare(light, float(cfg.dark_floor_l), cv2.CMP_GT),
-    )
+    white = _bright_ridges(light, _road_level(light, d), d, cfg=cfg)
     yellow = cv2.bitwise_and(
         cv2.compare(_side_contrast(yel, d), float(cfg.yellow_min_b), cv2.CMP_GT),
         cv2.compare(yel, float(cfg.yellow_abs_b), cv2.CMP_GT),
@@ -102,73 +144,4 @@ def lane_mask(
     return mask
 
 
-def joint_mask(
-    image_bgr: np.ndarray,
-    *,
-    cfg: ThresholdConfig,
-    m_per_px: float,
-    valid: np.ndarray | None = None,
-) -> np.ndarray:
-    """Return a mask of thin DARK lines on bright road: concrete slab joints.
-
-    Concrete highways often mark lanes only with raised dots (Botts' dots) along the slab
-    joints; the joint is a continuous thin line darker than the slab on both sides. Tar
-    seams and cracks look alike, so the pipeline uses this only for a side where no
-    paint was found, and only on bright (concrete) road.
-
-    Parameters
-    ----------
-    image_bgr : ndarray (H, W, 3) uint8, BGR (a metric bird's-eye view)
-    cfg : ThresholdConfig
-    m_per_px : float
-        Metres per px across the road.
-    valid : ndarray (H, W) bool or uint8 0/255, optional
-
-    Returns
-    -------
-    mask : ndarray (H, W) uint8, 0 or 255
-    """
-    h = image_bgr.shape[0]
-    d = marking_half_width_px(m_per_px, cfg=cfg)
-    light = cv2.cvtColor(cv2.blur(image_bgr, (3, 1)), cv2.COLOR_BGR2GRAY)
-    level = cv2.blur(light, (max(3, 6 * d) | 1, max(3, 2 * d) | 1))
-    need = cv2.max(cv2.convertScaleAbs(level, alpha=0.5 * cfg.ridge_rel_contrast), float(cfg.joint_min_contrast))
-    mask = cv2.bitwise_and(
-        cv2.compare(_side_contrast(cv2.bitwise_not(light), d), need, cv2.CMP_GT),
-        cv2.compare(level, float(cfg.joint_min_level), cv2.CMP_GT),
-    )
-    if valid is not None:
-        mask = cv2.bitwise_and(mask, valid if valid.dtype == np.uint8 else valid.astype(np.uint8) * 255)
-    run_px = round(cfg.joint_min_length_m / max(m_per_px, 1e-6))
-    if run_px > 1 and h > run_px:
-        # A joint is long and straight; an opening with a longer bar than for paint
-        # keeps it and drops the texture's dark specks.
-        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((run_px, 1), np.uint8))
-    return mask
-
-
-def sparse_cue_mask(
-    image_bgr: np.ndarray,
-    *,
-    cfg: ThresholdConfig,
-    m_per_px: float,
-    valid: np.ndarray | None = None,
-) -> np.ndarray:
-    """Return raised dots + slab joints, the cues of roads marked without paint lines.
-
-    Dots are the paint test without its length rule (a dot is short); joints come from
-    :func:`joint_mask`. The mask is returned empty when it lights more than
-    ``cfg.sparse_max_fill`` of the view: sparse cues are trusted only where they are sparse
-    (road texture, noise and gravel light up everywhere).
-
-    Parameters and returns as :func:`joint_mask`.
-    """
-    dots = lane_mask(image_bgr, cfg=dataclasses.replace(cfg, min_length_m=0.0), m_per_px=m_per_px, valid=valid)
-    mask = cv2.bitwise_or(dots, joint_mask(image_bgr, cfg=cfg, m_per_px=m_per_px, valid=valid))
-    area = mask.size if valid is None else int(np.count_nonzero(valid))
-    if cv2.countNonZero(mask) > cfg.sparse_max_fill * max(area, 1):
-        return np.zeros_like(mask)
-    return mask
-
-
-__all__ = ["joint_mask", "lane_mask", "marking_half_width_px", "sparse_cue_mask"]
+__all__ = ["lane_mask", "marking_half_width_px", "thin_cues"]

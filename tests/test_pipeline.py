@@ -104,6 +104,26 @@ def test_a_line_of_raised_dots_on_concrete_is_measured(w, h):
 
 
 @pytest.mark.parametrize("w,h", SIZES)
+def test_dots_beat_paint_pairs_that_cannot_be_one_lane(w, h):
+    # Ego lane marked by dots only, and a bright painted stripe 2 m left of the left dots
+    # (a kerb, a car's lit edge): paint alone makes a 5.7 m "lane" with the right dots,
+    # so the dots on both sides must make the lane.
+    from lane import LaneConfig
+
+    spec = SyntheticRoad(width_px=w, height_px=h, supersample=1, left_style="dots", right_style="dots",
+                         left_colour="white", road_bgr=(150, 155, 155), offset_m=-0.3, neighbour_lines=False)
+    stripe = spec.with_(lane_width_m=spec.lane_width_m + 4.0, left_style="solid", right_style="none")
+    frame = np.maximum(draw_road(spec), draw_road(stripe))   # same road and noise: only the stripe adds
+    vx, vy = spec.vanishing_point()
+    cfg = LaneConfig.from_dict({"geometry": {"override_vanishing_point_frac": [vx / w, vy / h],
+                                             "override_lane_width_frac": spec.bottom_lane_width_px() / w}})
+    res = LanePipeline(cfg).process(frame)
+    assert res.measured
+    assert res.lane_width_m == pytest.approx(3.7, abs=0.3)
+    assert res.offset_m == pytest.approx(-0.3, abs=0.15)
+
+
+@pytest.mark.parametrize("w,h", SIZES)
 @pytest.mark.parametrize(
     "scene",
     [{"left_style": "dots", "left_colour": "white", "road_bgr": (150, 155, 155)},  # few segments: no VP vote

@@ -51,27 +51,40 @@ def test_low_contrast_worn_paint_still_passes():
     assert (mask[:, 49:54] > 0).any(axis=1).mean() > 0.8
 
 
-def test_joint_mask_finds_thin_dark_lines_on_concrete_only():
-    from lane.threshold import joint_mask
+def test_thin_cues_find_joints_and_dots_but_not_tyre_tracks():
+    from lane.threshold import thin_cues
 
-    concrete = road(grey=160)
-    concrete[:, 70:72] = 135                  # a slab joint, 10 cm, 25 levels darker
-    asphalt = road(grey=80)
-    asphalt[:, 70:72] = 55                    # a tar seam on asphalt is not a lane cue
-    got = joint_mask(np.clip(concrete, 0, 255).astype(np.uint8), cfg=CFG, m_per_px=M_PER_PX)
-    assert (got[:, 68:74] > 0).any(axis=1).mean() > 0.8
-    assert (got[:, :60] > 0).mean() < 0.01
-    none = joint_mask(np.clip(asphalt, 0, 255).astype(np.uint8), cfg=CFG, m_per_px=M_PER_PX)
-    assert (none > 0).mean() < 0.01
+    px_per_m = 60.0                           # a near-field band of a 1280 px frame: 10 cm = 6 px
+    concrete = road(h=40, w=600, grey=160)[..., 0]
+    concrete[:, 100:102] = 130                # a slab joint, 3 cm, 30 levels darker
+    concrete[:, 300:336] -= 30                # a tyre track: a 0.6 m dark band
+    concrete[10:16, 450:456] = 230            # one raised dot
+    dots, joints = thin_cues(np.clip(concrete, 0, 255).astype(np.uint8), cfg=CFG, px_per_m=px_per_m)
+    assert (joints[:, 99:103] > 0).any(axis=1).mean() > 0.8
+    assert not joints[:, 290:346].any()
+    assert dots[10:16, 449:457].any()
+    assert not dots[20:, 400:500].any()
+    asphalt = road(h=40, w=600, grey=80)[..., 0]
+    asphalt[:, 100:102] = 50                  # a tar seam on asphalt is not a lane cue
+    _, none = thin_cues(np.clip(asphalt, 0, 255).astype(np.uint8), cfg=CFG, px_per_m=px_per_m)
+    assert not none.any()
 
 
-def test_sparse_cues_are_dropped_when_they_light_everything():
-    from lane.threshold import sparse_cue_mask
+def test_dots_found_in_the_frame_land_on_their_lines_in_the_bird_eye_view():
+    from lane.config import GeometryConfig
+    from lane.perspective import build_geometry, sparse_cues_bev
+    from tests.synthetic import SyntheticRoad, draw_road
 
-    noise = np.random.default_rng(5).integers(0, 256, (200, 180, 3), dtype=np.uint8)
-    assert not sparse_cue_mask(noise, cfg=CFG, m_per_px=M_PER_PX).any()
-    img = road(grey=150)
-    for y in range(0, 200, 24):               # 10 cm dots every 1.2 m
-        img[y:y + 2, 60:62] = 230
-    got = sparse_cue_mask(np.clip(img, 0, 255).astype(np.uint8), cfg=CFG, m_per_px=M_PER_PX)
-    assert (got[:, 58:64] > 0).any(axis=1).sum() >= 8 * 2 - 2
+    spec = SyntheticRoad(left_style="dots", right_style="dots", left_colour="white", neighbour_lines=False,
+                         road_bgr=(150, 155, 155), supersample=1)
+    g = build_geometry((spec.width_px, spec.height_px), spec.vanishing_point(), cfg=GeometryConfig(),
+                       bottom_y=spec.height_px - 1.0, lane_width_px=spec.bottom_lane_width_px())
+    frame = draw_road(spec)
+    got = sparse_cues_bev(frame, g, cfg=CFG)
+    half = 0.5 * spec.lane_width_m / g.m_per_px
+    near = slice(int(0.7 * g.bev_size[1]), None)   # the near road: 9 m, ~7 dots a side
+    for x in (g.camera_x_px - half, g.camera_x_px + half):
+        cols = slice(round(x) - 3, round(x) + 4)
+        assert (got[near, cols] > 0).any(axis=1).sum() >= 6       # ~one dot per 1.2 m, each 2 rows
+    noise = np.random.default_rng(5).integers(0, 256, frame.shape, dtype=np.uint8)
+    assert not sparse_cues_bev(noise, g, cfg=CFG).any()        # cues that light everything are dropped
