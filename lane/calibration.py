@@ -19,9 +19,9 @@ ratio (the camera matrix scales with the image); another aspect ratio is refused
 from __future__ import annotations
 
 import json
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterable
 
 import cv2
 import numpy as np
@@ -77,7 +77,7 @@ class CameraModel:
         Path(path).write_text(json.dumps(self.to_dict(), indent=1), encoding="utf-8")
 
     @classmethod
-    def from_dict(cls, data: dict, *, where: str = "camera") -> "CameraModel":
+    def from_dict(cls, data: dict, *, where: str = "camera") -> CameraModel:
         """Build a model from its JSON mapping; malformed input raises ``ValueError``."""
         try:
             k = np.asarray(data["camera_matrix"], np.float64)
@@ -93,7 +93,7 @@ class CameraModel:
                    pattern=tuple(data.get("pattern", (9, 6))))
 
     @classmethod
-    def load(cls, path) -> "CameraModel":
+    def load(cls, path) -> CameraModel:
         try:
             data = json.loads(Path(path).read_text(encoding="utf-8"))
         except (OSError, json.JSONDecodeError) as exc:

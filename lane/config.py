@@ -166,7 +166,8 @@ class GeometryConfig:
     vp_max_angle_deg: float = 80.0       # near-vertical ones are poles and trees
     vp_tolerance_frac: float = 0.012     # a segment votes for a VP within this of its line (width frac)
     vp_min_support_frac: float = 0.12    # VP needs this much depth-weighted segment length (width fracs)
-    fallback_horizon_fracs: tuple = (0.3, 0.36, 0.42, 0.48, 0.54, 0.6)  # no usable VP: horizon rows tried (TuSimple ~0.33, CarND ~0.58)
+    # no usable VP: horizon rows tried (TuSimple ~0.33, CarND ~0.58)
+    fallback_horizon_fracs: tuple = (0.3, 0.36, 0.42, 0.48, 0.54, 0.6)
     fallback_horizon_step: float = 0.03  # ...then the best row's neighbours this far up and down
     fallback_max_spread: float = 0.04    # ...one wins only if its two lines are this parallel (slope difference)
     vp_min_side_frac: float = 0.02       # depth-weighted segment length each side of the VP must reach (width frac)
@@ -213,12 +214,12 @@ class LaneConfig:
     search: SearchConfig = field(default_factory=SearchConfig)
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any] | None) -> "LaneConfig":
+    def from_dict(cls, data: dict[str, Any] | None) -> LaneConfig:
         """Build a config from a nested mapping; unknown keys raise ``ValueError``."""
         return _from_dict(cls, data or {}, "config")
 
     @classmethod
-    def from_file(cls, path: str | Path) -> "LaneConfig":
+    def from_file(cls, path: str | Path) -> LaneConfig:
         try:
             data = json.loads(Path(path).read_text(encoding="utf-8"))
         except (OSError, json.JSONDecodeError) as exc:

@@ -239,7 +239,8 @@ def _segments(gray: np.ndarray, *, cfg: GeometryConfig, bottom_y: float, edge_sc
     # Canny thresholds follow the frame's own level (dark and bright footage alike).
     edges = cv2.Canny(roi, max(10.0, edge_scale * cfg.vp_canny_low * med), max(20.0, edge_scale * cfg.vp_canny_high * med))
     min_len = max(4, int(cfg.vp_min_segment_frac * w))
-    found = cv2.HoughLinesP(edges, 1, np.pi / 180, threshold=max(8, min_len // 2), minLineLength=min_len, maxLineGap=max(2, int(cfg.vp_max_gap_frac * w)))
+    found = cv2.HoughLinesP(edges, 1, np.pi / 180, threshold=max(8, min_len // 2), minLineLength=min_len,
+                            maxLineGap=max(2, int(cfg.vp_max_gap_frac * w)))
     if found is None:  # OpenCV hands back None, not an empty array
         return np.zeros((0, 4))
     seg = found.reshape(-1, 4).astype(np.float64)
@@ -389,7 +390,9 @@ def _estimate_auto(frame_bgr: np.ndarray, *, cfg: GeometryConfig):
     return (vp[0] * sx, vp[1] * sy), bottom * sy, (width * sx if width is not None else None)
 
 
-def _lane_width_from_markings(frame_bgr: np.ndarray, geometry: RoadGeometry, *, cfg: GeometryConfig, tcfg: ThresholdConfig) -> float | None:
+def _lane_width_from_markings(
+    frame_bgr: np.ndarray, geometry: RoadGeometry, *, cfg: GeometryConfig, tcfg: ThresholdConfig
+) -> float | None:
     """Rescale ``geometry.lane_width_px`` so the two ego marking peaks are one lane apart.
 
     The marking mask of the bird's-eye view is summed over its lower 60 % per column; the

@@ -251,7 +251,8 @@ class LanePipeline:
         if vp is None or geometry.source == "config":
             return geometry, meas
         w = geometry.image_size[0]
-        if float(np.hypot(vp[0] - geometry.vanishing_point[0], vp[1] - geometry.vanishing_point[1])) < self.config.geometry.line_vp_min_shift_frac * w:
+        shift = float(np.hypot(vp[0] - geometry.vanishing_point[0], vp[1] - geometry.vanishing_point[1]))
+        if shift < self.config.geometry.line_vp_min_shift_frac * w:
             return geometry, meas
         try:
             aimed = build_geometry(
@@ -295,7 +296,9 @@ class LanePipeline:
         except ValueError:
             return
 
-    def _result(self, index, size, geometry, meas_left: LineMeasurement | None, meas_right, lane: TrackedLane, debug) -> FrameResult:
+    def _result(
+        self, index, size, geometry, meas_left: LineMeasurement | None, meas_right, lane: TrackedLane, debug
+    ) -> FrameResult:
         base = {"frame_index": index, "image_size": size, "image_from_bev": geometry.image_from_bev, "debug": debug}
         if not lane.detected or lane.left_fit is None or lane.right_fit is None:
             return FrameResult(**base)

@@ -127,7 +127,9 @@ def _refine(pix: _Pixels, line: LineMeasurement | None, shape, *, cfg: SearchCon
     return better if better is not None else line
 
 
-def _shared_curvature(pix: _Pixels, left: LineMeasurement | None, right: LineMeasurement | None, shape, *, cfg: SearchConfig, m_per_px: float):
+def _shared_curvature(
+    pix: _Pixels, left: LineMeasurement | None, right: LineMeasurement | None, shape, *, cfg: SearchConfig, m_per_px: float
+):
     """Refit both lines with one shared quadratic term (they bound the same road).
 
     Each line keeps its own slope and position (the view may make them diverge a little),
@@ -155,7 +157,9 @@ def _shared_curvature(pix: _Pixels, left: LineMeasurement | None, right: LineMea
         return left, right
     y0, ys_ = 0.5 * h, 0.5 * h     # t in [-1, 1] over the view
     t = (ys - y0) / ys_
-    a_mat = np.column_stack([t**2, np.where(side == 0, t, 0.0), side == 0, np.where(side == 1, t, 0.0), side == 1]).astype(np.float64)
+    a_mat = np.column_stack(
+        [t**2, np.where(side == 0, t, 0.0), side == 0, np.where(side == 1, t, 0.0), side == 1]
+    ).astype(np.float64)
     sw = np.sqrt(wt)
     coef, *_ = np.linalg.lstsq(a_mat * sw[:, None], xs * sw, rcond=None)
     p2 = coef[0]
@@ -321,7 +325,8 @@ def search_around(
             x_pred = eval_poly(fit, rows)
             step = max(1, h // max(1, cfg.n_windows))
             boxes.extend(
-                (int(np.floor(x_pred[r0:r0 + step].min() - band)), r0, int(np.ceil(x_pred[r0:r0 + step].max() + band)), min(h, r0 + step))
+                (int(np.floor(x_pred[r0:r0 + step].min() - band)), r0,
+                 int(np.ceil(x_pred[r0:r0 + step].max() + band)), min(h, r0 + step))
                 for r0 in range(0, h, step)
             )
     missing = (left_fit is None and sides[0], right_fit is None and sides[1])

@@ -172,7 +172,7 @@ def test_camera_option_undistorts_video_frames(boards, tmp_path):
     plain, fixed = tmp_path / "plain.mp4", tmp_path / "fixed.mp4"
     annotate_video(clip, plain, config=config)
     summary = annotate_video(clip, fixed, config=config, camera=camera)
-    assert summary["processing"]["camera"] == str(camera)
+    assert summary["processing"]["camera"] == camera.name   # the file name only: no server paths in results
 
     def first_frame(path):
         from lane.video import FrameReader, probe_video

@@ -9,8 +9,7 @@ from pathlib import Path
 import pytest
 
 from lane.annotate import Cancelled, annotate_video
-from lane.video import (EncoderError, FrameReader, VideoError, count_frames, fps_fraction,
-                        parse_ffmpeg_info, probe_video)
+from lane.video import EncoderError, FrameReader, VideoError, count_frames, fps_fraction, parse_ffmpeg_info, probe_video
 from tests.media import make_clip, make_road_clip, probe_stream, truncate_file
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -51,7 +51,8 @@ def main(argv=None) -> int:
         meas.append((time.perf_counter() - t0) * 1e3)
     for name, xs in (("process()", total), ("measure_lane()", meas)):
         xs = np.asarray(xs[10:])   # skip the geometry warm-up frames
-        print(f"{name:16s} median {np.median(xs):.2f} ms  p90 {np.percentile(xs, 90):.2f} ms  ({len(xs)} frames, {frames[0].shape[1]}x{frames[0].shape[0]})")
+        size = f"{frames[0].shape[1]}x{frames[0].shape[0]}"
+        print(f"{name:16s} median {np.median(xs):.2f} ms  p90 {np.percentile(xs, 90):.2f} ms  ({len(xs)} frames, {size})")
     return 0
 
 
