@@ -11,6 +11,7 @@ This module is the job function the web worker calls; it knows nothing about HTT
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 from typing import Callable
@@ -29,7 +30,7 @@ CALLBACK_INTERVAL_S = 0.2
 # Decoded fewer than this share of the expected frames: say the file looks truncated.
 TRUNCATED_SHARE = 0.97
 
-__all__ = ["Cancelled", "VideoError", "EncoderError", "annotate_video", "annotate_image"]
+__all__ = ["Cancelled", "VideoError", "EncoderError", "annotate_video", "annotate_image", "camera_label"]
 
 
 class Cancelled(Exception):
@@ -52,8 +53,10 @@ def annotate_video(src, dst, *, config: LaneConfig | None = None, camera=None, p
         temporary name and renamed only on success.
     config : LaneConfig, optional
         Pipeline and HUD settings.
-    camera : str or PathLike, optional
-        Calibration JSON from ``python -m lane calibrate``; frames are undistorted first.
+    camera : str, PathLike, dict or CameraModel, optional
+        Calibration JSON from ``python -m lane calibrate`` (or its mapping, or a loaded
+        ``CameraModel``); frames are undistorted first. The summary records only the
+        file's name (``camera_label``), never its server path.
     preset : str
         libx264 preset.
     inset : bool, optional
@@ -152,7 +155,7 @@ def annotate_video(src, dst, *, config: LaneConfig | None = None, camera=None, p
                    "padded": (out_w, out_h) != (info.width, info.height), "sar": info.sar,
                    "has_audio": info.has_audio},
         "processing": {"seconds": round(seconds, 3), "fps": round(done / seconds, 2) if seconds else None,
-                       "preset": preset, "inset": hud_cfg.inset, "camera": str(camera) if camera else None,
+                       "preset": preset, "inset": hud_cfg.inset, "camera": camera_label(camera),
                        "pipeline": type(pipeline).__module__},
         "warnings": warnings,
     }
@@ -193,9 +196,26 @@ def annotate_image(src, dst, *, config: LaneConfig | None = None, camera=None,
     return frame_record(0, 0.0, result)
 
 
+def camera_label(camera) -> str | None:
+    """What the summary says about ``camera``: the file name only, "inline" for a mapping
+    or model object, None without one. A full path would leak the server's layout into
+    results users download."""
+    if camera is None:
+        return None
+    if isinstance(camera, (str, os.PathLike)):
+        return Path(camera).name
+    return "inline"
+
+
 def _undistorter(camera, width: int, height: int) -> Callable[[np.ndarray], np.ndarray] | None:
     if camera is None:
         return None
     from .calibration import CameraModel
 
-    return CameraModel.load(camera).undistorter(width, height)
+    if isinstance(camera, CameraModel):
+        model = camera
+    elif isinstance(camera, dict):
+        model = CameraModel.from_dict(camera)
+    else:
+        model = CameraModel.load(camera)
+    return model.undistorter(width, height)

@@ -62,6 +62,44 @@ def test_video_summary_json(clip, tmp_path):
     assert summary["input"]["name"] == "road.mp4" and "frames" not in summary
 
 
+def _camera(width: int, height: int):
+    """A mild barrel-distortion model at ``width x height`` (no chessboards needed)."""
+    import numpy as np
+
+    from lane.calibration import CameraModel
+
+    f = 0.8 * width
+    k = np.array([[f, 0, width / 2], [0, f, height / 2], [0, 0, 1]], np.float64)
+    return CameraModel(image_size=(width, height), camera_matrix=k,
+                       dist_coeffs=np.array([-0.05, 0.0, 0.0, 0.0, 0.0]))
+
+
+def test_camera_is_named_without_its_server_path(clip, tmp_path):
+    camera = tmp_path / "server" / "jobs" / "cam.json"
+    camera.parent.mkdir(parents=True)
+    _camera(320, 180).save(camera)
+    jp = tmp_path / "t.json"
+    proc = run_lane("video", clip, tmp_path / "o.mp4", "--camera", camera, "--telemetry", jp,
+                    "--summary", "--preset", "ultrafast")
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["processing"]["camera"] == "cam.json"
+    assert json.loads(jp.read_text())["processing"]["camera"] == "cam.json"
+    assert str(camera.parent) not in proc.stdout and str(camera.parent) not in jp.read_text()
+
+
+def test_inline_camera_is_recorded_as_inline(clip, tmp_path):
+    from lane.annotate import annotate_video, camera_label
+
+    model = _camera(320, 180)
+    assert camera_label(None) is None
+    assert camera_label(str(tmp_path / "a" / "cam.json")) == "cam.json"
+    assert camera_label(model) == camera_label(model.to_dict()) == "inline"
+    for camera in (model, model.to_dict()):
+        summary = annotate_video(clip, tmp_path / "o.mp4", camera=camera, preset="ultrafast")
+        assert summary["processing"]["camera"] == "inline"
+        assert summary["output"]["frames"] == 25
+
+
 def test_image_command(tmp_path):
     src, dst = tmp_path / "road.png", tmp_path / "out.png"
     cv2.imwrite(str(src), draw_road(SyntheticRoad(width_px=640, height_px=360, supersample=1)))
