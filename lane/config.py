@@ -150,7 +150,7 @@ class GeometryConfig:
     camera_height_range_m: tuple = (1.0, 2.4)  # car to van; lane widths implying other heights are wrong pairs
     override_vanishing_point_frac: tuple = ()  # (x, y) fractions: skip estimation (source="config")
     override_bottom_frac: float = 0.0    # > 0: lowest road row / height (hood edge), skips hood detection
-    override_lane_width_frac: float = 0.0  # > 0: ego lane width at the bottom row / width, sets the scale
+    override_lane_width_frac: float = 0.0  # > 0: ego lane width at the bottom row / width: the scale (not measured)
     lane_width_m: float = 3.7            # US highway lane: the first metre scale (tracker refines it)
     bev_half_width_lanes: float = 1.25   # view reaches 1.25 lanes each side: ego lines even mid lane change
     bev_length_m: float = 30.0           # distance covered ahead of the nearest road row: enough for a curve
@@ -180,6 +180,15 @@ class GeometryConfig:
     hood_min_edge: float = 40.0          # median |d gray/dy| along the hood edge row (CarND ~120; shadows less)
     reestimate_every: int = 50           # frames between geometry re-estimates (2 s at 25 fps)
     warmup_frames: int = 5               # first frames each re-estimate geometry (then blend settles)
+
+    def __post_init__(self) -> None:
+        vp = self.override_vanishing_point_frac
+        if len(vp) not in (0, 2) or not all(0 < v < 1 for v in vp):
+            raise ValueError("`geometry.override_vanishing_point_frac` must be [] or [x, y] fractions in (0, 1)")
+        if not 0 <= self.override_bottom_frac <= 1:
+            raise ValueError("`geometry.override_bottom_frac` must lie in 0..1 (0: detect the hood)")
+        if not 0 <= self.override_lane_width_frac <= 2:
+            raise ValueError("`geometry.override_lane_width_frac` must lie in 0..2 (0: measure the lane)")
 
 
 @dataclass(frozen=True)
@@ -243,8 +252,12 @@ def _from_dict(cls, data: Any, where: str):
         default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
         if dataclasses.is_dataclass(default):
             kwargs[name] = _from_dict(type(default), value, f"{where}.{name}")
-        elif isinstance(default, tuple) and isinstance(value, list):
-            kwargs[name] = tuple(value)
+        elif isinstance(default, tuple):
+            if not isinstance(value, (list, tuple)) or not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) for v in value
+            ):
+                raise ValueError(f"`{where}.{name}` must be a list of numbers")
+            kwargs[name] = tuple(float(v) for v in value)
         elif isinstance(default, bool):
             if not isinstance(value, bool):
                 raise ValueError(f"`{where}.{name}` must be true or false")

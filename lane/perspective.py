@@ -489,10 +489,13 @@ def estimate_geometry(
     # The segment-based width is a first guess; the marking pixels in the bird's-eye view
     # (two refinement passes: the view changes with the scale) decide.
     tcfg = threshold_cfg or ThresholdConfig()
+    fixed_width = cfg.override_lane_width_frac > 0
+    if fixed_width:
+        width = cfg.override_lane_width_frac * size[0]
     try:
-        if width is not None and not _plausible_width(width, vp, size, bottom, cfg=cfg):
+        if width is not None and not fixed_width and not _plausible_width(width, vp, size, bottom, cfg=cfg):
             width = None
-        for _ in range(2):
+        for _ in range(0 if fixed_width else 2):
             g = build_geometry(size, vp, cfg=cfg, bottom_y=bottom, lane_width_px=width, source="auto")
             better = _lane_width_from_markings(frame_bgr, g, cfg=cfg, tcfg=tcfg) if frame_bgr.ndim == 3 else None
             if better is None or not _plausible_width(better, vp, size, bottom, cfg=cfg):

@@ -215,7 +215,8 @@ class LanePipeline:
                 return tried[vy_frac][0]
             tried[vy_frac] = (np.inf, None)
             try:
-                g = build_geometry((w, h), (vx, vy_frac * h), cfg=gcfg, bottom_y=geometry.bottom_y, source="auto")
+                g = build_geometry((w, h), (vx, vy_frac * h), cfg=gcfg, bottom_y=geometry.bottom_y,
+                                   lane_width_px=gcfg.override_lane_width_frac * w or None, source="auto")
             except ValueError:
                 return np.inf
             meas = measure_lane(frame, g, config=self.config, debug=False)

@@ -139,3 +139,33 @@ def test_a_single_still_finds_its_own_geometry(w, h, scene):
     assert res.measured
     assert res.offset_m == pytest.approx(0.4, abs=0.15)
     assert pipe.geometry.vanishing_point == pytest.approx((vx, vy), abs=0.02 * w)
+
+
+@pytest.mark.parametrize(
+    "geometry, message",
+    [({"override_vanishing_point_frac": [0.5]}, "override_vanishing_point_frac"),
+     ({"override_vanishing_point_frac": [0.5, 1.5]}, "override_vanishing_point_frac"),
+     ({"override_vanishing_point_frac": "middle"}, "list of numbers"),
+     ({"override_bottom_frac": 1.2}, "override_bottom_frac"),
+     ({"override_lane_width_frac": -0.1}, "override_lane_width_frac")],
+)
+def test_bad_geometry_overrides_are_refused(geometry, message):
+    from lane import LaneConfig
+
+    with pytest.raises(ValueError, match=message):
+        LaneConfig.from_dict({"geometry": geometry})
+
+
+def test_a_lane_width_override_sets_the_scale_while_the_vp_is_estimated():
+    from lane import LaneConfig
+
+    spec = SyntheticRoad(width_px=960, height_px=540, supersample=1, offset_m=0.4)
+    # Tell it the lane is 20 % wider in the image than it is: the metric width follows.
+    cfg = LaneConfig.from_dict({"geometry": {"override_lane_width_frac": 1.2 * spec.bottom_lane_width_px() / 960}})
+    pipe = LanePipeline(cfg)
+    with np.errstate(invalid="ignore"):
+        res = pipe.process(draw_road(spec))
+    assert pipe.geometry.source == "auto"
+    assert pipe.geometry.lane_width_px == pytest.approx(1.2 * spec.bottom_lane_width_px(), rel=1e-6)
+    assert res.measured
+    assert res.lane_width_m == pytest.approx(3.7 / 1.2, rel=0.08)
