@@ -17,6 +17,9 @@ Usage::
    scratch buffer so the stored frames stay clean; that copy is included), median fps
    over batches.
 
+``--skip-ffmpeg`` runs only ours (for the memory check on a long clip: ``--seconds 600
+--runs 1 --skip-ffmpeg --skip-pipeline``); the ratio figures are then absent.
+
 Prints one block of figures; ``--json`` prints them as JSON instead. A timing script,
 not a test.
 """
@@ -140,6 +143,10 @@ def pipeline_fps(src: Path, *, frames: int, batch: int) -> tuple[float, float]:
     return statistics.median(rates), statistics.median(hud_ms)
 
 
+def _round(x: float | None, digits: int) -> float | None:
+    return None if x is None else round(x, digits)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("clip", type=Path)
@@ -148,6 +155,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--preset", default="veryfast")
     ap.add_argument("--frames", type=int, default=100, help="frames held in memory for pipeline-only fps")
     ap.add_argument("--batch", type=int, default=25)
+    ap.add_argument("--skip-ffmpeg", action="store_true", help="run only ours (no ratio): memory on long clips")
+    ap.add_argument("--skip-pipeline", action="store_true", help="skip the pipeline-only fps")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
 
@@ -157,32 +166,36 @@ def main(argv: list[str] | None = None) -> int:
         info = probe_video(looped)
         plain, ours, plain_cpu, ours_cpu, rss_py, rss_all = [], [], [], [], [], []
         for _ in range(args.runs):
-            t, c = time_plain_ffmpeg(looped, tmp / "plain.mp4", args.preset)
-            plain.append(t)
-            plain_cpu.append(c)
+            if not args.skip_ffmpeg:
+                t, c = time_plain_ffmpeg(looped, tmp / "plain.mp4", args.preset)
+                plain.append(t)
+                plain_cpu.append(c)
             t, c, p, a = time_ours(looped, tmp / "ours.mp4", args.preset)
             ours.append(t)
             ours_cpu.append(c)
             rss_py.append(p)
             rss_all.append(a)
-        fps, hud_ms = pipeline_fps(args.clip, frames=args.frames, batch=args.batch)
+        fps, hud_ms = (None, None) if args.skip_pipeline else \
+            pipeline_fps(args.clip, frames=args.frames, batch=args.batch)
 
     frames = info.frame_count or 0
-    plain_s, ours_s = statistics.median(plain), statistics.median(ours)
+    plain_s, ours_s = statistics.median(plain) if plain else None, statistics.median(ours)
+    plain_cpu_s = statistics.median(plain_cpu) if plain_cpu else None
+    ours_cpu_s = statistics.median(ours_cpu)
     figures = {
         "clip": str(args.clip), "size": f"{info.width}x{info.height}", "fps": info.fps,
         "looped_s": info.duration_s, "frames": frames, "preset": args.preset, "runs": args.runs,
         "cpus": psutil.cpu_count(),
         "ffmpeg_s": [round(x, 2) for x in plain], "ours_s": [round(x, 2) for x in ours],
-        "ffmpeg_median_s": round(plain_s, 2), "ours_median_s": round(ours_s, 2),
-        "ratio": round(ours_s / plain_s, 3),
+        "ffmpeg_median_s": _round(plain_s, 2), "ours_median_s": round(ours_s, 2),
+        "ratio": _round(plain_s and ours_s / plain_s, 3),
         # each run against the ffmpeg run just before it: less sensitive to load drifting
         "pair_ratios": [round(o / p, 3) for o, p in zip(ours, plain)],
         # CPU seconds are what a busy machine does not inflate much
-        "ffmpeg_cpu_s": round(statistics.median(plain_cpu), 2), "ours_cpu_s": round(statistics.median(ours_cpu), 2),
-        "cpu_ratio": round(statistics.median(ours_cpu) / statistics.median(plain_cpu), 3),
-        "ffmpeg_fps": round(frames / plain_s, 1), "ours_fps": round(frames / ours_s, 1),
-        "pipeline_fps_median": round(fps, 1), "hud_ms_median": round(hud_ms, 2),
+        "ffmpeg_cpu_s": _round(plain_cpu_s, 2), "ours_cpu_s": round(ours_cpu_s, 2),
+        "cpu_ratio": _round(plain_cpu_s and ours_cpu_s / plain_cpu_s, 3),
+        "ffmpeg_fps": _round(plain_s and frames / plain_s, 1), "ours_fps": round(frames / ours_s, 1),
+        "pipeline_fps_median": _round(fps, 1), "hud_ms_median": _round(hud_ms, 2),
         "peak_rss_python_mb": round(max(rss_py) / 2**20), "peak_rss_with_ffmpeg_mb": round(max(rss_all) / 2**20),
     }
     if args.json:
@@ -190,15 +203,20 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     print(f"clip            {args.clip} ({figures['size']}, {info.fps:g} fps) looped to "
           f"{info.duration_s:.1f} s, {frames} frames, preset {args.preset}, {figures['cpus']} CPUs")
-    print(f"ffmpeg only     {figures['ffmpeg_median_s']:.2f} s median of {figures['ffmpeg_s']}"
-          f"  ({figures['ffmpeg_fps']} fps)")
+    if plain:
+        print(f"ffmpeg only     {figures['ffmpeg_median_s']:.2f} s median of {figures['ffmpeg_s']}"
+              f"  ({figures['ffmpeg_fps']} fps)")
     print(f"lane video      {figures['ours_median_s']:.2f} s median of {figures['ours_s']}"
           f"  ({figures['ours_fps']} fps)")
-    print(f"ratio           {figures['ratio']:.3f}  (target <= 1.25); per pair {figures['pair_ratios']}")
-    print(f"CPU time        ffmpeg {figures['ffmpeg_cpu_s']} s, ours {figures['ours_cpu_s']} s (incl. its ffmpeg "
-          f"processes), ratio {figures['cpu_ratio']}")
-    print(f"pipeline only   {figures['pipeline_fps_median']} fps median (process + draw_hud, "
-          f"HUD {figures['hud_ms_median']} ms/frame)")
+    if plain:
+        print(f"ratio           {figures['ratio']:.3f}  (target <= 1.25); per pair {figures['pair_ratios']}")
+        print(f"CPU time        ffmpeg {figures['ffmpeg_cpu_s']} s, ours {figures['ours_cpu_s']} s (incl. its "
+              f"ffmpeg processes), ratio {figures['cpu_ratio']}")
+    else:
+        print(f"CPU time        ours {figures['ours_cpu_s']} s (incl. its ffmpeg processes)")
+    if fps is not None:
+        print(f"pipeline only   {figures['pipeline_fps_median']} fps median (process + draw_hud, "
+              f"HUD {figures['hud_ms_median']} ms/frame)")
     print(f"peak RSS        {figures['peak_rss_python_mb']} MB python, "
           f"{figures['peak_rss_with_ffmpeg_mb']} MB with its ffmpeg processes")
     return 0
