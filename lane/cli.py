@@ -12,6 +12,8 @@ import json
 import sys
 from pathlib import Path
 
+from .video import X264_PRESETS
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``video``, ``image`` and ``calibrate`` commands to ``python -m lane``."""
@@ -25,8 +27,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     v.add_argument("--telemetry", action="append", metavar="FILE.json|FILE.csv",
                    help="write per-frame telemetry; the suffix picks the format (repeat for both)")
     _common(v)
-    v.add_argument("--preset", default="veryfast",
-                   help="libx264 preset: ultrafast .. veryslow (default veryfast)")
+    v.add_argument("--preset", default="veryfast", choices=X264_PRESETS, metavar="P",
+                   help="libx264 preset: " + ", ".join(X264_PRESETS) + " (default veryfast)")
     v.add_argument("--max-seconds", type=float, metavar="S", help="process only the first S seconds")
     v.add_argument("--summary", action="store_true", help="print the per-video summary as JSON")
     v.set_defaults(func=_cmd_video)

@@ -49,10 +49,10 @@ import queue
 import re
 import subprocess
 import threading
+from collections.abc import Iterator
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
-from typing import Iterator
 
 import cv2
 import numpy as np
@@ -533,7 +533,7 @@ class FrameReader:
             self._proc.stdout.close()
         self._stderr.join(timeout=5)
 
-    def __enter__(self) -> "FrameReader":
+    def __enter__(self) -> FrameReader:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -541,6 +541,10 @@ class FrameReader:
 
 
 # --- encoding -----------------------------------------------------------------------------
+
+
+# libx264's presets, fastest first: anything else makes ffmpeg fail once the job runs.
+X264_PRESETS = ("ultrafast", "superfast", "veryfast", "faster", "fast", "medium", "slow", "slower", "veryslow")
 
 
 def even_size(width: int, height: int) -> tuple[int, int]:

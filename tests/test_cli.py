@@ -147,6 +147,14 @@ def test_user_mistakes_are_one_line(clip, tmp_path, args, message):
     assert not (tmp_path / "o.mp4").exists()
 
 
+def test_an_unknown_preset_is_refused_before_any_work(clip, tmp_path):
+    proc = run_lane("video", str(clip), str(tmp_path / "o.mp4"), "--preset", "bogus")
+    assert proc.returncode == 2                       # argparse's usage error
+    assert "argument --preset: invalid choice: 'bogus'" in proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert not (tmp_path / "o.mp4").exists()
+
+
 @pytest.mark.parametrize("signame", ["SIGINT", "SIGTERM"])
 def test_interrupt_stops_ffmpeg_and_leaves_no_file(tmp_path, signame):
     import signal

@@ -37,8 +37,6 @@ from .tasks import CAMERA_NAME, INPUT_NAME, remove_job_files
 
 log = logging.getLogger("lane.web")
 
-# x264's presets: anything else would make ffmpeg fail later, inside the job.
-PRESETS = ("ultrafast", "superfast", "veryfast", "faster", "fast", "medium", "slow", "slower", "veryslow")
 OPTION_KEYS = ("inset", "preset", "camera", "config")
 MAX_NAME_CHARS = 120
 # Opening a file and decoding one frame takes well under a second; a file that needs
@@ -101,8 +99,10 @@ def parse_options(text: str | None) -> dict[str, Any]:
             raise ApiError(400, "bad_options", "`options.inset` must be true or false")
         out["inset"] = options["inset"]
     if options.get("preset") is not None:
-        if options["preset"] not in PRESETS:
-            raise ApiError(400, "bad_options", f"`options.preset` must be one of {', '.join(PRESETS)}")
+        from lane.video import X264_PRESETS
+
+        if options["preset"] not in X264_PRESETS:
+            raise ApiError(400, "bad_options", f"`options.preset` must be one of {', '.join(X264_PRESETS)}")
         out["preset"] = options["preset"]
     if options.get("config") is not None:
         from lane.config import LaneConfig  # validation only: the job builds its own
