@@ -559,11 +559,12 @@ def warp_to_bev(image: np.ndarray, geometry: RoadGeometry, *, interpolation: int
 
 
 @functools.lru_cache(maxsize=16)
-def _cue_bands(geometry: RoadGeometry, max_ratio: float = 1.5) -> tuple[tuple[int, int, float], ...]:
-    """Image row bands of the bird's-eye view's road, each with one scale.
+def _cue_bands(geometry: RoadGeometry, max_ratio: float = 1.5) -> tuple[tuple[int, int, int, int, float], ...]:
+    """Image regions of the bird's-eye view's road, each with one scale.
 
-    Returns ((y0, y1, px_per_bev_px), ...): image rows [y0, y1) over which the image px
-    per bird's-eye px (across the road) changes by at most ``max_ratio``.
+    Returns ((y0, y1, x0, x1, px_per_bev_px), ...): image rows [y0, y1) and columns
+    [x0, x1) that the view sees, banded so that the image px per bird's-eye px (across
+    the road) changes by at most ``max_ratio`` within a band.
     """
     bw, bh = geometry.bev_size
     rows = np.arange(bh - 1, -1, -1, dtype=np.float64)     # nearest road first
@@ -571,15 +572,21 @@ def _cue_bands(geometry: RoadGeometry, max_ratio: float = 1.5) -> tuple[tuple[in
     right = _apply_h(geometry.image_from_bev, np.column_stack([np.full_like(rows, bw - 1.0), rows]))
     foot = (right[:, 0] - left[:, 0]) / (bw - 1.0)
     img_y = left[:, 1]
-    h = geometry.image_size[1]
+    w, h = geometry.image_size
     bands = []
     start = 0
     for i in range(1, len(rows) + 1):
         if i == len(rows) or not foot[i] > foot[start] / max_ratio:
+            part = slice(start, i)
             y1 = min(h, math.ceil(img_y[start]) + 2)
             y0 = max(0, math.floor(img_y[i - 1]) - 1)
-            if y1 - y0 >= 2 and np.isfinite(foot[start:i]).all() and foot[start] > 0:
-                bands.append((y0, y1, float(np.median(foot[start:i]))))
+            if y1 - y0 >= 2 and np.isfinite(foot[part]).all() and foot[start] > 0:
+                # a margin of 0.6 m: the two-sided tests look that far beside a line
+                margin = 0.6 * foot[start] / geometry.m_per_px
+                x0 = max(0, math.floor(left[part, 0].min() - margin))
+                x1 = min(w, math.ceil(right[part, 0].max() + margin))
+                if x1 - x0 >= 8:
+                    bands.append((y0, y1, x0, x1, float(np.median(foot[part]))))
             start = i
     return tuple(bands)
 
@@ -613,19 +620,24 @@ def sparse_cues_bev(
     -------
     ndarray (bev_h, bev_w) uint8, 0 or 255
     """
-    gray = cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2GRAY) if frame_bgr.ndim == 3 else frame_bgr
-    dots = np.zeros_like(gray)
-    joints = np.zeros_like(gray)
+    bands = _cue_bands(geometry)
+    dots = np.zeros(frame_bgr.shape[:2], np.uint8)
+    joints = np.zeros_like(dots)
+    if not bands:
+        return warp_to_bev(dots, geometry, interpolation=cv2.INTER_NEAREST)
+    top = min(b[0] for b in bands)
+    region = frame_bgr[top:]
+    gray = cv2.cvtColor(region, cv2.COLOR_BGR2GRAY) if region.ndim == 3 else region
     s = geometry.m_per_px
-    for y0, y1, foot in _cue_bands(geometry):
-        band_dots, band_joints = thin_cues(gray[y0:y1], cfg=cfg, px_per_m=foot / s)
+    for y0, y1, x0, x1, foot in bands:
+        band_dots, band_joints = thin_cues(gray[y0 - top:y1 - top, x0:x1], cfg=cfg, px_per_m=foot / s)
         k = math.ceil(foot)
         if k > 1:   # one bird's-eye px wide: a nearest-neighbour warp cannot miss it
             kernel = np.ones((1, k), np.uint8)
             band_dots = cv2.dilate(band_dots, kernel)
             band_joints = cv2.dilate(band_joints, kernel)
-        dots[y0:y1] = band_dots
-        joints[y0:y1] = band_joints
+        dots[y0:y1, x0:x1] = band_dots
+        joints[y0:y1, x0:x1] = band_joints
     bev_joints = warp_to_bev(joints, geometry, interpolation=cv2.INTER_NEAREST)
     run_px = round(cfg.joint_min_length_m / max(s, 1e-6))
     if run_px > 1 and bev_joints.shape[0] > run_px:
