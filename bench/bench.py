@@ -117,7 +117,7 @@ def pipeline_fps(src: Path, *, frames: int, batch: int) -> tuple[float, float]:
     info = probe_video(src)
     stored = []
     with FrameReader(src, info) as reader:
-        for i, frame in reader:
+        for _i, frame in reader:
             stored.append(frame.copy())
             reader.release(frame)
             if len(stored) >= frames:

@@ -13,16 +13,15 @@ from __future__ import annotations
 
 import os
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
 from .config import LaneConfig
 from .hud import draw_hud
 from .telemetry import TelemetryRecorder
-from .video import (EncoderError, FrameReader, FrameWriter, VideoError, estimate_total, even_size,
-                    probe_video)
+from .video import EncoderError, FrameReader, FrameWriter, VideoError, estimate_total, even_size, probe_video
 
 # Progress and cancel callbacks run at most this often (s): cheap for a worker that
 # writes progress to Redis, still smooth for a progress bar.

@@ -39,21 +39,25 @@ def fit_poly(
         raise ValueError("`xs` and `ys` must be 1-D arrays of the same length")
     if len(xs) < degree + 1:
         raise ValueError(f"need at least {degree + 1} points to fit, got {len(xs)}")
-    w = np.ones_like(xs) if weights is None else np.sqrt(np.clip(np.asarray(weights, np.float64), 0, None))
+    w = np.ones_like(xs) if weights is None else np.maximum(np.asarray(weights, np.float64), 0.0)
     # Centre and scale y first: a raw y**2 column in px is badly conditioned.
-    y0 = float(ys.mean())
-    ys_ = max(float(np.ptp(ys)), 1.0)
+    y0 = float(ys.sum()) / len(ys)
+    ys_ = max(float(ys.max() - ys.min()), 1.0)
     t = (ys - y0) / ys_
-    # Weighted normal equations from power sums: a 3x3 solve, far cheaper than lstsq on
-    # (N, 3) and well conditioned because t is in [-1, 1].
-    w2 = w * w
-    k = degree + 1
-    pw = [w2, w2 * t]
-    for _ in range(2 * degree - 1):
-        pw.append(pw[-1] * t)
-    sums = np.array([p.sum() for p in pw])                      # sum w t^j, j = 0 .. 2*degree
-    rhs = np.array([(pw[j] * xs).sum() for j in range(k)])      # sum w x t^j
-    ata = np.array([[sums[i + j] for j in range(k)] for i in range(k)])
+    # Weighted normal equations from power sums (dot products): a 3x3 solve, far cheaper
+    # than lstsq on (N, 3) and well conditioned because t is in [-1, 1].
+    wt = w * t
+    s0, s1 = float(w.sum()), float(wt.sum())
+    r0, r1 = float(w @ xs), float(wt @ xs)
+    if degree == 2:
+        wt2 = wt * t
+        s2, s3, s4 = float(wt2.sum()), float(wt2 @ t), float(wt2 @ (t * t))
+        ata = np.array([[s0, s1, s2], [s1, s2, s3], [s2, s3, s4]])
+        rhs = np.array([r0, r1, float(wt2 @ xs)])
+    else:
+        s2 = float(wt @ t)
+        ata = np.array([[s0, s1], [s1, s2]])
+        rhs = np.array([r0, r1])
     try:
         sol = np.linalg.solve(ata, rhs)                          # coefficients of t^0 .. t^degree
     except np.linalg.LinAlgError:
@@ -92,13 +96,23 @@ def fit_poly_robust(
     for _ in range(iterations):
         res = np.abs(eval_poly(fit, ys) - xs)
         # The gate widens to the residual spread's own scale when the first fit is poor.
-        gate = max(max_residual, 2.5 * float(np.median(res[inl])) if inl.any() else max_residual)
+        gate = max(max_residual, 2.5 * _median(res[inl]) if inl.any() else max_residual)
         new = res <= gate
         if new.sum() < degree + 1 or np.array_equal(new, inl):
             break
         inl = new
         fit = fit_poly(xs[inl], ys[inl], weights=None if weights is None else np.asarray(weights)[inl], degree=degree)
     return fit, inl
+
+
+def _median(values: np.ndarray) -> float:
+    """Median of a non-empty 1-D array (np.median's dispatch costs ~7x more on short arrays)."""
+    n = len(values)
+    half = n // 2
+    if n % 2:
+        return float(np.partition(values, half)[half])
+    part = np.partition(values, (half - 1, half))
+    return 0.5 * float(part[half - 1] + part[half])
 
 
 def eval_poly(fit: tuple[float, float, float], ys: np.ndarray) -> np.ndarray:

@@ -81,11 +81,13 @@ def _line_from_rows(rows, n, sx, shape, *, cfg: SearchConfig, m_per_px: float, i
     """Fit one line to per-row centroids; None when too little of the view supports it."""
     h, _ = shape
     lit = n > 0
-    if lit.sum() < max(3, cfg.min_rows_frac * h):
+    n_lit = int(np.count_nonzero(lit))
+    if n_lit < max(3, cfg.min_rows_frac * h):
         return None
     ys = rows[lit].astype(np.float64)
-    xs = sx[lit] / n[lit]
-    wts = np.minimum(n[lit], 8).astype(np.float64)  # a blob's width should not outvote the line's length
+    n = n[lit]
+    xs = sx[lit] / n
+    wts = np.minimum(n, 8).astype(np.float64)  # a blob's width should not outvote the line's length
     span = float(ys.max() - ys.min())
     if span < cfg.min_span_frac * h:
         return None
@@ -94,19 +96,20 @@ def _line_from_rows(rows, n, sx, shape, *, cfg: SearchConfig, m_per_px: float, i
     fit, inl = fit_poly_robust(xs, ys, weights=wts, max_residual=max_res, degree=degree, iterations=iterations)
     if degree == 2 and abs(fit[0]) > cfg.max_curvature_px:
         fit, inl = fit_poly_robust(xs, ys, weights=wts, max_residual=max_res, degree=1, iterations=iterations)
-    if inl.sum() < max(3, cfg.min_rows_frac * h):
+    n_inl = int(np.count_nonzero(inl))
+    if n_inl < max(3, cfg.min_rows_frac * h):
         return None
     yi = ys[inl]
     y_top, y_bot = float(yi.min()), float(yi.max())
     res = eval_poly(fit, yi) - xs[inl]
-    rms = float(np.sqrt(np.mean(res**2)))
+    rms = float(np.sqrt(res @ res / n_inl))
     # Paint gives centroids on a smooth curve; noise and clutter scatter them over the band.
-    if rms > cfg.max_rms_m / m_per_px or inl.sum() < cfg.min_inlier_frac * lit.sum():
+    if rms > cfg.max_rms_m / m_per_px or n_inl < cfg.min_inlier_frac * n_lit:
         return None
-    coverage = float(inl.sum()) / max(h - y_top, 1.0)
+    coverage = float(n_inl) / max(h - y_top, 1.0)
     return LineMeasurement(
         bev_fit=fit,
-        n_pixels=int(n[lit][inl].sum()),
+        n_pixels=int(n[inl].sum()),
         y_range=(y_top, y_bot),
         coverage=float(min(coverage, 1.0)),
         residual_px=rms,
@@ -160,8 +163,12 @@ def _shared_curvature(
     a_mat = np.column_stack(
         [t**2, np.where(side == 0, t, 0.0), side == 0, np.where(side == 1, t, 0.0), side == 1]
     ).astype(np.float64)
-    sw = np.sqrt(wt)
-    coef, *_ = np.linalg.lstsq(a_mat * sw[:, None], xs * sw, rcond=None)
+    # Weighted normal equations (5x5): cheaper than lstsq, fine with t in [-1, 1].
+    aw = a_mat * wt[:, None]
+    try:
+        coef = np.linalg.solve(aw.T @ a_mat, aw.T @ xs)
+    except np.linalg.LinAlgError:
+        return left, right
     p2 = coef[0]
     out = []
     for line, (p1, p0) in zip((left, right), ((coef[1], coef[2]), (coef[3], coef[4]))):
