@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from .config import LaneConfig
-from .hud import draw_hud
+from .hud import NumberHold, draw_hud, hud_text
 from .telemetry import TelemetryRecorder
 from .video import EncoderError, FrameReader, FrameWriter, VideoError, estimate_total, even_size, probe_video
 
@@ -110,6 +110,7 @@ def annotate_video(src, dst, *, config: LaneConfig | None = None, camera=None, p
                              audio_copy=info.audio_codec == "aac", max_duration_s=max_duration_s,
                              on_written=reader.release, sar=info.sar)
         telemetry = TelemetryRecorder(fps=info.fps, json_path=telemetry_json, csv_path=telemetry_csv)
+        hold = NumberHold(hud_cfg.numbers_hold_s, info.fps)
         next_call = 0.0
         done = 0
         for index, frame in reader:
@@ -125,7 +126,7 @@ def annotate_video(src, dst, *, config: LaneConfig | None = None, camera=None, p
                 reader.release(frame)
                 frame = straight
             result = pipeline.process(frame)
-            draw_hud(frame, result, cfg=hud_cfg)
+            draw_hud(frame, result, cfg=hud_cfg, text=hold(hud_text(result)))
             telemetry.add(index, result)
             writer.write(frame)
             done += 1

@@ -22,6 +22,7 @@ class HudConfig:
     inset_width_frac: float = 0.24     # widest inset as a share of frame width: leaves the road ahead free
     panel_keep: float = 0.35           # share of the picture kept under the panel: text contrast, scene still visible
     min_text_scale: float = 0.5        # text never shrinks below half of its 720p size: Hershey glyphs blur below
+    numbers_hold_s: float = 0.25       # radius/offset on the panel refresh at most 4x a second: readable, not flicker
 
 
 @dataclass(frozen=True)

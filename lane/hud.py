@@ -83,8 +83,8 @@ def radius_text(radius_m: float | None) -> str:
     if math.isinf(radius_m):
         return "Radius: straight"
     r = abs(radius_m)
-    # more digits than the estimate carries would flicker: 10 m steps above 1 km
-    return f"Radius: {r:,.0f} m" if r < 1000 else f"Radius: {round(r, -1):,.0f} m"
+    # more digits than the estimate carries would flicker: 10 m steps below 1 km, 100 m above
+    return f"Radius: {round(r, -1):,.0f} m" if r < 1000 else f"Radius: {round(r, -2):,.0f} m"
 
 
 def offset_text(offset_m: float | None) -> str:
@@ -141,6 +141,30 @@ def hud_text(result: FrameResult) -> HudText:
         lines=lines_text(result.left, result.right),
         status=text, level=level, note=note, direction=direction,
     )
+
+
+class NumberHold:
+    """Hold the panel's numbers (radius, offset) for ``hold_s`` so they can be read.
+
+    A value redrawn 25 times a second in its last digit is unreadable; the title, the
+    line types, the lane-keeping status and the notes are never held: a change there
+    (a departure warning, a lost lane) shows at once. The only state of the HUD.
+    """
+
+    def __init__(self, hold_s: float, fps: float):
+        self.frames = max(1, round(max(hold_s, 0.0) * (fps if fps > 0 else 25.0)))
+        self._shown: HudText | None = None
+        self._age = 0
+
+    def __call__(self, text: HudText) -> HudText:
+        shown = self._shown
+        if (shown is not None and self._age + 1 < self.frames
+                and (text.title, text.lines, text.status, text.level, text.note, text.direction)
+                == (shown.title, shown.lines, shown.status, shown.level, shown.note, shown.direction)):
+            self._age += 1
+            return shown
+        self._shown, self._age = text, 0
+        return text
 
 
 # --- drawing ------------------------------------------------------------------------------
@@ -262,38 +286,78 @@ def _put_text(frame: np.ndarray, text: str, org: tuple[int, int], font: float, c
     cv2.add(roi, premul[:ph, :pw], dst=roi)
 
 
-def _draw_panel(frame: np.ndarray, text: HudText, sc: _Scale, keep: float = 0.35) -> tuple[int, int, int, int]:
-    """Draw the text panel at the top-left; return its rectangle (x, y, w, h)."""
-    h, w = frame.shape[:2]
+def _panel_layout(text: HudText, sc: _Scale, w: int, h: int):
+    """Rows (string, font, thickness, colour), their sizes and pitches, and the panel box."""
     title_font = sc.font * 1.3
     # bolder title and status only where glyphs are big enough not to clog
     title_thick = max(1, round(2.6 * sc.font / 0.62))
     status_thick = max(1, round(2.2 * sc.font / 0.62))
-    body = [text.radius, text.offset, text.lines]
     rows = [(text.title, title_font, title_thick, WHITE)]
-    rows += [(b, sc.font, sc.thick, WHITE) for b in body]
+    rows += [(b, sc.font, sc.thick, WHITE) for b in (text.radius, text.offset, text.lines)]
     rows.append((text.status, sc.font * 1.1, status_thick, LEVEL_COLOURS[text.level]))
     if text.note:
         rows.append((text.note, sc.font * 0.9, sc.thick, AMBER))
     sizes = [cv2.getTextSize(r[0], FONT, r[1], r[2])[0] for r in rows]
     arrow = round(2.6 * sc.line_px)
-    text_w = max(sz[0] for sz in sizes)
     pitch = [round(sz[1] * 1.75) for sz in sizes]
-    pw = min(w - 2 * sc.pad, 3 * sc.pad + arrow + text_w)
+    pw = min(w - 2 * sc.pad, 3 * sc.pad + arrow + max(sz[0] for sz in sizes))
     ph = min(h - 2 * sc.pad, 2 * sc.pad + sum(pitch))
-    px, py = sc.pad, sc.pad
-    roi = frame[py:py + ph, px:px + pw]
-    # darken the panel area only (a cheap translucent background)
-    cv2.addWeighted(roi, keep, roi, 0.0, 0.0, dst=roi)
+    return rows, sizes, pitch, arrow, (sc.pad, sc.pad, pw, ph)
+
+
+@functools.lru_cache(maxsize=64)
+def _panel_sprite(text: HudText, sc: _Scale, w: int, h: int, keep: float):
+    """Render the panel's ink (arrow, words, alert border) once per distinct panel.
+
+    Returns (box, background factor, premultiplied colour) with box = (x, y, w, h): the
+    background factor is 255 * ``keep`` * (1 - coverage), so drawing a cached panel is two
+    OpenCV ops on its rectangle (a dark translucent background and the ink), whatever it says.
+    """
+    rows, sizes, pitch, arrow, box = _panel_layout(text, sc, w, h)
+    px, py, pw, ph = box
+    ink = np.zeros((ph, pw, 3), np.uint8)        # premultiplied colour
+    alpha = np.zeros((ph, pw), np.uint8)         # coverage
     if text.level == "alert":
-        cv2.rectangle(frame, (px, py), (px + pw - 1, py + ph - 1), RED, max(2, sc.thick + 1))
+        for canvas, value in ((ink, RED), (alpha, 255)):
+            cv2.rectangle(canvas, (0, 0), (pw - 1, ph - 1), value, max(2, sc.thick + 1))
     arrow_colour = GREY if text.direction is Direction.UNKNOWN else WHITE
-    _draw_arrow(frame, (px + sc.pad, py + sc.pad, arrow, arrow), BEND[text.direction], arrow_colour)
-    x = px + 2 * sc.pad + arrow
-    y = py + sc.pad
+    for canvas, value in ((ink, arrow_colour), (alpha, 255)):
+        _draw_arrow(canvas, (sc.pad, sc.pad, arrow, arrow), BEND[text.direction], value)
+    x = 2 * sc.pad + arrow
+    y = sc.pad
     for (s, f, t, c), sz, p in zip(rows, sizes, pitch):
         y += p
-        _put_text(frame, s, (x, y - (p - sz[1]) // 2), f, c, t)
+        org = (x, y - (p - sz[1]) // 2)
+        _put_text(ink, s, org, f, c, t)      # premultiplied glyphs over what is drawn so far
+        inv, _premul, top = _text_sprite(s, f, t, tuple(int(v) for v in c))
+        _max_into(alpha, 255 - inv[..., 0], (org[0] - 1, org[1] - top))
+    background = cv2.merge([cv2.convertScaleAbs(255 - alpha, alpha=keep)] * 3)
+    for arr in (background, ink):
+        arr.setflags(write=False)
+    return box, background, ink
+
+
+def _max_into(dst: np.ndarray, src: np.ndarray, org: tuple[int, int]) -> None:
+    """dst = max(dst, src) with src's top-left at ``org`` (clipped)."""
+    x0, y0 = org
+    h, w = dst.shape[:2]
+    sx0, sy0 = max(0, -x0), max(0, -y0)
+    x0, y0 = max(0, x0), max(0, y0)
+    x1, y1 = min(w, x0 + src.shape[1] - sx0), min(h, y0 + src.shape[0] - sy0)
+    if x1 <= x0 or y1 <= y0:
+        return
+    roi = dst[y0:y1, x0:x1]
+    np.maximum(roi, src[sy0:sy0 + (y1 - y0), sx0:sx0 + (x1 - x0)], out=roi)
+
+
+def _draw_panel(frame: np.ndarray, text: HudText, sc: _Scale, keep: float = 0.35) -> tuple[int, int, int, int]:
+    """Draw the text panel at the top-left; return its rectangle (x, y, w, h)."""
+    h, w = frame.shape[:2]
+    (px, py, pw, ph), background, ink = _panel_sprite(text, sc, w, h, keep)
+    roi = frame[py:py + ph, px:px + pw]
+    # out = scene * keep * (1 - coverage) + ink: a translucent dark panel under the words
+    cv2.multiply(roi, background, dst=roi, scale=1.0 / 255.0)
+    cv2.add(roi, ink, dst=roi)
     return px, py, pw, ph
 
 
@@ -314,7 +378,12 @@ def _draw_inset(frame: np.ndarray, result: FrameResult, sc: _Scale, frac: float)
     if iw <= 0 or ih <= 0:
         return
     x0, y0 = w - iw - sc.pad, sc.pad
-    small = cv2.resize(mask, (iw, ih), interpolation=cv2.INTER_LINEAR)  # AREA costs ~10x more
+    # Shrinking rows by nearest neighbour would drop thin specks (dots): max-pool pairs of
+    # rows first while the mask is over twice the inset's height (INTER_AREA costs ~10x).
+    while mask.shape[0] >= 2 * ih:
+        rows = mask.shape[0] // 2 * 2
+        mask = cv2.max(mask[0:rows:2], mask[1:rows:2])
+    small = cv2.resize(mask, (iw, ih), interpolation=cv2.INTER_NEAREST)
     canvas = cv2.cvtColor(small, cv2.COLOR_GRAY2BGR)  # mask pixels white on black
     fx, fy = iw / mw, ih / mh
     for wx0, wy0, wx1, wy1 in dbg.windows:
@@ -332,7 +401,9 @@ def _draw_inset(frame: np.ndarray, result: FrameResult, sc: _Scale, frac: float)
     frame[y0:y0 + ih, x0:x0 + iw] = canvas
 
 
-def draw_hud(frame_bgr: np.ndarray, result: FrameResult, *, cfg: HudConfig | None = None) -> np.ndarray:
+def draw_hud(
+    frame_bgr: np.ndarray, result: FrameResult, *, cfg: HudConfig | None = None, text: HudText | None = None
+) -> np.ndarray:
     """Draw the lane, lines, panel and inset onto ``frame_bgr`` in place.
 
     Parameters
@@ -343,6 +414,9 @@ def draw_hud(frame_bgr: np.ndarray, result: FrameResult, *, cfg: HudConfig | Non
         The pipeline's result for this frame.
     cfg : HudConfig, optional
         Colours, opacity and the inset switch; defaults when None.
+    text : HudText, optional
+        The panel's words; default ``hud_text(result)`` (a video passes them through a
+        ``NumberHold``).
 
     Returns
     -------
@@ -355,7 +429,7 @@ def draw_hud(frame_bgr: np.ndarray, result: FrameResult, *, cfg: HudConfig | Non
     cfg = cfg or HudConfig()
     h, w = frame_bgr.shape[:2]
     sc = _scale(w, h, cfg.min_text_scale)
-    text = hud_text(result)
+    text = hud_text(result) if text is None else text
     poly = result.lane_polygon()
     if poly is not None and len(poly) >= 3 and result.detected:
         if result.departure is not Departure.NONE:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -78,8 +79,8 @@ def test_lost_frame_shows_no_numbers_and_unknown_direction():
 
 
 @pytest.mark.parametrize("radius, text", [
-    (math.inf, "Radius: straight"), (None, "Radius: --"), (842.4, "Radius: 842 m"),
-    (1234.0, "Radius: 1,230 m"), (-500.0, "Radius: 500 m"),
+    (math.inf, "Radius: straight"), (None, "Radius: --"), (842.4, "Radius: 840 m"),
+    (1234.0, "Radius: 1,200 m"), (-500.0, "Radius: 500 m"), (95.0, "Radius: 100 m"),
 ])
 def test_radius_text(radius, text):
     assert radius_text(radius) == text
@@ -144,3 +145,30 @@ def test_draw_hud_rejects_non_bgr(bad):
 def test_tiny_frames_do_not_crash():
     frame, res = lane_result(64, 36)
     draw_hud(frame, res)
+
+
+def test_numbers_are_held_but_warnings_show_at_once():
+    from lane.hud import NumberHold
+
+    hold = NumberHold(0.25, 24.0)                       # 6 frames
+    base = hud_text(lane_result(64, 36)[1])
+    shown = [hold(dataclasses.replace(base, offset=f"Offset: 0.{i:02d} m left of centre")) for i in range(8)]
+    assert [s.offset[8:12] for s in shown] == ["0.00"] * 6 + ["0.06", "0.06"]
+    alert = dataclasses.replace(base, offset="Offset: 0.50 m left of centre", status="Lane Departure Left", level="alert")
+    assert hold(alert) == alert                           # a new status is never held back
+
+
+@pytest.mark.parametrize("level", ["ok", "alert"])
+def test_a_cached_panel_draws_like_a_fresh_one(level):
+    from lane.hud import _panel_sprite
+
+    frame, res = lane_result(1280, 720, departure=Departure.LEFT if level == "alert" else Departure.NONE)
+    _panel_sprite.cache_clear()
+    first = draw_hud(frame.copy(), res, cfg=HudConfig(inset=False))
+    again = draw_hud(frame.copy(), res, cfg=HudConfig(inset=False))      # from the cache
+    assert _panel_sprite.cache_info().hits == 1
+    assert np.array_equal(first, again)
+    # the words are there: the panel's top-left holds bright glyph pixels over a darkened scene
+    panel = first[10:150, 10:420]
+    assert (panel.max(axis=2) > 200).sum() > 500
+    assert panel.mean() < frame[10:150, 10:420].mean()
