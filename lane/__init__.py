@@ -19,6 +19,8 @@ _EXPORTS = {
     "Departure": "lane.result",
 }
 
+__version__ = "0.2.0"   # recorded in every telemetry file (``processing.pipeline``)
+
 __all__ = sorted(_EXPORTS)
 
 

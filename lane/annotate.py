@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import __version__
 from .config import LaneConfig
 from .hud import NumberHold, draw_hud, hud_text
 from .telemetry import TelemetryRecorder
@@ -156,7 +157,7 @@ def annotate_video(src, dst, *, config: LaneConfig | None = None, camera=None, p
                    "has_audio": info.has_audio},
         "processing": {"seconds": round(seconds, 3), "fps": round(done / seconds, 2) if seconds else None,
                        "preset": preset, "inset": hud_cfg.inset, "camera": camera_label(camera),
-                       "pipeline": type(pipeline).__module__},
+                       "pipeline": {"version": __version__, "config": config.to_dict()}},
         "warnings": warnings,
     }
     return telemetry.finish(extra)

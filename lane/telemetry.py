@@ -12,10 +12,12 @@ JSON schema (``schema_version`` 1)
     {
       "schema_version": 1,
       "input":  {"name", "width", "height", "fps", "frame_count", "duration_s", "codec",
-                 "has_audio", "rotation", "variable_fps", "container", "audio_codec"},
+                 "has_audio", "rotation", "variable_fps", "container", "audio_codec", "sar"},
       "output": {"width", "height", "fps", "frames", "codec": "h264", "pix_fmt": "yuv420p",
-                 "padded": bool},                  # present for videos, absent for stills
-      "processing": {"seconds", "fps", "preset", "inset", "camera", "pipeline"},
+                 "padded": bool, "sar", "has_audio"},   # present for videos, absent for stills
+      "processing": {"seconds", "fps", "preset", "inset",
+                     "camera": file name | "inline" | null,
+                     "pipeline": {"version", "config"}},   # lane.__version__, the full LaneConfig
       "frames_total": int,
       "frames_by_status": {"measured", "partial", "predicted", "lost"},   # frame counts
       "detection_rate": float,                    # frames with a lane / frames

@@ -60,6 +60,13 @@ def test_video_summary_json(clip, tmp_path):
     assert proc.returncode == 0, proc.stderr
     summary = json.loads(proc.stdout)
     assert summary["input"]["name"] == "road.mp4" and "frames" not in summary
+    # what produced these numbers: the version and the full config, which loads back as it ran
+    import lane
+    from lane.config import LaneConfig
+
+    produced_by = summary["processing"]["pipeline"]
+    assert produced_by["version"] == lane.__version__
+    assert LaneConfig.from_dict(produced_by["config"]) == LaneConfig()
 
 
 def _camera(width: int, height: int):
