@@ -11,7 +11,7 @@ Usage::
    CPU seconds (user + system, children included) are reported too: unlike wall time
    they barely change when other work shares the machine.
 3. Samples the resident memory of our run (the Python process, and with its ffmpeg
-   children) every 50 ms and reports the peaks.
+   children) 4 times a second and reports the peaks (sampling more often costs the run CPU).
 4. Pipeline only: decodes the first frames into memory and times
    ``LanePipeline.process`` + ``draw_hud`` per frame (the frame is first copied into a
    scratch buffer so the stored frames stay clean; that copy is included), median fps
@@ -45,7 +45,10 @@ sys.path.insert(0, str(ROOT))
 
 from lane.video import FrameReader, ffmpeg_exe, probe_video  # noqa: E402
 
-RSS_SAMPLE_S = 0.05
+# Memory sampling competes with the run it measures (psutil walks /proc: ~2 ms a
+# sample): 4 samples a second, the child list refreshed once a second.
+RSS_SAMPLE_S = 0.25
+CHILDREN_REFRESH_S = 1.0
 
 
 def loop_clip(src: Path, dst: Path, seconds: float) -> Path:
@@ -84,12 +87,21 @@ def time_ours(src: Path, dst: Path, preset: str) -> tuple[float, float, int, int
     def sample() -> None:
         try:
             ps = psutil.Process(proc.pid)
+            children: list[psutil.Process] = []
+            listed = 0.0
             while not done.is_set():
                 try:
+                    if time.perf_counter() - listed >= CHILDREN_REFRESH_S:
+                        children, listed = ps.children(recursive=True), time.perf_counter()
                     own = ps.memory_info().rss
-                    total = own + sum(c.memory_info().rss for c in ps.children(recursive=True))
+                    total = own
+                    for c in children:
+                        try:
+                            total += c.memory_info().rss
+                        except psutil.NoSuchProcess:
+                            pass  # a child that just exited holds no memory
                 except psutil.NoSuchProcess:
-                    break  # a child just exited between listing and reading it
+                    break  # our process itself ended
                 peaks[0] = max(peaks[0], own)
                 peaks[1] = max(peaks[1], total)
                 time.sleep(RSS_SAMPLE_S)
