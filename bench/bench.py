@@ -123,7 +123,7 @@ def time_ours(src: Path, dst: Path, preset: str) -> tuple[float, float, int, int
 def pipeline_fps(src: Path, *, frames: int, batch: int) -> tuple[float, float]:
     """Median fps of process + draw_hud over batches; also the HUD's median ms/frame."""
     from lane.config import LaneConfig
-    from lane.hud import draw_hud
+    from lane.hud import NumberHold, draw_hud, hud_text
     from lane.pipeline import LanePipeline
 
     info = probe_video(src)
@@ -136,6 +136,7 @@ def pipeline_fps(src: Path, *, frames: int, batch: int) -> tuple[float, float]:
                 break
     cfg = LaneConfig()
     pipe = LanePipeline(cfg)
+    hold = NumberHold(cfg.hud.numbers_hold_s, info.fps)   # as lane.annotate draws a video
     scratch = np.empty_like(stored[0])
     rates, hud_ms = [], []
     for rep in range(3):  # the clip's frames three times: the tracker sees one jump per pass
@@ -146,7 +147,7 @@ def pipeline_fps(src: Path, *, frames: int, batch: int) -> tuple[float, float]:
                 np.copyto(scratch, frame)
                 res = pipe.process(scratch)
                 t1 = time.perf_counter()
-                draw_hud(scratch, res, cfg=cfg.hud)
+                draw_hud(scratch, res, cfg=cfg.hud, text=hold(hud_text(res)))
                 t_hud += time.perf_counter() - t1
             dt = time.perf_counter() - t0
             if rep > 0:  # first pass warms caches and the geometry estimate
