@@ -113,12 +113,14 @@ def _without_lines(mask: np.ndarray, lines, *, half_width_px: float) -> np.ndarr
 
 
 def _plausible_pair(left: LineMeasurement, right: LineMeasurement, geometry: RoadGeometry, config: LaneConfig) -> bool:
-    """Whether two lines can bound one lane: their distance at the nearest row (metres)."""
+    """Whether two lines can bound one lane: their distance at the nearest row (metres)
+    and their directions there (lane lines are parallel; a car's edge is not)."""
     y = geometry.bev_size[1] - 1.0
-    xl = (left.bev_fit[0] * y + left.bev_fit[1]) * y + left.bev_fit[2]
-    xr = (right.bev_fit[0] * y + right.bev_fit[1]) * y + right.bev_fit[2]
-    width_m = (xr - xl) * geometry.m_per_px
-    return config.tracking.width_min_m <= width_m <= config.tracking.width_max_m
+    (al, bl, cl), (ar, br, cr) = left.bev_fit, right.bev_fit
+    width_m = (((ar * y + br) * y + cr) - ((al * y + bl) * y + cl)) * geometry.m_per_px
+    spread = (2 * ar * y + br) - (2 * al * y + bl)
+    return (config.tracking.width_min_m <= width_m <= config.tracking.width_max_m
+            and abs(spread) <= config.tracking.parallel_max_rad)
 
 
 def _choose_pair(lefts, rights, geometry: RoadGeometry, config: LaneConfig):
