@@ -62,6 +62,7 @@ import cv2
 import numpy as np
 
 from .config import LaneConfig
+from .neighbours import neighbour_lines
 from .pipeline import LanePipeline
 from .result import FrameResult, Line
 
@@ -326,16 +327,15 @@ def line_to_row(line: Line | None, h_samples: Sequence[float], *, image_width: i
 
 
 def lanes_from_result(result: FrameResult, h_samples: Sequence[float],
-                      *, image_width: int) -> list[list[int]]:
+                      *, image_width: int, neighbours: Sequence[Line] = ()) -> list[list[int]]:
     """Return the prediction rows: ego-left, ego-right, then any neighbouring lines.
 
     Rows 0 and 1 are always present (all -2 when that boundary is not reported) so that a
-    reader can rely on their meaning. Neighbouring lines are taken from a ``neighbours``
-    attribute if the result type ever grows one; today's ``FrameResult`` has none.
+    reader can rely on their meaning; ``neighbours`` (``lane.neighbours``) follow.
     """
     rows = [line_to_row(result.left, h_samples, image_width=image_width),
             line_to_row(result.right, h_samples, image_width=image_width)]
-    for extra in getattr(result, "neighbours", None) or ():
+    for extra in neighbours:
         row = line_to_row(extra, h_samples, image_width=image_width)
         if any(x != ABSENT for x in row):
             rows.append(row)
@@ -443,7 +443,7 @@ def _warn(message: str) -> None:
 
 
 def predict_frame(spec: FrameSpec, root: Path, *, make_pipeline: Callable[[], LanePipeline],
-                  warn: Callable[[str], None] = _warn) -> dict:
+                  warn: Callable[[str], None] = _warn, neighbours: bool = True) -> dict:
     """Run a fresh pipeline over the clip up to a labelled frame; return its prediction line.
 
     An unreadable labelled image is warned about and gets two all -2 rows (so the file
@@ -465,8 +465,9 @@ def predict_frame(spec: FrameSpec, root: Path, *, make_pipeline: Callable[[], La
                 "run_time": 0.0}
     start = time.perf_counter()
     result = pipe.process(frame)
+    extra = neighbour_lines(frame, pipe.geometry, result, config=pipe.config) if neighbours else ()
     run_time_ms = (time.perf_counter() - start) * 1000.0
-    lanes = lanes_from_result(result, spec.h_samples, image_width=frame.shape[1])
+    lanes = lanes_from_result(result, spec.h_samples, image_width=frame.shape[1], neighbours=extra)
     return {"raw_file": spec.raw_file, "lanes": lanes, "run_time": round(run_time_ms, 1)}
 
 

@@ -236,6 +236,7 @@ class RecordingPipeline:
 
     def __init__(self, left: Line | None, right: Line | None):
         self.left, self.right, self.fed = left, right, []
+        self.geometry, self.config = None, None     # no view: no neighbouring lines looked for
         RecordingPipeline.made.append(self)
 
     def reset(self) -> None:
