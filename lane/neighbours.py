@@ -16,7 +16,7 @@ import numpy as np
 from .config import LaneConfig
 from .detect import _valid_core
 from .fit import eval_poly, fit_poly
-from .perspective import RoadGeometry, build_geometry, image_to_bev_points, warp_to_bev
+from .perspective import RoadGeometry, build_geometry, image_to_bev_points, sparse_cues_bev, warp_to_bev
 from .pipeline import line_image_xy
 from .result import FrameResult, Line
 from .search import search_around
@@ -77,13 +77,21 @@ def neighbour_lines(frame_bgr: np.ndarray, geometry: RoadGeometry | None, result
     if not width_px > 0:
         return ()
     priors = ((fits[0][0], fits[0][1], fits[0][2] - width_px), (fits[1][0], fits[1][1], fits[1][2] + width_px))
-    mask = lane_mask(warp_to_bev(frame_bgr, wide), cfg=config.threshold, m_per_px=wide.m_per_px,
-                     valid=_valid_core(wide, config.threshold))
+    valid = _valid_core(wide, config.threshold)
+    mask = lane_mask(warp_to_bev(frame_bgr, wide), cfg=config.threshold, m_per_px=wide.m_per_px, valid=valid)
     search_cfg = dataclasses.replace(config.search, band_margin_m=BAND_M, shared_curvature=False)
-    found = search_around(mask, priors[0], priors[1], cfg=search_cfg, m_per_px=wide.m_per_px,
-                          camera_x_px=wide.camera_x_px)
+    kw = {"m_per_px": wide.m_per_px, "camera_x_px": wide.camera_x_px}
+    found = search_around(mask, priors[0], priors[1], cfg=search_cfg, **kw)
+    cands = [found.left, found.right]
+    if config.threshold.use_joints and None in cands:
+        # a side without paint may be marked by dots along a slab joint, as the ego lane may
+        sides = tuple(c is None for c in cands)
+        sparse = sparse_cues_bev(frame_bgr, wide, cfg=config.threshold, valid=valid)
+        extra = search_around(sparse, priors[0], priors[1], sides=sides, **kw,
+                              cfg=dataclasses.replace(search_cfg, min_rows_frac=config.search.sparse_min_rows_frac))
+        cands = [c if c is not None else e for c, e in zip(cands, (extra.left, extra.right))]
     out = []
-    for cand, ego, side in ((found.left, fits[0], -1.0), (found.right, fits[1], 1.0)):
+    for cand, ego, side in ((cands[0], fits[0], -1.0), (cands[1], fits[1], 1.0)):
         if cand is None:
             continue
         gap = side * (float(eval_poly(cand.bev_fit, np.array([y0]))[0]) - float(eval_poly(ego, np.array([y0]))[0]))

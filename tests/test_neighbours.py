@@ -53,3 +53,26 @@ def test_nothing_without_an_ego_lane():
     frame = np.zeros((360, 640, 3), np.uint8)
     res = pipe.process(frame)
     assert neighbour_lines(frame, pipe.geometry, res, config=pipe.config) == ()
+
+
+def test_neighbours_marked_by_dots_on_concrete_are_found():
+    from tests.synthetic import draw_road
+
+    ego = SyntheticRoad(supersample=1, left_style="solid", left_colour="white", neighbour_lines=False,
+                        road_bgr=(150, 155, 155))
+    # 10 cm dots: shorter than paint's 15 cm minimum, so only the dots fallback sees them
+    outer = ego.with_(lane_width_m=3 * ego.lane_width_m, left_style="dots", right_style="dots", marking_width_m=0.10)
+    frame = np.maximum(draw_road(ego), draw_road(outer))       # same road and noise: dots added
+    pipe = LanePipeline()
+    with np.errstate(invalid="ignore"):
+        for _ in range(5):
+            res = pipe.process(frame)
+    assert res.measured
+    found = neighbour_lines(frame, pipe.geometry, res, config=pipe.config)
+    assert len(found) == 2
+    rows = np.linspace(ego.vanishing_point()[1] + 0.05 * ego.height_px, ego.height_px - 2, 16)
+    for line, xs in zip(found, outer.line_x_at_rows(rows)):
+        got = line.x_at_image_y(rows)
+        ok = np.isfinite(got) & np.isfinite(xs) & (xs > 0) & (xs < ego.width_px)
+        assert ok.sum() >= 4
+        assert np.abs(got[ok] - xs[ok]).max() < 0.02 * ego.width_px
