@@ -125,7 +125,7 @@ def _terminate_as_interrupt() -> None:
 
 def _cmd_video(args: argparse.Namespace) -> int:
     from .annotate import annotate_video
-    from .video import EncoderError, probe_video
+    from .video import EncoderError
 
     config = _load_config(args.config)
     _check_camera(args.camera)
@@ -134,7 +134,6 @@ def _cmd_video(args: argparse.Namespace) -> int:
         raise ValueError("OUT must differ from IN")
     if not Path(args.output).resolve().parent.is_dir():
         raise ValueError(f"no such folder for OUT: {Path(args.output).parent}")
-    probe_video(args.input)  # a clear error before anything starts
     _terminate_as_interrupt()
     bar = _Bar(sys.stderr.isatty())
     try:

@@ -47,6 +47,7 @@ import math
 import os
 import queue
 import re
+import select
 import subprocess
 import threading
 from collections.abc import Iterator
@@ -490,7 +491,7 @@ class FrameReader:
             yield index, item
             index += 1
         try:
-            self._proc.wait(timeout=self.stall_timeout_s)
+            wait_exit(self._proc, self.stall_timeout_s)
         except subprocess.TimeoutExpired:
             self.close()  # its output ended but it does not exit: do not wait for it
         self._stderr.join(timeout=5)
@@ -545,6 +546,31 @@ class FrameReader:
 
 # libx264's presets, fastest first: anything else makes ffmpeg fail once the job runs.
 X264_PRESETS = ("ultrafast", "superfast", "veryfast", "faster", "fast", "medium", "slow", "slower", "veryslow")
+
+
+def wait_exit(proc: subprocess.Popen, timeout_s: float) -> int:
+    """``proc.wait(timeout)`` without its polling: ``Popen.wait`` with a timeout sleeps in
+    steps of up to 50 ms, which every job paid twice at its end. A pidfd wakes us the
+    moment the process exits (Linux); elsewhere the plain wait is used.
+
+    Raises
+    ------
+    subprocess.TimeoutExpired
+    """
+    if proc.returncode is not None:
+        return proc.returncode
+    try:
+        fd = os.pidfd_open(proc.pid)
+    except (AttributeError, OSError):   # no pidfd here, or the process is already reaped
+        return proc.wait(timeout=timeout_s)
+    try:
+        poller = select.poll()
+        poller.register(fd, select.POLLIN)
+        if not poller.poll(max(0.0, timeout_s) * 1000.0):
+            raise subprocess.TimeoutExpired(proc.args, timeout_s)
+    finally:
+        os.close(fd)
+    return proc.wait()
 
 
 def even_size(width: int, height: int) -> tuple[int, int]:
@@ -679,7 +705,7 @@ class FrameWriter:
         except OSError:
             pass  # already broken: the exit status below tells why
         try:
-            rc = self._proc.wait(timeout=timeout_s)
+            rc = wait_exit(self._proc, timeout_s)
         except subprocess.TimeoutExpired:
             self.abort()
             raise EncoderError("the encoder did not finish in time") from None

@@ -281,3 +281,21 @@ def test_audio_mp4_cannot_hold_is_reencoded_to_aac(tmp_path, name):
     annotate_video(clip, out)
     dst = probe_stream(out)
     assert (dst["codec"], dst["audio"], dst["frames"]) == ("h264", "aac", 10)
+
+
+def test_wait_exit_returns_the_status_and_times_out():
+    import subprocess
+    import sys
+    import time
+
+    from lane.video import wait_exit
+
+    quick = subprocess.Popen([sys.executable, "-c", "raise SystemExit(3)"])
+    assert wait_exit(quick, 30.0) == 3
+    slow = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+    start = time.monotonic()
+    with pytest.raises(subprocess.TimeoutExpired):
+        wait_exit(slow, 0.2)
+    assert time.monotonic() - start < 5.0                  # it waited about 0.2 s, not 30
+    slow.kill()
+    assert wait_exit(slow, 30.0) != 0
