@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 
 from .config import LaneConfig, ThresholdConfig
+from .fit import eval_poly
 from .perspective import RoadGeometry, mask_bev_valid, sparse_cues_bev, warp_to_bev
 from .result import LaneMeasurement, LineMeasurement, SearchDebug
 from .search import search_around, sliding_window_search
@@ -106,8 +107,7 @@ def _without_lines(mask: np.ndarray, lines, *, half_width_px: float) -> np.ndarr
     for line in lines:
         if line is None:
             continue
-        a, b, c = line.bev_fit
-        pts = np.column_stack([(a * y + b) * y + c, y]).round().astype(np.int32)
+        pts = np.column_stack([eval_poly(line.bev_fit, y), y]).round().astype(np.int32)
         cv2.polylines(out, [pts], False, 0, thickness=max(1, round(2 * half_width_px)))
     return out
 
@@ -115,10 +115,9 @@ def _without_lines(mask: np.ndarray, lines, *, half_width_px: float) -> np.ndarr
 def _plausible_pair(left: LineMeasurement, right: LineMeasurement, geometry: RoadGeometry, config: LaneConfig) -> bool:
     """Whether two lines can bound one lane: their distance at the nearest row (metres)
     and their directions there (lane lines are parallel; a car's edge is not)."""
-    y = geometry.bev_size[1] - 1.0
-    (al, bl, cl), (ar, br, cr) = left.bev_fit, right.bev_fit
-    width_m = (((ar * y + br) * y + cr) - ((al * y + bl) * y + cl)) * geometry.m_per_px
-    spread = (2 * ar * y + br) - (2 * al * y + bl)
+    y = np.array([geometry.bev_size[1] - 1.0])
+    width_m = float(eval_poly(right.bev_fit, y)[0] - eval_poly(left.bev_fit, y)[0]) * geometry.m_per_px
+    spread = (2 * right.bev_fit[0] - 2 * left.bev_fit[0]) * y[0] + right.bev_fit[1] - left.bev_fit[1]
     return (config.tracking.width_min_m <= width_m <= config.tracking.width_max_m
             and abs(spread) <= config.tracking.parallel_max_rad)
 

@@ -91,10 +91,10 @@ def neighbour_lines(frame_bgr: np.ndarray, geometry: RoadGeometry | None, result
                               cfg=dataclasses.replace(search_cfg, min_rows_frac=config.search.sparse_min_rows_frac))
         cands = [c if c is not None else e for c, e in zip(cands, (extra.left, extra.right))]
     out = []
-    for cand, ego, side in ((cands[0], fits[0], -1.0), (cands[1], fits[1], 1.0)):
+    for cand, ego, ego_x, side in ((cands[0], fits[0], xl, -1.0), (cands[1], fits[1], xr, 1.0)):
         if cand is None:
             continue
-        gap = side * (float(eval_poly(cand.bev_fit, np.array([y0]))[0]) - float(eval_poly(ego, np.array([y0]))[0]))
+        gap = side * (float(eval_poly(cand.bev_fit, np.array([y0]))[0]) - ego_x)
         spread = (2 * cand.bev_fit[0] * y0 + cand.bev_fit[1]) - (2 * ego[0] * y0 + ego[1])
         if not (SPACING_RANGE[0] * width_px <= gap <= SPACING_RANGE[1] * width_px and abs(spread) <= MAX_SPREAD):
             continue

@@ -24,7 +24,7 @@ import cv2
 import numpy as np
 
 from .config import GeometryConfig, ThresholdConfig
-from .threshold import lane_mask, thin_cues
+from .threshold import as_mask, lane_mask, thin_cues
 
 # VP estimation and hood detection run on a copy of this width: the Hough and edge
 # parameters are then in stable units, and the cost does not grow with the frame.
@@ -436,6 +436,24 @@ def _lane_width_from_markings(
     return geometry.lane_width_px * ratio
 
 
+def _refined_width(frame_bgr, vp, bottom: float, width: float | None, size, *, cfg: GeometryConfig,
+                   tcfg: ThresholdConfig) -> float | None:
+    """The lane width (image px at ``bottom``) after two marking-peak passes (the view
+    changes with the scale); ``width`` is the segment-based first guess, None if none."""
+    try:
+        if width is not None and not _plausible_width(width, vp, size, bottom, cfg=cfg):
+            width = None
+        for _ in range(2):
+            g = build_geometry(size, vp, cfg=cfg, bottom_y=bottom, lane_width_px=width, source="auto")
+            better = _lane_width_from_markings(frame_bgr, g, cfg=cfg, tcfg=tcfg) if frame_bgr.ndim == 3 else None
+            if better is None or not _plausible_width(better, vp, size, bottom, cfg=cfg):
+                break
+            width = better
+    except ValueError:
+        pass
+    return width
+
+
 def estimate_geometry(
     frame_bgr: np.ndarray,
     *,
@@ -489,20 +507,10 @@ def estimate_geometry(
     # The segment-based width is a first guess; the marking pixels in the bird's-eye view
     # (two refinement passes: the view changes with the scale) decide.
     tcfg = threshold_cfg or ThresholdConfig()
-    fixed_width = cfg.override_lane_width_frac > 0
-    if fixed_width:
-        width = cfg.override_lane_width_frac * size[0]
-    try:
-        if width is not None and not fixed_width and not _plausible_width(width, vp, size, bottom, cfg=cfg):
-            width = None
-        for _ in range(0 if fixed_width else 2):
-            g = build_geometry(size, vp, cfg=cfg, bottom_y=bottom, lane_width_px=width, source="auto")
-            better = _lane_width_from_markings(frame_bgr, g, cfg=cfg, tcfg=tcfg) if frame_bgr.ndim == 3 else None
-            if better is None or not _plausible_width(better, vp, size, bottom, cfg=cfg):
-                break
-            width = better
-    except ValueError:
-        pass
+    if cfg.override_lane_width_frac > 0:
+        width = cfg.override_lane_width_frac * size[0]   # the scale is given: nothing to measure
+    else:
+        width = _refined_width(frame_bgr, vp, bottom, width, size, cfg=cfg, tcfg=tcfg)
     if previous is not None and previous.source == "auto":
         a = cfg.vp_blend
         pvx, pvy = previous.vanishing_point
@@ -605,9 +613,9 @@ def sparse_cues_bev(
     them away. They are found in the frame band by band (``threshold.thin_cues``), each
     band's mask widened to one bird's-eye px before it is warped. Joints must run
     ``cfg.joint_min_length_m`` along the road; bright runs longer than
-    ``cfg.dot_max_length_m`` are paint, not dots, and left out. The mask is returned empty when it lights
-    more than ``cfg.sparse_max_fill`` of the view: such cues are trusted only where they
-    are sparse (road texture, noise and gravel light up everywhere).
+    ``cfg.dot_max_length_m`` are paint, not dots, and are left out. The mask is returned
+    empty when it lights more than ``cfg.sparse_max_fill`` of the view: such cues are
+    trusted only where they are sparse (road texture, noise and gravel light up everywhere).
 
     Parameters
     ----------
@@ -649,7 +657,7 @@ def sparse_cues_bev(
         bev_dots = cv2.subtract(bev_dots, cv2.morphologyEx(bev_dots, cv2.MORPH_OPEN, np.ones((paint_px, 1), np.uint8)))
     mask = cv2.bitwise_or(bev_dots, bev_joints)
     if valid is not None:
-        mask = cv2.bitwise_and(mask, valid if valid.dtype == np.uint8 else valid.astype(np.uint8) * 255)
+        mask = cv2.bitwise_and(mask, as_mask(valid))
     area = mask.size if valid is None else int(np.count_nonzero(valid))
     if cv2.countNonZero(mask) > cfg.sparse_max_fill * max(area, 1):
         return np.zeros_like(mask)

@@ -87,6 +87,11 @@ def thin_cues(light: np.ndarray, *, cfg: ThresholdConfig, px_per_m: float) -> tu
     return _bright_ridges(light, level, d, cfg=cfg), _dark_ridges(light, level, d_joint, cfg=cfg)
 
 
+def as_mask(valid: np.ndarray) -> np.ndarray:
+    """A bool or 0/255 mask as uint8 0/255 (what OpenCV's masked ops take)."""
+    return valid if valid.dtype == np.uint8 else valid.astype(np.uint8) * 255
+
+
 def marking_half_width_px(m_per_px: float, *, cfg: ThresholdConfig) -> int:
     """Distance (px) from a marking's centre at which the road is sampled on each side."""
     return max(2, math.ceil(0.5 * cfg.marking_max_width_m / max(m_per_px, 1e-6)) + 1)
@@ -135,7 +140,7 @@ def lane_mask(
     )
     mask = cv2.bitwise_or(white, yellow)
     if valid is not None:
-        mask = cv2.bitwise_and(mask, valid if valid.dtype == np.uint8 else valid.astype(np.uint8) * 255)
+        mask = cv2.bitwise_and(mask, as_mask(valid))
     # Paint is elongated along the road (vertical in the bird's-eye view): an opening
     # with a short vertical bar drops specks but keeps every marking.
     run_px = round(cfg.min_length_m / max(m_per_px, 1e-6))
@@ -144,4 +149,4 @@ def lane_mask(
     return mask
 
 
-__all__ = ["lane_mask", "marking_half_width_px", "thin_cues"]
+__all__ = ["as_mask", "lane_mask", "marking_half_width_px", "thin_cues"]
