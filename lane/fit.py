@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import numpy.ma  # np.median imports it lazily (~30 ms): pay at import, not in the first frame
 
@@ -33,6 +35,12 @@ def fit_poly(
     ValueError
         With fewer points than coefficients.
     """
+    xs, ys, w = _checked(xs, ys, weights, degree)
+    return _fit(xs, ys, w, degree)
+
+
+def _checked(xs, ys, weights, degree: int):
+    """Return xs, ys and the clipped weights as float64 arrays, or raise ValueError."""
     xs = np.asarray(xs, dtype=np.float64)
     ys = np.asarray(ys, dtype=np.float64)
     if xs.shape != ys.shape or xs.ndim != 1:
@@ -40,37 +48,56 @@ def fit_poly(
     if len(xs) < degree + 1:
         raise ValueError(f"need at least {degree + 1} points to fit, got {len(xs)}")
     w = np.ones_like(xs) if weights is None else np.maximum(np.asarray(weights, np.float64), 0.0)
+    return xs, ys, w
+
+
+def _fit(xs: np.ndarray, ys: np.ndarray, w: np.ndarray, degree: int) -> tuple[float, float, float]:
+    """:func:`fit_poly` on checked float64 arrays and non-negative weights ``w``."""
     # Centre and scale y first: a raw y**2 column in px is badly conditioned.
     y0 = float(ys.sum()) / len(ys)
     ys_ = max(float(ys.max() - ys.min()), 1.0)
     t = (ys - y0) / ys_
-    # Weighted normal equations from power sums (dot products): a 3x3 solve, far cheaper
-    # than lstsq on (N, 3) and well conditioned because t is in [-1, 1].
+    # Weighted normal equations from power sums (dot products), solved in closed form:
+    # far cheaper than lstsq on (N, 3) (or a LAPACK call on 3x3), and well conditioned
+    # because t is in [-1, 1].
     wt = w * t
     s0, s1 = float(w.sum()), float(wt.sum())
     r0, r1 = float(w @ xs), float(wt @ xs)
     if degree == 2:
         wt2 = wt * t
         s2, s3, s4 = float(wt2.sum()), float(wt2 @ t), float(wt2 @ (t * t))
-        ata = np.array([[s0, s1, s2], [s1, s2, s3], [s2, s3, s4]])
-        rhs = np.array([r0, r1, float(wt2 @ xs)])
+        p0, p1, p2 = _solve_sym3(s0, s1, s2, s3, s4, r0, r1, float(wt2 @ xs))
     else:
         s2 = float(wt @ t)
-        ata = np.array([[s0, s1], [s1, s2]])
-        rhs = np.array([r0, r1])
-    try:
-        sol = np.linalg.solve(ata, rhs)                          # coefficients of t^0 .. t^degree
-    except np.linalg.LinAlgError:
-        sol = np.linalg.lstsq(ata, rhs, rcond=None)[0]
-    if degree == 2:
-        p0, p1, p2 = sol
-    else:
-        (p0, p1), p2 = sol, 0.0
+        det = s0 * s2 - s1 * s1
+        if det != 0.0 and math.isfinite(det):
+            p0, p1 = (s2 * r0 - s1 * r1) / det, (s0 * r1 - s1 * r0) / det
+        else:
+            p0, p1 = np.linalg.lstsq(np.array([[s0, s1], [s1, s2]]), np.array([r0, r1]), rcond=None)[0]
+        p2 = 0.0
     # Back to x = a*y^2 + b*y + c in the original y.
     a = p2 / ys_**2
     b = p1 / ys_ - 2.0 * p2 * y0 / ys_**2
     c = p0 - p1 * y0 / ys_ + p2 * y0**2 / ys_**2
     return float(a), float(b), float(c)
+
+
+def _solve_sym3(s0: float, s1: float, s2: float, s3: float, s4: float, r0: float, r1: float, r2: float):
+    """Solve ``[[s0, s1, s2], [s1, s2, s3], [s2, s3, s4]] @ p = r`` (a Hankel matrix of power sums).
+
+    Cramer's rule on plain floats; a singular system gets the least-squares solution.
+    """
+    c00, c01, c02 = s2 * s4 - s3 * s3, s2 * s3 - s1 * s4, s1 * s3 - s2 * s2
+    c11, c12, c22 = s0 * s4 - s2 * s2, s1 * s2 - s0 * s3, s0 * s2 - s1 * s1
+    det = s0 * c00 + s1 * c01 + s2 * c02
+    if det == 0.0 or not math.isfinite(det):
+        ata = np.array([[s0, s1, s2], [s1, s2, s3], [s2, s3, s4]])
+        return tuple(np.linalg.lstsq(ata, np.array([r0, r1, r2]), rcond=None)[0])
+    return (
+        (c00 * r0 + c01 * r1 + c02 * r2) / det,
+        (c01 * r0 + c11 * r1 + c12 * r2) / det,
+        (c02 * r0 + c12 * r1 + c22 * r2) / det,
+    )
 
 
 def fit_poly_robust(
@@ -89,19 +116,19 @@ def fit_poly_robust(
     fit : (a, b, c)
     inliers : ndarray (N,) bool
     """
-    xs = np.asarray(xs, dtype=np.float64)
-    ys = np.asarray(ys, dtype=np.float64)
+    xs, ys, w = _checked(xs, ys, weights, degree)
     inl = np.ones(len(xs), dtype=bool)
-    fit = fit_poly(xs, ys, weights=weights, degree=degree)
+    fit = _fit(xs, ys, w, degree)
     for _ in range(iterations):
         res = np.abs(eval_poly(fit, ys) - xs)
-        # The gate widens to the residual spread's own scale when the first fit is poor.
-        gate = max(max_residual, 2.5 * _median(res[inl]) if inl.any() else max_residual)
+        # The gate widens to the residual spread's own scale when the first fit is poor
+        # (``inl`` is never empty: it keeps at least degree + 1 points).
+        gate = max(max_residual, 2.5 * _median(res[inl]))
         new = res <= gate
-        if new.sum() < degree + 1 or np.array_equal(new, inl):
+        if np.count_nonzero(new) < degree + 1 or (new == inl).all():
             break
         inl = new
-        fit = fit_poly(xs[inl], ys[inl], weights=None if weights is None else np.asarray(weights)[inl], degree=degree)
+        fit = _fit(xs[inl], ys[inl], w[inl], degree)
     return fit, inl
 
 

@@ -12,6 +12,8 @@ the same defaults hold for any camera and view size.
 
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 
@@ -55,6 +57,7 @@ class _Pixels:
 
     def __init__(self, mask: np.ndarray):
         self.h = mask.shape[0]
+        self.rows = np.arange(self.h, dtype=np.float64)  # every row's y, for fits over all rows
         pts = cv2.findNonZero(mask)   # (N, 1, 2) int32 [x, y]; None when the mask is empty
         if pts is None:
             pts = np.zeros((0, 1, 2), np.int32)
@@ -63,17 +66,23 @@ class _Pixels:
 
     def around(self, fit, band_px: float):
         """Counts and x-sums per row (all rows) of pixels within ``band_px`` of ``fit``."""
-        x_pred = eval_poly(fit, np.arange(self.h))
-        sel = np.abs(self.xs - x_pred[self.ys]) <= band_px
-        n = np.bincount(self.ys[sel], minlength=self.h)
-        sx = np.bincount(self.ys[sel], weights=self.xs[sel], minlength=self.h)
+        return self.near(eval_poly(fit, self.rows), band_px)
+
+    def near(self, x_pred: np.ndarray, band_px: float):
+        """Counts and x-sums per row of pixels within ``band_px`` of ``x_pred`` (one x per row)."""
+        dist = x_pred[self.ys]
+        np.subtract(self.xs, dist, out=dist)
+        sel = np.abs(dist, out=dist) <= band_px
+        ys = self.ys[sel]
+        n = np.bincount(ys, minlength=self.h)
+        sx = np.bincount(ys, weights=self.xs[sel], minlength=self.h)
         return n, sx
 
 
 def _scales(shape, m_per_px: float | None, camera_x_px: float | None):
     _h, w = shape
     m = m_per_px if m_per_px and m_per_px > 0 else _DEFAULT_VIEW_WIDTH_M / max(w, 1)
-    cam = camera_x_px if camera_x_px is not None and np.isfinite(camera_x_px) else w / 2.0
+    cam = camera_x_px if camera_x_px is not None and math.isfinite(camera_x_px) else w / 2.0
     return m, float(cam)
 
 
@@ -84,10 +93,10 @@ def _line_from_rows(rows, n, sx, shape, *, cfg: SearchConfig, m_per_px: float, i
     n_lit = int(np.count_nonzero(lit))
     if n_lit < max(3, cfg.min_rows_frac * h):
         return None
-    ys = rows[lit].astype(np.float64)
+    ys = rows[lit].astype(np.float64, copy=False)
     n = n[lit]
     xs = sx[lit] / n
-    wts = np.minimum(n, 8).astype(np.float64)  # a blob's width should not outvote the line's length
+    wts = np.minimum(n, 8.0)  # a blob's width should not outvote the line's length
     span = float(ys.max() - ys.min())
     if span < cfg.min_span_frac * h:
         return None
@@ -102,7 +111,7 @@ def _line_from_rows(rows, n, sx, shape, *, cfg: SearchConfig, m_per_px: float, i
     yi = ys[inl]
     y_top, y_bot = float(yi.min()), float(yi.max())
     res = eval_poly(fit, yi) - xs[inl]
-    rms = float(np.sqrt(res @ res / n_inl))
+    rms = math.sqrt(float(res @ res) / n_inl)
     # Paint gives centroids on a smooth curve; noise and clutter scatter them over the band.
     if rms > cfg.max_rms_m / m_per_px or n_inl < cfg.min_inlier_frac * n_lit:
         return None
@@ -126,7 +135,7 @@ def _refine(pix: _Pixels, line: LineMeasurement | None, shape, *, cfg: SearchCon
         return line
     n, sx = pix.around(line.bev_fit, cfg.refine_band_m / m_per_px)
     # One robust pass is enough here: the narrow band has already dropped the clutter.
-    better = _line_from_rows(np.arange(shape[0]), n, sx, shape, cfg=cfg, m_per_px=m_per_px, iterations=1)
+    better = _line_from_rows(pix.rows, n, sx, shape, cfg=cfg, m_per_px=m_per_px, iterations=1)
     return better if better is not None else line
 
 
@@ -143,30 +152,33 @@ def _shared_curvature(
         return left, right
     h = shape[0]
     band = cfg.refine_band_m / m_per_px
-    t_all, x_all, w_all, side_all = [], [], [], []
-    for side, line in enumerate((left, right)):
+    y_all, x_all, w_all = [], [], []
+    for line in (left, right):
         n, sx = pix.around(line.bev_fit, band)
         lit = n > 0
-        ys = np.nonzero(lit)[0].astype(np.float64)
-        t_all.append(ys)
-        x_all.append(sx[lit] / n[lit])
-        w_all.append(np.minimum(n[lit], 8).astype(np.float64))
-        side_all.append(np.full(len(ys), side))
-    ys = np.concatenate(t_all)
+        n = n[lit]
+        y_all.append(pix.rows[lit])
+        x_all.append(sx[lit] / n)
+        w_all.append(np.minimum(n, 8.0))
+    n_left = len(y_all[0])
+    ys = np.concatenate(y_all)
     xs = np.concatenate(x_all)
     wt = np.concatenate(w_all)
-    side = np.concatenate(side_all)
     if len(ys) < 6:
         return left, right
     y0, ys_ = 0.5 * h, 0.5 * h     # t in [-1, 1] over the view
     t = (ys - y0) / ys_
-    a_mat = np.column_stack(
-        [t**2, np.where(side == 0, t, 0.0), side == 0, np.where(side == 1, t, 0.0), side == 1]
-    ).astype(np.float64)
+    # Columns t**2 (shared), then t and 1 on the left line's rows, t and 1 on the right's.
+    a_mat = np.zeros((len(t), 5))
+    a_mat[:, 0] = t * t
+    a_mat[:n_left, 1] = t[:n_left]
+    a_mat[:n_left, 2] = 1.0
+    a_mat[n_left:, 3] = t[n_left:]
+    a_mat[n_left:, 4] = 1.0
     # Weighted normal equations (5x5): cheaper than lstsq, fine with t in [-1, 1].
     aw = a_mat * wt[:, None]
     try:
-        coef = np.linalg.solve(aw.T @ a_mat, aw.T @ xs)
+        coef = np.linalg.solve(aw.T @ a_mat, aw.T @ xs).tolist()
     except np.linalg.LinAlgError:
         return left, right
     p2 = coef[0]
@@ -237,6 +249,15 @@ def _windows(pre: _Prefix, x_start: int, *, cfg: SearchConfig, m_per_px: float):
     if not rows_all:
         return np.zeros(0, int), np.zeros(0, int), np.zeros(0, int), boxes
     return np.concatenate(rows_all), np.concatenate(n_all), np.concatenate(sx_all), boxes
+
+
+def _band_boxes(x_pred: np.ndarray, band_px: float, *, step: int) -> list[tuple[int, int, int, int]]:
+    """Boxes ``(x0, y0, x1, y1)`` (bev px) covering a band of ``step`` rows each, for the debug view."""
+    h = len(x_pred)
+    starts = np.arange(0, h, step)
+    x0 = np.floor(np.minimum.reduceat(x_pred, starts) - band_px).tolist()
+    x1 = np.ceil(np.maximum.reduceat(x_pred, starts) + band_px).tolist()
+    return [(int(lo), r0, int(hi), min(h, r0 + step)) for lo, r0, hi in zip(x0, starts.tolist(), x1)]
 
 
 def sliding_window_search(
@@ -320,22 +341,17 @@ def search_around(
     m, cam = _scales(shape, m_per_px, camera_x_px)
     pix = _Pixels(bev_mask)
     band = cfg.band_margin_m / m
-    rows = np.arange(h)
     lines: list[LineMeasurement | None] = [None, None]
     boxes: list[tuple[int, int, int, int]] = []
     for i, fit in enumerate((left_fit, right_fit)):
         if fit is None or not sides[i]:
             continue
-        n, sx = pix.around(fit, band)
-        lines[i] = _refine(pix, _line_from_rows(rows, n, sx, shape, cfg=cfg, m_per_px=m), shape, cfg=cfg, m_per_px=m)
+        x_pred = eval_poly(fit, pix.rows)
+        n, sx = pix.near(x_pred, band)
+        line = _line_from_rows(pix.rows, n, sx, shape, cfg=cfg, m_per_px=m)
+        lines[i] = _refine(pix, line, shape, cfg=cfg, m_per_px=m)
         if debug:
-            x_pred = eval_poly(fit, rows)
-            step = max(1, h // max(1, cfg.n_windows))
-            boxes.extend(
-                (int(np.floor(x_pred[r0:r0 + step].min() - band)), r0,
-                 int(np.ceil(x_pred[r0:r0 + step].max() + band)), min(h, r0 + step))
-                for r0 in range(0, h, step)
-            )
+            boxes.extend(_band_boxes(x_pred, band, step=max(1, h // max(1, cfg.n_windows))))
     missing = (left_fit is None and sides[0], right_fit is None and sides[1])
     if any(missing):
         found = sliding_window_search(bev_mask, cfg=cfg, m_per_px=m, camera_x_px=cam, debug=debug, sides=missing, _pixels=pix)
