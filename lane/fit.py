@@ -146,7 +146,11 @@ def eval_poly(fit: tuple[float, float, float], ys: np.ndarray) -> np.ndarray:
     """Return x = a*y**2 + b*y + c at ``ys``."""
     a, b, c = fit
     ys = np.asarray(ys, dtype=np.float64)
-    return (a * ys + b) * ys + c
+    x = a * ys
+    x += b
+    x *= ys
+    x += c
+    return x
 
 
 __all__ = ["eval_poly", "fit_poly", "fit_poly_robust"]

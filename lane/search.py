@@ -72,7 +72,7 @@ class _Pixels:
         """Counts and x-sums per row of pixels within ``band_px`` of ``x_pred`` (one x per row)."""
         dist = x_pred[self.ys]
         np.subtract(self.xs, dist, out=dist)
-        sel = np.abs(dist, out=dist) <= band_px
+        sel = (np.abs(dist, out=dist) <= band_px).nonzero()[0]  # indices: cheaper to gather than a mask
         ys = self.ys[sel]
         n = np.bincount(ys, minlength=self.h)
         sx = np.bincount(ys, weights=self.xs[sel], minlength=self.h)
@@ -89,8 +89,8 @@ def _scales(shape, m_per_px: float | None, camera_x_px: float | None):
 def _line_from_rows(rows, n, sx, shape, *, cfg: SearchConfig, m_per_px: float, iterations: int = 2) -> LineMeasurement | None:
     """Fit one line to per-row centroids; None when too little of the view supports it."""
     h, _ = shape
-    lit = n > 0
-    n_lit = int(np.count_nonzero(lit))
+    lit = n.nonzero()[0]  # counts are >= 0
+    n_lit = len(lit)
     if n_lit < max(3, cfg.min_rows_frac * h):
         return None
     ys = rows[lit].astype(np.float64, copy=False)
