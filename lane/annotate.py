@@ -5,6 +5,9 @@ thread that fills pooled frame buffers), the pipeline and HUD in the calling thr
 the ffmpeg encoder (plus the writer thread that pipes finished frames to it). Frames are
 never copied between the three: a decoded buffer is processed, drawn on in place, written,
 and handed back to the decoder's pool. The bounded pool keeps memory flat with video length.
+Frames stay in the codecs' I420 layout throughout (``lane.yuv``): the pipeline reads its
+bird's-eye view from the planes and the HUD draws plane by plane, so no frame is converted
+to BGR and back (odd-sized videos, which I420 cannot hold, are the exception).
 
 This module is the job function the web worker calls; it knows nothing about HTTP.
 """
@@ -23,6 +26,7 @@ from .config import LaneConfig
 from .hud import NumberHold, draw_hud, hud_text
 from .telemetry import TelemetryRecorder
 from .video import EncoderError, FrameReader, FrameWriter, VideoError, estimate_total, even_size, probe_video
+from .yuv import I420Frame, as_bgr
 
 # Progress and cancel callbacks run at most this often (s): cheap for a worker that
 # writes progress to Redis, still smooth for a progress bar.
@@ -103,7 +107,7 @@ def annotate_video(src, dst, *, config: LaneConfig | None = None, camera=None, p
     if max_duration_s is not None and info.duration_s and info.duration_s > max_duration_s + 1e-3:
         warnings.append(f"only the first {max_duration_s:g} s of {info.duration_s:.1f} s were processed")
 
-    reader = FrameReader(src, info, max_duration_s=max_duration_s)
+    reader = FrameReader(src, info, max_duration_s=max_duration_s, i420=True)
     writer = telemetry = None
     try:
         writer = FrameWriter(dst, width=info.width, height=info.height, fps=info.fps, preset=preset,
@@ -123,9 +127,9 @@ def annotate_video(src, dst, *, config: LaneConfig | None = None, camera=None, p
                 if progress is not None:
                     progress(done, total)
             if undistort is not None:
-                straight = undistort(frame)
+                straight = undistort(as_bgr(frame))
                 reader.release(frame)
-                frame = straight
+                frame = I420Frame.from_bgr(straight) if isinstance(frame, I420Frame) else straight
             result = pipeline.process(frame)
             draw_hud(frame, result, cfg=hud_cfg, text=hold(hud_text(result)))
             telemetry.add(index, result)

@@ -10,10 +10,11 @@ import numpy as np
 
 from .config import LaneConfig, ThresholdConfig
 from .fit import eval_poly
-from .perspective import RoadGeometry, mask_bev_valid, sparse_cues_bev, warp_to_bev
+from .perspective import RoadGeometry, mask_bev_valid, sparse_cues_bev, warp_chroma_to_bev, warp_to_bev
 from .result import LaneMeasurement, LineMeasurement, SearchDebug
 from .search import search_around, sliding_window_search
-from .threshold import lane_mask, marking_half_width_px
+from .threshold import colour_features, marking_half_width_px, marking_mask, yuv_features
+from .yuv import I420Frame, yellowness
 
 Fit = tuple[float, float, float]
 
@@ -26,25 +27,17 @@ def _valid_core(geometry: RoadGeometry, cfg: ThresholdConfig) -> np.ndarray:
     return cv2.erode(valid, np.ones((1, 2 * d + 3), np.uint8)) * np.uint8(255)   # uint8 0/255: cheap to AND
 
 
-def bev_marking_mask(frame_bgr: np.ndarray, geometry: RoadGeometry, *, cfg: ThresholdConfig) -> np.ndarray:
-    """Warp a frame to the bird's-eye view and return its marking mask.
-
-    Parameters
-    ----------
-    frame_bgr : ndarray (H, W, 3) uint8, BGR; same size as ``geometry.image_size``
-    geometry : RoadGeometry
-    cfg : ThresholdConfig
-
-    Returns
-    -------
-    ndarray (bev_h, bev_w) uint8, 0/255
-    """
-    bev = warp_to_bev(frame_bgr, geometry)
-    return lane_mask(bev, cfg=cfg, m_per_px=geometry.m_per_px, valid=_valid_core(geometry, cfg))
+def bev_features(frame, geometry: RoadGeometry) -> tuple[np.ndarray, np.ndarray]:
+    """The bird's-eye (lightness, yellowness) of a BGR array or an ``I420Frame``."""
+    if isinstance(frame, I420Frame):
+        # yellowness at chroma size first: one plane to warp instead of two
+        yel = warp_chroma_to_bev(yellowness(frame.u, frame.v), geometry)
+        return yuv_features(warp_to_bev(frame.y, geometry), yel)
+    return colour_features(warp_to_bev(frame, geometry))
 
 
 def measure_lane(
-    frame_bgr: np.ndarray,
+    frame,
     geometry: RoadGeometry,
     *,
     config: LaneConfig,
@@ -55,7 +48,7 @@ def measure_lane(
 
     Parameters
     ----------
-    frame_bgr : ndarray (H, W, 3) uint8, BGR; same size as ``geometry.image_size``
+    frame : ndarray (H, W, 3) uint8 BGR or I420Frame; same size as ``geometry.image_size``
     geometry : RoadGeometry
     config : LaneConfig
     prior : (left_fit, right_fit), optional
@@ -69,9 +62,8 @@ def measure_lane(
     LaneMeasurement
     """
     tcfg = config.threshold
-    bev = warp_to_bev(frame_bgr, geometry)
     valid = _valid_core(geometry, tcfg)
-    mask = lane_mask(bev, cfg=tcfg, m_per_px=geometry.m_per_px, valid=valid)
+    mask = marking_mask(*bev_features(frame, geometry), cfg=tcfg, m_per_px=geometry.m_per_px, valid=valid)
     kw = {"cfg": config.search, "m_per_px": geometry.m_per_px, "camera_x_px": geometry.camera_x_px, "debug": debug}
     if cv2.countNonZero(mask) > tcfg.paint_max_fill * max(cv2.countNonZero(valid), 1):
         # Paint is a few thin lines; a view this full is noise or texture, not a road.
@@ -83,7 +75,7 @@ def measure_lane(
     # A side without paint, or a pair of "paint" lines that cannot be one lane (a car's
     # bright edge, a kerb), may be a concrete road marked only by dots along the slab
     # joints: search those cues too, and keep paint wherever it makes a plausible lane.
-    joints = sparse_cues_bev(frame_bgr, geometry, cfg=tcfg, valid=valid)
+    joints = sparse_cues_bev(frame, geometry, cfg=tcfg, valid=valid)
     if cv2.countNonZero(joints) == 0:
         return meas
     # The paint lines found are candidates already: the cues must offer other lines.
@@ -133,4 +125,4 @@ def _choose_pair(lefts, rights, geometry: RoadGeometry, config: LaneConfig):
     return (lefts[0] if lefts[0] is not None else lefts[1]), (rights[0] if rights[0] is not None else rights[1])
 
 
-__all__ = ["bev_marking_mask", "measure_lane"]
+__all__ = ["bev_features", "measure_lane"]

@@ -22,6 +22,7 @@ import numpy as np
 
 from .config import HudConfig
 from .result import Departure, Direction, FrameResult, Line, LineType
+from .yuv import YUV_OFFSET, I420Frame, frame_size, yuv_colour, yuv_linear
 
 FONT = cv2.FONT_HERSHEY_SIMPLEX
 WHITE = (255, 255, 255)
@@ -194,37 +195,65 @@ def _scale(width: int, height: int, min_text_scale: float = 0.5) -> _Scale:
 ROAD_GREY = 110.0
 
 
-def _fill_lane(frame: np.ndarray, poly: np.ndarray, colour, alpha: float) -> None:
+def _planes(frame) -> tuple[tuple[np.ndarray, int, int | None], ...]:
+    """What to draw on: (plane, shift, channel) per plane. A BGR frame is one 3-channel
+    plane (channel None: colours are BGR); an I420 frame is Y at full size and U, V at
+    half size (shift 1: full-size coordinates are halved), colours converted per plane."""
+    if isinstance(frame, I420Frame):
+        return (frame.y, 0, 0), (frame.u, 1, 1), (frame.v, 1, 2)
+    return ((frame, 0, None),)
+
+
+@functools.lru_cache(maxsize=64)
+def _plane_colour(colour: tuple, channel: int | None):
+    """A BGR colour as a plane draws it: the tuple itself, or its Y, U or V value."""
+    return colour if channel is None else yuv_colour(colour)[channel]
+
+
+def _fill_lane(frame, poly: np.ndarray, colour, alpha: float) -> None:
     """Tint the polygon towards ``colour``, touching only its bounding box.
 
     ``x + alpha * (colour - x)`` is approximated by ``x + alpha * (colour - ROAD_GREY)``:
-    two saturating masked adds instead of a float blend (~3x cheaper, looks the same).
+    saturating masked adds instead of a float blend (~3x cheaper, looks the same).
     """
-    h, w = frame.shape[:2]
-    x0, y0 = np.maximum(poly.min(axis=0), 0)
-    x1, y1 = np.minimum(poly.max(axis=0) + 1, (w, h))
-    if x1 <= x0 or y1 <= y0:
-        return
-    roi = frame[y0:y1, x0:x1]
-    mask = np.zeros(roi.shape[:2], np.uint8)
-    cv2.fillPoly(mask, [poly - np.array([x0, y0], np.int32)], 255)
-    delta = [alpha * (c - ROAD_GREY) for c in colour]
-    cv2.add(roi, tuple(max(0.0, d) for d in delta) + (0.0,), dst=roi, mask=mask)
-    cv2.subtract(roi, tuple(max(0.0, -d) for d in delta) + (0.0,), dst=roi, mask=mask)
+    grey = (ROAD_GREY,) * 3
+    masks: dict[int, tuple] = {}     # U and V share theirs
+    for plane, shift, ch in _planes(frame):
+        if shift not in masks:
+            h, w = plane.shape[:2]
+            x0, y0 = np.maximum(poly.min(axis=0) >> shift, 0)
+            x1, y1 = np.minimum((poly.max(axis=0) >> shift) + 1, (w, h))
+            if x1 <= x0 or y1 <= y0:
+                return
+            mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
+            # full-size points with `shift` fractional bits: OpenCV halves them for chroma
+            cv2.fillPoly(mask, [poly - (np.array([x0, y0], np.int32) << shift)], 255, shift=shift)
+            masks[shift] = (slice(y0, y1), slice(x0, x1), mask)
+        rows, cols, mask = masks[shift]
+        roi = plane[rows, cols]
+        c, g = _plane_colour(colour, ch), _plane_colour(grey, ch)
+        delta = [alpha * (a - b) for a, b in zip(c, g)] if ch is None else [alpha * (c - g)]
+        up, down = [max(0.0, d) for d in delta], [max(0.0, -d) for d in delta]
+        if any(up):
+            cv2.add(roi, (*up, 0.0), dst=roi, mask=mask)
+        if any(down):
+            cv2.subtract(roi, (*down, 0.0), dst=roi, mask=mask)
 
 
-def _draw_line(frame: np.ndarray, line: Line, colour, thick: int) -> None:
+def _draw_line(frame, line: Line, colour, thick: int) -> None:
     pts = np.round(line.image_xy).astype(np.int32)
     if len(pts) < 2:
         return
     # anti-aliasing a 4+ px line costs 4x and hardly shows: only thin lines get it
     kind = cv2.LINE_AA if thick < 4 else cv2.LINE_8
-    if line.measured:
-        cv2.polylines(frame, [pts], False, colour, thick, kind)
-        return
-    # a predicted line is drawn dashed so it is never mistaken for a measured one
-    for i in range(0, len(pts) - 1, 2):
-        cv2.line(frame, tuple(map(int, pts[i])), tuple(map(int, pts[i + 1])), colour, thick, kind)
+    for plane, shift, ch in _planes(frame):
+        c, t = _plane_colour(colour, ch), max(1, round(thick / (1 << shift)))
+        if line.measured:
+            cv2.polylines(plane, [pts], False, c, t, kind, shift)
+            continue
+        # a predicted line is drawn dashed so it is never mistaken for a measured one
+        for i in range(0, len(pts) - 1, 2):
+            cv2.line(plane, tuple(map(int, pts[i])), tuple(map(int, pts[i + 1])), c, t, kind, shift)
 
 
 def _draw_arrow(frame: np.ndarray, box: tuple[int, int, int, int], bend: float, colour) -> None:
@@ -309,12 +338,15 @@ def _panel_layout(text: HudText, sc: _Scale, w: int, h: int):
 def _panel_sprite(text: HudText, sc: _Scale, w: int, h: int, keep: float):
     """Render the panel's ink (arrow, words, alert border) once per distinct panel.
 
-    Returns (box, background factor, premultiplied colour) with box = (x, y, w, h): the
+    Returns (box, background factor, premultiplied colour) with box = (x, y, w, h), or None
+    when the frame has no room for a panel: the
     background factor is 255 * ``keep`` * (1 - coverage), so drawing a cached panel is two
     OpenCV ops on its rectangle (a dark translucent background and the ink), whatever it says.
     """
     rows, sizes, pitch, arrow, box = _panel_layout(text, sc, w, h)
     px, py, pw, ph = box
+    if pw <= 0 or ph <= 0:
+        return None                              # no room for a panel (a frame of a few px)
     ink = np.zeros((ph, pw, 3), np.uint8)        # premultiplied colour
     alpha = np.zeros((ph, pw), np.uint8)         # coverage
     if text.level == "alert":
@@ -350,24 +382,73 @@ def _max_into(dst: np.ndarray, src: np.ndarray, org: tuple[int, int]) -> None:
     np.maximum(roi, src[sy0:sy0 + (y1 - y0), sx0:sx0 + (x1 - x0)], out=roi)
 
 
-def _draw_panel(frame: np.ndarray, text: HudText, sc: _Scale, keep: float = 0.35) -> tuple[int, int, int, int]:
-    """Draw the text panel at the top-left; return its rectangle (x, y, w, h)."""
-    h, w = frame.shape[:2]
-    (px, py, pw, ph), background, ink = _panel_sprite(text, sc, w, h, keep)
-    roi = frame[py:py + ph, px:px + pw]
-    # out = scene * keep * (1 - coverage) + ink: a translucent dark panel under the words
-    cv2.multiply(roi, background, dst=roi, scale=1.0 / 255.0)
-    cv2.add(roi, ink, dst=roi)
-    return px, py, pw, ph
+@functools.lru_cache(maxsize=64)
+def _panel_planes(text: HudText, sc: _Scale, w: int, h: int, keep: float):
+    """The cached panel for an I420 frame: ((x, y, w, h), factor, ink) for Y, U and V
+    (None without room for a panel).
+
+    In BGR out = scene * k + ink, with k = background / 255; on a plane P with offset o:
+    out_P = P * k + (1 - k) * o + linear_P(ink), the same two ops per plane. U and V use
+    k and ink averaged over 2x2 px.
+    """
+    sprite = _panel_sprite(text, sc, w, h, keep)
+    if sprite is None:
+        return None
+    (px, py, pw, ph), background, ink = sprite
+    k = background[..., 0].astype(np.float32) / 255.0
+    layers = []
+    for ch, (offset, lin) in enumerate(zip(YUV_OFFSET, yuv_linear(ink))):
+        add = (1.0 - k) * offset + lin
+        factor = background[..., 0]
+        box = (px, py, pw, ph)
+        if ch:
+            x0, y0, x1, y1 = px // 2, py // 2, (px + pw + 1) // 2, (py + ph + 1) // 2
+            box = (x0, y0, x1 - x0, y1 - y0)
+            add = cv2.resize(add, box[2:], interpolation=cv2.INTER_AREA)
+            factor = cv2.resize(factor, box[2:], interpolation=cv2.INTER_AREA)
+        add = np.clip(np.round(add), 0, 255).astype(np.uint8)
+        for arr in (factor, add):
+            arr.setflags(write=False)
+        layers.append((box, factor, add))
+    return tuple(layers)
 
 
-def _draw_inset(frame: np.ndarray, result: FrameResult, sc: _Scale, frac: float) -> None:
+def _draw_panel(frame, text: HudText, sc: _Scale, keep: float = 0.35) -> None:
+    """Draw the text panel at the top-left."""
+    w, h = frame_size(frame)
+    if isinstance(frame, I420Frame):
+        layers = _panel_planes(text, sc, w, h, keep)
+    else:
+        sprite = _panel_sprite(text, sc, w, h, keep)
+        layers = None if sprite is None else (sprite,)
+    if layers is None:
+        return      # no room for a panel
+    for (plane, _shift, _ch), ((x, y, bw, bh), factor, ink) in zip(_planes(frame), layers):
+        roi = plane[y:y + bh, x:x + bw]
+        # out = scene * keep * (1 - coverage) + ink: a translucent dark panel under the words
+        cv2.multiply(roi, factor, dst=roi, scale=1.0 / 255.0)
+        cv2.add(roi, ink, dst=roi)
+
+
+def _paste(frame, x0: int, y0: int, patch_bgr: np.ndarray) -> None:
+    """Copy a BGR patch into the frame at (x0, y0) (even corner and size for I420)."""
+    ph, pw = patch_bgr.shape[:2]
+    if not isinstance(frame, I420Frame):
+        frame[y0:y0 + ph, x0:x0 + pw] = patch_bgr
+        return
+    patch = I420Frame.from_bgr(patch_bgr)
+    for (plane, shift, _ch), part in zip(_planes(frame), (patch.y, patch.u, patch.v)):
+        x, y = x0 >> shift, y0 >> shift
+        plane[y:y + part.shape[0], x:x + part.shape[1]] = part
+
+
+def _draw_inset(frame, result: FrameResult, sc: _Scale, frac: float) -> None:
     """Draw the bird's-eye mask, search windows and fits at the top-right."""
     dbg = result.debug
     mask = None if dbg is None else dbg.bev_mask
     if mask is None or mask.ndim != 2 or mask.size == 0:
         return
-    h, w = frame.shape[:2]
+    w, h = frame_size(frame)
     mh, mw = mask.shape
     # A schematic, not a measurement: a bird's-eye view is usually tall and narrow, so it
     # is stretched sideways (up to the box below) to keep lines and windows readable.
@@ -377,7 +458,11 @@ def _draw_inset(frame: np.ndarray, result: FrameResult, sc: _Scale, frac: float)
     ih = min(ih, h - 2 * sc.pad)
     if iw <= 0 or ih <= 0:
         return
-    x0, y0 = w - iw - sc.pad, sc.pad
+    if isinstance(frame, I420Frame):   # whole chroma samples: even corner and size
+        iw, ih = iw // 2 * 2, ih // 2 * 2
+        if iw <= 0 or ih <= 0:
+            return
+    x0, y0 = (w - iw - sc.pad) // 2 * 2, sc.pad // 2 * 2
     # Shrinking rows by nearest neighbour would drop thin specks (dots): max-pool pairs of
     # rows first while the mask is over twice the inset's height (INTER_AREA costs ~10x).
     while mask.shape[0] >= 2 * ih:
@@ -398,18 +483,17 @@ def _draw_inset(frame: np.ndarray, result: FrameResult, sc: _Scale, frac: float)
         pts = np.stack([xs * fx, ys * fy], axis=1)
         cv2.polylines(canvas, [np.round(pts).astype(np.int32)], False, colour, max(1, sc.thick), cv2.LINE_AA)
     cv2.rectangle(canvas, (0, 0), (iw - 1, ih - 1), GREY, 1)
-    frame[y0:y0 + ih, x0:x0 + iw] = canvas
+    _paste(frame, x0, y0, canvas)
 
 
-def draw_hud(
-    frame_bgr: np.ndarray, result: FrameResult, *, cfg: HudConfig | None = None, text: HudText | None = None
-) -> np.ndarray:
-    """Draw the lane, lines, panel and inset onto ``frame_bgr`` in place.
+def draw_hud(frame, result: FrameResult, *, cfg: HudConfig | None = None, text: HudText | None = None):
+    """Draw the lane, lines, panel and inset onto ``frame`` in place.
 
     Parameters
     ----------
-    frame_bgr : ndarray (H, W, 3) uint8, BGR
-        Drawn on in place.
+    frame : ndarray (H, W, 3) uint8 BGR, or I420Frame
+        Drawn on in place (an I420 frame plane by plane: a video frame is never
+        converted whole).
     result : FrameResult
         The pipeline's result for this frame.
     cfg : HudConfig, optional
@@ -420,14 +504,14 @@ def draw_hud(
 
     Returns
     -------
-    ndarray (H, W, 3) uint8, BGR
-        ``frame_bgr`` itself.
+    ndarray or I420Frame
+        ``frame`` itself.
     """
-    if not (isinstance(frame_bgr, np.ndarray) and frame_bgr.ndim == 3 and frame_bgr.shape[2] == 3
-            and frame_bgr.dtype == np.uint8):
-        raise ValueError("`frame_bgr` must be an (H, W, 3) uint8 BGR array")
+    if not isinstance(frame, I420Frame) and not (
+            isinstance(frame, np.ndarray) and frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8):
+        raise ValueError("`frame` must be an (H, W, 3) uint8 BGR array or an I420Frame")
     cfg = cfg or HudConfig()
-    h, w = frame_bgr.shape[:2]
+    w, h = frame_size(frame)
     sc = _scale(w, h, cfg.min_text_scale)
     text = hud_text(result) if text is None else text
     poly = result.lane_polygon()
@@ -438,17 +522,20 @@ def draw_hud(
             colour = (0, 200, 0)
         else:
             colour = AMBER
-        _fill_lane(frame_bgr, poly, colour, cfg.lane_alpha)
+        _fill_lane(frame, poly, colour, cfg.lane_alpha)
     thick = max(2, round(5 * sc.s))
     for ln, colour in ((result.left, (60, 60, 255)), (result.right, (255, 120, 40))):
         if ln is not None and result.detected:
-            _draw_line(frame_bgr, ln, colour, thick)
+            _draw_line(frame, ln, colour, thick)
     if cfg.inset:
-        _draw_inset(frame_bgr, result, sc, cfg.inset_width_frac)
-    _draw_panel(frame_bgr, text, sc, cfg.panel_keep)
+        _draw_inset(frame, result, sc, cfg.inset_width_frac)
+    _draw_panel(frame, text, sc, cfg.panel_keep)
     if result.departure is not Departure.NONE:
         # a red bar on the side the car drifts to, visible without reading the panel
-        bar = max(4, round(14 * sc.s))
-        xs = slice(0, bar) if result.departure is Departure.LEFT else slice(w - bar, w)
-        frame_bgr[:, xs] = RED
-    return frame_bgr
+        bar = max(4, round(14 * sc.s)) // 2 * 2
+        for plane, shift, ch in _planes(frame):
+            pw, b = plane.shape[1], bar >> shift
+            xs = slice(0, b) if result.departure is Departure.LEFT else slice(pw - b, pw)
+            plane[:, xs] = _plane_colour(RED, ch)
+    return frame
+

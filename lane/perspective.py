@@ -25,6 +25,7 @@ import numpy as np
 
 from .config import GeometryConfig, ThresholdConfig
 from .threshold import as_mask, lane_mask, thin_cues
+from .yuv import I420Frame, gray_from_luma
 
 # VP estimation and hood detection run on a copy of this width: the Hough and edge
 # parameters are then in stable units, and the cost does not grow with the frame.
@@ -529,9 +530,8 @@ def estimate_geometry(
 # Using it
 
 
-@functools.lru_cache(maxsize=16)
-def _bev_maps(geometry: RoadGeometry):
-    """Fixed-point remap tables and the in-frame mask (cached per geometry: it is frozen)."""
+def _bev_float_maps(geometry: RoadGeometry) -> tuple[np.ndarray, np.ndarray]:
+    """Image (x, y) seen by each bird's-eye px, float32; -1 where the view sees nothing."""
     bw, bh = geometry.bev_size
     hm = geometry.image_from_bev
     u = np.arange(bw, dtype=np.float64)[None, :]
@@ -541,16 +541,35 @@ def _bev_maps(geometry: RoadGeometry):
     with np.errstate(divide="ignore", invalid="ignore"):
         map_x = ((hm[0, 0] * u + hm[0, 1] * v + hm[0, 2]) / den).astype(np.float32)
         map_y = ((hm[1, 0] * u + hm[1, 1] * v + hm[1, 2]) / den).astype(np.float32)
-    w, h = geometry.image_size
     bad = ~np.isfinite(map_x) | ~np.isfinite(map_y) | (den <= 0)
     map_x[bad] = -1.0
     map_y[bad] = -1.0
+    return map_x, map_y
+
+
+@functools.lru_cache(maxsize=16)
+def _bev_maps(geometry: RoadGeometry):
+    """Fixed-point remap tables and the in-frame mask (cached per geometry: it is frozen)."""
+    map_x, map_y = _bev_float_maps(geometry)
+    w, h = geometry.image_size
     valid = (map_x >= 0) & (map_x <= w - 1) & (map_y >= 0) & (map_y <= h - 1)
     m1, m2 = cv2.convertMaps(map_x, map_y, cv2.CV_16SC2)
     return m1, m2, valid
 
 
-def warp_to_bev(image: np.ndarray, geometry: RoadGeometry, *, interpolation: int = cv2.INTER_LINEAR) -> np.ndarray:
+@functools.lru_cache(maxsize=16)
+def _bev_chroma_maps(geometry: RoadGeometry):
+    """Remap tables into half-size chroma planes (each chroma sample centred on its 2x2
+    luma block, as OpenCV's I420 conversion treats it), at the full bird's-eye size."""
+    map_x, map_y = _bev_float_maps(geometry)
+    far = map_x < 0
+    cx, cy = 0.5 * map_x - 0.25, 0.5 * map_y - 0.25
+    cx[far] = -1.0
+    cy[far] = -1.0
+    return cv2.convertMaps(cx, cy, cv2.CV_16SC2)
+
+
+def warp_to_bev(image, geometry: RoadGeometry, *, interpolation: int = cv2.INTER_LINEAR) -> np.ndarray:
     """Warp an image into the bird's-eye view.
 
     Parameters
@@ -564,6 +583,20 @@ def warp_to_bev(image: np.ndarray, geometry: RoadGeometry, *, interpolation: int
     """
     m1, m2, _ = _bev_maps(geometry)
     return cv2.remap(image, m1, m2, interpolation, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+
+
+def warp_chroma_to_bev(plane: np.ndarray, geometry: RoadGeometry) -> np.ndarray:
+    """Warp a half-size (chroma) plane of an I420 frame into the full-size bird's-eye view."""
+    c1, c2 = _bev_chroma_maps(geometry)
+    return cv2.remap(plane, c1, c2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+
+
+def gray_rows(frame, top: int) -> np.ndarray:
+    """Gray rows ``top:`` of a BGR/gray array or an ``I420Frame`` (no full conversion)."""
+    if isinstance(frame, I420Frame):
+        return gray_from_luma(frame.y[top:])
+    region = frame[top:]
+    return cv2.cvtColor(region, cv2.COLOR_BGR2GRAY) if region.ndim == 3 else region
 
 
 @functools.lru_cache(maxsize=16)
@@ -600,7 +633,7 @@ def _cue_bands(geometry: RoadGeometry, max_ratio: float = 1.5) -> tuple[tuple[in
 
 
 def sparse_cues_bev(
-    frame_bgr: np.ndarray,
+    frame,
     geometry: RoadGeometry,
     *,
     cfg: ThresholdConfig,
@@ -619,7 +652,8 @@ def sparse_cues_bev(
 
     Parameters
     ----------
-    frame_bgr : ndarray (H, W, 3) uint8, BGR; same size as ``geometry.image_size``
+    frame : ndarray (H, W, 3) uint8 BGR (or (H, W) gray) or I420Frame; same size as
+        ``geometry.image_size``
     geometry : RoadGeometry
     cfg : ThresholdConfig
     valid : ndarray (bev_h, bev_w) bool or uint8 0/255, optional
@@ -629,13 +663,13 @@ def sparse_cues_bev(
     ndarray (bev_h, bev_w) uint8, 0 or 255
     """
     bands = _cue_bands(geometry)
-    dots = np.zeros(frame_bgr.shape[:2], np.uint8)
+    w, h = geometry.image_size
+    dots = np.zeros((h, w), np.uint8)
     joints = np.zeros_like(dots)
     if not bands:
         return warp_to_bev(dots, geometry, interpolation=cv2.INTER_NEAREST)
     top = min(b[0] for b in bands)
-    region = frame_bgr[top:]
-    gray = cv2.cvtColor(region, cv2.COLOR_BGR2GRAY) if region.ndim == 3 else region
+    gray = gray_rows(frame, top)
     s = geometry.m_per_px
     for y0, y1, x0, x1, foot in bands:
         band_dots, band_joints = thin_cues(gray[y0 - top:y1 - top, x0:x1], cfg=cfg, px_per_m=foot / s)
@@ -721,9 +755,11 @@ __all__ = [
     "default_geometry",
     "detect_hood_top",
     "estimate_geometry",
+    "gray_rows",
     "image_to_bev_points",
     "mask_bev_valid",
     "sparse_cues_bev",
     "vanishing_point_from_lines",
+    "warp_chroma_to_bev",
     "warp_to_bev",
 ]

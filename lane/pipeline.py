@@ -35,15 +35,19 @@ from .perspective import (
 )
 from .result import FrameResult, Line, LineMeasurement
 from .tracking import LaneTracker, TrackedLane
+from .yuv import I420Frame, as_bgr, frame_size
 
 _N_DRAW_POINTS = 48  # samples per reported line: smooth at any size, cheap to map
 
 
-def check_frame(frame: object) -> np.ndarray:
+def check_frame(frame: object) -> np.ndarray | I420Frame:
     """Return ``frame`` as an (H, W, 3) uint8 BGR array, or raise ValueError naming it.
 
-    Grayscale (H, W) / (H, W, 1) and BGRA (H, W, 4) are converted.
+    Grayscale (H, W) / (H, W, 1) and BGRA (H, W, 4) are converted; an ``I420Frame`` (a
+    decoded video frame) is used as it is.
     """
+    if isinstance(frame, I420Frame):
+        return frame
     if not isinstance(frame, np.ndarray):
         raise ValueError(f"`frame` must be an (H, W, 3) uint8 BGR array, got {type(frame).__name__}")  # noqa: TRY004 (the agreed contract: ValueError for every bad frame)
     if frame.dtype != np.uint8:
@@ -123,8 +127,8 @@ class LanePipeline:
         self._aimed_by_lines = False
         self._tracker.reset()
 
-    def _update_geometry(self, frame: np.ndarray) -> RoadGeometry:
-        h, w = frame.shape[:2]
+    def _update_geometry(self, frame) -> RoadGeometry:
+        w, h = frame_size(frame)
         g = self._geometry
         gcfg = self.config.geometry
         if g is not None and tuple(g.image_size) != (w, h):
@@ -143,7 +147,7 @@ class LanePipeline:
             or (g.source == "default" and self._since_estimate >= gcfg.warmup_frames)
         )
         if due:
-            g = estimate_geometry(frame, cfg=gcfg, previous=g, threshold_cfg=self.config.threshold)
+            g = estimate_geometry(as_bgr(frame), cfg=gcfg, previous=g, threshold_cfg=self.config.threshold)
             self._since_estimate = 0
         else:
             self._since_estimate += 1
@@ -155,7 +159,8 @@ class LanePipeline:
 
         Parameters
         ----------
-        frame : ndarray (H, W, 3) uint8, BGR (also (H, W), (H, W, 1) gray or (H, W, 4) BGRA)
+        frame : ndarray (H, W, 3) uint8, BGR (also (H, W), (H, W, 1) gray or (H, W, 4) BGRA),
+            or an ``I420Frame`` (video frames straight from the decoder)
         dt_s : float, optional
             Time since the previous frame, s; default 1 / fps.
 
@@ -169,7 +174,7 @@ class LanePipeline:
             When ``frame`` is not an image array (the message names ``frame``).
         """
         frame = check_frame(frame)
-        h, w = frame.shape[:2]
+        w, h = frame_size(frame)
         geometry = self._update_geometry(frame)
         just_estimated = self._since_estimate == 0
         if geometry.source == "default" and just_estimated:
@@ -194,7 +199,7 @@ class LanePipeline:
             self._aim_from_lines(lane, geometry)
         return result
 
-    def _pitch_from_lines(self, frame: np.ndarray, geometry: RoadGeometry) -> RoadGeometry:
+    def _pitch_from_lines(self, frame, geometry: RoadGeometry) -> RoadGeometry:
         """No (usable) VP from line segments: search the horizon row whose view makes the
         two measured lines parallel at a plausible lane width.
 

@@ -58,6 +58,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from .yuv import I420Frame
+
 # Frame buffers in flight between decoder, pipeline and encoder: enough to keep all
 # three busy, small enough that memory stays flat (6 x 2.7 MB at 1280x720).
 POOL_SIZE = 6
@@ -386,11 +388,13 @@ _EOF = object()
 
 
 class FrameReader:
-    """Decode a video into BGR frames on a background thread.
+    """Decode a video into BGR (or I420) frames on a background thread.
 
     Iterating yields ``(index, frame)`` with ``frame`` an (H, W, 3) uint8 BGR array that
     is a view into a pooled buffer: hand it back with ``release(frame)`` (``FrameWriter``
-    does that after writing it) or the reader stops once the pool is empty.
+    does that after writing it) or the reader stops once the pool is empty. With
+    ``i420=True`` an even-sized video yields ``yuv.I420Frame`` objects instead: the
+    decoder's own layout, with no colour conversion at all (odd sizes stay BGR).
 
     Parameters
     ----------
@@ -403,16 +407,19 @@ class FrameReader:
         Longest wait for one frame before the decoder is killed.
     pool_size : int
         Frame buffers shared by decoder, pipeline and encoder.
+    i420 : bool
+        Yield even-sized frames as ``I420Frame`` (no conversion); BGR arrays otherwise.
     """
 
     def __init__(self, path, info: VideoInfo, *, max_duration_s: float | None = None,
-                 stall_timeout_s: float = 60.0, pool_size: int = POOL_SIZE):
+                 stall_timeout_s: float = 60.0, pool_size: int = POOL_SIZE, i420: bool = False):
         self.info = info
-        self.frame_shape = (info.height, info.width, 3)
         # Even sizes come through the pipe as yuv420p (half the bytes) and are converted
-        # by OpenCV, several times faster than ffmpeg's bgr24 conversion; odd sizes (no
-        # I420 layout OpenCV accepts) come as bgr24.
+        # by OpenCV, several times faster than ffmpeg's bgr24 conversion, or not at all
+        # (i420); odd sizes (no I420 layout OpenCV accepts) come as bgr24.
         self.yuv = info.width % 2 == 0 and info.height % 2 == 0
+        self.i420 = i420 and self.yuv
+        self.frame_shape = (info.height * 3 // 2, info.width) if self.i420 else (info.height, info.width, 3)
         self.frame_bytes = info.width * info.height * 3 // (2 if self.yuv else 1)
         self.stall_timeout_s = stall_timeout_s
         cmd = [ffmpeg_exe(), "-hide_banner", "-nostdin", "-v", "error"]
@@ -447,15 +454,16 @@ class FrameReader:
 
     def _run(self) -> None:
         stream = self._proc.stdout
-        h, w = self.frame_shape[:2]
-        yuv = np.empty((h * 3 // 2, w), np.uint8) if self.yuv else None
+        h, w = self.info.height, self.info.width
+        convert = self.yuv and not self.i420
+        yuv = np.empty((h * 3 // 2, w), np.uint8) if convert else None
         try:
             while not self._stop.is_set():
                 try:
                     buf = self._free.get(timeout=0.5)
                 except queue.Empty:
                     continue
-                view = memoryview((yuv if self.yuv else buf).reshape(-1))
+                view = memoryview((yuv if convert else buf).reshape(-1))
                 got = 0
                 while got < self.frame_bytes:
                     n = stream.readinto(view[got:])
@@ -466,9 +474,9 @@ class FrameReader:
                     self.partial_tail = got > 0
                     self._free.put(buf)
                     break
-                if self.yuv:
+                if convert:
                     cv2.cvtColor(yuv, cv2.COLOR_YUV2BGR_I420, dst=buf)
-                self._ready.put(buf)
+                self._ready.put(I420Frame(buf) if self.i420 else buf)
                 self.frames_read += 1
         except (OSError, ValueError) as exc:  # pipe closed under us by close()
             self._ready.put(exc)
@@ -496,9 +504,9 @@ class FrameReader:
             self.close()  # its output ended but it does not exit: do not wait for it
         self._stderr.join(timeout=5)
 
-    def release(self, frame: np.ndarray) -> None:
+    def release(self, frame) -> None:
         """Return a frame's buffer to the pool (any view of a pooled buffer works)."""
-        base = frame
+        base = frame.data if isinstance(frame, I420Frame) else frame
         while base.base is not None and id(base) not in self._by_id:
             base = base.base
         buf = self._by_id.get(id(base))
@@ -669,7 +677,9 @@ class FrameWriter:
                 break
             if self.error is None:
                 try:
-                    if self.yuv:
+                    if isinstance(frame, I420Frame):
+                        view = memoryview(frame.data.reshape(-1))
+                    elif self.yuv:
                         cv2.cvtColor(frame, cv2.COLOR_BGR2YUV_I420, dst=yuv)
                         view = memoryview(yuv.reshape(-1))
                     else:
@@ -683,8 +693,12 @@ class FrameWriter:
             if self._on_written is not None:
                 self._on_written(frame)
 
-    def write(self, frame: np.ndarray) -> None:
-        """Queue one (H, W, 3) uint8 BGR frame; raises ``EncoderError`` once ffmpeg died."""
+    def write(self, frame) -> None:
+        """Queue one (H, W, 3) uint8 BGR frame or an ``I420Frame`` of the writer's size;
+        raises ``EncoderError`` once ffmpeg died."""
+        if isinstance(frame, I420Frame) and (frame.height, frame.width) != self._shape:
+            raise ValueError(f"an I420 frame of {frame.width}x{frame.height} does not fit a "
+                             f"{self._shape[1]}x{self._shape[0]} writer")
         if self.error is not None:
             raise EncoderError(self._failure("the encoder stopped accepting frames"))
         try:

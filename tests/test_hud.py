@@ -138,13 +138,18 @@ def test_departure_marks_the_side_it_drifts_to():
                                  np.zeros((10, 10, 4), np.uint8)])
 def test_draw_hud_rejects_non_bgr(bad):
     _, res = lane_result(320, 180)
-    with pytest.raises(ValueError, match="`frame_bgr` must be an"):
+    with pytest.raises(ValueError, match="`frame` must be an"):
         draw_hud(bad, res)
 
 
 def test_tiny_frames_do_not_crash():
+    from lane.yuv import I420Frame
+
     frame, res = lane_result(64, 36)
     draw_hud(frame, res)
+    draw_hud(I420Frame.from_bgr(frame), res)
+    _, alarm = lane_result(64, 36, departure=Departure.LEFT)
+    draw_hud(I420Frame(np.zeros((3, 2), np.uint8)), alarm)     # a 2x2 frame: everything clipped
 
 
 def test_numbers_are_held_but_warnings_show_at_once():
@@ -172,3 +177,27 @@ def test_a_cached_panel_draws_like_a_fresh_one(level):
     panel = first[10:150, 10:420]
     assert (panel.max(axis=2) > 200).sum() > 500
     assert panel.mean() < frame[10:150, 10:420].mean()
+
+
+@pytest.mark.parametrize("size", [(640, 360), (1280, 720), (720, 576), (360, 640)])
+@pytest.mark.parametrize("departure", [Departure.NONE, Departure.RIGHT])
+def test_an_i420_frame_is_drawn_like_a_bgr_one(size, departure):
+    """A video frame is drawn plane by plane (no conversion): the result must look the
+    same as drawing the BGR frame, up to chroma at half size along the edges."""
+    from lane.yuv import I420Frame
+
+    frame, res = lane_result(*size, departure=departure)
+    want = I420Frame.from_bgr(draw_hud(frame.copy(), res)).to_bgr().astype(int)   # same rounding trip
+    yuv = I420Frame.from_bgr(frame)
+    assert draw_hud(yuv, res) is yuv
+    got = yuv.to_bgr().astype(int)
+    diff = np.abs(got - want)
+    changed = np.any(want != I420Frame.from_bgr(frame).to_bgr(), axis=2)
+    assert changed.mean() > 0.05                       # the HUD drew a fair share of the frame
+    # Tolerances: edges of lines and glyphs differ where 2x2 chroma blends across them
+    # (and the I420 inset is a px narrower when its width is odd), so a few px are far
+    # off; the rest within a few levels (measured: mean <= 1.2, 95th percentile <= 2).
+    assert diff.mean() < 1.6
+    assert np.percentile(diff, 95) <= 3
+    if departure is Departure.RIGHT:
+        assert np.all(np.abs(got[size[1] // 2, -2] - (40, 40, 240)) <= 8)

@@ -299,3 +299,46 @@ def test_wait_exit_returns_the_status_and_times_out():
     assert time.monotonic() - start < 5.0                  # it waited about 0.2 s, not 30
     slow.kill()
     assert wait_exit(slow, 30.0) != 0
+
+
+def test_i420_frames_go_from_decoder_to_encoder_unconverted(tmp_path):
+    """The video path's frames: the planes as decoded (their BGR conversion is exactly what
+    the BGR reader gives) and written back as they are."""
+    import numpy as np
+
+    from lane.video import FrameWriter
+    from lane.yuv import I420Frame
+
+    clip = make_clip(tmp_path / "in.mp4", size=(320, 240), frames=10)
+    info = probe_video(clip)
+    with FrameReader(clip, info) as reader:
+        bgr = []
+        for _, frame in reader:
+            bgr.append(frame.copy())
+            reader.release(frame)
+    out = tmp_path / "out.mp4"
+    with FrameReader(clip, info, i420=True) as reader:
+        writer = FrameWriter(out, width=320, height=240, fps=info.fps, on_written=reader.release)
+        for i, frame in reader:
+            assert isinstance(frame, I420Frame) and frame.size == (320, 240)
+            assert np.array_equal(frame.to_bgr(), bgr[i])
+            writer.write(frame)
+        writer.close()
+    with FrameReader(out, probe_video(out)) as reader:
+        again = []
+        for _, frame in reader:
+            again.append(frame.astype(np.float64))
+            reader.release(frame)
+    assert len(again) == len(bgr) == 10
+    # one more lossy encode of the same pictures: tolerance PSNR > 30 dB
+    mse = np.mean([(a - b) ** 2 for a, b in zip(again, bgr)])
+    assert 10 * np.log10(255 ** 2 / mse) > 30
+
+
+def test_odd_sizes_stay_bgr_when_i420_is_asked(tmp_path):
+    clip = make_clip(tmp_path / "odd.mp4", size=(321, 239), frames=3)
+    info = probe_video(clip)
+    with FrameReader(clip, info, i420=True) as reader:
+        for _, frame in reader:
+            assert frame.shape == (239, 321, 3)
+            reader.release(frame)

@@ -1,0 +1,115 @@
+"""Video frames in the decoder's own I420 (yuv420p) layout, and the colour maths with BGR.
+
+ffmpeg decodes to I420 and x264 encodes I420. Converting every frame to BGR for the
+pipeline and back for the encoder cost ~0.35 ms each way at 720p on one core (~0.7 ms
+under the encoder's load), about a fifth of the lane work itself. The pipeline only reads
+a small bird's-eye view and gray rows, and the HUD can draw plane by plane, so a video
+frame stays I420 from the decoder to the encoder (``I420Frame``). Stills and the API
+keep BGR arrays.
+
+Colours follow OpenCV's own I420 conversions (BT.601, limited range), the ones the BGR
+path used, so thresholds mean the same on both paths: gray = 255/219 (Y - 16) and the
+yellowness (R + G) / 2 - B is a fixed mix of U and V.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+# BT.601 limited range, as cv2.COLOR_BGR2YUV_I420: rows Y, U, V of R, G, B, plus offsets.
+_RGB_TO_YUV = np.array([[0.257, 0.504, 0.098],
+                        [-0.148, -0.291, 0.439],
+                        [0.439, -0.368, -0.071]])
+YUV_OFFSET = (16.0, 128.0, 128.0)
+_LUMA_GAIN = 255.0 / 219.0
+# (R + G) / 2 - B = 0.3915 (V - 128) - 2.2135 (U - 128), from the inverse of the matrix above
+_YEL_V, _YEL_U = 0.3915, -2.2135
+_YEL_BIAS = -128.0 * (_YEL_V + _YEL_U)
+_GRAY_LUT = np.clip(np.round((np.arange(256) - 16.0) * _LUMA_GAIN), 0, 255).astype(np.uint8)
+
+
+class I420Frame:
+    """One I420 frame: a (H * 3/2, W) uint8 buffer holding the Y, U and V planes.
+
+    ``y`` is (H, W); ``u`` and ``v`` are (H/2, W/2) views into the same buffer, so drawing
+    on them draws on the frame. Sizes must be even (what yuv420p can hold whole).
+
+    Raises
+    ------
+    ValueError
+        ``data`` is not a 2-D uint8 array of an even I420 shape.
+    """
+
+    __slots__ = ("data", "width", "height", "y", "u", "v")
+
+    def __init__(self, data: np.ndarray):
+        if not (isinstance(data, np.ndarray) and data.dtype == np.uint8 and data.ndim == 2):
+            raise ValueError("an I420 frame is a 2-D uint8 array of shape (H * 3/2, W)")
+        rows, w = data.shape
+        h = rows * 2 // 3
+        if h * 3 != rows * 2 or h % 2 or w % 2 or h == 0 or w == 0 or not data.flags.c_contiguous:
+            raise ValueError(f"{data.shape} is not a contiguous I420 layout of an even frame size")
+        self.data = data
+        self.width, self.height = w, h
+        flat = data.reshape(-1)
+        quarter = h * w // 4
+        self.y = data[:h]
+        self.u = flat[h * w:h * w + quarter].reshape(h // 2, w // 2)
+        self.v = flat[h * w + quarter:].reshape(h // 2, w // 2)
+
+    @classmethod
+    def from_bgr(cls, bgr: np.ndarray) -> I420Frame:
+        """Convert an even-sized (H, W, 3) uint8 BGR image."""
+        return cls(cv2.cvtColor(np.ascontiguousarray(bgr), cv2.COLOR_BGR2YUV_I420))
+
+    @property
+    def size(self) -> tuple[int, int]:
+        return self.width, self.height
+
+    def to_bgr(self) -> np.ndarray:
+        """A new (H, W, 3) BGR copy (a full conversion: for rare uses, not per frame)."""
+        return cv2.cvtColor(self.data, cv2.COLOR_YUV2BGR_I420)
+
+
+def frame_size(frame) -> tuple[int, int]:
+    """(width, height) of a BGR/gray array or an ``I420Frame``."""
+    if isinstance(frame, I420Frame):
+        return frame.size
+    h, w = frame.shape[:2]
+    return w, h
+
+
+def as_bgr(frame) -> np.ndarray:
+    """The frame as a BGR array: arrays as they are, an ``I420Frame`` converted."""
+    return frame.to_bgr() if isinstance(frame, I420Frame) else frame
+
+
+def gray_from_luma(y: np.ndarray) -> np.ndarray:
+    """Full-range gray (what BGR2GRAY gives for the converted colours) from limited-range Y."""
+    return cv2.LUT(y, _GRAY_LUT)
+
+
+def yellowness(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """(R + G) / 2 - B saturated to uint8, from U and V planes of the same size."""
+    return cv2.addWeighted(v, _YEL_V, u, _YEL_U, _YEL_BIAS)
+
+
+def yuv_colour(bgr) -> tuple[float, float, float]:
+    """The (Y, U, V) values of a BGR colour."""
+    b, g, r = (float(c) for c in bgr[:3])
+    return tuple(float(np.clip(o + m @ (r, g, b), 0.0, 255.0)) for o, m in zip(YUV_OFFSET, _RGB_TO_YUV))
+
+
+def yuv_linear(bgr_image: np.ndarray) -> list[np.ndarray]:
+    """The matrix part only (no offsets) of Y, U and V for an (H, W, 3) image, float32.
+
+    For affine blends: if out = k * scene + ink in BGR, then out_P = k * P + (1 - k) *
+    offset_P + linear_P(ink) on each plane P.
+    """
+    rgb = bgr_image[..., ::-1].astype(np.float32)
+    return [rgb @ m.astype(np.float32) for m in _RGB_TO_YUV]
+
+
+__all__ = ["I420Frame", "YUV_OFFSET", "as_bgr", "frame_size", "gray_from_luma", "yellowness", "yuv_colour",
+           "yuv_linear"]
