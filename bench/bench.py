@@ -12,7 +12,7 @@ Usage::
    they barely change when other work shares the machine.
 3. Samples the resident memory of our run (the Python process, and with its ffmpeg
    children) 4 times a second and reports the peaks (sampling more often costs the run CPU).
-4. Pipeline only: decodes the first frames into memory and times
+4. Pipeline only: decodes the first frames into memory (I420, as the video path has them) and times
    ``LanePipeline.process`` + ``draw_hud`` per frame (the frame is first copied into a
    scratch buffer so the stored frames stay clean; that copy is included), median fps
    over batches.
@@ -44,6 +44,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from lane.video import FrameReader, ffmpeg_exe, probe_video  # noqa: E402
+from lane.yuv import I420Frame  # noqa: E402
 
 # Memory sampling competes with the run it measures (psutil walks /proc: ~2 ms a
 # sample): 4 samples a second, the child list refreshed once a second.
@@ -121,16 +122,19 @@ def time_ours(src: Path, dst: Path, preset: str) -> tuple[float, float, int, int
 
 
 def pipeline_fps(src: Path, *, frames: int, batch: int) -> tuple[float, float]:
-    """Median fps of process + draw_hud over batches; also the HUD's median ms/frame."""
+    """Median fps of process + draw_hud over batches; also the HUD's median ms/frame.
+
+    Frames are I420 (``lane.yuv.I420Frame``), as ``lane video`` hands them over.
+    """
     from lane.config import LaneConfig
     from lane.hud import NumberHold, draw_hud, hud_text
     from lane.pipeline import LanePipeline
 
     info = probe_video(src)
     stored = []
-    with FrameReader(src, info) as reader:
+    with FrameReader(src, info, i420=True) as reader:
         for _i, frame in reader:
-            stored.append(frame.copy())
+            stored.append(frame.data.copy() if isinstance(frame, I420Frame) else frame.copy())
             reader.release(frame)
             if len(stored) >= frames:
                 break
@@ -145,9 +149,10 @@ def pipeline_fps(src: Path, *, frames: int, batch: int) -> tuple[float, float]:
             t_hud = 0.0
             for frame in stored[start:start + batch]:
                 np.copyto(scratch, frame)
-                res = pipe.process(scratch)
+                image = I420Frame(scratch) if scratch.ndim == 2 else scratch
+                res = pipe.process(image)
                 t1 = time.perf_counter()
-                draw_hud(scratch, res, cfg=cfg.hud, text=hold(hud_text(res)))
+                draw_hud(image, res, cfg=cfg.hud, text=hold(hud_text(res)))
                 t_hud += time.perf_counter() - t1
             dt = time.perf_counter() - t0
             if rep > 0:  # first pass warms caches and the geometry estimate
