@@ -354,14 +354,15 @@ class LaneTracker:
 
         # Candidates (C,B,K in metres, their variances, coverage, extent as a fraction of the
         # view height); invalid fits count as missing.
-        cand: list[tuple[np.ndarray, np.ndarray, float, float] | None] = [None, None]
+        # Plain float tuples: element-wise numpy on 3-vectors costs more than it saves.
+        cand: list[tuple[tuple[float, float, float], tuple[float, float, float], float, float] | None] = [None, None]
         for i, (name, lm) in enumerate((("left", meas.left), ("right", meas.right))):
             if lm is None:
                 continue
-            if len(lm.bev_fit) != 3 or not all(math.isfinite(v) for v in lm.bev_fit):
+            if len(lm.bev_fit) != 3 or not all(map(math.isfinite, lm.bev_fit)):
                 rejected.append(f"{name}: invalid fit")
                 continue
-            z = np.array(line_to_metres(lm.bev_fit, m_per_px=s, camera_x_px=cx, y0_px=y0))
+            z = line_to_metres(lm.bev_fit, m_per_px=s, camera_x_px=cx, y0_px=y0)
             var, ext = self._noise(lm, y0, bev_h)
             cand[i] = (z, var, float(lm.coverage), ext)
 
@@ -463,12 +464,12 @@ class LaneTracker:
     def _correct(self, cand, accepted) -> None:
         if all(accepted):
             H = _H_BOTH
-            z = np.concatenate([cand[0][0], cand[1][0]])
-            R = np.diag(np.concatenate([cand[0][1], cand[1][1]]))
+            z = np.array(cand[0][0] + cand[1][0])
+            R = np.diag(cand[0][1] + cand[1][1])
         else:
             i = 0 if accepted[0] else 1
             H = _H_LEFT if i == 0 else _H_RIGHT
-            z = cand[i][0]
+            z = np.array(cand[i][0])
             R = np.diag(cand[i][1])
         P = self._P
         PHt = P @ H.T
@@ -479,10 +480,10 @@ class LaneTracker:
         # Joseph form: stays symmetric positive definite whatever the gain.
         self._P = IKH @ P @ IKH.T + K @ R @ K.T
 
-    def _noise(self, lm: LineMeasurement, y0: float, bev_h: float) -> tuple[np.ndarray, float]:
+    def _noise(self, lm: LineMeasurement, y0: float, bev_h: float) -> tuple[tuple[float, float, float], float]:
         """Measurement variances of ``(C, B, K)`` for one line (short/far fits are noisier), and its extent."""
         cfg = self.cfg
-        y_top, y_bot = (float(v) for v in lm.y_range)
+        y_top, y_bot = map(float, lm.y_range)
         if not (math.isfinite(y_top) and math.isfinite(y_bot)):
             y_top, y_bot = 0.0, y0
         extent = min(abs(y_bot - y_top) / bev_h, 1.0)
@@ -493,7 +494,7 @@ class LaneTracker:
         patchy = 1.0 / math.sqrt(min(max(float(lm.coverage), 0.1), 1.0))
         sb = cfg.meas_heading_rad / ext * patchy
         sk = cfg.meas_curvature_per_m / (ext * ext) * patchy
-        return np.array([sc * sc, sb * sb, sk * sk]), extent
+        return (sc * sc, sb * sb, sk * sk), extent
 
     # -- acquisition, gating -----------------------------------------------------------------
 
@@ -596,7 +597,7 @@ class LaneTracker:
             c = cand[i]
             if c is None:
                 continue
-            z, var = c[0].tolist(), c[1].tolist()
+            z, var = c[0], c[1]
             zp, pv = zp_all[3 * i : 3 * i + 3], pv_all[3 * i : 3 * i + 3]
             s2 = [pv[k] + var[k] for k in range(3)]
             d = [z[k] - zp[k] for k in range(3)]
@@ -612,7 +613,7 @@ class LaneTracker:
                 rejected.append(f"{name}: curvature {d[2]:+.4f} 1/m from prediction")
             else:
                 ok[i] = True
-                maha[i] = sum(d[k] * d[k] / s2[k] for k in range(3))
+                maha[i] = d[0] * d[0] / s2[0] + d[1] * d[1] / s2[1] + d[2] * d[2] / s2[2]
         if all(ok):
             problems = self._pair_problems(cand[0], cand[1], tracked=True)
             if problems:
@@ -716,7 +717,7 @@ class LaneTracker:
 
     # -- scale -------------------------------------------------------------------------------
 
-    def _refine_scale(self, zl: np.ndarray, zr: np.ndarray) -> None:
+    def _refine_scale(self, zl: tuple[float, float, float], zr: tuple[float, float, float]) -> None:
         cfg = self.cfg
         width = (zr[0] - zl[0]) / math.sqrt(1.0 + self._x[HEAD] ** 2)
         if width <= 0:
@@ -733,16 +734,17 @@ class LaneTracker:
         # Keep the state consistent with the new scale: lateral lengths scale with r, K with 1/r.
         d = np.array([r, r, 1.0, 1.0 / r, r, 1.0])
         self._x = self._x * d
-        self._P = self._P * np.outer(d, d)
+        self._P = self._P * (d[:, None] * d)
 
     # -- reporting ---------------------------------------------------------------------------
 
     def _fits_from_state(self, x: np.ndarray, geometry: RoadGeometry) -> tuple[Fit, Fit]:
         s = geometry.m_per_px * self._scale_corr
         kw = {"m_per_px": s, "camera_x_px": float(geometry.camera_x_px), "y0_px": float(geometry.bev_size[1] - 1)}
-        half_w, half_s = 0.5 * x[WIDTH], 0.5 * x[SPREAD]
-        left = line_to_px((-x[OFF] - half_w, x[HEAD] - half_s, x[CURV]), **kw)
-        right = line_to_px((-x[OFF] + half_w, x[HEAD] + half_s, x[CURV]), **kw)
+        off, _rate, head, curv, width, spread = x.tolist()
+        half_w, half_s = 0.5 * width, 0.5 * spread
+        left = line_to_px((-off - half_w, head - half_s, curv), **kw)
+        right = line_to_px((-off + half_w, head + half_s, curv), **kw)
         return left, right
 
     def _report(self, status, accepted, geometry, rejected, events) -> TrackedLane:
