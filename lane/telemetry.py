@@ -67,22 +67,24 @@ CSV_FIELDS = (
     "left_a", "left_b", "left_c", "left_type", "left_measured", "left_n_pixels",
     "right_a", "right_b", "right_c", "right_type", "right_measured", "right_n_pixels",
 )
+_SCALAR_FIELDS = CSV_FIELDS[:15]  # the per-frame fields before the two lines' six each
+
+
+# One compact encoder for every frame line (json.dumps with options builds one per call).
+_JSON_LINE = json.JSONEncoder(separators=(",", ":"))
 
 
 def frame_record(index: int, time_s: float, result: FrameResult) -> dict[str, Any]:
     """Return the JSON per-frame record: ``FrameResult.to_dict()`` plus index and time."""
-    out: dict[str, Any] = {"index": index, "time_s": round(time_s, 4)}
+    rec = result.to_dict()
     # the pipeline's own counter may differ after a reset; the video's index wins
-    out.update((k, v) for k, v in result.to_dict().items() if k != "index")
-    return out
+    del rec["index"]
+    return {"index": index, "time_s": round(time_s, 4), **rec}
 
 
 def csv_row(record: dict[str, Any]) -> list[Any]:
     """Flatten a per-frame record into the ``CSV_FIELDS`` order (None -> empty cell)."""
-    row = []
-    for name in CSV_FIELDS[:15]:
-        v = record.get(name)
-        row.append("" if v is None else (int(v) if isinstance(v, bool) else v))
+    row = ["" if v is None else (int(v) if isinstance(v, bool) else v) for v in map(record.get, _SCALAR_FIELDS)]
     for side in ("left", "right"):
         ln = record.get(side)
         if ln is None:
@@ -141,8 +143,7 @@ class TelemetryRecorder:
         if self._csv is not None:
             self._csv.writerow(csv_row(rec))
         if self._spool is not None:
-            self._spool.write(json.dumps(rec, separators=(",", ":")))
-            self._spool.write("\n")
+            self._spool.write(_JSON_LINE.encode(rec) + "\n")
 
     def _track_departure(self, index: int, t: float, dep: Departure) -> None:
         ev = self._open_event
