@@ -717,16 +717,20 @@ def vanishing_point_from_lines(left_fit, right_fit, geometry: RoadGeometry) -> t
     """
     _bw, bh = geometry.bev_size
     y0, y1 = bh - 1.0, 0.5 * bh
-    lines = []
+    ends = []
     for a, b, c in (left_fit, right_fit):
         x0 = (a * y0 + b) * y0 + c
         slope = 2 * a * y0 + b
-        pts = _apply_h(geometry.image_from_bev, [[x0, y0], [x0 + slope * (y1 - y0), y1]])
-        if not np.isfinite(pts).all():
-            return None
-        p, q = pts
-        lines.append(np.cross(np.append(p, 1.0), np.append(q, 1.0)))
-    x = np.cross(lines[0], lines[1])
+        ends += [[x0, y0], [x0 + slope * (y1 - y0), y1]]
+    pts = _apply_h(geometry.image_from_bev, ends)
+    if not np.isfinite(pts).all():
+        return None
+    # homogeneous lines through each pair of image points, then their intersection
+    # (cross products written out: np.cross costs ~20 us a call on 3-vectors)
+    (px, py), (qx, qy), (rx, ry), (sx, sy) = pts.tolist()
+    l1 = (py - qy, qx - px, px * qy - qx * py)
+    l2 = (ry - sy, sx - rx, rx * sy - sx * ry)
+    x = (l1[1] * l2[2] - l1[2] * l2[1], l1[2] * l2[0] - l1[0] * l2[2], l1[0] * l2[1] - l1[1] * l2[0])
     if abs(x[2]) < 1e-9:
         return None
     vx, vy = x[0] / x[2], x[1] / x[2]

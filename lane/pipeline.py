@@ -17,6 +17,7 @@
 
 from __future__ import annotations
 
+import functools
 from collections import deque
 from pathlib import Path
 
@@ -65,6 +66,19 @@ def check_frame(frame: object) -> np.ndarray | I420Frame:
     return np.ascontiguousarray(frame)
 
 
+@functools.lru_cache(maxsize=16)
+def _draw_rows(geometry: RoadGeometry, ahead_m: float) -> np.ndarray:
+    """Bird's-eye rows a drawn line samples: from the lowest road row of the frame up to
+    ``ahead_m`` ahead (fixed per geometry, so computed once)."""
+    w, h = geometry.image_size
+    # Down to the frame's last row, or to the hood edge when a hood hides the road there.
+    last_row = h - 1.0 if geometry.bottom_y >= h - 0.03 * h else geometry.bottom_y
+    y_img_bottom = float(image_to_bev_points(np.array([[w / 2.0, last_row]]), geometry)[0, 1])
+    ys = np.linspace(y_img_bottom, bev_y_at_distance(ahead_m, geometry), _N_DRAW_POINTS)
+    ys.setflags(write=False)
+    return ys
+
+
 def line_image_xy(fit: tuple[float, float, float], geometry: RoadGeometry, *, ahead_m: float) -> np.ndarray:
     """Map a bird's-eye fit to image px, from the lowest road row up to ``ahead_m`` ahead.
 
@@ -73,12 +87,7 @@ def line_image_xy(fit: tuple[float, float, float], geometry: RoadGeometry, *, ah
     ndarray (N, 2) float32, ordered bottom-up (y decreasing); points outside the frame's
     columns are kept (the caller clips), points at or above the horizon are dropped.
     """
-    w, h = geometry.image_size
-    # Down to the frame's last row, or to the hood edge when a hood hides the road there.
-    last_row = h - 1.0 if geometry.bottom_y >= h - 0.03 * h else geometry.bottom_y
-    y_img_bottom = float(image_to_bev_points(np.array([[w / 2.0, last_row]]), geometry)[0, 1])
-    y_far = bev_y_at_distance(ahead_m, geometry)
-    ys = np.linspace(y_img_bottom, y_far, _N_DRAW_POINTS)
+    ys = _draw_rows(geometry, ahead_m)
     a, b, c = fit
     xs = (a * ys + b) * ys + c
     # Beyond the view's far edge (y < 0) nothing was measured: continue along the tangent
