@@ -22,7 +22,7 @@ import numpy as np
 
 from .config import HudConfig
 from .result import Departure, Direction, FrameResult, Line, LineType
-from .yuv import YUV_OFFSET, I420Frame, frame_size, yuv_colour, yuv_linear
+from .yuv import I420Frame, blend_terms, frame_size, yuv_colour
 
 FONT = cv2.FONT_HERSHEY_SIMPLEX
 WHITE = (255, 255, 255)
@@ -395,22 +395,13 @@ def _panel_planes(text: HudText, sc: _Scale, w: int, h: int, keep: float):
     if sprite is None:
         return None
     (px, py, pw, ph), background, ink = sprite
-    k = background[..., 0].astype(np.float32) / 255.0
-    layers = []
-    for ch, (offset, lin) in enumerate(zip(YUV_OFFSET, yuv_linear(ink))):
-        add = (1.0 - k) * offset + lin
-        factor = background[..., 0]
-        box = (px, py, pw, ph)
-        if ch:
-            x0, y0, x1, y1 = px // 2, py // 2, (px + pw + 1) // 2, (py + ph + 1) // 2
-            box = (x0, y0, x1 - x0, y1 - y0)
-            add = cv2.resize(add, box[2:], interpolation=cv2.INTER_AREA)
-            factor = cv2.resize(factor, box[2:], interpolation=cv2.INTER_AREA)
-        add = np.clip(np.round(add), 0, 255).astype(np.uint8)
-        for arr in (factor, add):
-            arr.setflags(write=False)
-        layers.append((box, factor, add))
-    return tuple(layers)
+    x0, y0, x1, y1 = px // 2, py // 2, (px + pw + 1) // 2, (py + ph + 1) // 2
+    terms = blend_terms(ink, np.ascontiguousarray(background[..., 0]), (x1 - x0, y1 - y0))
+    boxes = ((px, py, pw, ph), (x0, y0, x1 - x0, y1 - y0), (x0, y0, x1 - x0, y1 - y0))
+    for factor, add in terms:
+        factor.setflags(write=False)
+        add.setflags(write=False)
+    return tuple((box, factor, add) for box, (factor, add) in zip(boxes, terms))
 
 
 def _draw_panel(frame, text: HudText, sc: _Scale, keep: float = 0.35) -> None:
