@@ -310,9 +310,9 @@ class LaneTracker:
             mapped = self._state_in(x, view, geometry)
             if mapped is not None:
                 x, view = mapped, geometry
-        fits = self._fits_from_state(x, view)
+        left, right = self._fits_from_state(x, view)
         drop = self.cfg.prior_drop_frames
-        return tuple(None if self._missed[i] >= drop else fits[i] for i in range(2))
+        return (None if self._missed[0] >= drop else left), (None if self._missed[1] >= drop else right)
 
     def update(self, meas: LaneMeasurement, *, geometry: RoadGeometry, dt_s: float) -> TrackedLane:
         """Fold one frame's measurement into the track.
