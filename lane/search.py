@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import math
 
-import cv2
 import numpy as np
 
 from .config import SearchConfig
@@ -58,11 +57,11 @@ class _Pixels:
     def __init__(self, mask: np.ndarray):
         self.h = mask.shape[0]
         self.rows = np.arange(self.h, dtype=np.float64)  # every row's y, for fits over all rows
-        pts = cv2.findNonZero(mask)   # (N, 1, 2) int32 [x, y]; None when the mask is empty
-        if pts is None:
-            pts = np.zeros((0, 1, 2), np.int32)
-        self.ys = pts[:, 0, 1].astype(np.intp)
-        self.xs = pts[:, 0, 0].astype(np.float64)
+        # Row-major flat indices from a boolean mask: numpy's bool nonzero is ~2x faster
+        # than cv2.findNonZero here, and the order (by row, then column) is the same.
+        lit = (mask != 0).reshape(-1).nonzero()[0]
+        self.ys, xs = np.divmod(lit, mask.shape[1])
+        self.xs = xs.astype(np.float64)
 
     def around(self, fit, band_px: float):
         """Counts and x-sums per row (all rows) of pixels within ``band_px`` of ``fit``."""
