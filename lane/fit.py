@@ -122,7 +122,7 @@ def fit_poly_robust(
     for _ in range(iterations):
         res = np.abs(eval_poly(fit, ys) - xs)
         # The gate widens to the residual spread's own scale when the first fit is poor
-        # (``inl`` is never empty: it keeps at least degree + 1 points).
+        # (``inl`` is never empty: it keeps at least degree + 1 points; res[inl] is a copy).
         gate = max(max_residual, 2.5 * _median(res[inl]))
         new = res <= gate
         if np.count_nonzero(new) < degree + 1 or (new == inl).all():
@@ -133,13 +133,17 @@ def fit_poly_robust(
 
 
 def _median(values: np.ndarray) -> float:
-    """Median of a non-empty 1-D array (np.median's dispatch costs ~7x more on short arrays)."""
+    """Median of a non-empty 1-D array, partitioned in place (pass a scratch copy).
+
+    np.median's dispatch costs ~7x more on short arrays.
+    """
     n = len(values)
     half = n // 2
     if n % 2:
-        return float(np.partition(values, half)[half])
-    part = np.partition(values, (half - 1, half))
-    return 0.5 * float(part[half - 1] + part[half])
+        values.partition(half)
+        return float(values[half])
+    values.partition((half - 1, half))
+    return 0.5 * float(values[half - 1] + values[half])
 
 
 def eval_poly(fit: tuple[float, float, float], ys: np.ndarray) -> np.ndarray:
