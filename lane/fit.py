@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import numpy.ma  # np.median imports it lazily (~30 ms): pay at import, not in the first frame
 
@@ -70,9 +68,9 @@ def _fit(xs: np.ndarray, ys: np.ndarray, w: np.ndarray, degree: int) -> tuple[fl
     else:
         s2 = float(wt @ t)
         det = s0 * s2 - s1 * s1
-        if det != 0.0 and math.isfinite(det):
+        if det != 0.0:
             p0, p1 = (s2 * r0 - s1 * r1) / det, (s0 * r1 - s1 * r0) / det
-        else:
+        else:  # singular (e.g. all rows equal): the least-squares answer, as before
             p0, p1 = np.linalg.lstsq(np.array([[s0, s1], [s1, s2]]), np.array([r0, r1]), rcond=None)[0]
         p2 = 0.0
     # Back to x = a*y^2 + b*y + c in the original y.
@@ -85,12 +83,13 @@ def _fit(xs: np.ndarray, ys: np.ndarray, w: np.ndarray, degree: int) -> tuple[fl
 def _solve_sym3(s0: float, s1: float, s2: float, s3: float, s4: float, r0: float, r1: float, r2: float):
     """Solve ``[[s0, s1, s2], [s1, s2, s3], [s2, s3, s4]] @ p = r`` (a Hankel matrix of power sums).
 
-    Cramer's rule on plain floats; a singular system gets the least-squares solution.
+    Cramer's rule on plain floats (NaN in, NaN out, as with LAPACK); a singular system
+    (e.g. all rows equal, so t == 0) gets the least-squares solution.
     """
     c00, c01, c02 = s2 * s4 - s3 * s3, s2 * s3 - s1 * s4, s1 * s3 - s2 * s2
     c11, c12, c22 = s0 * s4 - s2 * s2, s1 * s2 - s0 * s3, s0 * s2 - s1 * s1
     det = s0 * c00 + s1 * c01 + s2 * c02
-    if det == 0.0 or not math.isfinite(det):
+    if det == 0.0:
         ata = np.array([[s0, s1, s2], [s1, s2, s3], [s2, s3, s4]])
         return tuple(np.linalg.lstsq(ata, np.array([r0, r1, r2]), rcond=None)[0])
     return (
