@@ -41,6 +41,7 @@ sys.path.insert(0, str(ROOT))  # a script, not an installed package: make `lane`
 from lane import LanePipeline
 from lane.config import LaneConfig
 from lane.result import FrameResult
+from lane.video import FrameReader, VideoError, probe_video
 
 MIN_MEASURED_FRAC = 0.90     # issue 2: both lines measured on >= 90 % of frames
 MAX_WIDTH_STD_M = 0.25       # issue 2: lane-width standard deviation
@@ -135,28 +136,27 @@ def timed_process(pipe: LanePipeline, frame: np.ndarray) -> FrameRecord:
 
 def survey_video(path: Path, *, make_pipeline: Callable[[], LanePipeline],
                  max_frames: int | None = None) -> VideoReport:
-    """Decode a video with OpenCV and run a fresh pipeline over its frames."""
+    """Decode a video as ``lane video`` does (I420 frames from ffmpeg) and run a fresh
+    pipeline over its frames."""
     rep = VideoReport(path.name)
-    cap = cv2.VideoCapture(str(path))
     try:
-        if not cap.isOpened():
-            rep.failures.append(Failure(path.name, "cv2.VideoCapture could not open the file"))
-            return rep
-        rep.size = (int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
-        rep.fps = float(cap.get(cv2.CAP_PROP_FPS) or 0.0)
-        pipe = make_pipeline()
-        while max_frames is None or len(rep.frames) < max_frames:
-            ok, frame = cap.read()
-            if not ok or frame is None:
-                break       # end of stream (a decode error also ends it; frames count shows it)
+        info = probe_video(path)
+    except VideoError as exc:
+        rep.failures.append(Failure(path.name, f"cannot read the video: {exc}"))
+        return rep
+    rep.size, rep.fps = (info.width, info.height), info.fps
+    pipe = make_pipeline()
+    with FrameReader(path, info, i420=True) as reader:
+        for _, frame in reader:
+            if max_frames is not None and len(rep.frames) >= max_frames:
+                break
             try:
                 rep.frames.append(timed_process(pipe, frame))
             except Exception as exc:  # noqa: BLE001 - reported with traceback, exit 1
                 rep.failures.append(Failure(f"{path.name} frame {len(rep.frames)}",
                                             f"{type(exc).__name__}: {exc}", traceback.format_exc()))
                 break
-    finally:
-        cap.release()
+            reader.release(frame)
     return rep
 
 
