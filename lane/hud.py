@@ -462,9 +462,10 @@ def _draw_inset(frame, result: FrameResult, sc: _Scale, frac: float) -> None:
     small = cv2.resize(mask, (iw, ih), interpolation=cv2.INTER_NEAREST)
     canvas = cv2.cvtColor(small, cv2.COLOR_GRAY2BGR)  # mask pixels white on black
     fx, fy = iw / mw, ih / mh
-    for wx0, wy0, wx1, wy1 in dbg.windows:
-        cv2.rectangle(canvas, (round(wx0 * fx), round(wy0 * fy)), (round(wx1 * fx), round(wy1 * fy)),
-                      (0, 200, 255), 1)
+    if dbg.windows:   # all search windows in one call (~20 a frame)
+        box = np.round(np.asarray(dbg.windows, np.float64) * (fx, fy, fx, fy)).astype(np.int32)
+        corners = box[:, [0, 1, 2, 1, 2, 3, 0, 3]].reshape(-1, 4, 2)
+        cv2.polylines(canvas, list(corners), True, (0, 200, 255), 1)
     ys = np.linspace(0, mh - 1, 24)
     for ln, colour in ((result.left, (80, 80, 255)), (result.right, (255, 140, 60))):
         if ln is None:
