@@ -339,9 +339,9 @@ def _panel_sprite(text: HudText, sc: _Scale, w: int, h: int, keep: float):
     """Render the panel's ink (arrow, words, alert border) once per distinct panel.
 
     Returns (box, background factor, premultiplied colour) with box = (x, y, w, h), or None
-    when the frame has no room for a panel: the
-    background factor is 255 * ``keep`` * (1 - coverage), so drawing a cached panel is two
-    OpenCV ops on its rectangle (a dark translucent background and the ink), whatever it says.
+    when the frame has no room for a panel. The background factor is 255 * ``keep`` *
+    (1 - coverage), so drawing a cached panel is two OpenCV ops on its rectangle (a dark
+    translucent background and the ink), whatever it says.
     """
     rows, sizes, pitch, arrow, box = _panel_layout(text, sc, w, h)
     px, py, pw, ph = box

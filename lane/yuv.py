@@ -102,7 +102,8 @@ def yuv_colour(bgr) -> tuple[float, float, float]:
     return tuple(float(np.clip(o + m @ (r, g, b), 0.0, 255.0)) for o, m in zip(YUV_OFFSET, _RGB_TO_YUV))
 
 
-def blend_terms(ink_bgr: np.ndarray, keep: np.ndarray, half_size: tuple[int, int]) -> list[np.ndarray]:
+def blend_terms(ink_bgr: np.ndarray, keep: np.ndarray,
+                half_size: tuple[int, int]) -> list[tuple[np.ndarray, np.ndarray]]:
     """Per-plane terms of a translucent overlay ``out = scene * keep / 255 + ink`` (BGR,
     ``ink`` premultiplied): on a plane P with offset o the same blend is ``out_P = P *
     keep / 255 + (1 - keep / 255) * o + linear_P(ink)``, two ops per plane.
@@ -123,5 +124,5 @@ def blend_terms(ink_bgr: np.ndarray, keep: np.ndarray, half_size: tuple[int, int
     return out
 
 
-__all__ = ["I420Frame", "YUV_OFFSET", "as_bgr", "frame_size", "gray_from_luma", "yellowness", "yuv_colour",
-           "blend_terms"]
+__all__ = ["I420Frame", "YUV_OFFSET", "as_bgr", "blend_terms", "frame_size", "gray_from_luma", "yellowness",
+           "yuv_colour"]
