@@ -342,3 +342,18 @@ def test_odd_sizes_stay_bgr_when_i420_is_asked(tmp_path):
         for _, frame in reader:
             assert frame.shape == (239, 321, 3)
             reader.release(frame)
+
+
+def test_annotating_converts_frames_to_bgr_only_to_estimate_geometry(road_clip, tmp_path, monkeypatch):
+    """The speed of ``lane video`` rests on frames staying I420: only the frames that
+    (re-)estimate the road geometry are converted (the warm-up; a 30-frame clip has no
+    periodic re-estimate), never every frame."""
+    from lane.config import GeometryConfig
+    from lane.yuv import I420Frame
+
+    converted = []
+    to_bgr = I420Frame.to_bgr
+    monkeypatch.setattr(I420Frame, "to_bgr", lambda self: converted.append(1) or to_bgr(self))
+    summary = annotate_video(road_clip, tmp_path / "out.mp4")
+    assert summary["frames_total"] == 30
+    assert 1 <= len(converted) <= GeometryConfig().warmup_frames
