@@ -1,316 +1,62 @@
-"""TuSimple-style measurement: write predictions for labelled frames and score them.
+"""Lane benchmarks: write predictions for labelled frames and score them, also under
+perturbed image conditions.
 
 Two commands (registered with ``python -m lane``):
 
-``tusimple LABELS --root DIR --out PRED.jsonl``
-    Runs the pipeline on every labelled frame and writes one prediction line per frame.
-    Only ``raw_file`` and ``h_samples`` are read from LABELS, never ``lanes``. When the
-    frame's folder holds ``1.jpg`` .. ``n-1.jpg`` (``n.jpg`` labelled) they are fed first, in
-    numeric order, to a fresh pipeline per clip. A labelled image that does not exist stops
-    the command before any work (one-line error: usually a wrong ``--root``); one that exists
-    but cannot be decoded is warned about on stderr and written as two all -2 rows.
-``eval LABELS --root DIR [--pred PRED.jsonl]``
-    Scores predictions (or runs the pipeline first) with the benchmark's rule, for all
-    labelled lanes and for the two ego boundaries.
+``tusimple LABELS [--root DIR] --out PRED.jsonl``
+    Runs the pipeline on every labelled frame and writes one prediction line per frame
+    (``raw_file``, ``lanes``, ``run_time``, ``image_width``). Only the frames' paths, rows
+    and sizes are read from LABELS, never the lanes. When the frame's folder holds
+    ``1.jpg`` .. ``n-1.jpg`` (``n.jpg`` labelled) they are fed first, in numeric order, to
+    a fresh pipeline per clip. A labelled image that does not exist stops the command
+    before any work (one-line error: usually a wrong ``--root``); one that exists but
+    cannot be decoded is warned about on stderr and written as two all -2 rows.
+``eval LABELS [--root DIR] [--pred PRED.jsonl | --conditions [SPEC ...]]``
+    Scores predictions (or runs the pipeline first) with the benchmark's rule
+    (``lane.scoring``), for all labelled lanes and for the two ego boundaries. With
+    ``--conditions`` the pipeline runs once per image condition (``lane.conditions``; no
+    SPEC: the documented default suite) and one line per condition is printed.
 
-The scoring rule (``score_frame``), re-implemented from the benchmark's description
-------------------------------------------------------------------------------------
-Per GT lane, ``angle = arctan(k)`` where ``x = k*y + c`` is the least-squares line through
-its valid points (fewer than two points: angle 0); its threshold is
-``20 px / cos(angle)``. A prediction's point ratio against that GT lane is the fraction of
-rows where ``|x_pred - x_gt| < threshold``; with ``points="official"`` every h_sample row
-counts and a row where both are absent (< 0) is a match, a row where only one is present is
-a miss (this is what the benchmark does); with ``points="valid"`` only the GT's valid rows
-count. Each GT lane takes the best ratio over all predicted lanes; it is matched when that
-ratio is >= 0.85. Per frame::
-
-    accuracy = sum(best ratios) / max(min(4, n_gt), 1)
-    FP       = max(n_pred - n_matched_gt, 0) / n_pred     (0 when n_pred == 0)
-    FN       = n_unmatched_gt / max(min(4, n_gt), 1)
-
-with the benchmark's caps: more than 4 GT lanes drops the worst ratio from the sum and
-forgives one FN; a frame whose ``run_time`` exceeds 200 ms or that has more than
-``n_gt + 2`` predicted lanes scores accuracy 0, FP 0, FN 1. Figures are means over frames.
-
-Deviations, on purpose: predicted and GT lanes with no valid point at all are dropped
-before scoring (our writer always emits the two ego rows, all -2 when a boundary is not
-found, and such a row is "no lane", not a false positive).
-
-Ego boundaries (``score_ego``)
-    The GT ego-left/right lanes are the nearest GT lanes left / right of the image centre
-    at the bottom, where a lane's bottom x is the least-squares line through its lowest
-    (up to 10) valid points evaluated at the frame's lowest h_sample (extrapolated when the
-    lane ends higher up, so lanes leaving through the image side land far out). x < centre
-    is left, x >= centre is right. Prediction row 0 is scored against the GT ego-left lane
-    only and row 1 against the GT ego-right lane only, with the same threshold and 0.85
-    rule; accuracy and FN are over the GT ego lanes present, FP over the non-empty
-    predicted ego rows. Frames with no GT ego lane are left out of the ego means.
+LABELS is TuSimple JSON lines, a CULane list file, or a folder of CULane images with their
+``.lines.txt`` (``lane.labels``); ``--root`` defaults to the label file's folder. Each
+frame is scored at its own width (from ``--image-width``, the label source, the
+prediction line, or the image on disk, in that order; 1280 when none is known).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
-from collections.abc import Callable, Iterable, Iterator, Sequence
-from dataclasses import asdict, dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import asdict
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from .conditions import DEFAULT_SUITE, KINDS, Condition, parse_condition
 from .config import LaneConfig
+from .labels import FrameSpec, Truth, default_root, json_lines, parse_lanes, read_frame_specs, read_ground_truth
 from .neighbours import neighbour_lines
 from .pipeline import LanePipeline
 from .result import FrameResult, Line
+from .scoring import (
+    ABSENT,
+    TUSIMPLE_WIDTH_PX,
+    FrameScore,
+    ego_indices,
+    lane_angle_rad,
+    match_threshold_px,
+    mean_scores,
+    pixel_threshold_px,
+    point_ratio,
+    score_ego,
+    score_frame,
+)
 
-ABSENT = -2                 # TuSimple's "no lane at this row"
-PIXEL_THRESH_PX = 20.0      # benchmark's match distance for a vertical lane
-POINT_MATCH_RATIO = 0.85    # benchmark's share of points for a lane to count as matched
-MAX_RUN_TIME_MS = 200.0     # benchmark's per-frame time limit; slower frames score 0
-MAX_GT_LANES = 4            # benchmark normalises by at most 4 GT lanes
-EXTRA_PRED_LANES = 2        # more than n_gt + 2 predicted lanes scores the frame 0
-EGO_FIT_POINTS = 10         # lowest points used to place a GT lane at the bottom
-TUSIMPLE_WIDTH_PX = 1280    # width of every TuSimple frame, for the ego centre by default
-
-
-# --- pure scoring -------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class FrameScore:
-    """Score of one frame.
-
-    Attributes
-    ----------
-    accuracy, fp, fn : float
-        The benchmark's per-frame figures (see the module docstring).
-    n_gt, n_pred, n_matched : int
-        GT lanes scored, predicted lanes scored, GT lanes matched.
-    capped : str or None
-        ``"run_time"`` or ``"too_many_lanes"`` when a cap rule scored the frame 0.
-    """
-
-    accuracy: float
-    fp: float
-    fn: float
-    n_gt: int
-    n_pred: int
-    n_matched: int
-    capped: str | None = None
-
-
-def lane_angle_rad(xs: Sequence[float], ys: Sequence[float]) -> float:
-    """Return the angle from vertical of the least-squares line ``x = k*y + c``.
-
-    Parameters
-    ----------
-    xs, ys : sequence of float
-        Lane x (image px, < 0 = absent) at rows ``ys`` (image px).
-
-    Returns
-    -------
-    float
-        ``arctan(k)`` in radians; 0 when fewer than two points are valid.
-    """
-    x = np.asarray(xs, dtype=np.float64)
-    y = np.asarray(ys, dtype=np.float64)
-    valid = x >= 0
-    if np.count_nonzero(valid) < 2 or np.ptp(y[valid]) == 0:
-        return 0.0
-    k, _ = np.polyfit(y[valid], x[valid], 1)
-    return float(math.atan(k))
-
-
-def match_threshold_px(xs: Sequence[float], ys: Sequence[float],
-                       *, pixel_thresh_px: float = PIXEL_THRESH_PX) -> float:
-    """Return the benchmark's match distance for a GT lane: ``pixel_thresh / cos(angle)``."""
-    return pixel_thresh_px / math.cos(lane_angle_rad(xs, ys))
-
-
-def point_ratio(pred_xs: Sequence[float], gt_xs: Sequence[float], threshold_px: float,
-                *, points: str = "official") -> float:
-    """Return the share of rows where a predicted lane agrees with a GT lane.
-
-    Parameters
-    ----------
-    pred_xs, gt_xs : sequence of float
-        x (image px) per h_sample row; any value < 0 means absent.
-    threshold_px : float
-        A row matches when ``|pred - gt| < threshold_px``.
-    points : {"official", "valid"}
-        ``"official"``: all rows count, both-absent rows match, one-sided rows miss.
-        ``"valid"``: only rows where the GT lane is present count.
-    """
-    pred = np.asarray(pred_xs, dtype=np.float64)
-    gt = np.asarray(gt_xs, dtype=np.float64)
-    if pred.shape != gt.shape:
-        raise ValueError(f"lane lengths differ: {pred.shape[0]} predicted vs {gt.shape[0]} GT")
-    pred_ok, gt_ok = pred >= 0, gt >= 0
-    hit = pred_ok & gt_ok & (np.abs(pred - gt) < threshold_px)
-    if points == "official":
-        hit |= ~pred_ok & ~gt_ok
-        return float(np.count_nonzero(hit)) / max(gt.size, 1)
-    if points == "valid":
-        n_valid = np.count_nonzero(gt_ok)
-        return float(np.count_nonzero(hit)) / n_valid if n_valid else 0.0
-    raise ValueError(f"`points` must be 'official' or 'valid', got {points!r}")
-
-
-def _non_empty(lanes: Iterable[Sequence[float]]) -> list[np.ndarray]:
-    """Drop lanes with no valid point (see the module docstring for why)."""
-    arrays = [np.asarray(lane, dtype=np.float64) for lane in lanes]
-    return [a for a in arrays if np.any(a >= 0)]
-
-
-def score_frame(pred_lanes: Sequence[Sequence[float]], gt_lanes: Sequence[Sequence[float]],
-                h_samples: Sequence[float], *, run_time_ms: float | None = None,
-                points: str = "official", time_limit: bool = True) -> FrameScore:
-    """Score all predicted lanes of one frame against all its GT lanes (benchmark rule).
-
-    Parameters
-    ----------
-    pred_lanes, gt_lanes : sequence of sequence of float
-        One x list (image px, < 0 = absent) per lane, each as long as ``h_samples``.
-    h_samples : sequence of float
-        Image rows (px) the x values refer to.
-    run_time_ms : float, optional
-        The frame's reported run time; above 200 ms the frame scores 0 when ``time_limit``.
-    points : {"official", "valid"}
-        Which rows a point ratio counts; see ``point_ratio``.
-    time_limit : bool
-        Apply the benchmark's 200 ms cap.
-    """
-    preds, gts = _non_empty(pred_lanes), _non_empty(gt_lanes)
-    n_gt, n_pred = len(gts), len(preds)
-    if time_limit and run_time_ms is not None and run_time_ms > MAX_RUN_TIME_MS:
-        return FrameScore(0.0, 0.0, 1.0, n_gt, n_pred, 0, capped="run_time")
-    if n_pred > n_gt + EXTRA_PRED_LANES:
-        return FrameScore(0.0, 0.0, 1.0, n_gt, n_pred, 0, capped="too_many_lanes")
-    best = []
-    for gt in gts:
-        thresh = match_threshold_px(gt, h_samples)
-        best.append(max((point_ratio(p, gt, thresh, points=points) for p in preds), default=0.0))
-    n_matched = sum(r >= POINT_MATCH_RATIO for r in best)
-    n_missed = n_gt - n_matched
-    total = sum(best)
-    if n_gt > MAX_GT_LANES:
-        # the benchmark forgives the worst of 5+ labelled lanes (usually a faint far one)
-        total -= min(best)
-        n_missed = max(n_missed - 1, 0)
-    norm = max(min(MAX_GT_LANES, n_gt), 1)
-    fp = max(n_pred - n_matched, 0) / n_pred if n_pred else 0.0
-    return FrameScore(total / norm, fp, n_missed / norm, n_gt, n_pred, n_matched)
-
-
-def bottom_x(xs: Sequence[float], ys: Sequence[float], *, bottom_y: float,
-             n_points: int = EGO_FIT_POINTS) -> float | None:
-    """Return a lane's x at row ``bottom_y`` from a line through its lowest valid points.
-
-    Parameters
-    ----------
-    xs, ys : sequence of float
-        Lane x (image px, < 0 = absent) at rows ``ys`` (image px).
-    bottom_y : float
-        Row to evaluate at, image px (extrapolates when the lane ends higher up).
-    n_points : int
-        How many of the lowest valid points the line is fitted to.
-
-    Returns
-    -------
-    float or None
-        None when the lane has no valid point; its only x when it has one.
-    """
-    x = np.asarray(xs, dtype=np.float64)
-    y = np.asarray(ys, dtype=np.float64)
-    valid = x >= 0
-    if not np.any(valid):
-        return None
-    order = np.argsort(y[valid])[::-1][:n_points]     # lowest rows first
-    xv, yv = x[valid][order], y[valid][order]
-    if xv.size < 2 or np.ptp(yv) == 0:
-        return float(xv[0])
-    k, c = np.polyfit(yv, xv, 1)
-    return float(k * bottom_y + c)
-
-
-def ego_indices(gt_lanes: Sequence[Sequence[float]], h_samples: Sequence[float],
-                *, image_width: int = TUSIMPLE_WIDTH_PX) -> tuple[int | None, int | None]:
-    """Return the indices of the GT ego-left and ego-right lanes (None when absent).
-
-    The nearest lane left (bottom x < centre) and right (bottom x >= centre) of the image
-    centre ``image_width / 2`` at the frame's lowest h_sample; see ``bottom_x``.
-    """
-    centre = image_width / 2.0
-    bottom_y = float(max(h_samples)) if len(h_samples) else 0.0
-    left = right = None
-    left_x, right_x = -math.inf, math.inf
-    for i, lane in enumerate(gt_lanes):
-        x = bottom_x(lane, h_samples, bottom_y=bottom_y)
-        if x is None:
-            continue
-        if x < centre and x > left_x:
-            left, left_x = i, x
-        elif x >= centre and x < right_x:
-            right, right_x = i, x
-    return left, right
-
-
-def score_ego(pred_lanes: Sequence[Sequence[float]], gt_lanes: Sequence[Sequence[float]],
-              h_samples: Sequence[float], *, image_width: int = TUSIMPLE_WIDTH_PX,
-              run_time_ms: float | None = None, points: str = "official",
-              time_limit: bool = True) -> FrameScore | None:
-    """Score prediction rows 0/1 against the GT ego-left/right lanes, side by side.
-
-    Returns None when the frame has no GT ego lane. Parameters as in ``score_frame``.
-    """
-    gt_idx = ego_indices(gt_lanes, h_samples, image_width=image_width)
-    n_rows = len(h_samples)
-    absent = np.full(n_rows, float(ABSENT))
-    pred_rows = [np.asarray(pred_lanes[s], dtype=np.float64) if s < len(pred_lanes) else absent
-                 for s in (0, 1)]
-    pred_ok = [bool(np.any(p >= 0)) for p in pred_rows]
-    sides = [s for s in (0, 1) if gt_idx[s] is not None]
-    n_gt, n_pred = len(sides), sum(pred_ok)
-    if not sides:
-        return None
-    if time_limit and run_time_ms is not None and run_time_ms > MAX_RUN_TIME_MS:
-        return FrameScore(0.0, 0.0, 1.0, n_gt, n_pred, 0, capped="run_time")
-    ratios = {}
-    for s in sides:
-        gt = gt_lanes[gt_idx[s]]
-        thresh = match_threshold_px(gt, h_samples)
-        ratios[s] = point_ratio(pred_rows[s], gt, thresh, points=points) if pred_ok[s] else 0.0
-    matched = {s for s, r in ratios.items() if r >= POINT_MATCH_RATIO}
-    false_pos = sum(1 for s in (0, 1) if pred_ok[s] and s not in matched)
-    fp = false_pos / n_pred if n_pred else 0.0
-    return FrameScore(sum(ratios.values()) / n_gt, fp, (n_gt - len(matched)) / n_gt,
-                      n_gt, n_pred, len(matched))
-
-
-def mean_scores(scores: Iterable[FrameScore | None]) -> dict:
-    """Return ``{"accuracy", "fp", "fn", "frames", "gt_lanes", "pred_lanes", "capped"}``.
-
-    Means over the frames given; None entries (frames without GT ego lanes) are skipped.
-    """
-    s = [x for x in scores if x is not None]
-    n = len(s)
-
-    def mean(values: list[float]) -> float | None:
-        return float(np.mean(values)) if values else None
-
-    return {
-        "accuracy": mean([x.accuracy for x in s]),
-        "fp": mean([x.fp for x in s]),
-        "fn": mean([x.fn for x in s]),
-        "frames": n,
-        "gt_lanes": sum(x.n_gt for x in s),
-        "pred_lanes": sum(x.n_pred for x in s),
-        "matched_lanes": sum(x.n_matched for x in s),
-        "capped": sum(x.capped is not None for x in s),
-    }
+Transform = Callable[[np.ndarray, str, int], np.ndarray]   # (frame, path, index in clip) -> frame
 
 
 # --- prediction rows from pipeline results ------------------------------------------------
@@ -345,68 +91,11 @@ def lanes_from_result(result: FrameResult, h_samples: Sequence[float],
 # --- files --------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class FrameSpec:
-    """What the writer may know about a labelled frame: its path and rows, not its answer."""
-
-    raw_file: str
-    h_samples: tuple[float, ...]
-
-
-def _json_lines(path: Path, what: str) -> Iterator[tuple[int, dict]]:
-    with open(path, encoding="utf-8") as fh:
-        for n, text in enumerate(fh, 1):
-            if not text.strip():
-                continue
-            try:
-                record = json.loads(text)
-            except json.JSONDecodeError as exc:
-                raise ValueError(f"{what} {path} line {n}: not JSON ({exc.msg})") from exc
-            if not isinstance(record, dict):
-                # ValueError, not TypeError: a bad input file, shown as one line by the CLI
-                raise ValueError(f"{what} {path} line {n}: expected a JSON object")  # noqa: TRY004
-            yield n, record
-
-
-def _spec(record: dict, where: str) -> FrameSpec:
-    raw, hs = record.get("raw_file"), record.get("h_samples")
-    if not isinstance(raw, str) or not raw:
-        raise ValueError(f"{where}: `raw_file` must be a non-empty string")
-    if not isinstance(hs, list) or not all(isinstance(h, (int, float)) for h in hs):
-        raise ValueError(f"{where}: `h_samples` must be a list of numbers")
-    return FrameSpec(raw, tuple(float(h) for h in hs))
-
-
-def read_frame_specs(path: str | Path) -> list[FrameSpec]:
-    """Read ``raw_file`` and ``h_samples`` of every label line; ``lanes`` is never looked at."""
-    return [_spec(rec, f"labels {path} line {n}") for n, rec in _json_lines(Path(path), "labels")]
-
-
-def _lanes(record: dict, n_rows: int, where: str) -> list[list[float]]:
-    lanes = record.get("lanes")
-    if not isinstance(lanes, list) or not all(isinstance(lane, list) for lane in lanes):
-        raise ValueError(f"{where}: `lanes` must be a list of lists")
-    for lane in lanes:
-        if len(lane) != n_rows:
-            raise ValueError(f"{where}: a lane has {len(lane)} values, h_samples has {n_rows}")
-    return [[float(x) for x in lane] for lane in lanes]
-
-
-def read_ground_truth(path: str | Path) -> list[tuple[FrameSpec, list[list[float]]]]:
-    """Read every label line with its GT lanes (for scoring only)."""
-    out = []
-    for n, rec in _json_lines(Path(path), "labels"):
-        where = f"labels {path} line {n}"
-        spec = _spec(rec, where)
-        out.append((spec, _lanes(rec, len(spec.h_samples), where)))
-    return out
-
-
 def read_predictions(path: str | Path, specs: Sequence[FrameSpec]) -> dict[str, dict]:
     """Read a prediction file; every labelled frame must be there, each once, well-formed."""
     rows = {spec.raw_file: len(spec.h_samples) for spec in specs}
     preds: dict[str, dict] = {}
-    for n, rec in _json_lines(Path(path), "predictions"):
+    for n, rec in json_lines(Path(path), "predictions"):
         where = f"predictions {path} line {n}"
         raw = rec.get("raw_file")
         if raw not in rows:
@@ -416,7 +105,11 @@ def read_predictions(path: str | Path, specs: Sequence[FrameSpec]) -> dict[str, 
         run_time = rec.get("run_time")
         if run_time is not None and not isinstance(run_time, (int, float)):
             raise ValueError(f"{where}: `run_time` must be a number")
-        preds[raw] = {"lanes": _lanes(rec, rows[raw], where), "run_time": run_time}
+        width = rec.get("image_width")
+        if width is not None and (not isinstance(width, int) or width <= 0):
+            raise ValueError(f"{where}: `image_width` must be a positive integer")
+        preds[raw] = {"lanes": parse_lanes(rec, rows[raw], where), "run_time": run_time,
+                      "image_width": width}
     missing = [raw for raw in rows if raw not in preds]
     if missing:
         raise ValueError(f"predictions {path}: {len(missing)} labelled frame(s) missing, "
@@ -442,23 +135,32 @@ def _warn(message: str) -> None:
     print(f"warning: {message}", file=sys.stderr)
 
 
+def _read(path: Path, transform: Transform | None, index: int) -> np.ndarray | None:
+    frame = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    return frame if frame is None or transform is None else transform(frame, str(path), index)
+
+
 def predict_frame(spec: FrameSpec, root: Path, *, make_pipeline: Callable[[], LanePipeline],
-                  warn: Callable[[str], None] = _warn, neighbours: bool = True) -> dict:
+                  warn: Callable[[str], None] = _warn, neighbours: bool = True,
+                  transform: Transform | None = None) -> dict:
     """Run a fresh pipeline over the clip up to a labelled frame; return its prediction line.
 
-    An unreadable labelled image is warned about and gets two all -2 rows (so the file
-    still has one line per labelled frame); unreadable earlier frames are warned about and
-    skipped. A missing labelled image is the caller's problem (see ``check_frames_exist``).
+    ``transform(frame, path, index)``, when given, perturbs every frame read (the earlier
+    ones of the clip too; ``index`` is the frame's place in the clip). An unreadable
+    labelled image is warned about and gets two all -2 rows (so the file still has one line
+    per labelled frame); unreadable earlier frames are warned about and skipped. A missing
+    labelled image is the caller's problem (see ``check_frames_exist``).
     """
     path = root / spec.raw_file
     pipe = make_pipeline()      # fresh tracking state per clip
-    for earlier in earlier_frames(path):
-        frame = cv2.imread(str(earlier), cv2.IMREAD_COLOR)
+    earlier_paths = earlier_frames(path)
+    for k, earlier in enumerate(earlier_paths):
+        frame = _read(earlier, transform, k)
         if frame is None:
             warn(f"cannot decode {earlier}; skipped")
             continue
         pipe.process(frame)
-    frame = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    frame = _read(path, transform, len(earlier_paths))
     if frame is None:
         warn(f"cannot decode {path}; written as no lane")
         return {"raw_file": spec.raw_file, "lanes": [[ABSENT] * len(spec.h_samples) for _ in range(2)],
@@ -468,7 +170,8 @@ def predict_frame(spec: FrameSpec, root: Path, *, make_pipeline: Callable[[], La
     extra = neighbour_lines(frame, pipe.geometry, result, config=pipe.config) if neighbours else ()
     run_time_ms = (time.perf_counter() - start) * 1000.0
     lanes = lanes_from_result(result, spec.h_samples, image_width=frame.shape[1], neighbours=extra)
-    return {"raw_file": spec.raw_file, "lanes": lanes, "run_time": round(run_time_ms, 1)}
+    return {"raw_file": spec.raw_file, "lanes": lanes, "run_time": round(run_time_ms, 1),
+            "image_width": int(frame.shape[1])}
 
 
 def check_frames_exist(specs: Sequence[FrameSpec], root: Path) -> None:
@@ -489,16 +192,20 @@ def _pipeline_factory(config_path: str | None) -> Callable[[], LanePipeline]:
     return lambda: LanePipeline(config)
 
 
-def _predict_all(labels: str, root: str, config: str | None) -> list[dict]:
-    specs = read_frame_specs(labels)
-    root_dir = Path(root)
-    check_frames_exist(specs, root_dir)
+def _root(labels: str, root: str | None) -> Path:
+    return Path(root) if root else default_root(labels)
+
+
+def _predict_all(specs: Sequence[FrameSpec], root: Path, config: str | None,
+                 transform: Transform | None = None) -> list[dict]:
+    check_frames_exist(specs, root)
     make = _pipeline_factory(config)
-    return [predict_frame(spec, root_dir, make_pipeline=make) for spec in specs]
+    return [predict_frame(spec, root, make_pipeline=make, transform=transform) for spec in specs]
 
 
 def _cmd_tusimple(args: argparse.Namespace) -> int:
-    records = _predict_all(args.labels, args.root, args.config)
+    root = _root(args.labels, args.root)
+    records = _predict_all(read_frame_specs(args.labels, root), root, args.config)
     out = Path(args.out)
     with open(out, "w", encoding="utf-8") as fh:
         fh.writelines(json.dumps(rec, separators=(",", ":")) + "\n" for rec in records)
@@ -506,19 +213,35 @@ def _cmd_tusimple(args: argparse.Namespace) -> int:
     return 0
 
 
-def evaluate(truth: Sequence[tuple[FrameSpec, list[list[float]]]], preds: dict[str, dict],
-             *, image_width: int = TUSIMPLE_WIDTH_PX, points: str = "official",
-             time_limit: bool = True) -> dict:
-    """Score every labelled frame; return ``{"all": ..., "ego": ..., "frames": [...]}``."""
+def frame_width(spec: FrameSpec, pred: dict, root: Path | None, *, override: int | None = None) -> int:
+    """The width a frame is scored at: override, label source, prediction, image, else 1280."""
+    for width in (override, spec.image_width, pred.get("image_width")):
+        if width:
+            return int(width)
+    if root is not None and (root / spec.raw_file).is_file():
+        img = cv2.imread(str(root / spec.raw_file), cv2.IMREAD_GRAYSCALE)
+        if img is not None:
+            return int(img.shape[1])
+    return TUSIMPLE_WIDTH_PX
+
+
+def evaluate(truth: Truth, preds: dict[str, dict], *, image_width: int | None = None,
+             root: Path | None = None, points: str = "official", time_limit: bool = True) -> dict:
+    """Score every labelled frame; return ``{"all": ..., "ego": ..., "frames": [...]}``.
+
+    Each frame is scored at its width (``frame_width``; ``image_width`` overrides all).
+    """
     frames, all_scores, ego_scores = [], [], []
     for spec, gt in truth:
         pred = preds[spec.raw_file]
-        kw = {"run_time_ms": pred["run_time"], "points": points, "time_limit": time_limit}
+        width = frame_width(spec, pred, root, override=image_width)
+        kw = {"run_time_ms": pred["run_time"], "points": points, "time_limit": time_limit,
+              "image_width": width}
         full = score_frame(pred["lanes"], gt, spec.h_samples, **kw)
-        ego = score_ego(pred["lanes"], gt, spec.h_samples, image_width=image_width, **kw)
+        ego = score_ego(pred["lanes"], gt, spec.h_samples, **kw)
         all_scores.append(full)
         ego_scores.append(ego)
-        frames.append({"raw_file": spec.raw_file, "run_time": pred["run_time"],
+        frames.append({"raw_file": spec.raw_file, "run_time": pred["run_time"], "image_width": width,
                        "all": asdict(full), "ego": asdict(ego) if ego else None})
     return {"all": mean_scores(all_scores), "ego": mean_scores(ego_scores),
             "points": points, "time_limit": time_limit, "frames": frames}
@@ -543,8 +266,10 @@ def format_report(report: dict, *, verbose: bool = False) -> str:
             lines.append(f"{f['raw_file']:40s} {a['accuracy']:6.3f} {a['fp']:5.2f} "
                          f"{a['fn']:5.2f}   {ego} {ms:>7s}{cap}")
         lines.append("")
+    widths = sorted({f["image_width"] for f in report["frames"]})
+    thresholds = ", ".join(f"{pixel_threshold_px(w):g} px at {w} wide" for w in widths)
     lines.append(f"TuSimple rule (points={report['points']}, 200 ms cap "
-                 f"{'on' if report['time_limit'] else 'off'})")
+                 f"{'on' if report['time_limit'] else 'off'}, match distance {thresholds})")
     lines.append(f"{'':16s}{'Accuracy':>9s}{'FP':>9s}{'FN':>9s}   frames  gt/pred/matched lanes")
     for key, name in (("all", "all lanes"), ("ego", "ego boundaries")):
         s = report[key]
@@ -555,16 +280,54 @@ def format_report(report: dict, *, verbose: bool = False) -> str:
     return "\n".join(lines)
 
 
-def _cmd_eval(args: argparse.Namespace) -> int:
-    truth = read_ground_truth(args.labels)
+def evaluate_conditions(truth: Truth, root: Path, conditions: Sequence[Condition], *, config: str | None = None,
+                        seed: int = 0, **score_kw) -> list[dict]:
+    """Run the pipeline on every labelled frame under each condition and score it.
+
+    Returns one ``{"name", "spec", "all", "ego"}`` per condition (``evaluate``'s means).
+    """
     specs = [spec for spec, _ in truth]
-    if args.pred:
-        preds = read_predictions(args.pred, specs)
-    else:
-        records = _predict_all(args.labels, args.root, args.config)
-        preds = {r["raw_file"]: {"lanes": r["lanes"], "run_time": r["run_time"]} for r in records}
-    report = evaluate(truth, preds, image_width=args.image_width, points=args.points,
-                      time_limit=not args.no_time_limit)
+    out = []
+    for cond in conditions:
+        def transform(frame, path, index, cond=cond):
+            return cond.apply(frame, seed=seed, key=Path(path).relative_to(root).as_posix(), index=index)
+
+        records = _predict_all(specs, root, config, transform=transform)
+        report = evaluate(truth, _by_file(records), root=root, **score_kw)
+        out.append({"name": cond.name, "spec": cond.spec, "all": report["all"], "ego": report["ego"]})
+    return out
+
+
+def format_conditions(rows: Sequence[dict], *, seed: int) -> str:
+    """Return the per-condition table (ego boundaries, then all lanes' accuracy)."""
+    lines = [f"TuSimple rule per image condition (seed {seed}); ego boundaries accuracy / FP / FN, all-lanes accuracy",
+             f"{'condition':18s} {'perturbation':36s} {'ego acc':>8s} {'FP':>6s} {'FN':>6s} {'all acc':>8s}"]
+    for r in rows:
+        e, a = r["ego"], r["all"]
+        lines.append(f"{r['name'][:18]:18s} {r['spec'][:36]:36s} {_fmt(e['accuracy'])} {e['fp']:6.3f} "
+                     f"{e['fn']:6.3f} {_fmt(a['accuracy'])}")
+    return "\n".join(lines)
+
+
+def _by_file(records: Sequence[dict]) -> dict[str, dict]:
+    return {r["raw_file"]: {"lanes": r["lanes"], "run_time": r["run_time"], "image_width": r.get("image_width")}
+            for r in records}
+
+
+def _cmd_eval(args: argparse.Namespace) -> int:
+    root = _root(args.labels, args.root)
+    truth = read_ground_truth(args.labels, root)
+    specs = [spec for spec, _ in truth]
+    score_kw = {"image_width": args.image_width, "points": args.points, "time_limit": not args.no_time_limit}
+    if args.conditions is not None:
+        if args.pred:
+            raise ValueError("--conditions runs the pipeline: it cannot score a --pred file")
+        conds = [parse_condition(s) for s in args.conditions] or list(DEFAULT_SUITE)
+        rows = evaluate_conditions(truth, root, conds, config=args.config, seed=args.seed, **score_kw)
+        print(json.dumps(rows, indent=2) if args.json else format_conditions(rows, seed=args.seed))
+        return 0
+    preds = read_predictions(args.pred, specs) if args.pred else _by_file(_predict_all(specs, root, args.config))
+    report = evaluate(truth, preds, root=root, **score_kw)
     if args.json:
         if not args.verbose:
             report = {k: v for k, v in report.items() if k != "frames"}
@@ -574,15 +337,19 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+_LABELS_HELP = ("TuSimple label file (JSON lines), CULane list file (image paths), or a folder of "
+                "CULane images with .lines.txt beside them")
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``tusimple`` and ``eval`` commands to ``python -m lane``."""
     p = subparsers.add_parser(
         "tusimple", help="write TuSimple prediction lines for labelled frames",
-        description="Run the pipeline on every frame listed in LABELS (reading only raw_file "
-                    "and h_samples) and write one prediction line per frame: ego-left row, "
+        description="Run the pipeline on every labelled frame (reading only paths, rows and sizes, "
+                    "never the lanes) and write one prediction line per frame: ego-left row, "
                     "ego-right row (all -2 when not found), then any neighbouring lanes.")
-    p.add_argument("labels", help="TuSimple label file (JSON lines)")
-    p.add_argument("--root", required=True, help="folder the raw_file paths are relative to")
+    p.add_argument("labels", help=_LABELS_HELP)
+    p.add_argument("--root", help="folder the image paths are relative to (default: the labels' folder)")
     p.add_argument("--out", required=True, help="prediction file to write (JSON lines)")
     p.add_argument("--config", help="pipeline config JSON (default: built-in defaults)")
     p.set_defaults(func=_cmd_tusimple)
@@ -590,18 +357,34 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     e = subparsers.add_parser(
         "eval", help="score predictions with the TuSimple rule (all lanes and ego boundaries)",
         description="Print TuSimple accuracy, FP and FN for all labelled lanes and for the two "
-                    "ego boundaries. Without --pred the pipeline is run first.")
-    e.add_argument("labels", help="TuSimple label file (JSON lines) with lanes")
-    e.add_argument("--root", required=True, help="folder the raw_file paths are relative to")
+                    "ego boundaries. Without --pred the pipeline is run first. With --conditions "
+                    "it is run once per image condition.",
+        epilog="Condition SPEC: [NAME=]KIND[:key=value,...]; kinds and defaults: "
+               + "; ".join(f"{k}: " + ",".join(f"{p}={v:g}" for p, v in d.items())
+                           for k, (_, d) in KINDS.items())
+               + ". Sizes are fractions of the frame width. Default suite: "
+               + ", ".join(c.name for c in DEFAULT_SUITE) + ".")
+    e.add_argument("labels", help=_LABELS_HELP)
+    e.add_argument("--root", help="folder the image paths are relative to (default: the labels' folder)")
     e.add_argument("--pred", help="prediction file from `tusimple` (default: run the pipeline)")
     e.add_argument("--config", help="pipeline config JSON when running the pipeline")
+    e.add_argument("--conditions", nargs="*", metavar="SPEC",
+                   help="score under image conditions (no SPEC: the default suite); see below")
+    e.add_argument("--seed", type=int, default=0, help="seed of the conditions' noise (default 0)")
     e.add_argument("--points", choices=("official", "valid"), default="official",
                    help="rows a point ratio counts: all rows as the benchmark (default) or only "
                         "rows where the GT lane exists")
     e.add_argument("--no-time-limit", action="store_true",
                    help="do not score frames slower than 200 ms as 0")
-    e.add_argument("--image-width", type=int, default=TUSIMPLE_WIDTH_PX,
-                   help="frame width for the ego centre (default 1280, TuSimple)")
+    e.add_argument("--image-width", type=int, default=None,
+                   help="score every frame as this wide (default: each frame's own width)")
     e.add_argument("--verbose", action="store_true", help="also print one line per frame")
     e.add_argument("--json", action="store_true", help="print the figures as JSON")
     e.set_defaults(func=_cmd_eval)
+
+
+__all__ = ["ABSENT", "FrameScore", "FrameSpec", "check_frames_exist", "earlier_frames", "ego_indices",
+           "evaluate", "evaluate_conditions", "format_conditions", "format_report", "frame_width",
+           "lane_angle_rad", "lanes_from_result", "line_to_row", "match_threshold_px", "point_ratio",
+           "predict_frame", "read_frame_specs", "read_ground_truth", "read_predictions", "score_ego",
+           "score_frame"]

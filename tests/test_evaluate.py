@@ -331,7 +331,8 @@ def test_tusimple_command_end_to_end(tmp_path: Path, capsys):
     specs = read_frame_specs(labels)
     assert [r["raw_file"] for r in lines] == [s.raw_file for s in specs]
     for rec, spec in zip(lines, specs):
-        assert set(rec) == {"raw_file", "lanes", "run_time"}
+        assert set(rec) == {"raw_file", "lanes", "run_time", "image_width"}
+        assert rec["image_width"] == 320
         assert isinstance(rec["run_time"], (int, float)) and rec["run_time"] >= 0
         assert len(rec["lanes"]) >= 2                   # ego-left and ego-right always there
         for row in rec["lanes"]:
