@@ -43,8 +43,8 @@ import psutil
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from lane.video import FrameReader, ffmpeg_exe, probe_video  # noqa: E402
-from lane.yuv import I420Frame  # noqa: E402
+from lane.io.video import FrameReader, ffmpeg_exe, probe_video  # noqa: E402
+from lane.io.yuv import I420Frame  # noqa: E402
 
 # Memory sampling competes with the run it measures (psutil walks /proc: ~2 ms a
 # sample): 4 samples a second, the child list refreshed once a second.
@@ -124,11 +124,11 @@ def time_ours(src: Path, dst: Path, preset: str) -> tuple[float, float, int, int
 def pipeline_fps(src: Path, *, frames: int, batch: int) -> tuple[float, float]:
     """Median fps of process + draw_hud over batches; also the HUD's median ms/frame.
 
-    Frames are I420 (``lane.yuv.I420Frame``), as ``lane video`` hands them over.
+    Frames are I420 (``lane.io.yuv.I420Frame``), as ``lane video`` hands them over.
     """
     from lane.config import LaneConfig
-    from lane.hud import NumberHold, draw_hud, hud_text
     from lane.pipeline import LanePipeline
+    from lane.render.hud import NumberHold, draw_hud, hud_text
 
     info = probe_video(src)
     stored = []

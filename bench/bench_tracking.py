@@ -20,9 +20,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))  # a script, not an installed package: make `lane` importable
 
-from lane.perspective import RoadGeometry
+from lane.geometry.road import RoadGeometry
 from lane.result import LaneMeasurement, LineMeasurement
-from lane.tracking import LaneTracker, line_to_px
+from lane.tracking.tracker import LaneTracker, line_to_px
 
 
 def main() -> None:

@@ -6,7 +6,7 @@ Run from the repository root::
 
 Per video: exit status and wall time of the command, then the frame count (decoded, exact),
 size and frame rate of input and output. The output must have the input's frame count and
-fps and its size (odd sides padded by one pixel, ``lane.video.even_size``), and be H.264
+fps and its size (odd sides padded by one pixel, ``lane.io.video.even_size``), and be H.264
 yuv420p. Prints one line per video and exits 1 when any check fails. A check script, not
 a test (it takes about real time of the videos).
 """
@@ -23,7 +23,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))  # a script, not an installed package: make `lane` importable
 
-from lane.video import count_frames, even_size, probe_video  # noqa: E402
+from lane.io.video import count_frames, even_size, probe_video  # noqa: E402
 
 VIDEO_SUFFIXES = {".mp4", ".mov", ".mkv", ".avi", ".webm", ".m4v"}
 

@@ -40,8 +40,8 @@ sys.path.insert(0, str(ROOT))  # a script, not an installed package: make `lane`
 
 from lane import LanePipeline
 from lane.config import LaneConfig
+from lane.io.video import FrameReader, VideoError, probe_video
 from lane.result import FrameResult
-from lane.video import FrameReader, VideoError, probe_video
 
 MIN_MEASURED_FRAC = 0.90     # issue 2: both lines measured on >= 90 % of frames
 MAX_WIDTH_STD_M = 0.25       # issue 2: lane-width standard deviation

@@ -5,7 +5,7 @@ thread that fills pooled frame buffers), the pipeline and HUD in the calling thr
 the ffmpeg encoder (plus the writer thread that pipes finished frames to it). Frames are
 never copied between the three: a decoded buffer is processed, drawn on in place, written,
 and handed back to the decoder's pool. The bounded pool keeps memory flat with video length.
-Frames stay in the codecs' I420 layout throughout (``lane.yuv``): the pipeline reads its
+Frames stay in the codecs' I420 layout throughout (``lane.io.yuv``): the pipeline reads its
 bird's-eye view from the planes and the HUD draws plane by plane, so no frame is converted
 to BGR and back (odd-sized videos, which I420 cannot hold, are the exception).
 
@@ -23,10 +23,10 @@ import numpy as np
 
 from . import __version__
 from .config import LaneConfig
-from .hud import NumberHold, draw_hud, hud_text
-from .telemetry import TelemetryRecorder
-from .video import EncoderError, FrameReader, FrameWriter, VideoError, estimate_total, even_size, probe_video
-from .yuv import I420Frame, as_bgr
+from .io.telemetry import TelemetryRecorder
+from .io.video import EncoderError, FrameReader, FrameWriter, VideoError, estimate_total, even_size, probe_video
+from .io.yuv import I420Frame, as_bgr
+from .render.hud import NumberHold, draw_hud, hud_text
 
 # Progress and cancel callbacks run at most this often (s): cheap for a worker that
 # writes progress to Redis, still smooth for a progress bar.
@@ -66,7 +66,7 @@ def annotate_video(src, dst, *, config: LaneConfig | None = None, camera=None, p
     inset : bool, optional
         Override ``config.hud.inset``.
     telemetry_json, telemetry_csv : str or PathLike, optional
-        Telemetry files (schema in ``lane.telemetry``).
+        Telemetry files (schema in ``lane.io.telemetry``).
     progress : callable(done, total), optional
         Called about every ``CALLBACK_INTERVAL_S`` and once at the end; ``total`` is an
         estimate from the container (None when unknown), the last call has the real count.
@@ -78,7 +78,7 @@ def annotate_video(src, dst, *, config: LaneConfig | None = None, camera=None, p
     Returns
     -------
     dict
-        The per-video summary (``lane.telemetry`` schema without ``frames``).
+        The per-video summary (``lane.io.telemetry`` schema without ``frames``).
 
     Raises
     ------
@@ -169,7 +169,7 @@ def annotate_video(src, dst, *, config: LaneConfig | None = None, camera=None, p
 
 def annotate_image(src, dst, *, config: LaneConfig | None = None, camera=None,
                    inset: bool | None = None) -> dict:
-    """Annotate one still image; return its per-frame record (``lane.telemetry`` fields).
+    """Annotate one still image; return its per-frame record (``lane.io.telemetry`` fields).
 
     Raises
     ------
@@ -178,8 +178,8 @@ def annotate_image(src, dst, *, config: LaneConfig | None = None, camera=None,
     """
     import cv2
 
+    from .io.telemetry import frame_record
     from .pipeline import LanePipeline
-    from .telemetry import frame_record
 
     frame = cv2.imread(str(src), cv2.IMREAD_COLOR)
     if frame is None:
@@ -215,7 +215,7 @@ def camera_label(camera) -> str | None:
 def _undistorter(camera, width: int, height: int) -> Callable[[np.ndarray], np.ndarray] | None:
     if camera is None:
         return None
-    from .calibration import CameraModel
+    from .geometry.calibration import CameraModel
 
     if isinstance(camera, CameraModel):
         model = camera

@@ -12,7 +12,7 @@ import json
 import sys
 from pathlib import Path
 
-from .video import X264_PRESETS
+from .io.video import X264_PRESETS
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -72,13 +72,13 @@ def _load_config(path: str | None):
 
 def _check_camera(path: str | None) -> None:
     if path is not None:
-        from .calibration import CameraModel
+        from .geometry.calibration import CameraModel
 
         CameraModel.load(path)  # fail before decoding starts
 
 
 def _telemetry_paths(values: list[str] | None) -> tuple[Path | None, Path | None]:
-    from .telemetry import split_telemetry_path
+    from .io.telemetry import split_telemetry_path
 
     json_path = csv_path = None
     for value in values or ():
@@ -125,7 +125,7 @@ def _terminate_as_interrupt() -> None:
 
 def _cmd_video(args: argparse.Namespace) -> int:
     from .annotate import annotate_video
-    from .video import EncoderError
+    from .io.video import EncoderError
 
     config = _load_config(args.config)
     _check_camera(args.camera)
@@ -176,7 +176,7 @@ def _cmd_image(args: argparse.Namespace) -> int:
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
-    from .calibration import calibrate_dir
+    from .geometry.calibration import calibrate_dir
 
     model = calibrate_dir(args.folder, rows=args.rows, cols=args.cols)
     model.save(args.out)

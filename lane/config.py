@@ -27,7 +27,7 @@ class HudConfig:
 
 @dataclass(frozen=True)
 class TrackingConfig:
-    """Kalman tracking, gating, scale (lane/tracking.py); direction, departure, line type (lane/votes.py).
+    """Kalman tracking, gating, scale (lane/tracking/tracker.py); direction, departure, line type (lane/tracking/votes.py).
 
     Lengths in metres, angles in radians (slopes; small-angle), curvature in 1/m, times in s.
     """
@@ -116,7 +116,7 @@ class TrackingConfig:
 
 @dataclass(frozen=True)
 class ThresholdConfig:
-    """Marking mask, computed on the small bird's-eye colour image (lane/threshold.py).
+    """Marking mask, computed on the small bird's-eye colour image (lane/markings/threshold.py).
 
     Widths are metres on the road (converted with the view's m_per_px); levels are 0-255.
     """
@@ -140,7 +140,7 @@ class ThresholdConfig:
 
 @dataclass(frozen=True)
 class GeometryConfig:
-    """Automatic road geometry and the bird's-eye view (lane/perspective.py).
+    """Automatic road geometry and the bird's-eye view (lane/geometry/road.py, lane/geometry/horizon.py).
 
     Image positions are fractions of frame width/height; lengths on the road in metres.
     """
@@ -194,7 +194,7 @@ class GeometryConfig:
 
 @dataclass(frozen=True)
 class SearchConfig:
-    """Histogram + sliding windows and the band search (lane/search.py); sizes in metres."""
+    """Histogram + sliding windows and the band search (lane/lines/search.py); sizes in metres."""
 
     n_windows: int = 9                   # brief: about 9 windows
     margin_m: float = 0.55               # brief: 100 px at 1280 (lane ~700 px) = 0.14 lane = ~0.5 m

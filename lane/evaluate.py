@@ -62,7 +62,7 @@ import cv2
 import numpy as np
 
 from .config import LaneConfig
-from .neighbours import neighbour_lines
+from .lines.neighbours import neighbour_lines
 from .pipeline import LanePipeline
 from .result import FrameResult, Line
 
@@ -331,7 +331,7 @@ def lanes_from_result(result: FrameResult, h_samples: Sequence[float],
     """Return the prediction rows: ego-left, ego-right, then any neighbouring lines.
 
     Rows 0 and 1 are always present (all -2 when that boundary is not reported) so that a
-    reader can rely on their meaning; ``neighbours`` (``lane.neighbours``) follow.
+    reader can rely on their meaning; ``neighbours`` (``lane.lines.neighbours``) follow.
     """
     rows = [line_to_row(result.left, h_samples, image_width=image_width),
             line_to_row(result.right, h_samples, image_width=image_width)]

@@ -9,9 +9,9 @@
    measured lines parallel; when a fresh start measures both lines, the view is re-aimed
    at the VP of those two lines (a single still needs no earlier frames). While tracking,
    the median VP of the tracked lines over ``line_vp_samples`` frames re-aims the view.
-2. Measurement (``detect.measure_lane``): a band search around the tracker's prediction
+2. Measurement (``lines.detect.measure_lane``): a band search around the tracker's prediction
    when it has one, histogram + sliding windows otherwise.
-3. Tracking (``tracking.LaneTracker``): decides what is reported (measured, partial,
+3. Tracking (``tracking.tracker.LaneTracker``): decides what is reported (measured, partial,
    predicted or lost) and the metric values; the pipeline maps its fits to image px.
 """
 
@@ -25,20 +25,13 @@ import cv2
 import numpy as np
 
 from .config import LaneConfig
-from .detect import measure_lane
-from .perspective import (
-    RoadGeometry,
-    bev_y_at_distance,
-    build_geometry,
-    estimate_geometry,
-    image_to_bev_points,
-    vanishing_point_from_lines,
-)
+from .geometry.horizon import estimate_geometry, vanishing_point_from_lines
+from .geometry.road import RoadGeometry, build_geometry, line_image_xy
+from .io.yuv import I420Frame, as_bgr, frame_size
+from .lines.detect import measure_lane
+from .markings.width import marking_lane_width
 from .result import FrameResult, Line, LineMeasurement
-from .tracking import LaneTracker, TrackedLane
-from .yuv import I420Frame, as_bgr, frame_size
-
-_N_DRAW_POINTS = 48  # samples per reported line: smooth at any size, cheap to map
+from .tracking.tracker import LaneTracker, TrackedLane
 
 
 def check_frame(frame: object) -> np.ndarray | I420Frame:
@@ -64,41 +57,6 @@ def check_frame(frame: object) -> np.ndarray | I420Frame:
     if frame.shape[2] != 3:
         raise ValueError(f"`frame` must be an (H, W, 3) uint8 BGR array, got {frame.shape[2]} channels")
     return np.ascontiguousarray(frame)
-
-
-@functools.lru_cache(maxsize=16)
-def _draw_rows(geometry: RoadGeometry, ahead_m: float) -> np.ndarray:
-    """Bird's-eye rows a drawn line samples: from the lowest road row of the frame up to
-    ``ahead_m`` ahead (fixed per geometry, so computed once)."""
-    w, h = geometry.image_size
-    # Down to the frame's last row, or to the hood edge when a hood hides the road there.
-    last_row = h - 1.0 if geometry.bottom_y >= h - 0.03 * h else geometry.bottom_y
-    y_img_bottom = float(image_to_bev_points(np.array([[w / 2.0, last_row]]), geometry)[0, 1])
-    ys = np.linspace(y_img_bottom, bev_y_at_distance(ahead_m, geometry), _N_DRAW_POINTS)
-    ys.setflags(write=False)
-    return ys
-
-
-def line_image_xy(fit: tuple[float, float, float], geometry: RoadGeometry, *, ahead_m: float) -> np.ndarray:
-    """Map a bird's-eye fit to image px, from the lowest road row up to ``ahead_m`` ahead.
-
-    Returns
-    -------
-    ndarray (N, 2) float32, ordered bottom-up (y decreasing); points outside the frame's
-    columns are kept (the caller clips), points at or above the horizon are dropped.
-    """
-    ys = _draw_rows(geometry, ahead_m)
-    a, b, c = fit
-    xs = (a * ys + b) * ys + c
-    # Beyond the view's far edge (y < 0) nothing was measured: continue along the tangent
-    # there instead of letting the parabola's bend grow with distance.
-    far = ys < 0
-    xs[far] = c + b * ys[far]
-    pts = np.column_stack([xs, ys, np.ones_like(ys)]) @ geometry.image_from_bev.T
-    ok = pts[:, 2] > 1e-9
-    img = pts[ok, :2] / pts[ok, 2:3]
-    img = img[np.isfinite(img).all(axis=1) & (img[:, 1] > geometry.vanishing_point[1])]
-    return img.astype(np.float32)
 
 
 class LanePipeline:
@@ -156,7 +114,8 @@ class LanePipeline:
             or (g.source == "default" and self._since_estimate >= gcfg.warmup_frames)
         )
         if due:
-            g = estimate_geometry(as_bgr(frame), cfg=gcfg, previous=g, threshold_cfg=self.config.threshold)
+            measure = functools.partial(marking_lane_width, cfg=gcfg, tcfg=self.config.threshold)
+            g = estimate_geometry(as_bgr(frame), cfg=gcfg, previous=g, measure_width=measure)
             self._since_estimate = 0
         else:
             self._since_estimate += 1
@@ -351,4 +310,4 @@ class LanePipeline:
         )
 
 
-__all__ = ["LanePipeline", "check_frame", "line_image_xy"]
+__all__ = ["LanePipeline", "check_frame"]

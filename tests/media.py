@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lane.video import count_frames, ffmpeg_exe
+from lane.io.video import count_frames, ffmpeg_exe
 
 # Codec per container for the format table tests (all encoders ship with imageio-ffmpeg).
 CODECS = {

@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 import pytest
 
-from lane.calibration import CameraModel, calibrate_dir, calibrate_from_images
+from lane.geometry.calibration import CameraModel, calibrate_dir, calibrate_from_images
 
 ROOT = Path(__file__).resolve().parent.parent
 ROWS, COLS = 5, 7            # inner corners
@@ -175,7 +175,7 @@ def test_camera_option_undistorts_video_frames(boards, tmp_path):
     assert summary["processing"]["camera"] == camera.name   # the file name only: no server paths in results
 
     def first_frame(path):
-        from lane.video import FrameReader, probe_video
+        from lane.io.video import FrameReader, probe_video
 
         with FrameReader(path, probe_video(path)) as reader:
             for _, frame in reader:

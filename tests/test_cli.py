@@ -73,7 +73,7 @@ def _camera(width: int, height: int):
     """A mild barrel-distortion model at ``width x height`` (no chessboards needed)."""
     import numpy as np
 
-    from lane.calibration import CameraModel
+    from lane.geometry.calibration import CameraModel
 
     f = 0.8 * width
     k = np.array([[f, 0, width / 2], [0, f, height / 2], [0, 0, 1]], np.float64)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from lane.config import HudConfig
-from lane.hud import draw_hud, hud_text, lines_text, offset_text, radius_text
+from lane.render.hud import draw_hud, hud_text, lines_text, offset_text, radius_text
 from lane.result import Departure, Direction, FrameResult, Line, LineType, SearchDebug
 from tests.synthetic import SyntheticRoad, draw_road
 
@@ -143,7 +143,7 @@ def test_draw_hud_rejects_non_bgr(bad):
 
 
 def test_tiny_frames_do_not_crash():
-    from lane.yuv import I420Frame
+    from lane.io.yuv import I420Frame
 
     frame, res = lane_result(64, 36)
     draw_hud(frame, res)
@@ -153,7 +153,7 @@ def test_tiny_frames_do_not_crash():
 
 
 def test_numbers_are_held_but_warnings_show_at_once():
-    from lane.hud import NumberHold
+    from lane.render.hud import NumberHold
 
     hold = NumberHold(0.25, 24.0)                       # 6 frames
     base = hud_text(lane_result(64, 36)[1])
@@ -165,7 +165,7 @@ def test_numbers_are_held_but_warnings_show_at_once():
 
 @pytest.mark.parametrize("level", ["ok", "alert"])
 def test_a_cached_panel_draws_like_a_fresh_one(level):
-    from lane.hud import _panel_sprite
+    from lane.render.hud import _panel_sprite
 
     frame, res = lane_result(1280, 720, departure=Departure.LEFT if level == "alert" else Departure.NONE)
     _panel_sprite.cache_clear()
@@ -184,7 +184,7 @@ def test_a_cached_panel_draws_like_a_fresh_one(level):
 def test_an_i420_frame_is_drawn_like_a_bgr_one(size, departure):
     """A video frame is drawn plane by plane (no conversion): the result must look the
     same as drawing the BGR frame, up to chroma at half size along the edges."""
-    from lane.yuv import I420Frame
+    from lane.io.yuv import I420Frame
 
     frame, res = lane_result(*size, departure=departure)
     want = I420Frame.from_bgr(draw_hud(frame.copy(), res)).to_bgr().astype(int)   # same rounding trip

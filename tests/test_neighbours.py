@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from lane import LanePipeline
-from lane.neighbours import neighbour_lines
+from lane.lines.neighbours import neighbour_lines
 from tests.synthetic import SyntheticRoad, road_sequence
 
 

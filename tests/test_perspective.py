@@ -6,13 +6,8 @@ import numpy as np
 import pytest
 
 from lane.config import GeometryConfig
-from lane.perspective import (
-    bev_to_image_points,
-    build_geometry,
-    estimate_geometry,
-    image_to_bev_points,
-    warp_to_bev,
-)
+from lane.geometry.horizon import estimate_geometry
+from lane.geometry.road import bev_from_image_points, build_geometry, image_from_bev_points, warp_to_bev
 from tests.synthetic import SyntheticRoad, draw_road
 
 SIZES = [(640, 360), (960, 540)]
@@ -42,7 +37,7 @@ def test_scale_comes_from_the_lane_width(w, h):
     # the lane drawn 3.7 m wide must be ~3.7 m in the bird's-eye view (10 %)
     ys = np.array([h - 2.0])
     left, right = s.line_x_at_rows(ys)
-    pts = image_to_bev_points(np.array([[left[0], ys[0]], [right[0], ys[0]]]), g)
+    pts = bev_from_image_points(np.array([[left[0], ys[0]], [right[0], ys[0]]]), g)
     width_m = (pts[1, 0] - pts[0, 0]) * g.m_per_px
     assert width_m == pytest.approx(3.7, rel=0.1)
     assert g.camera_height_m == pytest.approx(s.camera_height_m, rel=0.1)
@@ -54,7 +49,7 @@ def test_straight_lines_are_parallel_and_vertical_in_the_view(w, h):
     g = build_geometry((w, h), s.vanishing_point(), cfg=CFG, bottom_y=h - 0.5, lane_width_px=s.bottom_lane_width_px())
     ys = np.linspace(s.vanishing_point()[1] + 0.1 * h, h - 1, 8)
     for xs in s.line_x_at_rows(ys):
-        bev = image_to_bev_points(np.column_stack([xs, ys]), g)
+        bev = bev_from_image_points(np.column_stack([xs, ys]), g)
         assert np.ptp(bev[:, 0]) < 1.0          # bev px: vertical within a pixel
     assert g.m_per_px == pytest.approx(CFG.bev_m_per_px)
 
@@ -70,7 +65,7 @@ def test_points_round_trip_and_warp_size():
     w, h = SIZES[0]
     g = estimate_geometry(draw_road(spec(w, h)), cfg=CFG)
     pts = np.array([[10.0, 20.0], [90.0, 500.0]])
-    assert np.allclose(image_to_bev_points(bev_to_image_points(pts, g), g), pts, atol=1e-6)
+    assert np.allclose(bev_from_image_points(image_from_bev_points(pts, g), g), pts, atol=1e-6)
     bev = warp_to_bev(draw_road(spec(w, h)), g)
     assert bev.shape == (g.bev_size[1], g.bev_size[0], 3) and bev.dtype == np.uint8
     # camera centre column maps near the middle of the view (no yaw in the drawing)
@@ -108,8 +103,8 @@ def test_previous_estimate_is_kept_on_a_bad_frame():
 
 @pytest.mark.parametrize("w,h", SIZES)
 def test_lines_give_the_vanishing_point_even_in_a_mis_aimed_view(w, h):
-    from lane.fit import fit_poly
-    from lane.perspective import vanishing_point_from_lines
+    from lane.geometry.horizon import vanishing_point_from_lines
+    from lane.lines.fit import fit_poly
 
     s = spec(w, h)
     vx, vy = s.vanishing_point()
@@ -118,7 +113,7 @@ def test_lines_give_the_vanishing_point_even_in_a_mis_aimed_view(w, h):
     ys = np.linspace(vy + 0.15 * h, h - 1, 12)
     fits = []
     for xs in s.line_x_at_rows(ys):
-        bev = image_to_bev_points(np.column_stack([xs, ys]), wrong)
+        bev = bev_from_image_points(np.column_stack([xs, ys]), wrong)
         fits.append(fit_poly(bev[:, 0], bev[:, 1]))
     got = vanishing_point_from_lines(fits[0], fits[1], wrong)
     assert got is not None

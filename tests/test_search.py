@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from lane.config import SearchConfig
-from lane.fit import eval_poly, fit_poly
-from lane.search import search_around, sliding_window_search
+from lane.lines.fit import eval_poly, fit_poly
+from lane.lines.search import search_around, sliding_window_search
 
 CFG = SearchConfig()
 M = 0.05

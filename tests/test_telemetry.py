@@ -9,8 +9,8 @@ import math
 import numpy as np
 import pytest
 
+from lane.io.telemetry import CSV_FIELDS, SCHEMA_VERSION, TelemetryRecorder, split_telemetry_path
 from lane.result import Departure, Direction, FrameResult, Line, LineType
-from lane.telemetry import CSV_FIELDS, SCHEMA_VERSION, TelemetryRecorder, split_telemetry_path
 
 FPS = 25.0
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from lane.config import ThresholdConfig
-from lane.threshold import lane_mask
+from lane.markings.threshold import lane_mask
 
 CFG = ThresholdConfig()
 M_PER_PX = 0.05
@@ -52,7 +52,7 @@ def test_low_contrast_worn_paint_still_passes():
 
 
 def test_thin_cues_find_joints_and_dots_but_not_tyre_tracks():
-    from lane.threshold import thin_cues
+    from lane.markings.threshold import thin_cues
 
     px_per_m = 60.0                           # a near-field band of a 1280 px frame: 10 cm = 6 px
     concrete = road(h=40, w=600, grey=160)[..., 0]
@@ -72,7 +72,8 @@ def test_thin_cues_find_joints_and_dots_but_not_tyre_tracks():
 
 def test_dots_found_in_the_frame_land_on_their_lines_in_the_bird_eye_view():
     from lane.config import GeometryConfig
-    from lane.perspective import build_geometry, sparse_cues_bev
+    from lane.geometry.road import build_geometry
+    from lane.markings.cues import sparse_cues_bev
     from tests.synthetic import SyntheticRoad, draw_road
 
     spec = SyntheticRoad(left_style="dots", right_style="dots", left_colour="white", neighbour_lines=False,

@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 
 from lane.config import LaneConfig, TrackingConfig
-from lane.perspective import RoadGeometry
+from lane.geometry.road import RoadGeometry
 from lane.result import Departure, Direction, LaneMeasurement, LineMeasurement, LineType
-from lane.tracking import LaneTracker, line_to_metres, line_to_px
+from lane.tracking.tracker import LaneTracker, line_to_metres, line_to_px
 
 DT = 0.04  # 25 fps
 
@@ -732,7 +732,7 @@ def test_predicted_fits_in_a_new_geometry(geom):
     ],
 )
 def test_departure_assessment_and_time_to_crossing(offset, rate, expected, ttc):
-    from lane.votes import DepartureMonitor
+    from lane.tracking.votes import DepartureMonitor
 
     raw, t = DepartureMonitor(TrackingConfig()).assess(offset, rate, 3.7)
     assert raw is expected
@@ -740,7 +740,7 @@ def test_departure_assessment_and_time_to_crossing(offset, rate, expected, ttc):
 
 
 def test_direction_vote_needs_a_majority_to_change():
-    from lane.votes import DirectionVote
+    from lane.tracking.votes import DirectionVote
 
     cfg = TrackingConfig()
     vote = DirectionVote(cfg)

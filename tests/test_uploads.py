@@ -275,8 +275,10 @@ print(json.dumps(sorted(m for m in sys.modules if m.startswith(("lane", "web", "
     out = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     loaded = set(json.loads(out.stdout.strip().splitlines()[-1]))
-    assert "lane.video" in loaded                                        # probing
-    assert not loaded & {"lane.annotate", "lane.pipeline", "lane.hud", "lane.telemetry"}  # the job runs in a worker
+    assert "lane.io.video" in loaded                                        # probing
+    stages = {"lane.geometry.road", "lane.markings.threshold", "lane.lines.detect", "lane.tracking.tracker"}
+    # the job runs in a worker
+    assert not loaded & {"lane.annotate", "lane.pipeline", "lane.render.hud", "lane.io.telemetry", *stages}
 
 
 def test_worker_code_never_loads_flask():

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from lane.annotate import Cancelled, annotate_video
-from lane.video import EncoderError, FrameReader, VideoError, count_frames, fps_fraction, parse_ffmpeg_info, probe_video
+from lane.io.video import EncoderError, FrameReader, VideoError, count_frames, fps_fraction, parse_ffmpeg_info, probe_video
 from tests.media import make_clip, make_road_clip, probe_stream, truncate_file
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -126,7 +126,7 @@ def test_probe_rejects_still_images(tmp_path):
 
 
 def test_probe_rejects_audio_only(tmp_path):
-    from lane.video import ffmpeg_exe
+    from lane.io.video import ffmpeg_exe
 
     wav = tmp_path / "a.m4a"
     subprocess.run([ffmpeg_exe(), "-v", "error", "-f", "lavfi", "-i", "sine=duration=0.3", str(wav)],
@@ -259,7 +259,7 @@ def test_max_duration_cuts_video_and_audio(road_clip, tmp_path):
 def test_a_stalled_source_is_an_error_not_a_hang(tmp_path):
     import os
 
-    from lane.video import VideoInfo
+    from lane.io.video import VideoInfo
 
     fifo = tmp_path / "never.mp4"
     os.mkfifo(fifo)  # ffmpeg blocks opening it: nobody ever writes
@@ -288,7 +288,7 @@ def test_wait_exit_returns_the_status_and_times_out():
     import sys
     import time
 
-    from lane.video import wait_exit
+    from lane.io.video import wait_exit
 
     quick = subprocess.Popen([sys.executable, "-c", "raise SystemExit(3)"])
     assert wait_exit(quick, 30.0) == 3
@@ -306,8 +306,8 @@ def test_i420_frames_go_from_decoder_to_encoder_unconverted(tmp_path):
     the BGR reader gives) and written back as they are."""
     import numpy as np
 
-    from lane.video import FrameWriter
-    from lane.yuv import I420Frame
+    from lane.io.video import FrameWriter
+    from lane.io.yuv import I420Frame
 
     clip = make_clip(tmp_path / "in.mp4", size=(320, 240), frames=10)
     info = probe_video(clip)
@@ -349,7 +349,7 @@ def test_annotating_converts_frames_to_bgr_only_to_estimate_geometry(road_clip, 
     (re-)estimate the road geometry are converted (the warm-up; a 30-frame clip has no
     periodic re-estimate), never every frame."""
     from lane.config import GeometryConfig
-    from lane.yuv import I420Frame
+    from lane.io.yuv import I420Frame
 
     converted = []
     to_bgr = I420Frame.to_bgr

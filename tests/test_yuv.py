@@ -9,8 +9,8 @@ import pytest
 
 from lane import LanePipeline
 from lane.config import ThresholdConfig
-from lane.threshold import colour_features, marking_mask, yuv_features
-from lane.yuv import I420Frame, frame_size, gray_from_luma, yellowness, yuv_colour
+from lane.io.yuv import I420Frame, frame_size, gray_from_luma, yellowness, yuv_colour
+from lane.markings.threshold import colour_features, marking_mask, yuv_features
 from tests.synthetic import SyntheticRoad, road_sequence
 
 

@@ -28,7 +28,7 @@ import pytest
 from werkzeug.datastructures import FileStorage, MultiDict
 from werkzeug.test import encode_multipart
 
-from lane.video import ffmpeg_exe
+from lane.io.video import ffmpeg_exe
 from tests.media import make_clip, make_road_clip, truncate_file
 
 ROOT = Path(__file__).resolve().parent.parent

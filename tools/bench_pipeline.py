@@ -18,7 +18,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from lane.detect import measure_lane
+from lane.lines.detect import measure_lane
 from lane.pipeline import LanePipeline
 
 DEFAULT = Path(__file__).resolve().parent.parent.parent / "shared/data/videos/carnd_adv_project_video_shadow_segment.mp4"

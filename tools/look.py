@@ -20,7 +20,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from lane.config import LaneConfig
-from lane.perspective import warp_to_bev
+from lane.geometry.road import warp_to_bev
 from lane.pipeline import LanePipeline
 
 

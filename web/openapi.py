@@ -57,7 +57,7 @@ SCHEMAS: dict[str, Any] = {
                 "size": {"type": "integer"}, "duration": _NUM, "fps": _NUM, "width": _INT, "height": _INT}},
             "options": {"type": "object"},
             "summary": {"type": ["object", "null"],
-                        "description": "per-video summary (lane.telemetry schema without frames) once done"},
+                        "description": "per-video summary (lane.io.telemetry schema without frames) once done"},
             "links": {"type": "object", "additionalProperties": {"type": "string"}},
         },
     },
@@ -131,7 +131,7 @@ PATHS: dict[str, Any] = {
     },
     "/api/jobs/{job_id}/telemetry": {
         "parameters": [_JOB_ID],
-        "get": {"summary": "Per-frame telemetry (lane.telemetry schema)", "operationId": "getTelemetry",
+        "get": {"summary": "Per-frame telemetry (lane.io.telemetry schema)", "operationId": "getTelemetry",
                 "parameters": [{"name": "format", "in": "query",
                                 "schema": {"type": "string", "enum": ["json", "csv"], "default": "json"}},
                                _DOWNLOAD],

@@ -174,7 +174,7 @@ def run_job(job_id: str, *, settings: Mapping[str, Any], store: JobStore, requeu
     try:
         from lane.annotate import Cancelled, annotate_video
         from lane.config import LaneConfig
-        from lane.video import VideoError
+        from lane.io.video import VideoError
 
         options = job.options
         camera = folder / CAMERA_NAME if options.get("camera") is not None else None

@@ -2,7 +2,7 @@
 
 Every upload is hostile. The file is stored as ``<data>/jobs/<random id>/input``; the
 client's file name is only kept, cleaned, as metadata. What the file is gets decided by
-opening it with ffmpeg (``lane.video.probe_video``), never by its name or content type.
+opening it with ffmpeg (``lane.io.video.probe_video``), never by its name or content type.
 
 Status codes (the API's error table)
     400 ``no_file`` / ``empty_file`` / ``bad_options``
@@ -99,7 +99,7 @@ def parse_options(text: str | None) -> dict[str, Any]:
             raise ApiError(400, "bad_options", "`options.inset` must be true or false")
         out["inset"] = options["inset"]
     if options.get("preset") is not None:
-        from lane.video import X264_PRESETS
+        from lane.io.video import X264_PRESETS
 
         if options["preset"] not in X264_PRESETS:
             raise ApiError(400, "bad_options", f"`options.preset` must be one of {', '.join(X264_PRESETS)}")
@@ -112,7 +112,7 @@ def parse_options(text: str | None) -> dict[str, Any]:
         except ValueError as exc:
             raise ApiError(400, "bad_options", f"`options.config`: {exc}") from exc
     if options.get("camera") is not None:
-        from lane.calibration import CameraModel
+        from lane.geometry.calibration import CameraModel
 
         if not isinstance(options["camera"], dict):
             raise ApiError(400, "bad_options", "`options.camera` must be a calibration JSON object")
@@ -140,7 +140,7 @@ def _store_upload(upload: FileStorage, dst: Path) -> int:
 
 
 def _first_frame_decodes(path: Path) -> bool:
-    from lane.video import ffmpeg_exe
+    from lane.io.video import ffmpeg_exe
 
     cmd = [ffmpeg_exe(), "-hide_banner", "-nostdin", "-v", "error", "-i", str(path),
            "-map", "0:v:0", "-frames:v", "1", "-f", "framecrc", "-"]
@@ -154,13 +154,13 @@ def _first_frame_decodes(path: Path) -> bool:
 
 def _describe(path: Path, display_name: str, max_duration_s: float) -> dict[str, Any]:
     """Open the stored file; return its metadata or raise the matching ApiError."""
-    from lane.video import VideoError, probe_video
+    from lane.io.video import VideoError, probe_video
 
     try:
         info = probe_video(path)
     except VideoError as exc:
         message = str(exc)
-        # lane.video names the file by its stored name; the user knows it by theirs
+        # lane.io.video names the file by its stored name; the user knows it by theirs
         if message.startswith(INPUT_NAME):
             message = display_name + message[len(INPUT_NAME):]
         raise ApiError(415, "unsupported_media_type", message) from exc

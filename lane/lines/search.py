@@ -16,9 +16,9 @@ import math
 
 import numpy as np
 
-from .config import SearchConfig
+from ..config import SearchConfig
+from ..result import LaneMeasurement, LineMeasurement, SearchDebug
 from .fit import eval_poly, fit_poly_robust
-from .result import LaneMeasurement, LineMeasurement, SearchDebug
 
 # Without a geometry the view is taken to span 2.5 lanes of 3.7 m (the GeometryConfig default).
 _DEFAULT_VIEW_WIDTH_M = 2.5 * 3.7

@@ -20,9 +20,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from .config import HudConfig
-from .result import Departure, Direction, FrameResult, Line, LineType
-from .yuv import I420Frame, blend_terms, frame_size, yuv_colour
+from ..config import HudConfig
+from ..io.yuv import I420Frame, blend_terms, frame_size, yuv_colour
+from ..result import Departure, Direction, FrameResult, Line, LineType
 
 FONT = cv2.FONT_HERSHEY_SIMPLEX
 WHITE = (255, 255, 255)

@@ -1,6 +1,6 @@
 """Binary mask of lane-marking pixels.
 
-Meant for the small metric bird's-eye colour image (``perspective.warp_to_bev``), where a
+Meant for the small metric bird's-eye colour image (``geometry.road.warp_to_bev``), where a
 10-15 cm marking has the same width in px on every row, so one width test serves the
 whole view and the cost scales with the small view, not the input frame.
 
@@ -20,8 +20,8 @@ import math
 import cv2
 import numpy as np
 
-from .config import ThresholdConfig
-from .yuv import gray_from_luma
+from ..config import ThresholdConfig
+from ..io.yuv import gray_from_luma
 
 
 def _side_contrast(channel: np.ndarray, d_px: int) -> np.ndarray:
@@ -136,7 +136,7 @@ def lane_mask(
         Metres per px across the road (bird's-eye view). Default: a marking is taken to be
         about 1 % of the image width wide (a near-field guess for plain frames).
     valid : ndarray (H, W) bool or uint8 0/255, optional
-        Pixels that see the road (e.g. ``perspective.mask_bev_valid``); others are never paint.
+        Pixels that see the road (e.g. ``geometry.road.mask_bev_valid``); others are never paint.
 
     Returns
     -------

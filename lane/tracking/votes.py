@@ -1,6 +1,6 @@
 """Decisions over time for the tracker: direction vote, departure warning, line type.
 
-Small stateful helpers owned by ``LaneTracker`` (lane/tracking.py); each turns one noisy
+Small stateful helpers owned by ``LaneTracker`` (lane/tracking/tracker.py); each turns one noisy
 per-frame quantity into a stable answer with a vote or hysteresis. Thresholds come from
 ``TrackingConfig``; units and signs as in lane/result.py (curvature > 0 bends right,
 offset > 0 = vehicle right of the lane centre).
@@ -11,8 +11,8 @@ from __future__ import annotations
 import math
 from collections import Counter, deque
 
-from .config import TrackingConfig
-from .result import Departure, Direction, LineType
+from ..config import TrackingConfig
+from ..result import Departure, Direction, LineType
 
 
 class DirectionVote:

@@ -8,19 +8,20 @@ import functools
 import cv2
 import numpy as np
 
-from .config import LaneConfig, ThresholdConfig
+from ..config import LaneConfig, ThresholdConfig
+from ..geometry.road import RoadGeometry, mask_bev_valid, warp_chroma_to_bev, warp_to_bev
+from ..io.yuv import I420Frame, yellowness
+from ..markings.cues import sparse_cues_bev
+from ..markings.threshold import colour_features, marking_half_width_px, marking_mask, yuv_features
+from ..result import LaneMeasurement, LineMeasurement, SearchDebug
 from .fit import eval_poly
-from .perspective import RoadGeometry, mask_bev_valid, sparse_cues_bev, warp_chroma_to_bev, warp_to_bev
-from .result import LaneMeasurement, LineMeasurement, SearchDebug
 from .search import search_around, sliding_window_search
-from .threshold import colour_features, marking_half_width_px, marking_mask, yuv_features
-from .yuv import I420Frame, yellowness
 
 Fit = tuple[float, float, float]
 
 
 @functools.lru_cache(maxsize=16)
-def _valid_core(geometry: RoadGeometry, cfg: ThresholdConfig) -> np.ndarray:
+def valid_core(geometry: RoadGeometry, cfg: ThresholdConfig) -> np.ndarray:
     """Bird's-eye px far enough inside the frame that both ridge sides see the road."""
     d = marking_half_width_px(geometry.m_per_px, cfg=cfg)
     valid = mask_bev_valid(geometry).astype(np.uint8)
@@ -62,7 +63,7 @@ def measure_lane(
     LaneMeasurement
     """
     tcfg = config.threshold
-    valid = _valid_core(geometry, tcfg)
+    valid = valid_core(geometry, tcfg)
     mask = marking_mask(*bev_features(frame, geometry), cfg=tcfg, m_per_px=geometry.m_per_px, valid=valid)
     kw = {"cfg": config.search, "m_per_px": geometry.m_per_px, "camera_x_px": geometry.camera_x_px, "debug": debug}
     if cv2.countNonZero(mask) > tcfg.paint_max_fill * max(cv2.countNonZero(valid), 1):

@@ -88,9 +88,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import TrackingConfig
-from .perspective import RoadGeometry
-from .result import Departure, Direction, LaneMeasurement, LineMeasurement, LineType
+from ..config import TrackingConfig
+from ..geometry.road import RoadGeometry
+from ..result import Departure, Direction, LaneMeasurement, LineMeasurement, LineType
 from .votes import DepartureMonitor, DirectionVote, LineTypeVote
 
 Fit = tuple[float, float, float]

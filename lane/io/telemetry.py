@@ -55,7 +55,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from .result import Departure, Direction, FrameResult
+from ..result import Departure, Direction, FrameResult
 
 SCHEMA_VERSION = 1
 STATUSES = ("measured", "partial", "predicted", "lost")

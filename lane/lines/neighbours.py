@@ -13,14 +13,14 @@ import dataclasses
 
 import numpy as np
 
-from .config import LaneConfig
-from .detect import _valid_core
+from ..config import LaneConfig
+from ..geometry.road import RoadGeometry, bev_from_image_points, build_geometry, line_image_xy, warp_to_bev
+from ..markings.cues import sparse_cues_bev
+from ..markings.threshold import lane_mask
+from ..result import FrameResult, Line
+from .detect import valid_core
 from .fit import eval_poly, fit_poly
-from .perspective import RoadGeometry, build_geometry, image_to_bev_points, sparse_cues_bev, warp_to_bev
-from .pipeline import line_image_xy
-from .result import FrameResult, Line
 from .search import search_around
-from .threshold import lane_mask
 
 WIDE_VIEW_LANES = 2.75       # half-width of the wide view, in lanes: the next lines and a margin
 BAND_M = 0.6                 # search band around a shifted ego line: lanes differ in width
@@ -32,7 +32,7 @@ def _fit_in_view(line: Line, geometry: RoadGeometry) -> tuple[float, float, floa
     """Fit a reported line's image points in this view's bird's-eye px (within the view)."""
     if line is None or line.image_xy is None or len(line.image_xy) < 4:
         return None
-    pts = image_to_bev_points(np.asarray(line.image_xy, np.float64), geometry)
+    pts = bev_from_image_points(np.asarray(line.image_xy, np.float64), geometry)
     bh = geometry.bev_size[1]
     keep = np.isfinite(pts).all(axis=1) & (pts[:, 1] >= 0) & (pts[:, 1] <= bh - 1)
     if keep.sum() < 4:
@@ -77,7 +77,7 @@ def neighbour_lines(frame_bgr: np.ndarray, geometry: RoadGeometry | None, result
     if not width_px > 0:
         return ()
     priors = ((fits[0][0], fits[0][1], fits[0][2] - width_px), (fits[1][0], fits[1][1], fits[1][2] + width_px))
-    valid = _valid_core(wide, config.threshold)
+    valid = valid_core(wide, config.threshold)
     mask = lane_mask(warp_to_bev(frame_bgr, wide), cfg=config.threshold, m_per_px=wide.m_per_px, valid=valid)
     search_cfg = dataclasses.replace(config.search, band_margin_m=BAND_M, shared_curvature=False)
     kw = {"m_per_px": wide.m_per_px, "camera_x_px": wide.camera_x_px}

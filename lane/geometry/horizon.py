@@ -1,0 +1,326 @@
+"""Where the road is in a frame: vanishing point, hood edge and lane width, estimated.
+
+The VP is voted from line segments (Canny + probabilistic Hough on a copy
+``_WORK_WIDTH_PX`` wide), the hood is a strong horizontal edge across the bottom band,
+and the lane width at the lowest road row (the metre scale) comes first from the
+segments through the VP, then from a caller-given measurement in the bird's-eye view
+(the pipeline passes ``lane.markings.width.marking_lane_width``: geometry does not
+depend on the marking stage). ``vanishing_point_from_lines`` re-aims a view at the VP
+of two tracked lines.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import cv2
+import numpy as np
+
+from ..config import GeometryConfig
+from .road import RoadGeometry, apply_homography, build_geometry, config_geometry, default_geometry, lane_width_px_for_height
+
+# VP estimation and hood detection run on a copy of this width: the Hough and edge
+# parameters are then in stable units, and the cost does not grow with the frame.
+_WORK_WIDTH_PX = 640
+
+WidthMeasure = Callable[[np.ndarray, RoadGeometry], "float | None"]
+"""``measure(frame_bgr, geometry) -> image px`` of the ego lane at ``geometry.bottom_y``, or None."""
+
+
+def _plausible_width(width_px, vp, image_size, bottom_y, *, cfg: GeometryConfig) -> bool:
+    """True when a lane this wide implies a camera height in ``cfg.camera_height_range_m``."""
+    lo, hi = cfg.camera_height_range_m
+    # Width in px is inversely proportional to camera height.
+    w_at_lo = lane_width_px_for_height(vp, image_size, bottom_y, lo, cfg=cfg)
+    w_at_hi = lane_width_px_for_height(vp, image_size, bottom_y, hi, cfg=cfg)
+    return w_at_hi <= width_px <= w_at_lo
+
+
+def _segments(gray: np.ndarray, *, cfg: GeometryConfig, bottom_y: float, edge_scale: float = 1.0) -> np.ndarray:
+    """Return road-like line segments (N, 4) float64 [x0, y0, x1, y1], work px."""
+    h, w = gray.shape
+    top = int(cfg.vp_search_top_frac * h)
+    bottom = int(min(h, bottom_y))
+    if bottom - top < 8:
+        return np.zeros((0, 4))
+    roi = cv2.GaussianBlur(gray[top:bottom], (5, 5), 0)
+    med = float(np.median(roi))
+    # Canny thresholds follow the frame's own level (dark and bright footage alike).
+    edges = cv2.Canny(roi, max(10.0, edge_scale * cfg.vp_canny_low * med), max(20.0, edge_scale * cfg.vp_canny_high * med))
+    min_len = max(4, int(cfg.vp_min_segment_frac * w))
+    found = cv2.HoughLinesP(edges, 1, np.pi / 180, threshold=max(8, min_len // 2), minLineLength=min_len,
+                            maxLineGap=max(2, int(cfg.vp_max_gap_frac * w)))
+    if found is None:  # OpenCV hands back None, not an empty array
+        return np.zeros((0, 4))
+    seg = found.reshape(-1, 4).astype(np.float64)
+    seg[:, [1, 3]] += top
+    ang = np.degrees(np.arctan2(np.abs(seg[:, 3] - seg[:, 1]), np.abs(seg[:, 2] - seg[:, 0])))
+    keep = (ang >= cfg.vp_min_angle_deg) & (ang <= cfg.vp_max_angle_deg)
+    return seg[keep]
+
+
+def _vote_vanishing_point(seg: np.ndarray, size: tuple[int, int], *, cfg: GeometryConfig):
+    """Vote for the VP over a grid of candidates; return ((x, y), support_px) or (None, 0)."""
+    w, h = size
+    if len(seg) < 2:
+        return None, 0.0
+    p0, p1 = seg[:, :2], seg[:, 2:]
+    d = p1 - p0
+    length = np.hypot(d[:, 0], d[:, 1])
+    normal = np.column_stack([-d[:, 1], d[:, 0]]) / length[:, None]
+    offs = -(normal * p0).sum(axis=1)
+    mid_y = 0.5 * (p0[:, 1] + p1[:, 1])
+    # Dash-cams look ahead: the road's VP is near the middle, never in a corner.
+    gx = np.linspace(0.3 * w, 0.7 * w, 41)
+    gy = np.linspace(0.25 * h, 0.7 * h, 46)
+    cx, cy = np.meshgrid(gx, gy)
+    cand = np.column_stack([cx.ravel(), cy.ravel()])
+    dist = np.abs(cand @ normal.T + offs)                     # (n_cand, n_seg)
+    tol = cfg.vp_tolerance_frac * w
+    below = mid_y[None, :] > cand[:, 1:2]                     # road lines lie below their VP
+    # Left-of-VP and right-of-VP support counted apart: a pair of converging lines beats
+    # one long line through many candidates.
+    left = (0.5 * (p0[:, 0] + p1[:, 0]))[None, :] < cand[:, 0:1]
+    # Road lines fill the region below their VP; clutter (trees, cars) sits just under a
+    # wrong, high candidate. Weight each segment by its relative depth below the candidate.
+    depth = np.clip((mid_y[None, :] - cand[:, 1:2]) / np.maximum(h - cand[:, 1:2], 1.0), 0.0, 1.0)
+    vote = np.where((dist < tol) & below, length[None, :] * depth, 0.0)
+    sup_l = (vote * left).sum(axis=1)
+    sup_r = (vote * ~left).sum(axis=1)
+    score = np.sqrt(sup_l * sup_r) + 0.25 * (sup_l + sup_r)
+    best = int(np.argmax(score))
+    # A VP needs converging lines from both sides; one long line is met by every point on it.
+    if min(sup_l[best], sup_r[best]) < cfg.vp_min_side_frac * w:
+        return None, 0.0
+    inl = (dist[best] < 2 * tol) & below[best]
+    # Noise and clutter give many segments but few through any one point.
+    if inl.sum() < 2 or length[inl].sum() < cfg.vp_min_inlier_frac * length.sum():
+        return None, 0.0
+    # Least-squares intersection of the inlier lines, weighted by length.
+    nrm, off, wt = normal[inl], offs[inl], length[inl]
+    a = (nrm * wt[:, None]).T @ nrm
+    b = -(nrm * wt[:, None]).T @ off
+    if abs(np.linalg.det(a)) < 1e-6 * (wt.sum() ** 2):
+        return tuple(cand[best]), float(score[best])
+    vp = np.linalg.solve(a, b)
+    if np.hypot(*(vp - cand[best])) > 4 * tol:   # ill-conditioned refit: keep the grid vote
+        vp = cand[best]
+    return (float(vp[0]), float(vp[1])), float(min(sup_l[best], sup_r[best]) + 0.25 * (sup_l[best] + sup_r[best]))
+
+
+def _lane_width_from_segments(seg: np.ndarray, vp, bottom_y: float, size, *, cfg: GeometryConfig) -> float | None:
+    """Ego lane width (px) at ``bottom_y`` from segments through the VP, or None."""
+    w, _ = size
+    if len(seg) == 0:
+        return None
+    p0, p1 = seg[:, :2], seg[:, 2:]
+    d = p1 - p0
+    length = np.hypot(d[:, 0], d[:, 1])
+    normal = np.column_stack([-d[:, 1], d[:, 0]]) / length[:, None]
+    offs = -(normal * p0).sum(axis=1)
+    through = np.abs(normal @ np.asarray(vp) + offs) < 2 * cfg.vp_tolerance_frac * w
+    if through.sum() < 2:
+        return None
+    # x where each line through the VP crosses the bottom row
+    mid = 0.5 * (p0 + p1)
+    t = (bottom_y - vp[1]) / np.maximum(mid[:, 1] - vp[1], 1e-6)
+    xb = vp[0] + t * (mid[:, 0] - vp[0])
+    cx = w / 2.0
+    bins = np.linspace(-1.0 * w, 2.0 * w, 151)  # 0.02 w bins, lines may leave the frame sides
+    hist, _ = np.histogram(xb[through], bins=bins, weights=length[through])
+    hist = np.convolve(hist, [0.5, 1.0, 0.5], mode="same")
+    centres = 0.5 * (bins[1:] + bins[:-1])
+
+    def nearest(side_mask):
+        hs = np.where(side_mask, hist, 0.0)
+        if hs.max() <= 0:
+            return None
+        strong = np.nonzero(hs >= 0.4 * hs.max())[0]
+        i = strong[np.argmin(np.abs(centres[strong] - cx))]
+        return float(centres[i])
+
+    xl = nearest((centres < cx - 0.1 * w) & (centres > cx - 1.0 * w))
+    xr = nearest((centres > cx + 0.1 * w) & (centres < cx + 1.0 * w))
+    if xl is None or xr is None:
+        return None
+    width = xr - xl
+    if not 0.3 * w <= width <= 1.6 * w:
+        return None
+    return width
+
+
+def detect_hood_top(gray: np.ndarray, *, cfg: GeometryConfig) -> float | None:
+    """Return the image row (work px) where a hood starts, or None when there is none.
+
+    The hood edge is a strong horizontal edge lit across the whole middle of the bottom
+    band (a median over columns: a lane marking lights only a few of them).
+    """
+    h, w = gray.shape
+    band = max(4, int(cfg.hood_search_frac * h))
+    sub = cv2.GaussianBlur(gray[h - band:], (5, 5), 0).astype(np.float32)
+    x0, x1 = int(0.3 * w), int(0.7 * w)
+    dy = np.abs(cv2.Sobel(sub, cv2.CV_32F, 0, 1, ksize=3))[:, x0:x1]
+    row_edge = np.median(dy, axis=1)
+    row_edge[:2] = 0   # Sobel rows at the band border see the cut, not the scene
+    row_edge[-2:] = 0
+    r = int(np.argmax(row_edge))
+    if row_edge[r] < cfg.hood_min_edge or r >= band - 3:
+        return None
+    return float(h - band + r)
+
+
+def _estimate_auto(frame_bgr: np.ndarray, *, cfg: GeometryConfig):
+    """Return (vp, bottom_y, lane_width_px) in frame px, or None when not found."""
+    h, w = frame_bgr.shape[:2]
+    if w < 32 or h < 32 or w < 0.8 * h:   # tiny or portrait: no road estimate from this
+        return None
+    scale = _WORK_WIDTH_PX / w
+    small = cv2.resize(frame_bgr, (_WORK_WIDTH_PX, max(8, round(h * scale))), interpolation=cv2.INTER_AREA)
+    gray = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY) if small.ndim == 3 else small
+    sh, sw = gray.shape
+    if float(gray.std()) < 3.0:   # flat frame: nothing to see
+        return None
+    if cfg.override_bottom_frac > 0:
+        bottom = cfg.override_bottom_frac * sh
+    else:
+        hood = detect_hood_top(gray, cfg=cfg)
+        bottom = (hood - 0.01 * sh) if hood is not None else sh - 0.5
+    # Low-contrast frames (concrete, haze) give too few edges at the normal thresholds:
+    # one retry with lower ones before giving up.
+    for edge_scale in (1.0, cfg.vp_retry_edge_scale):
+        seg = _segments(gray, cfg=cfg, bottom_y=bottom, edge_scale=edge_scale)
+        vp, support = _vote_vanishing_point(seg, (sw, sh), cfg=cfg)
+        if vp is not None and support >= cfg.vp_min_support_frac * sw and vp[1] < bottom - 0.1 * sh:
+            break
+    else:
+        return None
+    width = _lane_width_from_segments(seg, vp, bottom, (sw, sh), cfg=cfg)
+    sx, sy = w / sw, h / sh
+    return (vp[0] * sx, vp[1] * sy), bottom * sy, (width * sx if width is not None else None)
+
+
+def _refined_width(frame_bgr, vp, bottom: float, width: float | None, size, *, cfg: GeometryConfig,
+                   measure: WidthMeasure | None) -> float | None:
+    """The lane width (image px at ``bottom``) after two ``measure`` passes (the view
+    changes with the scale); ``width`` is the segment-based first guess, None if none."""
+    try:
+        if width is not None and not _plausible_width(width, vp, size, bottom, cfg=cfg):
+            width = None
+        for _ in range(2):
+            g = build_geometry(size, vp, cfg=cfg, bottom_y=bottom, lane_width_px=width, source="auto")
+            better = measure(frame_bgr, g) if measure is not None and frame_bgr.ndim == 3 else None
+            if better is None or not _plausible_width(better, vp, size, bottom, cfg=cfg):
+                break
+            width = better
+    except ValueError:
+        pass
+    return width
+
+
+def estimate_geometry(
+    frame_bgr: np.ndarray,
+    *,
+    cfg: GeometryConfig,
+    previous: RoadGeometry | None = None,
+    measure_width: WidthMeasure | None = None,
+) -> RoadGeometry:
+    """Estimate the road geometry from one frame, optionally blended with ``previous``.
+
+    The VP is voted from line segments; the lane width at the bottom row (the metre
+    scale) comes from ``measure_width`` (the pipeline measures the two ego marking peaks
+    in the bird's-eye view), else from the segments, else from a camera
+    ``cfg.default_camera_height_m`` high.
+
+    Parameters
+    ----------
+    frame_bgr : ndarray (H, W, 3) uint8, BGR (gray (H, W) / (H, W, 1) and BGRA accepted)
+    cfg : GeometryConfig
+    previous : RoadGeometry, optional
+        Earlier estimate for the same video; the new one is blended into it
+        (``cfg.vp_blend``) and it is kept when this frame gives no estimate.
+    measure_width : callable ``(frame_bgr, geometry) -> float | None``, optional
+        Measures the ego lane's width (image px at ``geometry.bottom_y``) in a candidate
+        view; without it the segment-based width is kept.
+
+    Returns
+    -------
+    RoadGeometry
+        source "config" when the config overrides the VP, "auto" when estimated (now or
+        before), "default" when nothing could be estimated. Never raises for bad frames.
+    """
+    h, w = frame_bgr.shape[:2]
+    size = (max(int(w), 1), max(int(h), 1))
+    if frame_bgr.ndim == 3 and frame_bgr.shape[2] in (1, 4) and frame_bgr.size:
+        # gray (H, W, 1) and BGRA are accepted like the pipeline accepts them
+        code = cv2.COLOR_GRAY2BGR if frame_bgr.shape[2] == 1 else cv2.COLOR_BGRA2BGR
+        frame_bgr = cv2.cvtColor(np.ascontiguousarray(frame_bgr), code)
+    elif frame_bgr.ndim == 2 and frame_bgr.size:
+        frame_bgr = cv2.cvtColor(np.ascontiguousarray(frame_bgr), cv2.COLOR_GRAY2BGR)
+    if previous is not None and tuple(previous.image_size) != size:
+        previous = None
+    if len(cfg.override_vanishing_point_frac) == 2:
+        if previous is not None and previous.source == "config":
+            return previous
+        return config_geometry(size, cfg=cfg)
+    try:
+        found = _estimate_auto(frame_bgr, cfg=cfg) if frame_bgr.size else None
+    except cv2.error:  # OpenCV rejects odd inputs (e.g. 1-px images): treat as no estimate
+        found = None
+    if found is None:
+        return previous if previous is not None else default_geometry(size, cfg=cfg)
+    vp, bottom, width = found
+    # The segment-based width is a first guess; the measurement in the bird's-eye view
+    # (two refinement passes: the view changes with the scale) decides.
+    if cfg.override_lane_width_frac > 0:
+        width = cfg.override_lane_width_frac * size[0]   # the scale is given: nothing to measure
+    else:
+        width = _refined_width(frame_bgr, vp, bottom, width, size, cfg=cfg, measure=measure_width)
+    if previous is not None and previous.source == "auto":
+        a = cfg.vp_blend
+        pvx, pvy = previous.vanishing_point
+        if math.hypot(vp[0] - pvx, vp[1] - pvy) > cfg.vp_jump_frac * size[0]:
+            return previous   # a single frame's VP far from the settled one is clutter, not a new pitch
+        vp = (pvx + a * (vp[0] - pvx), pvy + a * (vp[1] - pvy))
+        bottom = previous.bottom_y + a * (bottom - previous.bottom_y)
+        width = previous.lane_width_px if width is None else previous.lane_width_px + a * (width - previous.lane_width_px)
+    try:
+        return build_geometry(size, vp, cfg=cfg, bottom_y=bottom, lane_width_px=width, source="auto")
+    except (ValueError, np.linalg.LinAlgError):
+        return previous if previous is not None else default_geometry(size, cfg=cfg)
+
+
+def vanishing_point_from_lines(left_fit, right_fit, geometry: RoadGeometry) -> tuple[float, float] | None:
+    """Intersect the near-field tangents of two bird's-eye line fits in the image.
+
+    Lane lines are parallel on the road, so their tangents at the car meet on the horizon
+    (at the VP of the car's current heading). Returns image px (x, y), or None when the
+    tangents are near-parallel in the image or meet outside the frame's middle band.
+    """
+    _bw, bh = geometry.bev_size
+    y0, y1 = bh - 1.0, 0.5 * bh
+    ends = []
+    for a, b, c in (left_fit, right_fit):
+        x0 = (a * y0 + b) * y0 + c
+        slope = 2 * a * y0 + b
+        ends += [[x0, y0], [x0 + slope * (y1 - y0), y1]]
+    pts = apply_homography(geometry.image_from_bev, ends)
+    if not np.isfinite(pts).all():
+        return None
+    # homogeneous lines through each pair of image points, then their intersection
+    # (cross products written out: np.cross costs ~20 us a call on 3-vectors)
+    (px, py), (qx, qy), (rx, ry), (sx, sy) = pts.tolist()
+    l1 = (py - qy, qx - px, px * qy - qx * py)
+    l2 = (ry - sy, sx - rx, rx * sy - sx * ry)
+    x = (l1[1] * l2[2] - l1[2] * l2[1], l1[2] * l2[0] - l1[0] * l2[2], l1[0] * l2[1] - l1[1] * l2[0])
+    if abs(x[2]) < 1e-9:
+        return None
+    vx, vy = x[0] / x[2], x[1] / x[2]
+    w, h = geometry.image_size
+    if not (0.2 * w < vx < 0.8 * w and 0.2 * h < vy < min(0.8 * h, geometry.bottom_y - 0.05 * h)):
+        return None
+    return float(vx), float(vy)
+
+
+
+__all__ = ["WidthMeasure", "detect_hood_top", "estimate_geometry", "vanishing_point_from_lines"]

@@ -1,0 +1,1 @@
+"""Stage 6, drawing: the lane overlay and the HUD panel (``hud``)."""
