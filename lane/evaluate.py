@@ -13,12 +13,12 @@ Two commands (registered with ``python -m lane``):
     cannot be decoded is warned about on stderr and written as two all -2 rows.
 ``eval LABELS [--root DIR] [--pred PRED.jsonl | --conditions [SPEC ...]]``
     Scores predictions (or runs the pipeline first) with the benchmark's rule
-    (``lane.scoring``), for all labelled lanes and for the two ego boundaries. With
-    ``--conditions`` the pipeline runs once per image condition (``lane.conditions``; no
+    (``lane.evaluation.scoring``), for all labelled lanes and for the two ego boundaries. With
+    ``--conditions`` the pipeline runs once per image condition (``lane.evaluation.conditions``; no
     SPEC: the documented default suite) and one line per condition is printed.
 
 LABELS is TuSimple JSON lines, a CULane list file, or a folder of CULane images with their
-``.lines.txt`` (``lane.labels``); ``--root`` defaults to the label file's folder. Each
+``.lines.txt`` (``lane.evaluation.labels``); ``--root`` defaults to the label file's folder. Each
 frame is scored at its own width (from ``--image-width``, the label source, the
 prediction line, or the image on disk, in that order; 1280 when none is known).
 """
@@ -36,13 +36,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .conditions import DEFAULT_SUITE, KINDS, Condition, parse_condition
 from .config import LaneConfig
-from .labels import FrameSpec, Truth, default_root, json_lines, parse_lanes, read_frame_specs, read_ground_truth
-from .neighbours import neighbour_lines
-from .pipeline import LanePipeline
-from .result import FrameResult, Line
-from .scoring import (
+from .evaluation.conditions import DEFAULT_SUITE, KINDS, Condition, parse_condition
+from .evaluation.labels import FrameSpec, Truth, default_root, json_lines, parse_lanes, read_frame_specs, read_ground_truth
+from .evaluation.scoring import (
     ABSENT,
     TUSIMPLE_WIDTH_PX,
     FrameScore,
@@ -55,6 +52,9 @@ from .scoring import (
     score_ego,
     score_frame,
 )
+from .lines.neighbours import neighbour_lines
+from .pipeline import LanePipeline
+from .result import FrameResult, Line
 
 Transform = Callable[[np.ndarray, str, int], np.ndarray]   # (frame, path, index in clip) -> frame
 
@@ -77,7 +77,7 @@ def lanes_from_result(result: FrameResult, h_samples: Sequence[float],
     """Return the prediction rows: ego-left, ego-right, then any neighbouring lines.
 
     Rows 0 and 1 are always present (all -2 when that boundary is not reported) so that a
-    reader can rely on their meaning; ``neighbours`` (``lane.neighbours``) follow.
+    reader can rely on their meaning; ``neighbours`` (``lane.lines.neighbours``) follow.
     """
     rows = [line_to_row(result.left, h_samples, image_width=image_width),
             line_to_row(result.right, h_samples, image_width=image_width)]
