@@ -122,19 +122,24 @@ class ThresholdConfig:
     """
 
     marking_max_width_m: float = 0.30    # 10-15 cm paint, blurred/widened by the warp: wider is not paint
-    ridge_min_contrast: float = 14.0     # lightness above BOTH sides: faint worn paint still passes
+    ridge_min_contrast: float = 8.0      # lightness above BOTH sides, at least: two-sided JPEG ringing (+-4 levels)
+    ridge_noise_factor: float = 3.0      # ...and this many times the road's own texture (its 95th pct contrast; ~14 in daylight)
+    noise_quantile: float = 0.95         # the texture statistic: paint lights < 6 % of road px, so this is road
     ridge_rel_contrast: float = 0.12     # ...and this fraction of the local road level (bright concrete)
+    ridge_headroom: float = 0.5          # ...capped at this share of 255 - level: saturated paint on bright road
     yellow_min_b: float = 14.0           # yellowness (R+G)/2-B above both sides: yellow paint on concrete
     yellow_abs_b: float = 30.0           # yellowness of clearly yellow paint (grey and white are ~0)
     use_joints: bool = True              # a side without paint may follow raised dots + concrete slab joints (Botts' dots roads)
     joint_min_contrast: float = 8.0      # a joint is this much darker than the slab on both sides
-    joint_min_level: float = 110.0       # ...only on bright road (concrete); asphalt seams and tar are darker
+    joint_min_level: float = 110.0       # ...only on bright road (concrete), out of a 255 bright end; asphalt seams are darker
+    bright_ref_quantile: float = 0.995   # the frame's "bright end" (paint, lit cars) that exposure is judged by
     paint_max_fill: float = 0.10         # paint lights <= 6 % of a road view (measured on all videos); noise 15 %+
     sparse_max_fill: float = 0.02        # dots+joints fallback only when they light < 2 % of the view (roads ~0.5 %, noise 10 %+)
     dot_max_length_m: float = 1.5        # raised dots are 10-15 cm long (stretched far away): longer bright runs are paint
     joint_max_width_m: float = 0.08      # joints are cuts a few cm wide: wider dark bands (tyre tracks) are not
     joint_min_length_m: float = 0.5      # joints are long straight cuts: shorter dark specks are texture
-    dark_floor_l: float = 40.0           # markings are never this dark: shadows and night noise out
+    dark_floor_l: float = 40.0           # markings are never this dark: shadows and night noise out...
+    dark_floor_rel: float = 0.4          # ...nor darker than this share of the road's median (dark frames)
     min_length_m: float = 0.15           # paint runs along the road: shorter vertical specks are noise (0: off)
 
 

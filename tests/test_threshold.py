@@ -88,4 +88,6 @@ def test_dots_found_in_the_frame_land_on_their_lines_in_the_bird_eye_view():
         cols = slice(round(x) - 3, round(x) + 4)
         assert (got[near, cols] > 0).any(axis=1).sum() >= 6       # ~one dot per 1.2 m, each 2 rows
     noise = np.random.default_rng(5).integers(0, 256, frame.shape, dtype=np.uint8)
-    assert not sparse_cues_bev(noise, g, cfg=CFG).any()        # cues that light everything are dropped
+    # noise raises the frame's own contrast floor, so (almost) nothing passes; what would
+    # light everything is dropped by the fill rule
+    assert np.count_nonzero(sparse_cues_bev(noise, g, cfg=CFG)) <= 1e-4 * g.bev_size[0] * g.bev_size[1]

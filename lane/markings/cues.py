@@ -12,7 +12,7 @@ import numpy as np
 from ..config import ThresholdConfig
 from ..geometry.road import RoadGeometry, apply_homography, warp_to_bev
 from ..io.yuv import I420Frame, gray_from_luma
-from .threshold import as_mask, thin_cues
+from .threshold import as_mask, percentile_u8, thin_cues
 
 
 def gray_rows(frame, top: int) -> np.ndarray:
@@ -95,8 +95,10 @@ def sparse_cues_bev(
     top = min(b[0] for b in bands)
     gray = gray_rows(frame, top)
     s = geometry.m_per_px
+    bright_ref = percentile_u8(gray[::2, ::2], cfg.bright_ref_quantile)   # exposure: the road region's bright end
     for y0, y1, x0, x1, foot in bands:
-        band_dots, band_joints = thin_cues(gray[y0 - top:y1 - top, x0:x1], cfg=cfg, px_per_m=foot / s)
+        band_dots, band_joints = thin_cues(gray[y0 - top:y1 - top, x0:x1], cfg=cfg, px_per_m=foot / s,
+                                           bright_ref=bright_ref)
         k = math.ceil(foot)
         if k > 1:   # one bird's-eye px wide: a nearest-neighbour warp cannot miss it
             kernel = np.ones((1, k), np.uint8)

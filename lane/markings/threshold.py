@@ -44,25 +44,71 @@ def _road_level(light: np.ndarray, d_px: int) -> np.ndarray:
     return cv2.blur(light, (max(3, 6 * d_px) | 1, max(3, 2 * d_px) | 1))
 
 
-def _bright_ridges(light: np.ndarray, level: np.ndarray, d_px: int, *, cfg: ThresholdConfig) -> np.ndarray:
-    """Pixels brighter than the road ``d_px`` to their left and right (paint, raised dots)."""
-    need = cv2.max(cv2.convertScaleAbs(level, alpha=cfg.ridge_rel_contrast), float(cfg.ridge_min_contrast))
+def percentile_u8(image: np.ndarray, q: float, mask: np.ndarray | None = None) -> float:
+    """Return the ``q`` quantile (0..1) of a uint8 image (over ``mask`` when given), from a
+    256-bin histogram: one pass, no sort."""
+    hist = cv2.calcHist([image], [0], mask, [256], [0, 256]).ravel()
+    total = float(hist.sum())
+    if total <= 0:
+        return 0.0
+    return float(np.searchsorted(np.cumsum(hist), q * total))
+
+
+def _noise_floor(contrast: np.ndarray, valid: np.ndarray | None, *, cfg: ThresholdConfig) -> float:
+    """The contrast the road's own texture and noise reach in this frame: a multiple of the
+    95th percentile of the two-sided contrast on road pixels (paint lights < 6 % of them),
+    never below the quantisation floor ``cfg.ridge_min_contrast``. It follows exposure (a
+    dark frame's texture is dark too), noise and blur, where a fixed level cannot."""
+    texture = percentile_u8(contrast, cfg.noise_quantile, None if valid is None else as_mask(valid))
+    return max(float(cfg.ridge_min_contrast), cfg.ridge_noise_factor * texture)
+
+
+def _relative_need(level: np.ndarray, rel: float, *, cfg: ThresholdConfig) -> np.ndarray:
+    """``rel`` times the local road level, but never more than ``cfg.ridge_headroom`` of the
+    levels left above it: on a bright (over-exposed) road paint saturates at 255, so its
+    contrast cannot exceed ``255 - level``."""
+    return cv2.min(cv2.convertScaleAbs(level, alpha=rel),
+                   cv2.convertScaleAbs(cv2.bitwise_not(level), alpha=cfg.ridge_headroom))
+
+
+def _bright_ridges(light: np.ndarray, level: np.ndarray, d_px: int, *, cfg: ThresholdConfig,
+                   valid: np.ndarray | None = None) -> np.ndarray:
+    """Pixels brighter than the road ``d_px`` to their left and right (paint, raised dots).
+
+    The contrast needed is relative to the road measured in this frame: a share of the
+    local level (capped by the headroom to saturation) and a multiple of the texture on
+    road pixels (``valid``), whichever is higher; dark pixels (``cfg.dark_floor_rel`` of the
+    road's median) are never paint.
+    """
+    contrast = _side_contrast(light, d_px)
+    floor = _noise_floor(contrast, valid, cfg=cfg)
+    need = cv2.max(_relative_need(level, cfg.ridge_rel_contrast, cfg=cfg), floor)
+    road = percentile_u8(light, 0.5, None if valid is None else as_mask(valid))
+    dark = min(float(cfg.dark_floor_l), cfg.dark_floor_rel * road)
+    return cv2.bitwise_and(cv2.compare(contrast, need, cv2.CMP_GT), cv2.compare(light, dark, cv2.CMP_GT))
+
+
+def _dark_ridges(light: np.ndarray, level: np.ndarray, d_px: int, *, cfg: ThresholdConfig,
+                 bright_ref: float) -> np.ndarray:
+    """Thin lines darker than the road on both sides, on bright (concrete) road only: slab
+    joints. "Bright" is relative to ``bright_ref`` (the frame's bright end: paint, sky), so
+    that it does not depend on exposure."""
+    contrast = _side_contrast(cv2.bitwise_not(light), d_px)
+    floor = max(float(cfg.joint_min_contrast), _noise_floor(contrast, None, cfg=cfg))
+    need = cv2.max(_relative_need(level, 0.5 * cfg.ridge_rel_contrast, cfg=cfg), floor)
     return cv2.bitwise_and(
-        cv2.compare(_side_contrast(light, d_px), need, cv2.CMP_GT),
-        cv2.compare(light, float(cfg.dark_floor_l), cv2.CMP_GT),
+        cv2.compare(contrast, need, cv2.CMP_GT),
+        cv2.compare(level, float(cfg.joint_min_level) * _exposure(bright_ref), cv2.CMP_GT),
     )
 
 
-def _dark_ridges(light: np.ndarray, level: np.ndarray, d_px: int, *, cfg: ThresholdConfig) -> np.ndarray:
-    """Thin lines darker than the road on both sides, on bright (concrete) road only: slab joints."""
-    need = cv2.max(cv2.convertScaleAbs(level, alpha=0.5 * cfg.ridge_rel_contrast), float(cfg.joint_min_contrast))
-    return cv2.bitwise_and(
-        cv2.compare(_side_contrast(cv2.bitwise_not(light), d_px), need, cv2.CMP_GT),
-        cv2.compare(level, float(cfg.joint_min_level), cv2.CMP_GT),
-    )
+def _exposure(bright_ref: float) -> float:
+    """How bright the frame is against a normally exposed one (whose bright end is 255)."""
+    return min(1.0, max(bright_ref, 1.0) / 255.0)
 
 
-def thin_cues(light: np.ndarray, *, cfg: ThresholdConfig, px_per_m: float) -> tuple[np.ndarray, np.ndarray]:
+def thin_cues(light: np.ndarray, *, cfg: ThresholdConfig, px_per_m: float,
+              bright_ref: float = 255.0) -> tuple[np.ndarray, np.ndarray]:
     """Return (dots, joints) masks of a gray image strip seen at one scale.
 
     Raised dots and slab joints are a few cm wide: in the metric bird's-eye view they
@@ -74,6 +120,9 @@ def thin_cues(light: np.ndarray, *, cfg: ThresholdConfig, px_per_m: float) -> tu
     light : ndarray (H, W) uint8, gray
     cfg : ThresholdConfig
     px_per_m : float
+    bright_ref : float
+        The frame's bright end (a high percentile of the road region's gray): joints are
+        looked for on road at least ``joint_min_level / 255`` of it (concrete, not asphalt).
 
     Returns
     -------
@@ -85,7 +134,8 @@ def thin_cues(light: np.ndarray, *, cfg: ThresholdConfig, px_per_m: float) -> tu
     # A joint is a cut, much narrower than paint: wider dark bands (tyre tracks, the
     # edges of shadows and patches) fail the narrower two-sided test.
     d_joint = max(2, math.ceil(0.5 * cfg.joint_max_width_m * px_per_m) + 1)
-    return _bright_ridges(light, level, d, cfg=cfg), _dark_ridges(light, level, d_joint, cfg=cfg)
+    return (_bright_ridges(light, level, d, cfg=cfg),
+            _dark_ridges(light, level, d_joint, cfg=cfg, bright_ref=bright_ref))
 
 
 def as_mask(valid: np.ndarray) -> np.ndarray:
@@ -159,7 +209,7 @@ def marking_mask(
     if m_per_px is None:
         m_per_px = cfg.marking_max_width_m / max(0.01 * w, 1.0)
     d = marking_half_width_px(m_per_px, cfg=cfg)
-    white = _bright_ridges(light, _road_level(light, d), d, cfg=cfg)
+    white = _bright_ridges(light, _road_level(light, d), d, cfg=cfg, valid=valid)
     yellow = cv2.bitwise_and(
         cv2.compare(_side_contrast(yel, d), float(cfg.yellow_min_b), cv2.CMP_GT),
         cv2.compare(yel, float(cfg.yellow_abs_b), cv2.CMP_GT),
