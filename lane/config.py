@@ -171,12 +171,13 @@ class GeometryConfig:
     vp_min_angle_deg: float = 15.0       # flatter segments (horizon, car edges) are not road lines
     vp_max_angle_deg: float = 80.0       # near-vertical ones are poles and trees
     vp_tolerance_frac: float = 0.012     # a segment votes for a VP within this of its line (width frac)
-    vp_min_support_frac: float = 0.12    # VP needs this much depth-weighted segment length (width fracs)
+    vp_min_support_frac: float = 0.12    # VP needs this much depth-weighted segment length (support units, below)
+    vp_support_aspect: float = 16 / 9    # support unit = min(width, this * height): wide frames have short road lines
     # no usable VP: horizon rows tried (TuSimple ~0.33, CarND ~0.58)
     fallback_horizon_fracs: tuple = (0.3, 0.36, 0.42, 0.48, 0.54, 0.6)
     fallback_horizon_step: float = 0.03  # ...then the best row's neighbours this far up and down
     fallback_max_spread: float = 0.04    # ...one wins only if its two lines are this parallel (slope difference)
-    vp_min_side_frac: float = 0.02       # depth-weighted segment length each side of the VP must reach (width frac)
+    vp_min_side_frac: float = 0.02       # depth-weighted segment length each side of the VP must reach (support units)
     vp_min_inlier_frac: float = 0.15     # share of all segment length through the VP: noise has ~none
     vp_blend: float = 0.3                # weight of a new estimate against the previous one (stable video)
     vp_jump_frac: float = 0.04           # a new VP further than this (width frac) from the settled one is ignored
@@ -184,6 +185,10 @@ class GeometryConfig:
     line_vp_min_shift_frac: float = 0.004  # ...only when the median moved this much (width frac): no churn
     hood_search_frac: float = 0.15       # the hood edge is searched in this bottom fraction (CarND: 8 %)
     hood_min_edge: float = 40.0          # median |d gray/dy| along the hood edge row (CarND ~120; shadows less)
+    hood_deep_frac: float = 0.35         # a deeper hood is looked for this far up (CULane's covers 31 % of the frame)
+    hood_deep_min_edge: float = 25.0     # ...its edge at least this strong (CULane night 35-70)
+    hood_deep_rel: float = 4.0           # ...and this many times the band's median row edge: it stands out, road texture does not
+    hood_dark_ratio: float = 0.7         # ...with the hood below darker than this share of the road just above it
     reestimate_every: int = 50           # frames between geometry re-estimates (2 s at 25 fps)
     warmup_frames: int = 5               # first frames each re-estimate geometry (then blend settles)
 

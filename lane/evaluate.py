@@ -62,11 +62,36 @@ Transform = Callable[[np.ndarray, str, int], np.ndarray]   # (frame, path, index
 # --- prediction rows from pipeline results ------------------------------------------------
 
 
+def _below_road(line: Line, ys: np.ndarray, xs: np.ndarray) -> np.ndarray:
+    """Continue a line straight down past its lowest point (the road row above a hood).
+
+    The lane goes on under the hood and the benchmarks label it to the frame's bottom
+    (CULane through the hood); the ground line's image is straight, so its lowest stretch
+    is extended. The annotated frames never draw it there.
+    """
+    pts = line.image_xy
+    if pts is None or len(pts) < 4:
+        return xs
+    order = np.argsort(pts[:, 1])[::-1]
+    low = pts[order[: max(4, len(pts) // 8)]].astype(np.float64)
+    if np.ptp(low[:, 1]) <= 0:
+        return xs
+    k, c = np.polyfit(low[:, 1], low[:, 0], 1)
+    under = ys > low[0, 1]
+    out = xs.copy()
+    out[under] = k * ys[under] + c
+    return out
+
+
 def line_to_row(line: Line | None, h_samples: Sequence[float], *, image_width: int) -> list[int]:
-    """Return a line's x (rounded int px) at each h_sample; -2 where absent or off-image."""
+    """Return a line's x (rounded int px) at each h_sample; -2 where absent or off-image.
+
+    Rows below the line's lowest point (a hood) get its straight continuation.
+    """
     if line is None:
         return [ABSENT] * len(h_samples)
-    xs = line.x_at_image_y(np.asarray(h_samples, dtype=np.float64))
+    ys = np.asarray(h_samples, dtype=np.float64)
+    xs = _below_road(line, ys, line.x_at_image_y(ys))
     # x outside the frame is not a visible lane point; the labels use -2 there too
     ok = np.isfinite(xs) & (xs >= 0) & (xs <= image_width - 1)
     return [round(float(x)) if k else ABSENT for x, k in zip(xs, ok)]

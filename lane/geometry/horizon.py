@@ -60,6 +60,14 @@ def _segments(gray: np.ndarray, *, cfg: GeometryConfig, bottom_y: float, edge_sc
     return seg[keep]
 
 
+def support_unit_px(size: tuple[int, int], *, cfg: GeometryConfig) -> float:
+    """The length VP support is measured in: the frame width, or ``cfg.vp_support_aspect``
+    times its height when that is less. Road lines span a share of the frame's height, so
+    on a wide frame (CULane's 1640x590) they are short against its width."""
+    w, h = size
+    return min(float(w), cfg.vp_support_aspect * float(h))
+
+
 def _vote_vanishing_point(seg: np.ndarray, size: tuple[int, int], *, cfg: GeometryConfig):
     """Vote for the VP over a grid of candidates; return ((x, y), support_px) or (None, 0)."""
     w, h = size
@@ -91,7 +99,7 @@ def _vote_vanishing_point(seg: np.ndarray, size: tuple[int, int], *, cfg: Geomet
     score = np.sqrt(sup_l * sup_r) + 0.25 * (sup_l + sup_r)
     best = int(np.argmax(score))
     # A VP needs converging lines from both sides; one long line is met by every point on it.
-    if min(sup_l[best], sup_r[best]) < cfg.vp_min_side_frac * w:
+    if min(sup_l[best], sup_r[best]) < cfg.vp_min_side_frac * support_unit_px(size, cfg=cfg):
         return None, 0.0
     inl = (dist[best] < 2 * tol) & below[best]
     # Noise and clutter give many segments but few through any one point.
@@ -150,28 +158,54 @@ def _lane_width_from_segments(seg: np.ndarray, vp, bottom_y: float, size, *, cfg
     return width
 
 
+def _row_edges(gray: np.ndarray, band: int) -> tuple[np.ndarray, np.ndarray]:
+    """The bottom ``band`` rows blurred, and per row the median |d/dy| over the middle
+    columns (a lane marking lights only a few of them; a hood edge all)."""
+    h, w = gray.shape
+    sub = cv2.GaussianBlur(gray[h - band:], (5, 5), 0).astype(np.float32)
+    x0, x1 = int(0.3 * w), int(0.7 * w)
+    dy = np.abs(cv2.Sobel(sub[:, x0:x1], cv2.CV_32F, 0, 1, ksize=3))
+    row_edge = np.median(dy, axis=1)
+    row_edge[:3] = 0   # Sobel rows at the band border see the cut, not the scene
+    row_edge[-3:] = 0
+    return sub[:, x0:x1], row_edge
+
+
 def detect_hood_top(gray: np.ndarray, *, cfg: GeometryConfig) -> float | None:
     """Return the image row (work px) where a hood starts, or None when there is none.
 
     The hood edge is a strong horizontal edge lit across the whole middle of the bottom
-    band (a median over columns: a lane marking lights only a few of them).
+    band (``cfg.hood_search_frac``). A deeper hood (a camera mounted low or far back, as
+    CULane's: a third of the frame) is looked for up to ``cfg.hood_deep_frac``, where shadow
+    and road edges are common, so it must stand out: ``cfg.hood_deep_rel`` times the band's
+    median row edge, and the hood below it darker than the road above it
+    (``cfg.hood_dark_ratio``) - true of a hood in daylight and at night alike, when its top
+    edge is the end of the headlight cone.
     """
-    h, w = gray.shape
-    band = max(4, int(cfg.hood_search_frac * h))
-    sub = cv2.GaussianBlur(gray[h - band:], (5, 5), 0).astype(np.float32)
-    x0, x1 = int(0.3 * w), int(0.7 * w)
-    dy = np.abs(cv2.Sobel(sub, cv2.CV_32F, 0, 1, ksize=3))[:, x0:x1]
-    row_edge = np.median(dy, axis=1)
-    row_edge[:2] = 0   # Sobel rows at the band border see the cut, not the scene
-    row_edge[-2:] = 0
+    h = gray.shape[0]
+    band = max(8, int(cfg.hood_search_frac * h))
+    _, row_edge = _row_edges(gray, band)
     r = int(np.argmax(row_edge))
-    if row_edge[r] < cfg.hood_min_edge or r >= band - 3:
+    if row_edge[r] >= cfg.hood_min_edge and r < band - 3:
+        return float(h - band + r)
+    deep = max(8, int(cfg.hood_deep_frac * h))
+    if deep <= band:
         return None
-    return float(h - band + r)
+    sub, row_edge = _row_edges(gray, deep)
+    r = int(np.argmax(row_edge))
+    typical = float(np.median(row_edge[3:-3]))
+    if row_edge[r] < cfg.hood_deep_min_edge or row_edge[r] < cfg.hood_deep_rel * typical:
+        return None
+    m = max(3, int(0.03 * h))
+    above, below = sub[max(0, r - m):max(1, r - 2)], sub[r + 3:r + 3 + m]
+    if above.size == 0 or below.size == 0 or float(below.mean()) > cfg.hood_dark_ratio * max(float(above.mean()), 1.0):
+        return None
+    return float(h - deep + r)
 
 
 def _estimate_auto(frame_bgr: np.ndarray, *, cfg: GeometryConfig):
-    """Return (vp, bottom_y, lane_width_px) in frame px, or None when not found."""
+    """Return (vp, bottom_y, lane_width_px) in frame px; vp None when no VP is found (the
+    hood is still reported); None when the frame shows nothing to estimate from."""
     h, w = frame_bgr.shape[:2]
     if w < 32 or h < 32 or w < 0.8 * h:   # tiny or portrait: no road estimate from this
         return None
@@ -191,10 +225,11 @@ def _estimate_auto(frame_bgr: np.ndarray, *, cfg: GeometryConfig):
     for edge_scale in (1.0, cfg.vp_retry_edge_scale):
         seg = _segments(gray, cfg=cfg, bottom_y=bottom, edge_scale=edge_scale)
         vp, support = _vote_vanishing_point(seg, (sw, sh), cfg=cfg)
-        if vp is not None and support >= cfg.vp_min_support_frac * sw and vp[1] < bottom - 0.1 * sh:
+        if vp is not None and support >= cfg.vp_min_support_frac * support_unit_px((sw, sh), cfg=cfg) \
+                and vp[1] < bottom - 0.1 * sh:
             break
     else:
-        return None
+        return None, bottom * h / sh, None
     width = _lane_width_from_segments(seg, vp, bottom, (sw, sh), cfg=cfg)
     sx, sy = w / sw, h / sh
     return (vp[0] * sx, vp[1] * sy), bottom * sy, (width * sx if width is not None else None)
@@ -267,8 +302,11 @@ def estimate_geometry(
         found = _estimate_auto(frame_bgr, cfg=cfg) if frame_bgr.size else None
     except cv2.error:  # OpenCV rejects odd inputs (e.g. 1-px images): treat as no estimate
         found = None
-    if found is None:
-        return previous if previous is not None else default_geometry(size, cfg=cfg)
+    if found is None or found[0] is None:
+        if previous is not None:
+            return previous
+        # no VP, but a hood found is still no road: the default view starts above it
+        return default_geometry(size, cfg=cfg, bottom_y=found[1] if found is not None else None)
     vp, bottom, width = found
     # The segment-based width is a first guess; the measurement in the bird's-eye view
     # (two refinement passes: the view changes with the scale) decides.

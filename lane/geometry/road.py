@@ -193,15 +193,20 @@ def build_geometry(
     )
 
 
-def default_geometry(image_size: tuple[int, int], *, cfg: GeometryConfig) -> RoadGeometry:
+def default_geometry(image_size: tuple[int, int], *, cfg: GeometryConfig,
+                     bottom_y: float | None = None) -> RoadGeometry:
     """Return the geometry from the configured default fractions (source="default").
 
     Works for any size >= 1 px: a degenerate frame still gets a valid (if useless) view.
+    ``bottom_y`` (a hood's top, image px) is used when it leaves road below the VP.
     """
     w, h = max(int(image_size[0]), 1), max(int(image_size[1]), 1)
     fx, fy = cfg.default_vanishing_point_frac
     # max(): a 1-px-high frame still has its "road" row below the VP
-    return build_geometry((w, h), (fx * w, fy * h), cfg=cfg, bottom_y=max(h - 0.5, (fy + 0.05) * h), source="default")
+    bottom = max(h - 0.5, (fy + 0.05) * h)
+    if bottom_y is not None and bottom_y > (fy + 0.1) * h:
+        bottom = float(bottom_y)
+    return build_geometry((w, h), (fx * w, fy * h), cfg=cfg, bottom_y=bottom, source="default")
 
 
 def config_geometry(image_size, *, cfg: GeometryConfig) -> RoadGeometry:
