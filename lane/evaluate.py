@@ -272,8 +272,8 @@ def evaluate(truth: Truth, preds: dict[str, dict], *, image_width: int | None = 
             "points": points, "time_limit": time_limit, "frames": frames}
 
 
-def _fmt(v: float | None) -> str:
-    return "     n/a" if v is None else f"{v:8.4f}"
+def _fmt(v: float | None, width: int = 8) -> str:
+    return f"{'n/a':>{width}s}" if v is None else f"{v:{width}.{4 if width >= 8 else 3}f}"
 
 
 def format_report(report: dict, *, verbose: bool = False) -> str:
@@ -329,8 +329,8 @@ def format_conditions(rows: Sequence[dict], *, seed: int) -> str:
              f"{'condition':18s} {'perturbation':36s} {'ego acc':>8s} {'FP':>6s} {'FN':>6s} {'all acc':>8s}"]
     for r in rows:
         e, a = r["ego"], r["all"]
-        lines.append(f"{r['name'][:18]:18s} {r['spec'][:36]:36s} {_fmt(e['accuracy'])} {e['fp']:6.3f} "
-                     f"{e['fn']:6.3f} {_fmt(a['accuracy'])}")
+        lines.append(f"{r['name'][:18]:18s} {r['spec'][:36]:36s} {_fmt(e['accuracy'])} {_fmt(e['fp'], 6)} "
+                     f"{_fmt(e['fn'], 6)} {_fmt(a['accuracy'])}")
     return "\n".join(lines)
 
 

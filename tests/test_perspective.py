@@ -118,3 +118,29 @@ def test_lines_give_the_vanishing_point_even_in_a_mis_aimed_view(w, h):
     got = vanishing_point_from_lines(fits[0], fits[1], wrong)
     assert got is not None
     assert abs(got[0] - vx) < 0.01 * w and abs(got[1] - vy) < 0.01 * h
+
+
+@pytest.mark.parametrize("w,h", SIZES)
+@pytest.mark.parametrize("road_bgr", [(95, 95, 100), (40, 40, 45)])   # day asphalt, a night road in the headlights
+def test_a_deep_hood_is_found_and_no_line_is_drawn_on_it(w, h, road_bgr):
+    from lane.pipeline import LanePipeline
+
+    s = spec(w, h, hood_frac=0.3, road_bgr=road_bgr, noise_sigma=2.0)   # CULane's hood covers ~31 %
+    frame = draw_road(s)
+    frame[round(h * 0.7):] //= 3                          # the hood is darker than the road at night too
+    g = estimate_geometry(frame, cfg=CFG)
+    assert g.bottom_y == pytest.approx(h * 0.7, abs=0.03 * h)
+    res = LanePipeline().process(frame)
+    assert res.detected
+    for line in (res.left, res.right):
+        assert line.image_xy[:, 1].max() <= h * 0.7 + 0.02 * h     # drawn down to the hood edge, not over it
+
+
+@pytest.mark.parametrize("w,h", SIZES)
+def test_a_dark_shadow_band_across_the_road_is_not_a_hood(w, h):
+    s = spec(w, h, noise_sigma=2.0)
+    frame = draw_road(s)
+    band = slice(round(h * 0.72), round(h * 0.8))        # a bridge's shadow: the road goes on below it
+    frame[band] = (frame[band] * 0.5).astype(np.uint8)
+    g = estimate_geometry(frame, cfg=CFG)
+    assert g.bottom_y > 0.95 * h

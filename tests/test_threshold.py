@@ -91,3 +91,40 @@ def test_dots_found_in_the_frame_land_on_their_lines_in_the_bird_eye_view():
     # noise raises the frame's own contrast floor, so (almost) nothing passes; what would
     # light everything is dropped by the fill rule
     assert np.count_nonzero(sparse_cues_bev(noise, g, cfg=CFG)) <= 1e-4 * g.bev_size[0] * g.bev_size[1]
+
+
+# --- contrast relative to the road of the frame (issue 10) ------------------------------------
+
+
+def _with_line(grey: float, contrast: float, noise: float = 3.0) -> np.ndarray:
+    rng = np.random.default_rng(11)
+    img = np.full((200, 180, 3), grey, np.float32) + rng.normal(0, noise, (200, 180, 1))
+    img[:, 50:53] += contrast
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def _found(mask: np.ndarray) -> float:
+    return float((mask[:, 49:54] > 0).any(axis=1).mean())
+
+
+def test_worn_paint_is_found_when_the_whole_frame_is_darker():
+    # the low-contrast line of test_low_contrast_worn_paint_still_passes under an exposure 0.45x:
+    # +11 on a road at 45; a fixed 14-level floor loses it, the road's own texture (sd 1.4) does not
+    dark = _with_line(45, 11, noise=1.4)
+    assert _found(lane_mask(dark, cfg=CFG, m_per_px=M_PER_PX)) > 0.9
+    assert (lane_mask(dark, cfg=CFG, m_per_px=M_PER_PX)[:, :40] > 0).mean() < 0.01
+
+
+def test_noisier_road_needs_more_contrast():
+    # the same +11 line on a road whose texture is 4x rougher is not told apart from it
+    rough = _with_line(45, 11, noise=6.0)
+    mask = lane_mask(rough, cfg=CFG, m_per_px=M_PER_PX)
+    assert (mask[:, :40] > 0).mean() < 0.01          # texture alone never becomes paint
+    assert _found(mask) < 0.5
+
+
+def test_saturated_paint_on_an_over_exposed_road_passes():
+    # road at 235, paint clipped at 255: +20 is below 12 % of the level (28) but half the headroom
+    mask = lane_mask(_with_line(235, 30, noise=1.5), cfg=CFG, m_per_px=M_PER_PX)
+    assert _found(mask) > 0.9
+    assert (mask[:, :40] > 0).mean() < 0.01

@@ -72,13 +72,12 @@ def _blur(frame: np.ndarray, rng: np.random.Generator, *, sigma: float) -> np.nd
 
 
 def _motion(frame: np.ndarray, rng: np.random.Generator, *, length: float, angle: float) -> np.ndarray:
-    n = max(1, round(length * frame.shape[1]))
-    size = n | 1
-    kernel = np.zeros((size, size), np.float32)
-    c = size // 2
+    n = max(1, round(length * frame.shape[1])) | 1      # odd: the streak is centred on the pixel
+    kernel = np.zeros((n, n), np.float32)
+    c = n // 2
     dx, dy = math.cos(math.radians(angle)), -math.sin(math.radians(angle))
-    for t in np.linspace(-(n - 1) / 2, (n - 1) / 2, max(n, 1)):
-        kernel[round(c + t * dy), round(c + t * dx)] = 1.0
+    for t in range(-c, c + 1):
+        kernel[round(c + t * dy), round(c + t * dx)] += 1.0
     return cv2.filter2D(frame, -1, kernel / kernel.sum(), borderType=cv2.BORDER_REPLICATE)
 
 

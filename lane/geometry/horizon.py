@@ -178,9 +178,9 @@ def detect_hood_top(gray: np.ndarray, *, cfg: GeometryConfig) -> float | None:
     band (``cfg.hood_search_frac``). A deeper hood (a camera mounted low or far back, as
     CULane's: a third of the frame) is looked for up to ``cfg.hood_deep_frac``, where shadow
     and road edges are common, so it must stand out: ``cfg.hood_deep_rel`` times the band's
-    median row edge, and the hood below it darker than the road above it
+    median row edge, and every row below it (nearly: 90 %) darker than the road above it
     (``cfg.hood_dark_ratio``) - true of a hood in daylight and at night alike, when its top
-    edge is the end of the headlight cone.
+    edge is the end of the headlight cone, but not of a shadow band across the road.
     """
     h = gray.shape[0]
     band = max(8, int(cfg.hood_search_frac * h))
@@ -197,8 +197,13 @@ def detect_hood_top(gray: np.ndarray, *, cfg: GeometryConfig) -> float | None:
     if row_edge[r] < cfg.hood_deep_min_edge or row_edge[r] < cfg.hood_deep_rel * typical:
         return None
     m = max(3, int(0.03 * h))
-    above, below = sub[max(0, r - m):max(1, r - 2)], sub[r + 3:r + 3 + m]
-    if above.size == 0 or below.size == 0 or float(below.mean()) > cfg.hood_dark_ratio * max(float(above.mean()), 1.0):
+    above, below = sub[max(0, r - m):max(1, r - 2)], sub[r + 3:]
+    if above.size == 0 or below.size == 0:
+        return None
+    # A hood stays dark down to the frame's bottom; a shadow band across the road (a
+    # bridge, a truck) ends in road as bright as before it.
+    rows_below = below.mean(axis=1)
+    if float(np.percentile(rows_below, 90)) > cfg.hood_dark_ratio * max(float(above.mean()), 1.0):
         return None
     return float(h - deep + r)
 
