@@ -1,0 +1,242 @@
+"""The road geometry of one video as it settles: the small stateful object beside the tracker.
+
+``RoadView`` owns the current ``RoadGeometry`` and decides when it changes:
+
+- it is estimated from segment votes on the first ``warmup_frames`` frames (each blended
+  into the previous estimate), and again every ``reestimate_every`` frames unless the
+  tracked lines keep the view aimed;
+- when a fresh estimate gives no lane pair, a short search over horizon rows picks the
+  one that makes the two measured lines parallel (``_pitch_from_lines``);
+- on a fresh start that measures both lines, the view is re-aimed at the VP of those two
+  lines (``fresh_start``): a single still needs no earlier frames;
+- while tracking, the median VP of the tracked lines over ``line_vp_samples`` measured
+  frames re-aims it (``follow``).
+
+Measuring a frame is the lines stage's job: the view is handed a ``measure`` callable
+(``lane.lines.detect.measure_lane`` with the config bound), and the lane width on marking
+pixels likewise (``measure_width``), so geometry imports no later stage.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from ..config import LaneConfig
+from ..io.yuv import as_bgr
+from .horizon import WidthMeasure, estimate_geometry, vanishing_point_from_lines
+from .road import RoadGeometry, build_geometry
+
+Measure = Callable[..., Any]
+"""``measure(frame, geometry, *, prior=None, debug=False) -> LaneMeasurement``."""
+
+
+class RoadView:
+    """The geometry of one video's camera, re-estimated and re-aimed as frames come in.
+
+    Parameters
+    ----------
+    config : LaneConfig
+    measure : callable
+        ``measure(frame, geometry, *, prior=None, debug=False) -> LaneMeasurement``.
+    measure_width : callable, optional
+        ``measure_width(frame_bgr, geometry) -> image px | None``, given to
+        ``estimate_geometry``.
+    """
+
+    def __init__(self, config: LaneConfig, *, measure: Measure, measure_width: WidthMeasure | None = None):
+        self.config = config
+        self._measure = measure
+        self._measure_width = measure_width
+        self.reset()
+
+    @property
+    def geometry(self) -> RoadGeometry | None:
+        """The current road geometry (None before the first frame)."""
+        return self._geometry
+
+    @property
+    def just_estimated(self) -> bool:
+        """The last ``update`` ran a fresh segment-vote estimate."""
+        return self._since_estimate == 0
+
+    def reset(self) -> None:
+        """Forget the geometry (new video)."""
+        self._geometry: RoadGeometry | None = None
+        self._since_estimate = 0
+        self._line_vps: deque[tuple[float, float]] = deque(maxlen=max(1, self.config.geometry.line_vp_samples))
+        self._aimed_by_lines = False
+
+    def camera_changed(self, size: tuple[int, int]) -> bool:
+        """Forget the geometry and return True when frames of ``size`` come from a new camera."""
+        g = self._geometry
+        if g is None or tuple(g.image_size) == tuple(size):
+            return False
+        self._geometry = None
+        self._line_vps.clear()
+        self._aimed_by_lines = False
+        return True
+
+    def update(self, frame, *, index: int, tracking: bool) -> RoadGeometry:
+        """The geometry to measure frame number ``index`` in (re-estimated when due).
+
+        Parameters
+        ----------
+        frame : BgrFrame or I420Frame
+        index : int
+            Frames processed before this one.
+        tracking : bool
+            The tracker has a track (``LaneTracker.is_tracking``).
+        """
+        g = self._geometry
+        gcfg = self.config.geometry
+        # Once the tracked lines have aimed the view, they keep it aimed (see follow);
+        # segment votes then only run when the track is lost for good.
+        periodic = self._since_estimate >= gcfg.reestimate_every and not (self._aimed_by_lines and tracking)
+        due = (
+            g is None
+            or (index < gcfg.warmup_frames and not self._aimed_by_lines)
+            or periodic
+            or (g.source == "default" and self._since_estimate >= gcfg.warmup_frames)
+        )
+        if due:
+            g = estimate_geometry(as_bgr(frame), cfg=gcfg, previous=g, measure_width=self._measure_width)
+            self._since_estimate = 0
+        else:
+            self._since_estimate += 1
+        self._geometry = g
+        if g.source == "default" and due:
+            g = self._pitch_from_lines(frame, g)
+        return g
+
+    def fresh_start(self, frame, geometry: RoadGeometry, meas):
+        """Settle the view on a frame measured without a prior; return ``(geometry, meas)``.
+
+        When the segment VP gave no lane pair, the lines choose the horizon
+        (``_pitch_from_lines``); when both lines are measured, the view is re-aimed at
+        their own VP (``_aim_at_measured_lines``). A no-op once the tracked lines aimed
+        the view, and for a configured geometry.
+        """
+        if self._aimed_by_lines or geometry.source == "config":
+            return geometry, meas
+        if not meas.found_both and self.just_estimated and geometry.source == "auto":
+            searched = self._pitch_from_lines(frame, geometry)
+            if searched is not geometry:
+                geometry = searched
+                meas = self._measure(frame, geometry, prior=None, debug=self.config.search.debug)
+        if meas.found_both:
+            geometry, meas = self._aim_at_measured_lines(frame, geometry, meas)
+        return geometry, meas
+
+    def follow(self, lane, geometry: RoadGeometry) -> None:
+        """Re-aim the bird's-eye view at the VP where the tracked lane lines meet.
+
+        Only measured frames count, and never a configured geometry. The median over
+        ``line_vp_samples`` measured frames replaces the segment-vote VP (the lines are
+        the best evidence of the road's own direction); the geometry is rebuilt only when
+        it moved, so the remap tables are not rebuilt every frame.
+        """
+        if lane.status != "measured" or geometry.source == "config":
+            return
+        vp = vanishing_point_from_lines(lane.left_fit, lane.right_fit, geometry)
+        if vp is None:
+            return
+        self._line_vps.append(vp)
+        gcfg = self.config.geometry
+        if len(self._line_vps) < self._line_vps.maxlen:
+            return
+        med = np.median(np.asarray(self._line_vps), axis=0)
+        self._line_vps.clear()
+        w = geometry.image_size[0]
+        if float(np.hypot(*(med - np.asarray(geometry.vanishing_point)))) < gcfg.line_vp_min_shift_frac * w:
+            self._aimed_by_lines = True
+            return
+        try:
+            self._geometry = build_geometry(
+                geometry.image_size, (float(med[0]), float(med[1])), cfg=gcfg, bottom_y=geometry.bottom_y,
+                lane_width_px=geometry.lane_width_px, source="auto",
+            )
+            self._aimed_by_lines = True
+        except ValueError:
+            return
+
+    def _pitch_from_lines(self, frame, geometry: RoadGeometry) -> RoadGeometry:
+        """No (usable) VP from line segments: search the horizon row whose view makes the
+        two measured lines parallel at a plausible lane width.
+
+        Only the true horizon makes road-parallel lines parallel in the bird's-eye view,
+        so this needs no segment votes, just the two lines. Coarse rows first, then the
+        neighbours of the best one (``fallback_horizon_step``); a row wins only when its
+        lines are parallel within ``fallback_max_spread``. Runs only on frames where a
+        fresh estimate gave no lane pair (a few measurements, a few ms each).
+        """
+        w, h = geometry.image_size
+        gcfg = self.config.geometry
+        tcfg = self.config.tracking
+        # An estimated VP keeps its column (the road's direction); a default one is centred.
+        vx = geometry.vanishing_point[0] if geometry.source == "auto" else 0.5 * w
+        tried: dict[float, tuple[float, RoadGeometry | None]] = {}
+
+        def spread(vy_frac: float) -> float:
+            if vy_frac in tried:
+                return tried[vy_frac][0]
+            tried[vy_frac] = (np.inf, None)
+            try:
+                g = build_geometry((w, h), (vx, vy_frac * h), cfg=gcfg, bottom_y=geometry.bottom_y,
+                                   lane_width_px=gcfg.override_lane_width_frac * w or None, source="auto")
+            except ValueError:
+                return np.inf
+            meas = self._measure(frame, g, debug=False)
+            if not meas.found_both:
+                return np.inf
+            y0 = g.bev_size[1] - 1.0
+            slopes = [2 * lm.bev_fit[0] * y0 + lm.bev_fit[1] for lm in (meas.left, meas.right)]
+            xs = [(lm.bev_fit[0] * y0 + lm.bev_fit[1]) * y0 + lm.bev_fit[2] for lm in (meas.left, meas.right)]
+            width_m = (xs[1] - xs[0]) * g.m_per_px
+            if not tcfg.width_min_m <= width_m <= tcfg.width_max_m:
+                return np.inf
+            tried[vy_frac] = (abs(slopes[1] - slopes[0]), g)
+            return tried[vy_frac][0]
+
+        coarse = min(gcfg.fallback_horizon_fracs, key=spread)
+        if np.isfinite(spread(coarse)):
+            step = gcfg.fallback_horizon_step
+            min((coarse - step, coarse, coarse + step), key=spread)
+        score, best = min(tried.values(), key=lambda t: t[0])
+        if best is None or score > gcfg.fallback_max_spread:
+            return geometry
+        self._geometry = best
+        return best
+
+    def _aim_at_measured_lines(self, frame, geometry: RoadGeometry, meas):
+        """On a fresh start, re-aim the view at the VP of the two lines just measured.
+
+        A single still has no track to learn from; its own two lines are the best VP
+        evidence (segment votes are easily pulled by clutter). The frame is measured once
+        more in the re-aimed view, which is kept when both lines are found again.
+        """
+        vp = vanishing_point_from_lines(meas.left.bev_fit, meas.right.bev_fit, geometry)
+        if vp is None:
+            return geometry, meas
+        w = geometry.image_size[0]
+        shift = float(np.hypot(vp[0] - geometry.vanishing_point[0], vp[1] - geometry.vanishing_point[1]))
+        if shift < self.config.geometry.line_vp_min_shift_frac * w:
+            return geometry, meas
+        try:
+            aimed = build_geometry(
+                geometry.image_size, vp, cfg=self.config.geometry, bottom_y=geometry.bottom_y,
+                lane_width_px=geometry.lane_width_px, source="auto",
+            )
+        except ValueError:
+            return geometry, meas
+        again = self._measure(frame, aimed, prior=None, debug=self.config.search.debug)
+        if not again.found_both:
+            return geometry, meas
+        self._geometry = aimed
+        return aimed, again
+
+
+__all__ = ["RoadView"]
