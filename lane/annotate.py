@@ -23,9 +23,9 @@ import numpy as np
 
 from . import __version__
 from .config import LaneConfig
+from .io.frames import as_frame
 from .io.telemetry import TelemetryRecorder
 from .io.video import EncoderError, FrameReader, FrameWriter, VideoError, estimate_total, even_size, probe_video
-from .io.yuv import I420Frame, as_bgr
 from .render.hud import NumberHold, draw_hud, hud_text
 
 # Progress and cancel callbacks run at most this often (s): cheap for a worker that
@@ -126,10 +126,11 @@ def annotate_video(src, dst, *, config: LaneConfig | None = None, camera=None, p
                     raise Cancelled("cancelled")
                 if progress is not None:
                     progress(done, total)
+            frame = as_frame(frame)   # the decoder's I420Frame as it is, a BGR array wrapped
             if undistort is not None:
-                straight = undistort(as_bgr(frame))
-                reader.release(frame)
-                frame = I420Frame.from_bgr(straight) if isinstance(frame, I420Frame) else straight
+                straight = undistort(frame.to_bgr())
+                reader.release(frame.data)
+                frame = frame.with_bgr(straight)
             result = pipeline.process(frame)
             draw_hud(frame, result, cfg=hud_cfg, text=hold(hud_text(result)))
             telemetry.add(index, result)

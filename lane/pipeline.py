@@ -19,42 +19,16 @@ from __future__ import annotations
 import functools
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from .config import LaneConfig
 from .geometry.road import RoadGeometry, line_image_xy
 from .geometry.state import RoadView
-from .io.yuv import I420Frame, frame_size
+from .io.frames import as_frame
 from .lines.detect import measure_lane
 from .markings.width import marking_lane_width
 from .result import FrameResult, Line, LineMeasurement
 from .tracking.tracker import LaneTracker, TrackedLane
-
-
-def check_frame(frame: object) -> np.ndarray | I420Frame:
-    """Return ``frame`` as an (H, W, 3) uint8 BGR array, or raise ValueError naming it.
-
-    Grayscale (H, W) / (H, W, 1) and BGRA (H, W, 4) are converted; an ``I420Frame`` (a
-    decoded video frame) is used as it is.
-    """
-    if isinstance(frame, I420Frame):
-        return frame
-    if not isinstance(frame, np.ndarray):
-        raise ValueError(f"`frame` must be an (H, W, 3) uint8 BGR array, got {type(frame).__name__}")  # noqa: TRY004 (the agreed contract: ValueError for every bad frame)
-    if frame.dtype != np.uint8:
-        raise ValueError(f"`frame` must be an (H, W, 3) uint8 BGR array, got dtype {frame.dtype}")
-    if frame.ndim not in (2, 3):
-        raise ValueError(f"`frame` must be an (H, W, 3) uint8 BGR array, got {frame.ndim} dimensions")
-    if frame.size == 0:
-        raise ValueError(f"`frame` must be a non-empty (H, W, 3) uint8 BGR array, got shape {frame.shape}")
-    if frame.ndim == 2 or frame.shape[2] == 1:
-        return cv2.cvtColor(np.ascontiguousarray(frame.reshape(frame.shape[:2])), cv2.COLOR_GRAY2BGR)
-    if frame.shape[2] == 4:
-        return cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_BGRA2BGR)
-    if frame.shape[2] != 3:
-        raise ValueError(f"`frame` must be an (H, W, 3) uint8 BGR array, got {frame.shape[2]} channels")
-    return np.ascontiguousarray(frame)
 
 
 class LanePipeline:
@@ -113,8 +87,8 @@ class LanePipeline:
         ValueError
             When ``frame`` is not an image array (the message names ``frame``).
         """
-        frame = check_frame(frame)
-        size = frame_size(frame)
+        frame = as_frame(frame)   # the one check, and the one frame type from here on
+        size = frame.size
         index = self._index
         self._index += 1
         if self._view.camera_changed(size):
@@ -172,4 +146,4 @@ class LanePipeline:
         )
 
 
-__all__ = ["LanePipeline", "check_frame"]
+__all__ = ["LanePipeline"]

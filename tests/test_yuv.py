@@ -9,8 +9,8 @@ import pytest
 
 from lane import LanePipeline
 from lane.config import ThresholdConfig
-from lane.io.yuv import I420Frame, frame_size, gray_from_luma, yellowness, yuv_colour
-from lane.markings.threshold import colour_features, marking_mask, yuv_features
+from lane.io.yuv import I420Frame, colour_features, gray_from_luma, yellowness, yuv_colour, yuv_features
+from lane.markings.threshold import marking_mask
 from tests.synthetic import SyntheticRoad, road_sequence
 
 
@@ -23,7 +23,7 @@ def blocky_colours(h=64, w=96, seed=0) -> np.ndarray:
 
 def test_planes_are_views_of_one_buffer():
     frame = I420Frame(np.zeros((36 * 3 // 2, 64), np.uint8))
-    assert frame_size(frame) == (64, 36)
+    assert frame.size == (64, 36)
     assert frame.y.shape == (36, 64) and frame.u.shape == frame.v.shape == (18, 32)
     frame.u[0, 0] = 7
     frame.v[-1, -1] = 9

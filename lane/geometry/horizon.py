@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 
 from ..config import GeometryConfig
+from ..io.frames import as_frame
 from .road import RoadGeometry, apply_homography, build_geometry, config_geometry, default_geometry, lane_width_px_for_height
 
 # VP estimation and hood detection run on a copy of this width: the Hough and edge
@@ -251,12 +252,8 @@ def estimate_geometry(
     """
     h, w = frame_bgr.shape[:2]
     size = (max(int(w), 1), max(int(h), 1))
-    if frame_bgr.ndim == 3 and frame_bgr.shape[2] in (1, 4) and frame_bgr.size:
-        # gray (H, W, 1) and BGRA are accepted like the pipeline accepts them
-        code = cv2.COLOR_GRAY2BGR if frame_bgr.shape[2] == 1 else cv2.COLOR_BGRA2BGR
-        frame_bgr = cv2.cvtColor(np.ascontiguousarray(frame_bgr), code)
-    elif frame_bgr.ndim == 2 and frame_bgr.size:
-        frame_bgr = cv2.cvtColor(np.ascontiguousarray(frame_bgr), cv2.COLOR_GRAY2BGR)
+    if frame_bgr.size:   # gray and BGRA are accepted as the pipeline accepts them
+        frame_bgr = as_frame(frame_bgr).to_bgr()
     if previous is not None and tuple(previous.image_size) != size:
         previous = None
     if len(cfg.override_vanishing_point_frac) == 2:

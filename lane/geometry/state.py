@@ -26,7 +26,6 @@ from typing import Any
 import numpy as np
 
 from ..config import LaneConfig
-from ..io.yuv import as_bgr
 from .horizon import WidthMeasure, estimate_geometry, vanishing_point_from_lines
 from .road import RoadGeometry, build_geometry
 
@@ -103,7 +102,7 @@ class RoadView:
             or (g.source == "default" and self._since_estimate >= gcfg.warmup_frames)
         )
         if due:
-            g = estimate_geometry(as_bgr(frame), cfg=gcfg, previous=g, measure_width=self._measure_width)
+            g = estimate_geometry(frame.to_bgr(), cfg=gcfg, previous=g, measure_width=self._measure_width)
             self._since_estimate = 0
         else:
             self._since_estimate += 1

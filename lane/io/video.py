@@ -58,6 +58,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from .frames import BgrFrame
 from .yuv import I420Frame
 
 # Frame buffers in flight between decoder, pipeline and encoder: enough to keep all
@@ -694,8 +695,10 @@ class FrameWriter:
                 self._on_written(frame)
 
     def write(self, frame) -> None:
-        """Queue one (H, W, 3) uint8 BGR frame or an ``I420Frame`` of the writer's size;
-        raises ``EncoderError`` once ffmpeg died."""
+        """Queue one (H, W, 3) uint8 BGR frame (an array or a ``BgrFrame``) or an
+        ``I420Frame`` of the writer's size; raises ``EncoderError`` once ffmpeg died."""
+        if isinstance(frame, BgrFrame):
+            frame = frame.data    # the pipe takes the array (and on_written hands it back)
         if isinstance(frame, I420Frame) and (frame.height, frame.width) != self._shape:
             raise ValueError(f"an I420 frame of {frame.width}x{frame.height} does not fit a "
                              f"{self._shape[1]}x{self._shape[0]} writer")

@@ -64,26 +64,35 @@ class I420Frame:
         """Convert an even-sized (H, W, 3) uint8 BGR image."""
         return cls(cv2.cvtColor(np.ascontiguousarray(bgr), cv2.COLOR_BGR2YUV_I420))
 
+    chroma_shift = 1   # U and V are at half size: full-size coordinates >> 1
+
     @property
     def size(self) -> tuple[int, int]:
+        """(width, height), px."""
         return self.width, self.height
+
+    @property
+    def planes(self) -> tuple[tuple[np.ndarray, int, int | None], ...]:
+        """What to draw on: (plane, shift, channel) for Y, U and V (colours converted per plane)."""
+        return (self.y, 0, 0), (self.u, 1, 1), (self.v, 1, 2)
 
     def to_bgr(self) -> np.ndarray:
         """A new (H, W, 3) BGR copy (a full conversion: for rare uses, not per frame)."""
         return cv2.cvtColor(self.data, cv2.COLOR_YUV2BGR_I420)
 
+    def with_bgr(self, bgr: np.ndarray) -> I420Frame:
+        """A frame of this kind holding the (even-sized) BGR image ``bgr``."""
+        return I420Frame.from_bgr(bgr)
 
-def frame_size(frame) -> tuple[int, int]:
-    """(width, height) of a BGR/gray array or an ``I420Frame``."""
-    if isinstance(frame, I420Frame):
-        return frame.size
-    h, w = frame.shape[:2]
-    return w, h
+    def gray(self, top: int = 0) -> np.ndarray:
+        """Gray rows ``top:`` (what BGR2GRAY gives), straight from the Y plane."""
+        return gray_from_luma(self.y[top:])
 
-
-def as_bgr(frame) -> np.ndarray:
-    """The frame as a BGR array: arrays as they are, an ``I420Frame`` converted."""
-    return frame.to_bgr() if isinstance(frame, I420Frame) else frame
+    def bev_features(self, warp, warp_chroma) -> tuple[np.ndarray, np.ndarray]:
+        """The bird's-eye (lightness, yellowness) under ``warp`` (full-size planes) and
+        ``warp_chroma`` (half-size planes): ``yuv_features`` of the warped planes."""
+        # yellowness at chroma size first: one plane to warp instead of two
+        return yuv_features(warp(self.y), warp_chroma(yellowness(self.u, self.v)))
 
 
 def gray_from_luma(y: np.ndarray) -> np.ndarray:
@@ -94,6 +103,26 @@ def gray_from_luma(y: np.ndarray) -> np.ndarray:
 def yellowness(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """(R + G) / 2 - B saturated to uint8, from U and V planes of the same size."""
     return cv2.addWeighted(v, _YEL_V, u, _YEL_U, _YEL_BIAS)
+
+
+def colour_features(image_bgr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Return (lightness, yellowness) of a BGR image, each (H, W) uint8.
+
+    A 3-px horizontal smoothing first: single-pixel JPEG noise is not an edge. Yellowness
+    is (R + G) / 2 - B: ~0 on grey asphalt, concrete and white paint, high on yellow
+    paint; cheaper than LAB b and without OpenCV's first-call LAB table set-up.
+    """
+    img = cv2.blur(image_bgr, (3, 1))
+    light = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+    b, g, r = cv2.split(img)
+    yel = cv2.subtract(cv2.addWeighted(r, 0.5, g, 0.5, 0.0), b)   # saturates at 0
+    return light, yel
+
+
+def yuv_features(y: np.ndarray, yel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``colour_features`` from a luma image and a yellowness image of one size (an I420
+    frame's warped Y plane and its ``yellowness``, warped)."""
+    return cv2.blur(gray_from_luma(y), (3, 1)), cv2.blur(yel, (3, 1))
 
 
 def yuv_colour(bgr) -> tuple[float, float, float]:
@@ -124,5 +153,5 @@ def blend_terms(ink_bgr: np.ndarray, keep: np.ndarray,
     return out
 
 
-__all__ = ["I420Frame", "YUV_OFFSET", "as_bgr", "blend_terms", "frame_size", "gray_from_luma", "yellowness",
-           "yuv_colour"]
+__all__ = ["I420Frame", "YUV_OFFSET", "blend_terms", "colour_features", "gray_from_luma", "yellowness", "yuv_colour",
+           "yuv_features"]

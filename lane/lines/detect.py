@@ -10,9 +10,9 @@ import numpy as np
 
 from ..config import LaneConfig, ThresholdConfig
 from ..geometry.road import RoadGeometry, mask_bev_valid, warp_chroma_to_bev, warp_to_bev
-from ..io.yuv import I420Frame, yellowness
+from ..io.frames import Frame, as_frame
 from ..markings.cues import sparse_cues_bev
-from ..markings.threshold import colour_features, marking_half_width_px, marking_mask, yuv_features
+from ..markings.threshold import marking_half_width_px, marking_mask
 from ..result import LaneMeasurement, LineMeasurement, SearchDebug
 from .fit import eval_poly
 from .search import search_around, sliding_window_search
@@ -28,13 +28,10 @@ def valid_core(geometry: RoadGeometry, cfg: ThresholdConfig) -> np.ndarray:
     return cv2.erode(valid, np.ones((1, 2 * d + 3), np.uint8)) * np.uint8(255)   # uint8 0/255: cheap to AND
 
 
-def bev_features(frame, geometry: RoadGeometry) -> tuple[np.ndarray, np.ndarray]:
-    """The bird's-eye (lightness, yellowness) of a BGR array or an ``I420Frame``."""
-    if isinstance(frame, I420Frame):
-        # yellowness at chroma size first: one plane to warp instead of two
-        yel = warp_chroma_to_bev(yellowness(frame.u, frame.v), geometry)
-        return yuv_features(warp_to_bev(frame.y, geometry), yel)
-    return colour_features(warp_to_bev(frame, geometry))
+def bev_features(frame: Frame, geometry: RoadGeometry) -> tuple[np.ndarray, np.ndarray]:
+    """The bird's-eye (lightness, yellowness) of a frame, in its own colour space."""
+    return frame.bev_features(functools.partial(warp_to_bev, geometry=geometry),
+                              functools.partial(warp_chroma_to_bev, geometry=geometry))
 
 
 def measure_lane(
@@ -49,7 +46,8 @@ def measure_lane(
 
     Parameters
     ----------
-    frame : ndarray (H, W, 3) uint8 BGR or I420Frame; same size as ``geometry.image_size``
+    frame : BgrFrame or I420Frame (or an array ``as_frame`` takes); same size as
+        ``geometry.image_size``
     geometry : RoadGeometry
     config : LaneConfig
     prior : (left_fit, right_fit), optional
@@ -62,6 +60,7 @@ def measure_lane(
     -------
     LaneMeasurement
     """
+    frame = as_frame(frame)
     tcfg = config.threshold
     valid = valid_core(geometry, tcfg)
     mask = marking_mask(*bev_features(frame, geometry), cfg=tcfg, m_per_px=geometry.m_per_px, valid=valid)

@@ -11,16 +11,8 @@ import numpy as np
 
 from ..config import ThresholdConfig
 from ..geometry.road import RoadGeometry, apply_homography, warp_to_bev
-from ..io.yuv import I420Frame, gray_from_luma
+from ..io.frames import as_frame
 from .threshold import as_mask, thin_cues
-
-
-def gray_rows(frame, top: int) -> np.ndarray:
-    """Gray rows ``top:`` of a BGR/gray array or an ``I420Frame`` (no full conversion)."""
-    if isinstance(frame, I420Frame):
-        return gray_from_luma(frame.y[top:])
-    region = frame[top:]
-    return cv2.cvtColor(region, cv2.COLOR_BGR2GRAY) if region.ndim == 3 else region
 
 
 @functools.lru_cache(maxsize=16)
@@ -76,7 +68,7 @@ def sparse_cues_bev(
 
     Parameters
     ----------
-    frame : ndarray (H, W, 3) uint8 BGR (or (H, W) gray) or I420Frame; same size as
+    frame : BgrFrame or I420Frame (or an array ``as_frame`` takes); same size as
         ``geometry.image_size``
     geometry : RoadGeometry
     cfg : ThresholdConfig
@@ -93,7 +85,7 @@ def sparse_cues_bev(
     if not bands:
         return warp_to_bev(dots, geometry, interpolation=cv2.INTER_NEAREST)
     top = min(b[0] for b in bands)
-    gray = gray_rows(frame, top)
+    gray = as_frame(frame).gray(top)
     s = geometry.m_per_px
     for y0, y1, x0, x1, foot in bands:
         band_dots, band_joints = thin_cues(gray[y0 - top:y1 - top, x0:x1], cfg=cfg, px_per_m=foot / s)
@@ -123,4 +115,4 @@ def sparse_cues_bev(
 
 
 
-__all__ = ["gray_rows", "sparse_cues_bev"]
+__all__ = ["sparse_cues_bev"]

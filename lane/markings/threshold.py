@@ -21,7 +21,7 @@ import cv2
 import numpy as np
 
 from ..config import ThresholdConfig
-from ..io.yuv import gray_from_luma
+from ..io.yuv import colour_features
 
 
 def _side_contrast(channel: np.ndarray, d_px: int) -> np.ndarray:
@@ -98,26 +98,6 @@ def marking_half_width_px(m_per_px: float, *, cfg: ThresholdConfig) -> int:
     return max(2, math.ceil(0.5 * cfg.marking_max_width_m / max(m_per_px, 1e-6)) + 1)
 
 
-def colour_features(image_bgr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Return (lightness, yellowness) of a BGR image, each (H, W) uint8.
-
-    A 3-px horizontal smoothing first: single-pixel JPEG noise is not an edge. Yellowness
-    is (R + G) / 2 - B: ~0 on grey asphalt, concrete and white paint, high on yellow
-    paint; cheaper than LAB b and without OpenCV's first-call LAB table set-up.
-    """
-    img = cv2.blur(image_bgr, (3, 1))
-    light = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
-    b, g, r = cv2.split(img)
-    yel = cv2.subtract(cv2.addWeighted(r, 0.5, g, 0.5, 0.0), b)   # saturates at 0
-    return light, yel
-
-
-def yuv_features(y: np.ndarray, yel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``colour_features`` from a luma image and a yellowness image of one size (an I420
-    frame's warped Y plane and its ``yuv.yellowness``, warped)."""
-    return cv2.blur(gray_from_luma(y), (3, 1)), cv2.blur(yel, (3, 1))
-
-
 def lane_mask(
     image_bgr: np.ndarray,
     *,
@@ -154,7 +134,8 @@ def marking_mask(
     m_per_px: float | None = None,
     valid: np.ndarray | None = None,
 ) -> np.ndarray:
-    """``lane_mask`` from the two feature images (``colour_features`` / ``yuv_features``)."""
+    """``lane_mask`` from the two feature images (``io.yuv.colour_features`` /
+    ``io.yuv.yuv_features``, or a frame's ``bev_features``)."""
     h, w = light.shape[:2]
     if m_per_px is None:
         m_per_px = cfg.marking_max_width_m / max(0.01 * w, 1.0)
@@ -175,5 +156,4 @@ def marking_mask(
     return mask
 
 
-__all__ = ["as_mask", "colour_features", "lane_mask", "marking_half_width_px", "marking_mask", "thin_cues",
-           "yuv_features"]
+__all__ = ["as_mask", "lane_mask", "marking_half_width_px", "marking_mask", "thin_cues"]

@@ -21,7 +21,8 @@ import cv2
 import numpy as np
 
 from ..config import HudConfig
-from ..io.yuv import I420Frame, blend_terms, frame_size, yuv_colour
+from ..io.frames import drawable
+from ..io.yuv import blend_terms, yuv_colour
 from ..result import Departure, Direction, FrameResult, Line, LineType
 
 FONT = cv2.FONT_HERSHEY_SIMPLEX
@@ -195,15 +196,6 @@ def _scale(width: int, height: int, min_text_scale: float = 0.5) -> _Scale:
 ROAD_GREY = 110.0
 
 
-def _planes(frame) -> tuple[tuple[np.ndarray, int, int | None], ...]:
-    """What to draw on: (plane, shift, channel) per plane. A BGR frame is one 3-channel
-    plane (channel None: colours are BGR); an I420 frame is Y at full size and U, V at
-    half size (shift 1: full-size coordinates are halved), colours converted per plane."""
-    if isinstance(frame, I420Frame):
-        return (frame.y, 0, 0), (frame.u, 1, 1), (frame.v, 1, 2)
-    return ((frame, 0, None),)
-
-
 @functools.lru_cache(maxsize=64)
 def _plane_colour(colour: tuple, channel: int | None):
     """A BGR colour as a plane draws it: the tuple itself, or its Y, U or V value."""
@@ -218,7 +210,7 @@ def _fill_lane(frame, poly: np.ndarray, colour, alpha: float) -> None:
     """
     grey = (ROAD_GREY,) * 3
     masks: dict[int, tuple] = {}     # U and V share theirs
-    for plane, shift, ch in _planes(frame):
+    for plane, shift, ch in frame.planes:
         if shift not in masks:
             h, w = plane.shape[:2]
             x0, y0 = np.maximum(poly.min(axis=0) >> shift, 0)
@@ -246,7 +238,7 @@ def _draw_line(frame, line: Line, colour, thick: int) -> None:
         return
     # anti-aliasing a 4+ px line costs 4x and hardly shows: only thin lines get it
     kind = cv2.LINE_AA if thick < 4 else cv2.LINE_8
-    for plane, shift, ch in _planes(frame):
+    for plane, shift, ch in frame.planes:
         c, t = _plane_colour(colour, ch), max(1, round(thick / (1 << shift)))
         if line.measured:
             cv2.polylines(plane, [pts], False, c, t, kind, shift)
@@ -406,15 +398,15 @@ def _panel_planes(text: HudText, sc: _Scale, w: int, h: int, keep: float):
 
 def _draw_panel(frame, text: HudText, sc: _Scale, keep: float = 0.35) -> None:
     """Draw the text panel at the top-left."""
-    w, h = frame_size(frame)
-    if isinstance(frame, I420Frame):
+    w, h = frame.size
+    if frame.chroma_shift:
         layers = _panel_planes(text, sc, w, h, keep)
     else:
         sprite = _panel_sprite(text, sc, w, h, keep)
         layers = None if sprite is None else (sprite,)
     if layers is None:
         return      # no room for a panel
-    for (plane, _shift, _ch), ((x, y, bw, bh), factor, ink) in zip(_planes(frame), layers):
+    for (plane, _shift, _ch), ((x, y, bw, bh), factor, ink) in zip(frame.planes, layers):
         roi = plane[y:y + bh, x:x + bw]
         # out = scene * keep * (1 - coverage) + ink: a translucent dark panel under the words
         cv2.multiply(roi, factor, dst=roi, scale=1.0 / 255.0)
@@ -424,11 +416,8 @@ def _draw_panel(frame, text: HudText, sc: _Scale, keep: float = 0.35) -> None:
 def _paste(frame, x0: int, y0: int, patch_bgr: np.ndarray) -> None:
     """Copy a BGR patch into the frame at (x0, y0) (even corner and size for I420)."""
     ph, pw = patch_bgr.shape[:2]
-    if not isinstance(frame, I420Frame):
-        frame[y0:y0 + ph, x0:x0 + pw] = patch_bgr
-        return
-    patch = I420Frame.from_bgr(patch_bgr)
-    for (plane, shift, _ch), part in zip(_planes(frame), (patch.y, patch.u, patch.v)):
+    patch = frame.with_bgr(patch_bgr)
+    for (plane, shift, _ch), (part, _, _) in zip(frame.planes, patch.planes):
         x, y = x0 >> shift, y0 >> shift
         plane[y:y + part.shape[0], x:x + part.shape[1]] = part
 
@@ -439,7 +428,7 @@ def _draw_inset(frame, result: FrameResult, sc: _Scale, frac: float) -> None:
     mask = None if dbg is None else dbg.bev_mask
     if mask is None or mask.ndim != 2 or mask.size == 0:
         return
-    w, h = frame_size(frame)
+    w, h = frame.size
     mh, mw = mask.shape
     # A schematic, not a measurement: a bird's-eye view is usually tall and narrow, so it
     # is stretched sideways (up to the box below) to keep lines and windows readable.
@@ -449,7 +438,7 @@ def _draw_inset(frame, result: FrameResult, sc: _Scale, frac: float) -> None:
     ih = min(ih, h - 2 * sc.pad)
     if iw <= 0 or ih <= 0:
         return
-    if isinstance(frame, I420Frame):   # whole chroma samples: even corner and size
+    if frame.chroma_shift:   # whole chroma samples: even corner and size
         iw, ih = iw // 2 * 2, ih // 2 * 2
         if iw <= 0 or ih <= 0:
             return
@@ -483,7 +472,7 @@ def draw_hud(frame, result: FrameResult, *, cfg: HudConfig | None = None, text: 
 
     Parameters
     ----------
-    frame : ndarray (H, W, 3) uint8 BGR, or I420Frame
+    frame : ndarray (H, W, 3) uint8 BGR, BgrFrame or I420Frame
         Drawn on in place (an I420 frame plane by plane: a video frame is never
         converted whole).
     result : FrameResult
@@ -496,14 +485,12 @@ def draw_hud(frame, result: FrameResult, *, cfg: HudConfig | None = None, text: 
 
     Returns
     -------
-    ndarray or I420Frame
+    ndarray, BgrFrame or I420Frame
         ``frame`` itself.
     """
-    if not isinstance(frame, I420Frame) and not (
-            isinstance(frame, np.ndarray) and frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8):
-        raise ValueError("`frame` must be an (H, W, 3) uint8 BGR array or an I420Frame")
+    drawn, frame = frame, drawable(frame)
     cfg = cfg or HudConfig()
-    w, h = frame_size(frame)
+    w, h = frame.size
     sc = _scale(w, h, cfg.min_text_scale)
     text = hud_text(result) if text is None else text
     poly = result.lane_polygon()
@@ -525,9 +512,9 @@ def draw_hud(frame, result: FrameResult, *, cfg: HudConfig | None = None, text: 
     if result.departure is not Departure.NONE:
         # a red bar on the side the car drifts to, visible without reading the panel
         bar = max(4, round(14 * sc.s)) // 2 * 2
-        for plane, shift, ch in _planes(frame):
+        for plane, shift, ch in frame.planes:
             pw, b = plane.shape[1], bar >> shift
             xs = slice(0, b) if result.departure is Departure.LEFT else slice(pw - b, pw)
             plane[:, xs] = _plane_colour(RED, ch)
-    return frame
+    return drawn
 

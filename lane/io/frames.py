@@ -1,0 +1,113 @@
+"""One frame interface for the pipeline and the HUD: ``BgrFrame`` beside ``I420Frame``.
+
+A still (or any BGR array) becomes a ``BgrFrame``; a decoded video frame stays the
+decoder's ``I420Frame``. Both answer the same small interface, so no stage asks which
+kind it holds:
+
+- ``size``: (width, height) px; ``data``: the buffer itself;
+- ``gray(top)``: gray rows ``top:``; ``bev_features(warp, warp_chroma)``: the bird's-eye
+  (lightness, yellowness) the marking mask is made of;
+- ``planes``: (plane, shift, channel) to draw on, ``chroma_shift`` (0 or 1);
+- ``to_bgr()``: a BGR array; ``with_bgr(bgr)``: a frame of the same kind holding ``bgr``.
+
+``as_frame`` builds one at the pipeline's edge and is the one place a frame is checked
+(``drawable``, for the HUD, wraps BGR arrays only: it draws in place).
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from .yuv import I420Frame, colour_features
+
+_WANT = "an (H, W, 3) uint8 BGR array"
+
+
+class BgrFrame:
+    """An (H, W, 3) uint8 BGR image, wrapped without a copy (drawing on it draws on it).
+
+    Raises
+    ------
+    ValueError
+        ``data`` is not an (H, W, 3) uint8 array.
+    """
+
+    __slots__ = ("data", "width", "height")
+    chroma_shift = 0   # one full-size plane
+
+    def __init__(self, data: np.ndarray):
+        if not (isinstance(data, np.ndarray) and data.dtype == np.uint8 and data.ndim == 3 and data.shape[2] == 3):
+            raise ValueError(f"`frame` must be {_WANT} or an I420Frame")
+        self.data = data
+        self.height, self.width = data.shape[:2]
+
+    @property
+    def size(self) -> tuple[int, int]:
+        """(width, height), px."""
+        return self.width, self.height
+
+    @property
+    def planes(self) -> tuple[tuple[np.ndarray, int, int | None], ...]:
+        """What to draw on: the one 3-channel plane (channel None: colours are BGR)."""
+        return ((self.data, 0, None),)
+
+    def to_bgr(self) -> np.ndarray:
+        """The BGR array itself (no copy)."""
+        return self.data
+
+    def with_bgr(self, bgr: np.ndarray) -> BgrFrame:
+        """A frame of this kind holding the BGR image ``bgr``."""
+        return BgrFrame(bgr)
+
+    def gray(self, top: int = 0) -> np.ndarray:
+        """Gray rows ``top:``."""
+        return cv2.cvtColor(self.data[top:], cv2.COLOR_BGR2GRAY)
+
+    def bev_features(self, warp, warp_chroma) -> tuple[np.ndarray, np.ndarray]:
+        """The bird's-eye (lightness, yellowness): ``colour_features`` of ``warp(data)``
+        (``warp_chroma`` is for half-size planes; a BGR frame has none)."""
+        return colour_features(warp(self.data))
+
+
+Frame = BgrFrame | I420Frame
+
+
+def as_frame(frame: object) -> Frame:
+    """Return ``frame`` as a ``BgrFrame`` or ``I420Frame``, or raise ValueError naming it.
+
+    Frames are used as they are. Arrays: (H, W, 3) uint8 BGR is wrapped without a copy
+    (when contiguous); gray (H, W) / (H, W, 1) and BGRA (H, W, 4) are converted.
+    """
+    if isinstance(frame, (BgrFrame, I420Frame)):
+        return frame
+    if not isinstance(frame, np.ndarray):
+        raise ValueError(f"`frame` must be {_WANT}, got {type(frame).__name__}")  # noqa: TRY004 (the agreed contract: ValueError for every bad frame)
+    if frame.dtype != np.uint8:
+        raise ValueError(f"`frame` must be {_WANT}, got dtype {frame.dtype}")
+    if frame.ndim not in (2, 3):
+        raise ValueError(f"`frame` must be {_WANT}, got {frame.ndim} dimensions")
+    if frame.size == 0:
+        raise ValueError(f"`frame` must be a non-empty (H, W, 3) uint8 BGR array, got shape {frame.shape}")
+    if frame.ndim == 2 or frame.shape[2] == 1:
+        return BgrFrame(cv2.cvtColor(np.ascontiguousarray(frame.reshape(frame.shape[:2])), cv2.COLOR_GRAY2BGR))
+    if frame.shape[2] == 4:
+        return BgrFrame(cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_BGRA2BGR))
+    if frame.shape[2] != 3:
+        raise ValueError(f"`frame` must be {_WANT}, got {frame.shape[2]} channels")
+    return BgrFrame(np.ascontiguousarray(frame))
+
+
+def drawable(frame: object) -> Frame:
+    """Return ``frame`` as a frame to draw on in place: frames as they are, an (H, W, 3)
+    uint8 BGR array wrapped (never converted: the drawing must reach the caller's array).
+
+    Raises
+    ------
+    ValueError
+        Any other input.
+    """
+    return frame if isinstance(frame, (BgrFrame, I420Frame)) else BgrFrame(frame)
+
+
+__all__ = ["BgrFrame", "Frame", "I420Frame", "as_frame", "drawable"]
