@@ -22,7 +22,8 @@ sys.path.insert(0, str(ROOT))  # a script, not an installed package: make `lane`
 
 from lane.geometry.road import RoadGeometry
 from lane.result import LaneMeasurement, LineMeasurement
-from lane.tracking.tracker import LaneTracker, line_to_px
+from lane.tracking.model import line_to_px
+from lane.tracking.tracker import LaneTracker
 
 
 def main() -> None:

@@ -28,7 +28,8 @@ from .io.frames import as_frame
 from .lines.detect import measure_lane
 from .markings.width import marking_lane_width
 from .result import FrameResult, Line, LineMeasurement
-from .tracking.tracker import LaneTracker, TrackedLane
+from .tracking.model import TrackedLane
+from .tracking.tracker import LaneTracker
 
 
 class LanePipeline:

@@ -17,7 +17,8 @@ import pytest
 from lane.config import LaneConfig, TrackingConfig
 from lane.geometry.road import RoadGeometry
 from lane.result import Departure, Direction, LaneMeasurement, LineMeasurement, LineType
-from lane.tracking.tracker import LaneTracker, line_to_metres, line_to_px
+from lane.tracking.model import line_to_metres, line_to_px
+from lane.tracking.tracker import LaneTracker
 
 DT = 0.04  # 25 fps
 

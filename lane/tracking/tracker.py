@@ -9,39 +9,9 @@ The pipeline owns one ``LaneTracker`` per video and calls it once per frame, in 
     tracker.reset()                                         # new video
 
 ``predicted_fits()`` is the prior for ``search_around``; ``(None, None)`` means the track is
-lost (or not started) and the pipeline must run a fresh window search.
-
-Model
------
-Each lane line is described in metres in a vehicle frame whose origin is the camera's
-centre line at the bottom row of the bird's-eye view (the road point nearest the car):
-``X(d) = C + B*d + K/2 * d**2`` with X the lateral position (m, > 0 to the right) and d the
-distance ahead (m). A bird's-eye fit ``x_px = a*y**2 + b*y + c`` with scale ``s`` (m/px),
-camera column ``cx`` and bottom row ``y0`` gives (y grows towards the car, d = (y0 - y)*s)::
-
-    C = s * (x(y0) - cx)        lateral position at the car, m
-    B = -(2*a*y0 + b)           slope dX/dd (dimensionless; heading = atan(B))
-    K = 2*a / s                 second derivative d2X/dd2, 1/m
-
-A linear Kalman filter tracks the state, in metres and radians::
-
-    [offset_m, offset_rate_mps, heading, curvature_k, width_m, spread]
-
-with ``offset`` the vehicle position relative to the lane centre (> 0 right of it),
-``heading`` the lane's slope at the car (> 0: lane heads to the right of the camera axis),
-``curvature_k`` the shared second derivative K, ``width`` the lane width at the car and
-``spread`` the slope difference right minus left (lines that diverge in the bird's-eye
-view because its pitch is not perfect, or a lane that widens). Each accepted line is one
-3-vector measurement ``(C, B, K)``::
-
-    left:  C = -offset - width/2   B = heading - spread/2   K = curvature_k
-    right: C = -offset + width/2   B = heading + spread/2   K = curvature_k
-
-The offset follows a damped constant-velocity model (its rate gives the time to line
-crossing); heading, curvature, width and spread are random walks. Measurement noise grows
-when a fit is short or has to be extrapolated down to the car. The reported curvature is
-``K / (1 + B**2)**1.5`` (the exact formula at the bottom row) and the radius its inverse,
-``inf`` below ``straight_curvature_per_m``.
+lost (or not started) and the pipeline must run a fresh window search. The state, its
+Kalman filter and the metre scale are ``tracking.model``; direction, departure and line
+type are ``tracking.votes``.
 
 Gating
 ------
@@ -59,181 +29,56 @@ in any case (the track had locked onto something wrong). When the vehicle is nea
 and the candidates match the neighbouring lane, the track is re-labelled (lane change)
 instead of rejecting them. A side not accepted for ``prior_drop_frames`` frames gets no
 prior from ``predicted_fits`` so the pipeline window-searches it afresh.
-
-Direction, departure, line type (lane/votes.py)
------------------------------------------------
-Direction: the filtered curvature is classed per frame (thresholds in 1/m; the class shown
-keeps a ``direction_hysteresis`` wider interval), then voted over ``direction_window``
-frames; a new class needs ``direction_min_votes`` (the first answer comes at once). Lost
-frames vote UNKNOWN. Departure: the margin between each car edge (``car_width_m``) and
-its line, and the offset rate, give the time to line crossing; a warning needs
-``departure_enter_frames`` consecutive raw warnings and clears after
-``departure_exit_frames`` clear frames. Line type: a running average of each side's
-coverage on measured frames, solid above ``solid_above``, dashed below ``dashed_below``.
-
-Metre scale
------------
-``m_per_px`` starts at the geometry's estimate and is refined from each measured pair's
-lane width (perpendicular to the lines) towards ``scale_lane_width_m`` by a slow, clipped
-exponential average in log scale: every frame moves the scale by at most
-``scale_max_step`` (relative), which bounds the influence of any outlier and never jumps.
-The correction is kept as a factor on the geometry's own estimate, so a new geometry (a
-refined bird's-eye view) keeps the learnt correction.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
 from ..config import TrackingConfig
 from ..geometry.road import RoadGeometry
-from ..result import Departure, Direction, LaneMeasurement, LineMeasurement, LineType
+from ..result import Departure, LaneMeasurement
+from .model import (
+    CURV,
+    EYE,
+    H_BOTH,
+    HEAD,
+    N_STATE,
+    OFF,
+    RATE,
+    SPREAD,
+    WIDTH,
+    Fit,
+    TrackedLane,
+    fits_from_state,
+    kalman_correct,
+    lane_cost,
+    line_to_metres,
+    measurement_noise,
+    pair_problems,
+    process_noise,
+    rescaled,
+    scale_ratio,
+    state_in_view,
+    transition,
+)
 from .votes import DepartureMonitor, DirectionVote, LineTypeVote
 
-Fit = tuple[float, float, float]
 
-# State indices.
-OFF, RATE, HEAD, CURV, WIDTH, SPREAD = range(6)
-_N = 6
+def _check_update(meas: LaneMeasurement, geometry: RoadGeometry, dt_s: float) -> None:
+    """Raise for what ``LaneTracker.update`` cannot take (the messages name the argument)."""
+    if not isinstance(meas, LaneMeasurement):
+        raise TypeError(f"`meas` must be a LaneMeasurement, got {type(meas).__name__}")
+    if not (isinstance(dt_s, (int, float)) and math.isfinite(dt_s) and dt_s >= 0):
+        raise ValueError(f"`dt_s` must be a finite number >= 0 s, got {dt_s!r}")
+    if not (math.isfinite(geometry.m_per_px) and geometry.m_per_px > 0 and geometry.bev_size[1] >= 2):
+        raise ValueError(
+            f"`geometry` needs m_per_px > 0 and a bird's-eye view at least 2 rows high, "
+            f"got m_per_px={geometry.m_per_px!r}, bev_size={tuple(geometry.bev_size)!r}"
+        )
 
-# Measurement matrices of one line, rows (C, B, K).
-_H_LEFT = np.array(
-    [
-        [-1.0, 0.0, 0.0, 0.0, -0.5, 0.0],
-        [0.0, 0.0, 1.0, 0.0, 0.0, -0.5],
-        [0.0, 0.0, 0.0, 1.0, 0.0, 0.0],
-    ]
-)
-_H_RIGHT = np.array(
-    [
-        [-1.0, 0.0, 0.0, 0.0, 0.5, 0.0],
-        [0.0, 0.0, 1.0, 0.0, 0.0, 0.5],
-        [0.0, 0.0, 0.0, 1.0, 0.0, 0.0],
-    ]
-)
-_H_BOTH = np.vstack([_H_LEFT, _H_RIGHT])
-_EYE = np.eye(_N)
-
-
-@dataclass(frozen=True)
-class TrackedLane:
-    """The tracker's answer for one frame.
-
-    Attributes
-    ----------
-    status : str
-        "measured" (both lines measured and accepted), "partial" (one measured, the other
-        inferred from the tracked width), "predicted" (bridged on the prediction) or "lost".
-    left_fit, right_fit : tuple of 3 float or None
-        Filtered ``(a, b, c)`` of ``x_px = a*y**2 + b*y + c`` in bird's-eye px; None only
-        when lost.
-    left_measured, right_measured : bool
-        The side was measured and accepted in this frame.
-    left_type, right_type : LineType
-        Solid or dashed from the smoothed coverage; UNKNOWN until enough evidence.
-    offset_m : float or None
-        Vehicle position relative to the lane centre, m, > 0 right of it.
-    offset_rate_mps : float or None
-        Rate of change of ``offset_m``, m/s.
-    heading_rad : float or None
-        Lane direction at the car relative to the camera axis, rad, > 0 to the right.
-    curvature_per_m : float or None
-        Road curvature at the car, 1/m, > 0 bending right.
-    radius_m : float or None
-        ``1/|curvature|`` in m; ``inf`` when straight.
-    lane_width_m : float or None
-        Filtered lane width at the car with the current scale, m.
-    time_to_crossing_s : float or None
-        Time until a car edge reaches the line it approaches, s; ``inf`` when not
-        approaching, 0 when already over.
-    direction : Direction
-        Voted over recent frames.
-    departure : Departure
-        With hysteresis.
-    confidence : float
-        0..1; 0 when lost, falls with every bridged frame, lower for partial.
-    rejected : tuple of str
-        Candidates rejected in this frame and why.
-    events : tuple of str
-        Track events in this frame ("acquired", "re-acquired", "lane change to the left", ...).
-    m_per_px : float
-        The refined metres per bird's-eye px used for this frame.
-    frames_predicted : int
-        Consecutive frames without any accepted line.
-    """
-
-    status: str
-    left_fit: Fit | None
-    right_fit: Fit | None
-    left_measured: bool
-    right_measured: bool
-    left_type: LineType
-    right_type: LineType
-    offset_m: float | None
-    offset_rate_mps: float | None
-    heading_rad: float | None
-    curvature_per_m: float | None
-    radius_m: float | None
-    lane_width_m: float | None
-    time_to_crossing_s: float | None
-    direction: Direction
-    departure: Departure
-    confidence: float
-    rejected: tuple[str, ...]
-    events: tuple[str, ...]
-    m_per_px: float
-    frames_predicted: int = 0
-
-    @property
-    def detected(self) -> bool:
-        """A lane is reported (measured, partial or predicted)."""
-        return self.status != "lost"
-
-
-# --- conversions (pure) -------------------------------------------------------------------
-
-
-def line_to_metres(fit: Fit, *, m_per_px: float, camera_x_px: float, y0_px: float) -> tuple[float, float, float]:
-    """Convert a bird's-eye px fit to ``(C, B, K)`` in metres at row ``y0_px``.
-
-    Parameters
-    ----------
-    fit : tuple of 3 float
-        ``(a, b, c)`` of ``x_px = a*y**2 + b*y + c``.
-    m_per_px : float
-        Isotropic bird's-eye scale, m/px.
-    camera_x_px : float
-        Bird's-eye column of the vehicle centre line.
-    y0_px : float
-        Evaluation row (the bottom row, nearest the car).
-
-    Returns
-    -------
-    C : float
-        Lateral position at the car, m, > 0 right of the camera.
-    B : float
-        Slope dX/dd, dimensionless (> 0: the line heads right).
-    K : float
-        Second derivative d2X/dd2, 1/m (> 0: bends right).
-    """
-    a, b, c = fit
-    x0 = (a * y0_px + b) * y0_px + c
-    return m_per_px * (x0 - camera_x_px), -(2.0 * a * y0_px + b), 2.0 * a / m_per_px
-
-
-def line_to_px(cbk: tuple[float, float, float], *, m_per_px: float, camera_x_px: float, y0_px: float) -> Fit:
-    """Inverse of :func:`line_to_metres`: ``(C, B, K)`` in metres to an ``(a, b, c)`` px fit."""
-    c_m, b_m, k_m = cbk
-    a = 0.5 * k_m * m_per_px
-    b = -b_m - 2.0 * a * y0_px
-    x0 = camera_x_px + c_m / m_per_px
-    return (float(a), float(b), float(x0 - (a * y0_px + b) * y0_px))
-
-
-# --- the tracker --------------------------------------------------------------------------
 
 
 class LaneTracker:
@@ -266,7 +111,7 @@ class LaneTracker:
         self._departure = DepartureMonitor(self.cfg)
         self._types = [LineTypeVote(), LineTypeVote()]
         self._fq_dt = -1.0  # cache key of (F, Q, F.T)
-        self._fq: tuple[np.ndarray, np.ndarray, np.ndarray] = (_EYE, _EYE, _EYE)
+        self._fq: tuple[np.ndarray, np.ndarray, np.ndarray] = (EYE, EYE, EYE)
 
     @property
     def is_tracking(self) -> bool:
@@ -307,7 +152,7 @@ class LaneTracker:
         x = self._F(self._last_dt) @ self._x
         view = self._geometry
         if geometry is not None and tuple(geometry.image_size) == tuple(view.image_size):
-            mapped = self._state_in(x, view, geometry)
+            mapped = state_in_view(x, view, geometry, scale_corr=self._scale_corr)
             if mapped is not None:
                 x, view = mapped, geometry
         left, right = self._fits_from_state(x, view)
@@ -330,30 +175,33 @@ class LaneTracker:
         -------
         TrackedLane
         """
-        if not isinstance(meas, LaneMeasurement):
-            raise TypeError(f"`meas` must be a LaneMeasurement, got {type(meas).__name__}")
-        if not (isinstance(dt_s, (int, float)) and math.isfinite(dt_s) and dt_s >= 0):
-            raise ValueError(f"`dt_s` must be a finite number >= 0 s, got {dt_s!r}")
-        if not (math.isfinite(geometry.m_per_px) and geometry.m_per_px > 0 and geometry.bev_size[1] >= 2):
-            raise ValueError(
-                f"`geometry` needs m_per_px > 0 and a bird's-eye view at least 2 rows high, "
-                f"got m_per_px={geometry.m_per_px!r}, bev_size={tuple(geometry.bev_size)!r}"
-            )
-        cfg = self.cfg
+        _check_update(meas, geometry, dt_s)
         if self._geometry is not None and geometry is not self._geometry and self._x is not None:
             self._rebase(self._geometry, geometry)
         self._geometry = geometry
         if dt_s > 0:
             self._last_dt = float(dt_s)
+        rejected: list[str] = []
+        events: list[str] = []
+        cand = self._candidates(meas, geometry, rejected)
+        lms = [meas.left, meas.right]
+        if self._x is not None:
+            accepted, cand, lms = self._follow(cand, lms, float(dt_s), rejected, events)
+        else:
+            accepted = self._acquire(cand, rejected, events)
+        status = self._status(accepted, events)
+        self._count(status, accepted, lms, events)
+        if status == "measured":
+            self._refine_scale(cand[0][0], cand[1][0])
+        return self._report(status, accepted, geometry, rejected, events)
+
+    def _candidates(self, meas: LaneMeasurement, geometry: RoadGeometry, rejected: list[str]) -> list:
+        """The measured lines as candidates ``((C, B, K) m, their variances, coverage,
+        extent as a fraction of the view height)``; invalid fits count as missing."""
         s = geometry.m_per_px * self._scale_corr
         cx = float(geometry.camera_x_px)
         y0 = float(geometry.bev_size[1] - 1)
         bev_h = float(max(geometry.bev_size[1], 1))
-        rejected: list[str] = []
-        events: list[str] = []
-
-        # Candidates (C,B,K in metres, their variances, coverage, extent as a fraction of the
-        # view height); invalid fits count as missing.
         # Plain float tuples: element-wise numpy on 3-vectors costs more than it saves.
         cand: list[tuple[tuple[float, float, float], tuple[float, float, float], float, float] | None] = [None, None]
         for i, (name, lm) in enumerate((("left", meas.left), ("right", meas.right))):
@@ -363,59 +211,62 @@ class LaneTracker:
                 rejected.append(f"{name}: invalid fit")
                 continue
             z = line_to_metres(lm.bev_fit, m_per_px=s, camera_x_px=cx, y0_px=y0)
-            var, ext = self._noise(lm, y0, bev_h)
+            var, ext = measurement_noise(lm, y0, bev_h, self.cfg)
             cand[i] = (z, var, float(lm.coverage), ext)
+        return cand
 
-        accepted = [False, False]
-        lms = [meas.left, meas.right]
-        if self._x is not None:
-            self._predict(float(dt_s))
-            self._maybe_lane_change(cand, events)
-            accepted = self._gate(cand, rejected)
-            pair_ok = cand[0] is not None and cand[1] is not None and not self._pair_problems(cand[0], cand[1])
-            if pair_ok and not all(accepted):
-                self._reject_streak += 1
-                # A refused pair replaces the track when it is at least as lane-like (width
-                # near nominal, lines parallel) as the track, or when it simply persists.
-                zl, zr = cand[0][0], cand[1][0]
-                new_cost = self._lane_cost(zr[0] - zl[0], zr[1] - zl[1])
-                old_cost = self._lane_cost(self._x[WIDTH], self._x[SPREAD])
-                if (self._reject_streak >= cfg.reacquire_frames and new_cost <= old_cost + 1.0) or (
-                    self._reject_streak >= cfg.reacquire_max_frames
-                ):
-                    self._init_pair(cand[0], cand[1])
-                    accepted = [True, True]
-                    rejected.clear()
-                    events.append("re-acquired")
-            else:
-                self._reject_streak = 0
-            if any(accepted) and "re-acquired" not in events:
-                self._correct(cand, accepted)
-            # The band search follows the physical lines: once the car centre is past one,
-            # re-label so the lane the car is in is the ego lane (the crossed line changes side).
-            j = self._follow_lane_change(events)
-            if j < 0:
-                accepted, cand, lms = [False, accepted[0]], [None, cand[0]], [None, lms[0]]
-            elif j > 0:
-                accepted, cand, lms = [accepted[1], False], [cand[1], None], [lms[1], None]
+    def _follow(self, cand, lms, dt: float, rejected: list[str], events: list[str]):
+        """One step of an existing track: predict, gate, re-acquire or correct, follow a
+        lane change; return ``(accepted, cand, lms)`` (re-labelled after a lane change)."""
+        cfg = self.cfg
+        self._predict(dt)
+        self._maybe_lane_change(cand, events)
+        accepted = self._gate(cand, rejected)
+        pair_ok = cand[0] is not None and cand[1] is not None and not pair_problems(cand[0], cand[1], cfg)
+        if pair_ok and not all(accepted):
+            self._reject_streak += 1
+            # A refused pair replaces the track when it is at least as lane-like (width
+            # near nominal, lines parallel) as the track, or when it simply persists.
+            zl, zr = cand[0][0], cand[1][0]
+            new_cost = lane_cost(zr[0] - zl[0], zr[1] - zl[1], cfg)
+            old_cost = lane_cost(self._x[WIDTH], self._x[SPREAD], cfg)
+            if (self._reject_streak >= cfg.reacquire_frames and new_cost <= old_cost + 1.0) or (
+                self._reject_streak >= cfg.reacquire_max_frames
+            ):
+                self._init_pair(cand[0], cand[1])
+                accepted = [True, True]
+                rejected.clear()
+                events.append("re-acquired")
         else:
-            accepted = self._acquire(cand, rejected, events)
+            self._reject_streak = 0
+        if any(accepted) and "re-acquired" not in events:
+            self._correct(cand, accepted)
+        # The band search follows the physical lines: once the car centre is past one,
+        # re-label so the lane the car is in is the ego lane (the crossed line changes side).
+        j = self._follow_lane_change(events)
+        if j < 0:
+            return [False, accepted[0]], [None, cand[0]], [None, lms[0]]
+        if j > 0:
+            return [accepted[1], False], [cand[1], None], [lms[1], None]
+        return accepted, cand, lms
 
-        # Status and bookkeeping.
+    def _status(self, accepted: list[bool], events: list[str]) -> str:
+        """This frame's status; drops the track after ``max_predicted_frames`` bridged frames."""
         if self._x is None:
-            status = "lost"
-        elif all(accepted):
-            status = "measured"
-        elif any(accepted):
-            status = "partial"
-        else:
-            self._n_predicted += 1
-            if self._n_predicted > cfg.max_predicted_frames:
-                self._x = self._P = None
-                status = "lost"
-                events.append("lost")
-            else:
-                status = "predicted"
+            return "lost"
+        if all(accepted):
+            return "measured"
+        if any(accepted):
+            return "partial"
+        self._n_predicted += 1
+        if self._n_predicted > self.cfg.max_predicted_frames:
+            self._x = self._P = None
+            events.append("lost")
+            return "lost"
+        return "predicted"
+
+    def _count(self, status: str, accepted: list[bool], lms, events: list[str]) -> None:
+        """Bookkeeping after a frame: streaks, unseen sides, line-type evidence."""
         if any(accepted):
             self._n_predicted = 0
         self._n_measured = self._n_measured + 1 if status == "measured" else 0
@@ -425,10 +276,7 @@ class LaneTracker:
             self._missed = [0 if accepted[i] else self.cfg.prior_drop_frames for i in range(2)]
         for i, lm in enumerate(lms):
             if accepted[i] and lm is not None:
-                self._types[i].add(lm.coverage, cfg)
-        if status == "measured":
-            self._refine_scale(cand[0][0], cand[1][0])
-        return self._report(status, accepted, geometry, rejected, events)
+                self._types[i].add(lm.coverage, self.cfg)
 
     # -- Kalman filter -----------------------------------------------------------------------
 
@@ -436,24 +284,9 @@ class LaneTracker:
         # dt is the same every frame of a video: build F and Q once per distinct dt.
         if dt == self._fq_dt:
             return self._fq[0]
-        F = _EYE.copy()
-        F[OFF, RATE] = dt
-        F[RATE, RATE] = math.exp(-dt / self.cfg.rate_decay_s)
-        self._fq_dt, self._fq = dt, (F, self._Q(dt), F.T.copy())
+        F = transition(dt, self.cfg)
+        self._fq_dt, self._fq = dt, (F, process_noise(dt, self.cfg), F.T.copy())
         return F
-
-    def _Q(self, dt: float) -> np.ndarray:
-        cfg = self.cfg
-        Q = np.zeros((_N, _N))
-        qa = cfg.proc_lateral_accel_mps2**2
-        Q[OFF, OFF] = qa * dt**3 / 3.0
-        Q[OFF, RATE] = Q[RATE, OFF] = qa * dt**2 / 2.0
-        Q[RATE, RATE] = qa * dt
-        Q[HEAD, HEAD] = cfg.proc_heading_rad_per_s**2 * dt
-        Q[CURV, CURV] = cfg.proc_curvature_per_m_per_s**2 * dt
-        Q[WIDTH, WIDTH] = cfg.proc_width_m_per_s**2 * dt
-        Q[SPREAD, SPREAD] = cfg.proc_spread_rad_per_s**2 * dt
-        return Q
 
     def _predict(self, dt: float) -> None:
         F = self._F(dt)
@@ -462,73 +295,9 @@ class LaneTracker:
         self._P = F @ self._P @ Ft + Q
 
     def _correct(self, cand, accepted) -> None:
-        if all(accepted):
-            H = _H_BOTH
-            z = np.array(cand[0][0] + cand[1][0])
-            R = np.diag(cand[0][1] + cand[1][1])
-        else:
-            i = 0 if accepted[0] else 1
-            H = _H_LEFT if i == 0 else _H_RIGHT
-            z = np.array(cand[i][0])
-            R = np.diag(cand[i][1])
-        P = self._P
-        PHt = P @ H.T
-        S = H @ PHt + R
-        K = np.linalg.solve(S, PHt.T).T
-        self._x = self._x + K @ (z - H @ self._x)
-        IKH = _EYE - K @ H
-        # Joseph form: stays symmetric positive definite whatever the gain.
-        self._P = IKH @ P @ IKH.T + K @ R @ K.T
-
-    def _noise(self, lm: LineMeasurement, y0: float, bev_h: float) -> tuple[tuple[float, float, float], float]:
-        """Measurement variances of ``(C, B, K)`` for one line (short/far fits are noisier), and its extent."""
-        cfg = self.cfg
-        y_top, y_bot = map(float, lm.y_range)
-        if not (math.isfinite(y_top) and math.isfinite(y_bot)):
-            y_top, y_bot = 0.0, y0
-        extent = min(abs(y_bot - y_top) / bev_h, 1.0)
-        ext = max(extent, 0.15)
-        gap = min(max((y0 - max(y_top, y_bot)) / bev_h, 0.0), 1.0)
-        sc = cfg.meas_lateral_m * (1.0 + 2.0 * gap / ext)
-        # Slope and curvature need support along the line: a dashed line has less of it.
-        patchy = 1.0 / math.sqrt(min(max(float(lm.coverage), 0.1), 1.0))
-        sb = cfg.meas_heading_rad / ext * patchy
-        sk = cfg.meas_curvature_per_m / (ext * ext) * patchy
-        return (sc * sc, sb * sb, sk * sk), extent
+        self._x, self._P = kalman_correct(self._x, self._P, cand, accepted)
 
     # -- acquisition, gating -----------------------------------------------------------------
-
-    def _pair_problems(self, cl, cr, *, tracked: bool = False) -> list[str]:
-        """Why a (left, right) pair of candidates is implausible; empty when it is fine."""
-        cfg = self.cfg
-        zl, zr = cl[0], cr[0]
-        out = []
-        width = zr[0] - zl[0]
-        if not cfg.width_min_m <= width <= cfg.width_max_m:
-            out.append(f"width {width:.2f} m implausible")
-        spread = zr[1] - zl[1]
-        if tracked:
-            d = spread - self._x[SPREAD]
-            if abs(d) > cfg.parallel_gate_rad:
-                out.append(f"not parallel ({d:+.3f} rad vs tracked spread)")
-            dw = width - self._x[WIDTH]
-            if abs(dw) > cfg.width_gate_m:
-                out.append(f"width {width:.2f} m vs tracked {self._x[WIDTH]:.2f} m")
-        elif abs(spread) > cfg.parallel_max_rad:
-            out.append(f"not parallel ({spread:+.3f} rad)")
-        # Curvature of a short or dashed fit is poorly known: disagreement must be significant.
-        tol_k = max(cfg.curvature_agree_per_m, cfg.gate_sigma * math.sqrt(cl[1][2] + cr[1][2]))
-        if abs(zl[2] - zr[2]) > tol_k:
-            out.append(f"curvatures disagree ({zl[2]:+.4f} vs {zr[2]:+.4f} 1/m)")
-        if not tracked and (zl[0] > cfg.camera_outside_m or zr[0] < -cfg.camera_outside_m):
-            out.append("camera not between the lines")
-        return out
-
-    def _lane_cost(self, width: float, spread: float) -> float:
-        """How unlike a typical lane a (width m, spread rad) pair is, in squared sigmas."""
-        cfg = self.cfg
-        dw = (width - cfg.scale_lane_width_m) / cfg.width_prior_sd_m
-        return dw * dw + (spread / cfg.spread_prior_rad) ** 2
 
     def _init_from(self, cand, use: list[bool], *, width_sd_m: float, spread_sd: float) -> None:
         """Start a track: a vague prior corrected by the chosen lines (proper weighting).
@@ -537,7 +306,7 @@ class LaneTracker:
         variance-weighted mean of the two fits; with one line the width (and spread) come
         from the prior around the nominal lane.
         """
-        x = np.zeros(_N)
+        x = np.zeros(N_STATE)
         x[WIDTH] = self.cfg.nominal_width_m
         # 1-sigma prior: anywhere across 5 m, any heading, any curvature above R = 20 m.
         sd = np.array([5.0, 0.5, 1.0, 0.05, width_sd_m, spread_sd])  # rate: lateral speed unknown
@@ -557,7 +326,7 @@ class LaneTracker:
         cfg = self.cfg
         cl, cr = cand
         if cl is not None and cr is not None:
-            problems = self._pair_problems(cl, cr)
+            problems = pair_problems(cl, cr, self.cfg)
             if not problems:
                 self._init_pair(cl, cr)
                 events.append("acquired")
@@ -591,8 +360,8 @@ class LaneTracker:
         maha = [0.0, 0.0]
         # Predicted (C, B, K) of both lines and their prior variances, in one go (plain floats
         # below: element-wise numpy on 3-vectors costs more than it saves).
-        zp_all = (_H_BOTH @ self._x).tolist()
-        pv_all = ((_H_BOTH @ self._P) * _H_BOTH).sum(axis=1).tolist()
+        zp_all = (H_BOTH @ self._x).tolist()
+        pv_all = ((H_BOTH @ self._P) * H_BOTH).sum(axis=1).tolist()
         for i, name in enumerate(("left", "right")):
             c = cand[i]
             if c is None:
@@ -615,7 +384,7 @@ class LaneTracker:
                 ok[i] = True
                 maha[i] = d[0] * d[0] / s2[0] + d[1] * d[1] / s2[1] + d[2] * d[2] / s2[2]
         if all(ok):
-            problems = self._pair_problems(cand[0], cand[1], tracked=True)
+            problems = pair_problems(cand[0], cand[1], self.cfg, tracked=self._x)
             if problems:
                 worse = 0 if maha[0] > maha[1] else 1
                 ok[worse] = False
@@ -676,76 +445,20 @@ class LaneTracker:
         if tuple(old.image_size) != tuple(new.image_size):
             self._x = self._P = None  # another camera: nothing carries over
             return
-        x = self._state_in(self._x, old, new)
+        x = state_in_view(self._x, old, new, scale_corr=self._scale_corr)
         if x is not None:
             self._x = x
 
-    @staticmethod
-    def _same_view(a: RoadGeometry, b: RoadGeometry) -> bool:
-        return a is b or (
-            tuple(a.bev_size) == tuple(b.bev_size)
-            and a.m_per_px == b.m_per_px
-            and a.camera_x_px == b.camera_x_px
-            and np.array_equal(a.bev_from_image, b.bev_from_image)
-        )
-
-    def _state_in(self, x: np.ndarray, old: RoadGeometry, new: RoadGeometry) -> np.ndarray | None:
-        """Return state ``x`` (expressed in view ``old``) expressed in view ``new``; None if unmappable."""
-        if self._same_view(old, new):
-            return x
-        h_old = float(old.bev_size[1] - 1)
-        ys = np.linspace(0.0, h_old, 9)
-        to_new = np.asarray(new.bev_from_image, dtype=np.float64) @ np.asarray(old.image_from_bev, dtype=np.float64)
-        s_new = new.m_per_px * self._scale_corr
-        y0_new = float(new.bev_size[1] - 1)
-        z = []
-        for a, b, c in self._fits_from_state(x, old):
-            pts = np.column_stack([(a * ys + b) * ys + c, ys, np.ones_like(ys)]) @ to_new.T
-            if not np.all(pts[:, 2] > 1e-9):
-                return None  # the old view reaches beyond the new horizon
-            xy = pts[:, :2] / pts[:, 2:3]
-            if not np.all(np.isfinite(xy)):
-                return None
-            fit = np.polyfit(xy[:, 1], xy[:, 0], 2)
-            z.append(line_to_metres(tuple(fit), m_per_px=s_new, camera_x_px=float(new.camera_x_px), y0_px=y0_new))
-        (cl, bl, kl), (cr, br, kr) = z
-        x = x.copy()
-        x[OFF], x[WIDTH] = -0.5 * (cl + cr), cr - cl
-        x[HEAD], x[SPREAD] = 0.5 * (bl + br), br - bl
-        x[CURV] = 0.5 * (kl + kr)
-        return x
-
-    # -- scale -------------------------------------------------------------------------------
-
     def _refine_scale(self, zl: tuple[float, float, float], zr: tuple[float, float, float]) -> None:
-        cfg = self.cfg
-        width = (zr[0] - zl[0]) / math.sqrt(1.0 + self._x[HEAD] ** 2)
-        if width <= 0:
-            return
-        # log(true/measured): > 0 means the current scale is too small.
-        err = math.log(cfg.scale_lane_width_m / width)
-        step = min(max(cfg.scale_gain * err, -cfg.scale_max_step), cfg.scale_max_step)
-        lim = math.log(cfg.scale_max_correction)
-        new = min(max(math.log(self._scale_corr) + step, -lim), lim)
-        r = math.exp(new) / self._scale_corr
-        if r == 1.0:
-            return
-        self._scale_corr *= r
-        # Keep the state consistent with the new scale: lateral lengths scale with r, K with 1/r.
-        d = np.array([r, r, 1.0, 1.0 / r, r, 1.0])
-        self._x = self._x * d
-        self._P = self._P * (d[:, None] * d)
+        r = scale_ratio(self._x, self._scale_corr, zl, zr, self.cfg)
+        if r != 1.0:
+            self._scale_corr *= r
+            self._x, self._P = rescaled(self._x, self._P, r)
 
     # -- reporting ---------------------------------------------------------------------------
 
     def _fits_from_state(self, x: np.ndarray, geometry: RoadGeometry) -> tuple[Fit, Fit]:
-        s = geometry.m_per_px * self._scale_corr
-        kw = {"m_per_px": s, "camera_x_px": float(geometry.camera_x_px), "y0_px": float(geometry.bev_size[1] - 1)}
-        off, _rate, head, curv, width, spread = x.tolist()
-        half_w, half_s = 0.5 * width, 0.5 * spread
-        left = line_to_px((-off - half_w, head - half_s, curv), **kw)
-        right = line_to_px((-off + half_w, head + half_s, curv), **kw)
-        return left, right
+        return fits_from_state(x, geometry, geometry.m_per_px * self._scale_corr)
 
     def _report(self, status, accepted, geometry, rejected, events) -> TrackedLane:
         cfg = self.cfg

@@ -4,6 +4,15 @@ Small stateful helpers owned by ``LaneTracker`` (lane/tracking/tracker.py); each
 per-frame quantity into a stable answer with a vote or hysteresis. Thresholds come from
 ``TrackingConfig``; units and signs as in lane/result.py (curvature > 0 bends right,
 offset > 0 = vehicle right of the lane centre).
+
+Direction: the filtered curvature is classed per frame (thresholds in 1/m; the class shown
+keeps a ``direction_hysteresis`` wider interval), then voted over ``direction_window``
+frames; a new class needs ``direction_min_votes`` (the first answer comes at once). Lost
+frames vote UNKNOWN. Departure: the margin between each car edge (``car_width_m``) and
+its line, and the offset rate, give the time to line crossing; a warning needs
+``departure_enter_frames`` consecutive raw warnings and clears after
+``departure_exit_frames`` clear frames. Line type: a running average of each side's
+coverage on measured frames, solid above ``solid_above``, dashed below ``dashed_below``.
 """
 
 from __future__ import annotations
