@@ -1,7 +1,7 @@
 """Classic computer-vision lane detection for dash-cam video (no Flask in here).
 
 The public names are imported lazily, so that a process that only needs
-``lane.io.video.probe_video`` (the web server) does not load the pipeline.
+``lane.io.probe.probe_video`` (the web server) does not load the pipeline.
 """
 
 from __future__ import annotations

@@ -24,8 +24,9 @@ import numpy as np
 from . import __version__
 from .config import LaneConfig
 from .io.frames import as_frame
+from .io.probe import VideoError, estimate_total, probe_video
 from .io.telemetry import TelemetryRecorder
-from .io.video import EncoderError, FrameReader, FrameWriter, VideoError, estimate_total, even_size, probe_video
+from .io.video import EncoderError, FrameReader, FrameWriter, even_size
 from .render.hud import NumberHold, draw_hud, hud_text
 
 # Progress and cancel callbacks run at most this often (s): cheap for a worker that
