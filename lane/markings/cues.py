@@ -87,7 +87,7 @@ def sparse_cues_bev(
     top = min(b[0] for b in bands)
     gray = as_frame(frame).gray(top)
     s = geometry.m_per_px
-    bright_ref = percentile_u8(gray[::2, ::2], cfg.bright_ref_quantile)   # exposure: the road region's bright end
+    bright_ref = percentile_u8(gray, cfg.bright_ref_quantile, step=4)   # exposure: the road region's bright end
     for y0, y1, x0, x1, foot in bands:
         band_dots, band_joints = thin_cues(gray[y0 - top:y1 - top, x0:x1], cfg=cfg, px_per_m=foot / s,
                                            bright_ref=bright_ref)
