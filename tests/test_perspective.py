@@ -144,3 +144,30 @@ def test_a_dark_shadow_band_across_the_road_is_not_a_hood(w, h):
     frame[band] = (frame[band] * 0.5).astype(np.uint8)
     g = estimate_geometry(frame, cfg=CFG)
     assert g.bottom_y > 0.95 * h
+
+
+@pytest.mark.parametrize("w,h", SIZES)
+def test_a_fresh_start_takes_the_scale_from_a_pair_that_is_no_lane_at_the_current_one(w, h):
+    import functools
+
+    from lane.config import LaneConfig
+    from lane.geometry.state import RoadView, pair_width_m
+    from lane.lines.detect import measure_lane
+
+    config = LaneConfig()
+    s = spec(w, h, neighbour_lines=False)
+    frame = draw_road(s)
+    true_px = s.bottom_lane_width_px()
+    # a scale 1.6x off: the drawn 3.7 m lane measures ~5.9 m, wider than any lane
+    wrong = build_geometry((w, h), s.vanishing_point(), cfg=CFG, bottom_y=h - 0.5, lane_width_px=true_px / 1.6)
+    measure = functools.partial(measure_lane, config=config)
+    meas = measure(frame, wrong)
+    assert meas.found_both and pair_width_m(meas, wrong)[0] > config.tracking.width_max_m
+    view = RoadView(config, measure=measure)
+    g, again = view._scale_to_measured_pair(frame, wrong, meas)
+    assert g.lane_width_px == pytest.approx(true_px, rel=0.08)
+    assert pair_width_m(again, g)[0] == pytest.approx(3.7, rel=0.08)
+    # a pair that is a lane at the current scale is left alone
+    right = build_geometry((w, h), s.vanishing_point(), cfg=CFG, bottom_y=h - 0.5, lane_width_px=true_px)
+    ok = measure(frame, right)
+    assert view._scale_to_measured_pair(frame, right, ok)[0] is right

@@ -29,7 +29,7 @@ WidthMeasure = Callable[[np.ndarray, RoadGeometry], "float | None"]
 """``measure(frame_bgr, geometry) -> image px`` of the ego lane at ``geometry.bottom_y``, or None."""
 
 
-def _plausible_width(width_px, vp, image_size, bottom_y, *, cfg: GeometryConfig) -> bool:
+def plausible_width(width_px, vp, image_size, bottom_y, *, cfg: GeometryConfig) -> bool:
     """True when a lane this wide implies a camera height in ``cfg.camera_height_range_m``."""
     lo, hi = cfg.camera_height_range_m
     # Width in px is inversely proportional to camera height.
@@ -246,12 +246,12 @@ def _refined_width(frame_bgr, vp, bottom: float, width: float | None, size, *, c
     """The lane width (image px at ``bottom``) after two ``measure`` passes (the view
     changes with the scale); ``width`` is the segment-based first guess, None if none."""
     try:
-        if width is not None and not _plausible_width(width, vp, size, bottom, cfg=cfg):
+        if width is not None and not plausible_width(width, vp, size, bottom, cfg=cfg):
             width = None
         for _ in range(2):
             g = build_geometry(size, vp, cfg=cfg, bottom_y=bottom, lane_width_px=width, source="auto")
             better = measure(frame_bgr, g) if measure is not None and frame_bgr.ndim == 3 else None
-            if better is None or not _plausible_width(better, vp, size, bottom, cfg=cfg):
+            if better is None or not plausible_width(better, vp, size, bottom, cfg=cfg):
                 break
             width = better
     except ValueError:
@@ -363,4 +363,5 @@ def vanishing_point_from_lines(left_fit, right_fit, geometry: RoadGeometry) -> t
 
 
 
-__all__ = ["WidthMeasure", "detect_hood_top", "estimate_geometry", "vanishing_point_from_lines"]
+__all__ = ["WidthMeasure", "detect_hood_top", "estimate_geometry", "plausible_width", "support_unit_px",
+           "vanishing_point_from_lines"]

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from ..config import LaneConfig
-from .horizon import WidthMeasure, estimate_geometry, vanishing_point_from_lines
+from .horizon import WidthMeasure, estimate_geometry, plausible_width, vanishing_point_from_lines
 from .road import RoadGeometry, build_geometry
 
 Measure = Callable[..., Any]
@@ -128,7 +128,36 @@ class RoadView:
                 meas = self._measure(frame, geometry, prior=None, debug=self.config.search.debug)
         if meas.found_both:
             geometry, meas = self._aim_at_measured_lines(frame, geometry, meas)
+        if meas.found_both and self.config.geometry.override_lane_width_frac <= 0:
+            geometry, meas = self._scale_to_measured_pair(frame, geometry, meas)
         return geometry, meas
+
+    def _scale_to_measured_pair(self, frame, geometry: RoadGeometry, meas):
+        """On a fresh start, let two parallel measured lines set the metre scale when the
+        current scale makes them no lane (narrower than ``width_min_m`` or wider than
+        ``width_max_m``) and a nominal lane between them implies a camera height in
+        ``camera_height_range_m``: of the two hypotheses (this scale with no lane, or a
+        nominal lane at another scale), the second is the plausible one. The view is kept
+        when both lines are measured again and now bound a lane.
+        """
+        tcfg = self.config.tracking
+        width_m, spread = pair_width_m(meas, geometry)
+        if tcfg.width_min_m <= width_m <= tcfg.width_max_m or abs(spread) > tcfg.parallel_max_rad or width_m <= 0:
+            return geometry, meas
+        width_px = geometry.lane_width_px * width_m / tcfg.nominal_width_m   # the pair, as a nominal lane
+        gcfg = self.config.geometry
+        if not plausible_width(width_px, geometry.vanishing_point, geometry.image_size, geometry.bottom_y, cfg=gcfg):
+            return geometry, meas
+        try:
+            scaled = build_geometry(geometry.image_size, geometry.vanishing_point, cfg=gcfg,
+                                    bottom_y=geometry.bottom_y, lane_width_px=width_px, source=geometry.source)
+        except ValueError:
+            return geometry, meas
+        again = self._measure(frame, scaled, prior=None, debug=self.config.search.debug)
+        if not again.found_both or not tcfg.width_min_m <= pair_width_m(again, scaled)[0] <= tcfg.width_max_m:
+            return geometry, meas
+        self._geometry = scaled
+        return scaled, again
 
     def follow(self, lane, geometry: RoadGeometry) -> None:
         """Re-aim the bird's-eye view at the VP where the tracked lane lines meet.
@@ -238,4 +267,12 @@ class RoadView:
         return aimed, again
 
 
-__all__ = ["RoadView"]
+def pair_width_m(meas, geometry: RoadGeometry) -> tuple[float, float]:
+    """(width in metres, slope difference) of a measured pair at the nearest bird's-eye row."""
+    y = geometry.bev_size[1] - 1.0
+    (al, bl, cl), (ar, br, cr) = meas.left.bev_fit, meas.right.bev_fit
+    width_px = (ar * y + br) * y + cr - ((al * y + bl) * y + cl)
+    return width_px * geometry.m_per_px, (2 * ar * y + br) - (2 * al * y + bl)
+
+
+__all__ = ["RoadView", "pair_width_m"]
