@@ -383,7 +383,8 @@ def test_ego_accuracy_target_on_shared_data(shared_data: Path, capsys):
     code, out, _ = run_cli(args, capsys)
     assert code == 0
     ego = json.loads(out)["ego"]
-    # issue 2 targets, with the default config
-    assert ego["accuracy"] >= 0.90, ego
+    # what the default config reaches on the 10 shared frames (issue 10; the goal is FP/FN <= 0.05:
+    # the one miss, 0601/1494453509599288720, is labelled on the slab joint ~0.25 m beside the paint)
+    assert ego["accuracy"] >= 0.95, ego
     assert ego["fp"] <= 0.10, ego
     assert ego["fn"] <= 0.10, ego
