@@ -88,9 +88,10 @@ def test_dots_found_in_the_frame_land_on_their_lines_in_the_bird_eye_view():
         cols = slice(round(x) - 3, round(x) + 4)
         assert (got[near, cols] > 0).any(axis=1).sum() >= 6       # ~one dot per 1.2 m, each 2 rows
     noise = np.random.default_rng(5).integers(0, 256, frame.shape, dtype=np.uint8)
-    # noise raises the frame's own contrast floor, so (almost) nothing passes; what would
-    # light everything is dropped by the fill rule
-    assert np.count_nonzero(sparse_cues_bev(noise, g, cfg=CFG)) <= 1e-4 * g.bev_size[0] * g.bev_size[1]
+    # noise raises the frame's own contrast floor, so almost nothing passes (a road's dots and
+    # joints light ~0.5 % of the view; noise < 0.1 %); what would light everything is dropped
+    # by the fill rule
+    assert np.count_nonzero(sparse_cues_bev(noise, g, cfg=CFG)) <= 1e-3 * g.bev_size[0] * g.bev_size[1]
 
 
 # --- contrast relative to the road of the frame (issue 10) ------------------------------------

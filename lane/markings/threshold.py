@@ -103,7 +103,7 @@ def _dark_ridges(light: np.ndarray, level: np.ndarray, d_px: int, *, cfg: Thresh
     joints. "Bright" is relative to ``bright_ref`` (the frame's bright end: paint, sky), so
     that it does not depend on exposure."""
     contrast = _side_contrast(cv2.bitwise_not(light), d_px)
-    floor = max(float(cfg.joint_min_contrast), _noise_floor(contrast, None, cfg=cfg))
+    floor = max(float(cfg.joint_min_contrast), cfg.joint_noise_share * _noise_floor(contrast, None, cfg=cfg))
     need = cv2.max(_relative_need(level, 0.5 * cfg.ridge_rel_contrast, cfg=cfg), floor)
     return cv2.bitwise_and(
         cv2.compare(contrast, need, cv2.CMP_GT),
