@@ -24,10 +24,11 @@ import numpy as np
 from . import __version__
 from .config import LaneConfig
 from .io.frames import as_frame
-from .io.probe import VideoError, estimate_total, probe_video
-from .io.telemetry import TelemetryRecorder
+from .io.probe import VideoError, VideoInfo, estimate_total, probe_video
+from .io.telemetry import OutputInfo, Processing, RunInfo, TelemetryRecorder
 from .io.video import EncoderError, FrameReader, FrameWriter, even_size
-from .render.hud import NumberHold, draw_hud, hud_text
+from .render.hud import draw_hud
+from .render.text import NumberHold, hud_text
 
 # Progress and cancel callbacks run at most this often (s): cheap for a worker that
 # writes progress to Redis, still smooth for a progress bar.
@@ -35,7 +36,7 @@ CALLBACK_INTERVAL_S = 0.2
 # Decoded fewer than this share of the expected frames: say the file looks truncated.
 TRUNCATED_SHARE = 0.97
 
-__all__ = ["Cancelled", "VideoError", "EncoderError", "annotate_video", "annotate_image", "camera_label"]
+__all__ = ["Cancelled", "VideoError", "EncoderError", "annotate_video", "annotate_image", "describe_camera"]
 
 
 class Cancelled(Exception):
@@ -46,7 +47,8 @@ def annotate_video(src, dst, *, config: LaneConfig | None = None, camera=None, p
                    inset: bool | None = None, telemetry_json=None, telemetry_csv=None,
                    progress: Callable[[int, int | None], None] | None = None,
                    should_cancel: Callable[[], bool] | None = None,
-                   max_duration_s: float | None = None) -> dict:
+                   max_duration_s: float | None = None,
+                   display_name: str | None = None, camera_label: str | None = None) -> dict:
     """Write an annotated H.264 copy of ``src`` to ``dst`` and return the video's summary.
 
     Parameters
@@ -60,8 +62,7 @@ def annotate_video(src, dst, *, config: LaneConfig | None = None, camera=None, p
         Pipeline and HUD settings.
     camera : str, PathLike, dict or CameraModel, optional
         Calibration JSON from ``python -m lane calibrate`` (or its mapping, or a loaded
-        ``CameraModel``); frames are undistorted first. The summary records only the
-        file's name (``camera_label``), never its server path.
+        ``CameraModel``); frames are undistorted first.
     preset : str
         libx264 preset.
     inset : bool, optional
@@ -75,11 +76,16 @@ def annotate_video(src, dst, *, config: LaneConfig | None = None, camera=None, p
         Polled about every ``CALLBACK_INTERVAL_S``; True stops the job (``Cancelled``).
     max_duration_s : float, optional
         Process only the first seconds of the video (a warning says so).
+    display_name : str, optional
+        The input's name in the summary (the user's file name); default ``src``'s name.
+    camera_label : str, optional
+        What the summary says about ``camera``; default ``describe_camera(camera)`` (the
+        file's name only, never its server path).
 
     Returns
     -------
     dict
-        The per-video summary (``lane.io.telemetry`` schema without ``frames``).
+        The summary (``RunSummary.to_dict()``: the head of ``telemetry_json``).
 
     Raises
     ------
@@ -96,18 +102,39 @@ def annotate_video(src, dst, *, config: LaneConfig | None = None, camera=None, p
     src, dst = Path(src), Path(dst)
     info = probe_video(src)
     config = config or LaneConfig()
-    hud_cfg = config.hud
-    if inset is not None and inset != hud_cfg.inset:
-        import dataclasses
-
-        hud_cfg = dataclasses.replace(hud_cfg, inset=inset)
+    hud_cfg = _hud_config(config, inset)
     undistort = _undistorter(camera, info.width, info.height)
-    pipeline = LanePipeline(config)
+    pipeline = LanePipeline(config, fps=info.fps)   # the tracker steps 1 / fps per frame
     total = estimate_total(info, max_duration_s)
-    warnings: list[str] = []
-    if max_duration_s is not None and info.duration_s and info.duration_s > max_duration_s + 1e-3:
-        warnings.append(f"only the first {max_duration_s:g} s of {info.duration_s:.1f} s were processed")
+    cut = max_duration_s is not None and info.duration_s and info.duration_s > max_duration_s + 1e-3
+    warnings = [f"only the first {max_duration_s:g} s of {info.duration_s:.1f} s were processed"] if cut else []
+    done, telemetry, decode_warnings = _transcode(
+        src, dst, info, pipeline, preset=preset, max_duration_s=max_duration_s, telemetry_json=telemetry_json,
+        telemetry_csv=telemetry_csv, hud_cfg=hud_cfg, total=total, undistort=undistort, progress=progress,
+        should_cancel=should_cancel)
+    warnings += decode_warnings
+    if info.frame_count and done < TRUNCATED_SHARE * (total or 0):
+        warnings.append(f"decoded {done} of about {total} frames: the file looks truncated or damaged")
+    if progress is not None:
+        progress(done, done)
+    processing = Processing(seconds=time.perf_counter() - t_start, frames=done, preset=preset, inset=hud_cfg.inset,
+                            camera=None if camera is None else camera_label or describe_camera(camera),
+                            version=__version__, config=config.to_dict())
+    run = RunInfo(name=display_name or src.name, video=info, output=_output_info(info, done),
+                  processing=processing, warnings=tuple(warnings))
+    return telemetry.finish(run).to_dict()
 
+
+def _output_info(info: VideoInfo, frames: int) -> OutputInfo:
+    """What ``FrameWriter`` made of ``info``'s video: even sides (odd ones padded)."""
+    out_w, out_h = even_size(info.width, info.height)
+    return OutputInfo(width=out_w, height=out_h, fps=info.fps, frames=frames,
+                      padded=(out_w, out_h) != (info.width, info.height), sar=info.sar, has_audio=info.has_audio)
+
+
+def _transcode(src: Path, dst: Path, info: VideoInfo, pipeline, *, preset: str, max_duration_s, telemetry_json,
+               telemetry_csv, **frame_kw) -> tuple[int, TelemetryRecorder, list[str]]:
+    """Run the decoder, the frames and the encoder; return (frames, the recorder, decoder warnings)."""
     reader = FrameReader(src, info, max_duration_s=max_duration_s, i420=True)
     writer = telemetry = None
     try:
@@ -116,57 +143,54 @@ def annotate_video(src, dst, *, config: LaneConfig | None = None, camera=None, p
                              audio_copy=info.audio_codec == "aac", max_duration_s=max_duration_s,
                              on_written=reader.release, sar=info.sar)
         telemetry = TelemetryRecorder(fps=info.fps, json_path=telemetry_json, csv_path=telemetry_csv)
-        hold = NumberHold(hud_cfg.numbers_hold_s, info.fps)
-        next_call = 0.0
-        done = 0
-        for index, frame in reader:
-            now = time.perf_counter()
-            if now >= next_call:
-                next_call = now + CALLBACK_INTERVAL_S
-                if should_cancel is not None and should_cancel():
-                    raise Cancelled("cancelled")
-                if progress is not None:
-                    progress(done, total)
-            frame = as_frame(frame)   # the decoder's I420Frame as it is, a BGR array wrapped
-            if undistort is not None:
-                straight = undistort(frame.to_bgr())
-                reader.release(frame.data)
-                frame = frame.with_bgr(straight)
-            result = pipeline.process(frame)
-            draw_hud(frame, result, cfg=hud_cfg, text=hold(hud_text(result)))
-            telemetry.add(index, result)
-            writer.write(frame)
-            done += 1
-        warnings += reader.warnings
+        done = _annotate_frames(reader, pipeline, writer, telemetry, fps=info.fps, **frame_kw)
+        warnings = list(reader.warnings)
         if done == 0:
             raise VideoError(f"no frame of {src.name} could be decoded")
         writer.close()
     except BaseException:
-        reader.close()
-        if writer is not None:
-            writer.abort()
-        if telemetry is not None:
-            telemetry.abort()
+        for part in (reader.close, writer and writer.abort, telemetry and telemetry.abort):
+            if part:
+                part()   # nothing half-written is left behind
         raise
     reader.close()
-    if info.frame_count and done < TRUNCATED_SHARE * (total or 0):
-        warnings.append(f"decoded {done} of about {total} frames: the file looks truncated or damaged")
-    if progress is not None:
-        progress(done, done)
-    seconds = time.perf_counter() - t_start
-    out_w, out_h = even_size(info.width, info.height)
-    extra = {
-        "input": {"name": src.name, **info.to_dict()},
-        "output": {"width": out_w, "height": out_h, "fps": round(info.fps, 4), "frames": done,
-                   "codec": "h264", "pix_fmt": "yuv420p",
-                   "padded": (out_w, out_h) != (info.width, info.height), "sar": info.sar,
-                   "has_audio": info.has_audio},
-        "processing": {"seconds": round(seconds, 3), "fps": round(done / seconds, 2) if seconds else None,
-                       "preset": preset, "inset": hud_cfg.inset, "camera": camera_label(camera),
-                       "pipeline": {"version": __version__, "config": config.to_dict()}},
-        "warnings": warnings,
-    }
-    return telemetry.finish(extra)
+    return done, telemetry, warnings
+
+
+def _annotate_frames(reader, pipeline, writer, telemetry, *, hud_cfg, fps: float, total: int | None,
+                     undistort, progress, should_cancel) -> int:
+    """Decode -> (undistort) -> pipeline -> HUD -> encode and record every frame; return the count."""
+    hold = NumberHold(hud_cfg.numbers_hold_s, fps)
+    next_call = 0.0
+    done = 0
+    for index, decoded in reader:
+        now = time.perf_counter()
+        if now >= next_call:
+            next_call = now + CALLBACK_INTERVAL_S
+            if should_cancel is not None and should_cancel():
+                raise Cancelled("cancelled")
+            if progress is not None:
+                progress(done, total)
+        frame = as_frame(decoded)   # the decoder's I420Frame as it is, a BGR array wrapped
+        if undistort is not None:
+            straight = undistort(frame.to_bgr())
+            reader.release(frame.data)
+            frame = frame.with_bgr(straight)
+        result = pipeline.process(frame)
+        draw_hud(frame, result, cfg=hud_cfg, text=hold(hud_text(result)))
+        telemetry.add(index, result)
+        writer.write(frame)
+        done += 1
+    return done
+
+
+def _hud_config(config: LaneConfig, inset: bool | None):
+    """``config.hud`` with ``inset`` overriding its switch when given."""
+    if inset is None or inset == config.hud.inset:
+        return config.hud
+    import dataclasses
+
+    return dataclasses.replace(config.hud, inset=inset)
 
 
 def annotate_image(src, dst, *, config: LaneConfig | None = None, camera=None,
@@ -187,11 +211,7 @@ def annotate_image(src, dst, *, config: LaneConfig | None = None, camera=None,
     if frame is None:
         raise ValueError(f"cannot read {src} as an image")
     config = config or LaneConfig()
-    hud_cfg = config.hud
-    if inset is not None:
-        import dataclasses
-
-        hud_cfg = dataclasses.replace(hud_cfg, inset=inset)
+    hud_cfg = _hud_config(config, inset)
     h, w = frame.shape[:2]
     undistort = _undistorter(camera, w, h)
     if undistort is not None:
@@ -203,7 +223,7 @@ def annotate_image(src, dst, *, config: LaneConfig | None = None, camera=None,
     return frame_record(0, 0.0, result)
 
 
-def camera_label(camera) -> str | None:
+def describe_camera(camera) -> str | None:
     """What the summary says about ``camera``: the file name only, "inline" for a mapping
     or model object, None without one. A full path would leak the server's layout into
     results users download."""

@@ -145,6 +145,21 @@ def make_road_clip(path, *, size: tuple[int, int] = (320, 180), frames: int = 24
     return path
 
 
+def encode_frames(path, frames, *, fps: float) -> Path:
+    """Encode BGR frames (all one size) as an H.264 MP4 at ``fps``: the same pictures at any rate."""
+    path = Path(path)
+    frames = list(frames)
+    h, w = frames[0].shape[:2]
+    cmd = [ffmpeg_exe(), "-hide_banner", "-nostdin", "-y", "-v", "error",
+           "-f", "rawvideo", "-pix_fmt", "bgr24", "-s", f"{w}x{h}", "-framerate", str(fps), "-i", "pipe:0",
+           "-c:v", "libx264", "-preset", "ultrafast", "-pix_fmt", "yuv420p", "-movflags", "+faststart", str(path)]
+    proc = subprocess.run(cmd, input=b"".join(np.ascontiguousarray(f).tobytes() for f in frames),
+                          capture_output=True, timeout=TIMEOUT_S, check=False)
+    if proc.returncode != 0:
+        raise RuntimeError(f"ffmpeg failed: {proc.stderr.decode(errors='replace')[-2000:]}")
+    return path
+
+
 def truncate_file(src, dst, keep: float) -> Path:
     """Copy the first ``keep`` fraction (0..1) of the bytes of ``src`` to ``dst``."""
     data = Path(src).read_bytes()

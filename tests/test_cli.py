@@ -95,12 +95,12 @@ def test_camera_is_named_without_its_server_path(clip, tmp_path):
 
 
 def test_inline_camera_is_recorded_as_inline(clip, tmp_path):
-    from lane.annotate import annotate_video, camera_label
+    from lane.annotate import annotate_video, describe_camera
 
     model = _camera(320, 180)
-    assert camera_label(None) is None
-    assert camera_label(str(tmp_path / "a" / "cam.json")) == "cam.json"
-    assert camera_label(model) == camera_label(model.to_dict()) == "inline"
+    assert describe_camera(None) is None
+    assert describe_camera(str(tmp_path / "a" / "cam.json")) == "cam.json"
+    assert describe_camera(model) == describe_camera(model.to_dict()) == "inline"
     for camera in (model, model.to_dict()):
         summary = annotate_video(clip, tmp_path / "o.mp4", camera=camera, preset="ultrafast")
         assert summary["processing"]["camera"] == "inline"

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from lane.io.telemetry import CSV_FIELDS, SCHEMA_VERSION, TelemetryRecorder, split_telemetry_path
+from lane.io.telemetry import CSV_FIELDS, SCHEMA_VERSION, RunInfo, TelemetryRecorder, split_telemetry_path
 from lane.result import Departure, Direction, FrameResult, Line, LineType
 
 FPS = 25.0
@@ -67,7 +67,7 @@ def test_json_and_csv_match_the_frames(tmp_path):
     frames = sequence()
     for i, r in enumerate(frames):
         rec.add(i, r)
-    summary = rec.finish({"input": {"name": "x.mp4"}, "warnings": []})
+    summary = rec.finish(RunInfo(name="x.mp4")).to_dict()
     doc = json.loads(jp.read_text())
     assert doc["schema_version"] == SCHEMA_VERSION and doc["input"] == {"name": "x.mp4"}
     assert {k: v for k, v in doc.items() if k != "frames"} == summary

@@ -195,6 +195,8 @@ def run_job(job_id: str, *, settings: Mapping[str, Any], store: JobStore, requeu
                 progress=progress.update,
                 should_cancel=lost.is_set,
                 max_duration_s=settings["MAX_DURATION_S"],
+                display_name=job.input.get("filename"),   # theirs, not our stored name
+                camera_label="uploaded calibration",      # not a server path
             )
         except Cancelled:
             log.info("job %s: stopped (deleted or taken over)", job_id)
@@ -206,10 +208,6 @@ def run_job(job_id: str, *, settings: Mapping[str, Any], store: JobStore, requeu
             log.warning("job %s: failed: %s", job_id, exc)
             store.fail(job_id, lease, _short(exc))
             return
-        if isinstance(summary.get("input"), dict):
-            summary["input"]["name"] = job.input.get("filename")  # theirs, not our stored name
-        if isinstance(summary.get("processing"), dict) and summary["processing"].get("camera"):
-            summary["processing"]["camera"] = "uploaded calibration"  # not a server path
         done, _ = progress.latest()
         if not store.finish(job_id, lease, summary=summary, frames_done=done):
             log.info("job %s: finished but no longer ours (deleted?)", job_id)

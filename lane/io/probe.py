@@ -33,12 +33,8 @@ from pathlib import Path
 
 # Rates players and cameras use with a /1001 denominator; the ``-i`` banner rounds them.
 _NTSC_RATES = (24000, 30000, 48000, 60000, 120000)
-
-
 # Containers ffmpeg opens for still images: an upload of one is not a video.
 _IMAGE_FORMATS = {"image2", "png_pipe", "jpeg_pipe", "bmp_pipe", "webp_pipe", "tiff_pipe", "gif"}
-
-
 # Variable-rate input is resampled to its base rate only up to this (frames/s).
 MAX_VFR_RATE = 60.0
 
@@ -112,26 +108,18 @@ def ffmpeg_exe() -> str:
 
 
 _RE_INPUT = re.compile(r"^Input #0, (?P<fmt>[^,]+(?:,[^,\s]+)*), from", re.M)
-
-
 _RE_DURATION = re.compile(r"Duration: (?P<h>\d+):(?P<m>\d+):(?P<s>\d+(?:\.\d+)?)")
 
 
 _RE_VIDEO = re.compile(r"Stream #0:\d+[^:]*: Video: (?P<codec>\w+)(?P<rest>.*)$", re.M)
-
-
 _RE_AUDIO = re.compile(r"Stream #0:\d+[^:]*: Audio: (?P<codec>\w+)", re.M)
 
 
 _RE_SIZE = re.compile(r"(?<![\w.])(\d{2,5})x(\d{2,5})(?![\w.])")
-
-
 _RE_RATE = re.compile(r"(\d+(?:\.\d+)?)(k?) (fps|tbr)")
 
 
 _RE_SAR = re.compile(r"SAR (\d+):(\d+)")
-
-
 _RE_ROT_MATRIX = re.compile(r"rotation of (-?\d+(?:\.\d+)?) degrees")
 
 
@@ -254,8 +242,6 @@ def fps_fraction(fps: float) -> str:
 
 
 _RE_CONTEXT = re.compile(r"^(\[[^\]]*@ 0x[0-9a-f]+\] ?)+")
-
-
 # ffmpeg's terse reasons, with what they usually mean for an upload
 _HINTS = {"moov atom not found": "no MP4/MOV index (moov atom): the file is truncated or not a video"}
 

@@ -43,7 +43,7 @@ lane and also when the road is straight (then ``straight`` is true).
 CSV: one header row and one row per frame with the same per-frame fields flattened
 (``left_a, left_b, left_c, left_type, left_measured, left_n_pixels`` and the same for
 ``right``); empty cells for null. The per-video summary is JSON-only (the return value
-of ``annotate_video``).
+of ``annotate_video``, ``RunSummary.to_dict()``).
 """
 
 from __future__ import annotations
@@ -52,10 +52,12 @@ import csv
 import json
 import os
 import tempfile
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from ..result import Departure, Direction, FrameResult
+from .probe import VideoInfo
 
 SCHEMA_VERSION = 1
 STATUSES = ("measured", "partial", "predicted", "lost")
@@ -94,6 +96,81 @@ def csv_row(record: dict[str, Any]) -> list[Any]:
             row += [f"{a:.6g}", f"{b:.6g}", f"{c:.6g}", ln["line_type"], int(ln["measured"]),
                     ln["n_pixels"]]
     return row
+
+
+@dataclass(frozen=True)
+class OutputInfo:
+    """The annotated video as written (``output`` of the summary)."""
+
+    width: int
+    height: int
+    fps: float
+    frames: int
+    padded: bool        # an odd input side was padded by one pixel
+    sar: str
+    has_audio: bool
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"width": self.width, "height": self.height, "fps": round(self.fps, 4), "frames": self.frames,
+                "codec": "h264", "pix_fmt": "yuv420p", "padded": self.padded, "sar": self.sar,
+                "has_audio": self.has_audio}
+
+
+@dataclass(frozen=True)
+class Processing:
+    """How a run was processed (``processing`` of the summary)."""
+
+    seconds: float
+    frames: int
+    preset: str
+    inset: bool
+    camera: str | None          # a label ("cam.json", "inline", ...), never a server path
+    version: str                # lane.__version__
+    config: dict[str, Any]      # the full LaneConfig
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"seconds": round(self.seconds, 3),
+                "fps": round(self.frames / self.seconds, 2) if self.seconds else None,
+                "preset": self.preset, "inset": self.inset, "camera": self.camera,
+                "pipeline": {"version": self.version, "config": self.config}}
+
+
+@dataclass(frozen=True)
+class RunInfo:
+    """What the recorder cannot know about a run; ``TelemetryRecorder.finish`` adds the counts.
+
+    ``name`` is the input's display name (the user's own file name, not a stored one).
+    """
+
+    name: str
+    video: VideoInfo | None = None
+    output: OutputInfo | None = None
+    processing: Processing | None = None
+    warnings: tuple[str, ...] = ()
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"input": {"name": self.name, **(self.video.to_dict() if self.video else {})}}
+        if self.output is not None:
+            out["output"] = self.output.to_dict()
+        if self.processing is not None:
+            out["processing"] = self.processing.to_dict()
+        out["warnings"] = list(self.warnings)
+        return out
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    """The per-video summary: the run and the recorder's counts, one value with one owner.
+
+    ``to_dict()`` is the JSON schema above without ``frames``: what ``telemetry.json``
+    holds, what ``annotate_video`` returns and what the web app stores.
+    """
+
+    run: RunInfo
+    counts: dict[str, Any] = field(default_factory=dict)   # ``TelemetryRecorder.summary()``
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"schema_version": SCHEMA_VERSION, **self.run.to_dict(), **self.counts}
 
 
 class TelemetryRecorder:
@@ -176,22 +253,17 @@ class TelemetryRecorder:
             "departure_events": list(self.events),
         }
 
-    def finish(self, extra: dict[str, Any] | None = None) -> dict[str, Any]:
-        """Write the files and return the full summary (``extra`` keys merged in).
-
-        ``extra`` carries what the recorder cannot know: ``input``, ``output``,
-        ``processing``, ``warnings``.
-        """
-        summary = {"schema_version": SCHEMA_VERSION}
-        summary.update(extra or {})
-        summary.update(self.summary())
+    def finish(self, run: RunInfo) -> RunSummary:
+        """Write the files and return the run's summary (``run`` plus the counts)."""
+        result = RunSummary(run=run, counts=self.summary())
+        summary = result.to_dict()
         if self._csv_file is not None:
             self._csv_file.close()
             os.replace(self._csv_tmp, self.csv_path)
             self._csv_file = self._csv = None
         if self._spool is not None:
             self._write_json(summary)
-        return summary
+        return result
 
     def _write_json(self, summary: dict[str, Any]) -> None:
         head = json.dumps(summary, indent=1)

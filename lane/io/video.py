@@ -58,18 +58,12 @@ from .yuv import I420Frame
 # Frame buffers in flight between decoder, pipeline and encoder: enough to keep all
 # three busy, small enough that memory stays flat (6 x 2.7 MB at 1280x720).
 POOL_SIZE = 6
-
-
 # Largest pipe buffer Linux allows by default; fewer syscalls per 2.7 MB frame.
 _PIPE_SIZE = 1 << 20
-
-
 _F_SETPIPE_SZ = 1031
 
 
 _MAX_WARNINGS = 20
-
-
 # Up to this many pixels (1080p) one decoder thread is faster than the encoder anyway.
 SINGLE_THREAD_DECODE_PX = 1920 * 1088
 

@@ -1,1 +1,2 @@
-"""Stage 6, drawing: the lane overlay and the HUD panel (``hud``)."""
+"""Stage 6, drawing: the lane overlay, the HUD panel and the inset (``hud``), and the
+panel's words (``text``)."""

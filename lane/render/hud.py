@@ -2,8 +2,8 @@
 
 Pure drawing: ``draw_hud`` draws IN PLACE on the frame it is given and returns that same
 array (the video path reuses pooled buffers, so no per-frame copy); pass a copy to keep
-the original. The words on the panel come from ``hud_text``, a pure function of the
-``FrameResult`` (tested on its own).
+the original. The words on the panel come from ``render.text.hud_text``, a pure
+function of the ``FrameResult`` (tested on its own).
 
 Sizes are fractions of the frame (``_scale``), so the HUD reads the same from 640x360 to
 1920x1080. Cost is kept to about 1 ms a 1280x720 frame: the lane fill is a masked tint of the
@@ -14,7 +14,6 @@ the inset is drawn on a canvas the size of the inset.
 from __future__ import annotations
 
 import functools
-import math
 from dataclasses import dataclass
 
 import cv2
@@ -23,7 +22,8 @@ import numpy as np
 from ..config import HudConfig
 from ..io.frames import drawable
 from ..io.yuv import blend_terms, yuv_colour
-from ..result import Departure, Direction, FrameResult, Line, LineType
+from ..result import Departure, Direction, FrameResult, Line
+from .text import HudText, NumberHold, hud_text  # noqa: F401 (NumberHold: the HUD's names in one place)
 
 FONT = cv2.FONT_HERSHEY_SIMPLEX
 WHITE = (255, 255, 255)
@@ -32,144 +32,12 @@ GREEN = (80, 220, 80)
 AMBER = (0, 190, 255)
 RED = (40, 40, 240)
 
-TITLES = {
-    Direction.STRAIGHT: "Keep Straight Ahead",
-    Direction.SLIGHT_LEFT: "Slight Left Curve Ahead",
-    Direction.LEFT: "Left Curve Ahead",
-    Direction.SLIGHT_RIGHT: "Slight Right Curve Ahead",
-    Direction.RIGHT: "Right Curve Ahead",
-    Direction.UNKNOWN: "Direction Unknown",
-}
 # Arrow bend per direction: 0 straight, +-0.5 slight, +-1 full (positive = right).
 BEND = {
     Direction.STRAIGHT: 0.0, Direction.SLIGHT_LEFT: -0.5, Direction.LEFT: -1.0,
     Direction.SLIGHT_RIGHT: 0.5, Direction.RIGHT: 1.0, Direction.UNKNOWN: 0.0,
 }
 LEVEL_COLOURS = {"ok": GREEN, "alert": RED, "warn": AMBER, "info": GREY}
-
-
-@dataclass(frozen=True)
-class HudText:
-    """The words and state the panel shows for one frame.
-
-    Attributes
-    ----------
-    title : str
-        Curve indicator ("Keep Straight Ahead", "Slight Left Curve Ahead", ...).
-    radius, offset, lines : str
-        Metric lines of the panel.
-    status : str
-        Lane-keeping line ("Good Lane Keeping", "Lane Departure Left", ...).
-    level : str
-        Colour of the status: "ok" (green), "alert" (red), "warn" (amber), "info" (grey).
-    note : str
-        Extra line for predicted/partial/lost frames ("" when measured).
-    direction : Direction
-        What the arrow shows; UNKNOWN draws a grey straight arrow.
-    """
-
-    title: str
-    radius: str
-    offset: str
-    lines: str
-    status: str
-    level: str
-    note: str
-    direction: Direction
-
-
-def radius_text(radius_m: float | None) -> str:
-    """Format a radius: ``"Radius: 850 m"``, ``"Radius: straight"`` or ``"Radius: --"``."""
-    if radius_m is None or (isinstance(radius_m, float) and math.isnan(radius_m)):
-        return "Radius: --"
-    if math.isinf(radius_m):
-        return "Radius: straight"
-    r = abs(radius_m)
-    # more digits than the estimate carries would flicker: 10 m steps below 1 km, 100 m above
-    return f"Radius: {round(r, -1):,.0f} m" if r < 1000 else f"Radius: {round(r, -2):,.0f} m"
-
-
-def offset_text(offset_m: float | None) -> str:
-    """Format the offset with its side (``offset_m`` > 0: vehicle right of centre)."""
-    if offset_m is None or math.isnan(offset_m):
-        return "Offset: --"
-    if abs(offset_m) < 0.005:
-        return "Offset: centred in lane"
-    side = "right" if offset_m > 0 else "left"
-    return f"Offset: {abs(offset_m):.2f} m {side} of centre"
-
-
-def lines_text(left: Line | None, right: Line | None) -> str:
-    """Format the two line types: ``"Lines: dashed | solid"`` (left | right)."""
-
-    def one(ln: Line | None) -> str:
-        if ln is None:
-            return "none"
-        name = ln.line_type.value if ln.line_type is not LineType.UNKNOWN else "?"
-        return name if ln.measured else f"{name} (pred.)"
-
-    return f"Lines: {one(left)} | {one(right)}"
-
-
-def hud_text(result: FrameResult) -> HudText:
-    """Choose every word of the panel for one frame (pure)."""
-    status = result.status
-    if result.departure is Departure.LEFT:
-        text, level = "Lane Departure Left", "alert"
-    elif result.departure is Departure.RIGHT:
-        text, level = "Lane Departure Right", "alert"
-    elif status == "measured" and result.detected:
-        text, level = "Good Lane Keeping", "ok"
-    elif status in ("partial", "predicted") and result.detected:
-        text, level = "Lane Keeping: not confirmed", "warn"
-    else:
-        text, level = "Lane Lost", "info"
-
-    if not result.detected:
-        note = ""  # the status line already says the lane is lost
-    elif status == "partial":
-        note = "One line measured, one inferred"
-    elif status == "predicted":
-        note = "Lane predicted (no markings seen)"
-    else:
-        note = ""
-    detected = result.detected
-    direction = result.direction if detected else Direction.UNKNOWN
-    return HudText(
-        title=TITLES[direction],
-        # numbers without a lane would be stale: show dashes
-        radius=radius_text(result.radius_m if detected else None),
-        offset=offset_text(result.offset_m if detected else None),
-        lines=lines_text(result.left, result.right),
-        status=text, level=level, note=note, direction=direction,
-    )
-
-
-class NumberHold:
-    """Hold the panel's numbers (radius, offset) for ``hold_s`` so they can be read.
-
-    A value redrawn 25 times a second in its last digit is unreadable; the title, the
-    line types, the lane-keeping status and the notes are never held: a change there
-    (a departure warning, a lost lane) shows at once. The only state of the HUD.
-    """
-
-    def __init__(self, hold_s: float, fps: float):
-        self.frames = max(1, round(max(hold_s, 0.0) * (fps if fps > 0 else 25.0)))
-        self._shown: HudText | None = None
-        self._age = 0
-
-    def __call__(self, text: HudText) -> HudText:
-        shown = self._shown
-        if (shown is not None and self._age + 1 < self.frames
-                and (text.title, text.lines, text.status, text.level, text.note, text.direction)
-                == (shown.title, shown.lines, shown.status, shown.level, shown.note, shown.direction)):
-            self._age += 1
-            return shown
-        self._shown, self._age = text, 0
-        return text
-
-
-# --- drawing ------------------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
