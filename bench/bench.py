@@ -128,7 +128,8 @@ def pipeline_fps(src: Path, *, frames: int, batch: int) -> tuple[float, float]:
     """
     from lane.config import LaneConfig
     from lane.pipeline import LanePipeline
-    from lane.render.hud import NumberHold, draw_hud, hud_text
+    from lane.render.hud import draw_hud
+    from lane.render.text import NumberHold, hud_text
 
     info = probe_video(src)
     stored = []

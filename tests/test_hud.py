@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from lane.config import HudConfig
-from lane.render.hud import draw_hud, hud_text, lines_text, offset_text, radius_text
+from lane.render.hud import draw_hud
+from lane.render.text import hud_text, lines_text, offset_text, radius_text
 from lane.result import Departure, Direction, FrameResult, Line, LineType, SearchDebug
 from tests.synthetic import SyntheticRoad, draw_road
 
@@ -153,7 +154,7 @@ def test_tiny_frames_do_not_crash():
 
 
 def test_numbers_are_held_but_warnings_show_at_once():
-    from lane.render.hud import NumberHold
+    from lane.render.text import NumberHold
 
     hold = NumberHold(0.25, 24.0)                       # 6 frames
     base = hud_text(lane_result(64, 36)[1])

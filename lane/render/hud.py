@@ -23,7 +23,7 @@ from ..config import HudConfig
 from ..io.frames import drawable
 from ..io.yuv import blend_terms, yuv_colour
 from ..result import Departure, Direction, FrameResult, Line
-from .text import HudText, NumberHold, hud_text  # noqa: F401 (NumberHold: the HUD's names in one place)
+from .text import HudText, hud_text
 
 FONT = cv2.FONT_HERSHEY_SIMPLEX
 WHITE = (255, 255, 255)
