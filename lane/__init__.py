@@ -13,6 +13,7 @@ _EXPORTS = {
     "LaneConfig": "lane.config",
     "LanePipeline": "lane.pipeline",
     "FrameResult": "lane.result",
+    "FrameStatus": "lane.result",
     "Line": "lane.result",
     "LineType": "lane.result",
     "Direction": "lane.result",

@@ -27,7 +27,7 @@ from .geometry.state import RoadView
 from .io.frames import as_frame
 from .lines.detect import measure_lane
 from .markings.width import marking_lane_width
-from .result import FrameResult, Line, LineMeasurement
+from .result import FrameResult, FrameStatus, Line, LineMeasurement
 from .tracking.model import TrackedLane
 from .tracking.tracker import LaneTracker
 
@@ -131,7 +131,7 @@ class LanePipeline:
         return FrameResult(
             **base,
             detected=True,
-            measured=lane.status == "measured",
+            measured=lane.status is FrameStatus.MEASURED,
             left=lines[0],
             right=lines[1],
             radius_m=lane.radius_m,

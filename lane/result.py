@@ -47,6 +47,18 @@ class Departure(str, enum.Enum):
     RIGHT = "right"
 
 
+class FrameStatus(str, enum.Enum):
+    """What a frame's reported lane rests on."""
+
+    MEASURED = "measured"     # both lines measured in this very frame
+    PARTIAL = "partial"       # one line measured, the other from the tracked width
+    PREDICTED = "predicted"   # bridged on the track's prediction
+    LOST = "lost"             # no lane reported
+
+    def __str__(self) -> str:     # prints and formats as the plain word it replaced
+        return self.value
+
+
 class LineType(str, enum.Enum):
     SOLID = "solid"
     DASHED = "dashed"
@@ -120,10 +132,13 @@ class FrameResult:
     direction: Direction = Direction.UNKNOWN
     departure: Departure = Departure.NONE
     confidence: float = 0.0         # 0..1
-    status: str = "lost"            # "measured" | "partial" | "predicted" | "lost"
+    status: FrameStatus = FrameStatus.LOST
     image_size: tuple[int, int] = (0, 0)  # (width, height) of the input frame
     image_from_bev: np.ndarray | None = field(default=None, repr=False)  # 3x3 homography
     debug: SearchDebug | None = field(default=None, repr=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, "status", FrameStatus(self.status))   # a plain "measured" is accepted too
 
     @property
     def is_straight(self) -> bool:
@@ -158,7 +173,7 @@ class FrameResult:
             "index": self.frame_index,
             "detected": self.detected,
             "measured": self.measured,
-            "status": self.status,
+            "status": self.status.value,
             "confidence": round(float(self.confidence), 3),
             "radius_m": num(self.radius_m),
             "straight": self.is_straight,

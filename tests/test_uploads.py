@@ -270,13 +270,16 @@ from app import create_app
 from tests.webhelpers import Api
 app = create_app({{"DATA_DIR": {str(tmp_path / "data")!r}}})
 assert Api(app.test_client()).upload(__import__("pathlib").Path({str(clips.small)!r})).status_code == 202
-print(json.dumps(sorted(m for m in sys.modules if m.startswith(("lane", "web", "flask")))))
+print(json.dumps(sorted(m for m in sys.modules if m.startswith(("lane", "web", "flask", "huey")))))
 """
     out = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     loaded = set(json.loads(out.stdout.strip().splitlines()[-1]))
     assert "lane.io.video" in loaded                                        # probing
     stages = {"lane.geometry.road", "lane.markings.threshold", "lane.lines.detect", "lane.tracking.tracker"}
+    # the worker's module (its consumer loop) stays out; huey.consumer itself cannot, since
+    # huey's own api module imports it and the web process enqueues through huey
+    assert "web.worker" not in loaded
     # the job runs in a worker
     assert not loaded & {"lane.annotate", "lane.pipeline", "lane.render.hud", "lane.io.telemetry", *stages}
 

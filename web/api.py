@@ -14,10 +14,10 @@ from flask import Blueprint, current_app, jsonify, request, send_from_directory,
 from .errors import ApiError
 from .openapi import openapi_document
 from .services import get_job_or_404, services
+from .settings import WORKER_ALIVE_S
 from .store import Job
 from .tasks import TELEMETRY_CSV, TELEMETRY_JSON, VIDEO_NAME, remove_job_files
 from .uploads import accept_upload
-from .worker import WORKER_ALIVE_S
 
 bp = Blueprint("api", __name__, url_prefix="/api")
 

@@ -16,6 +16,10 @@ from pathlib import Path
 from typing import Any
 
 ENV_PREFIX = "LANE_"
+# Heartbeat period of a worker process, s; /api/health calls it alive within 3 periods
+# (here, not in web.worker, so the web process never imports huey's consumer).
+WORKER_BEAT_S = 2.0
+WORKER_ALIVE_S = 3 * WORKER_BEAT_S
 INSTANCE_CONFIG = "config.json"
 
 _SIZE_UNITS = {"": 1, "b": 1, "k": 1 << 10, "kb": 1000, "kib": 1 << 10, "m": 1 << 20, "mb": 1000**2,

@@ -26,15 +26,12 @@ from typing import Any
 
 from huey.consumer import Consumer, Scheduler
 
-from .settings import ensure_data_dir, load_settings
+from .settings import WORKER_BEAT_S, ensure_data_dir, load_settings
 from .store import JobStore
 from .tasks import JobQueue, die_with_parent, enqueue_orphans, make_queue, reclaim_stale_jobs, remove_expired
 
 log = logging.getLogger("lane.worker")
 
-# Heartbeat period of a worker process, s; /api/health calls it alive within 3 periods.
-WORKER_BEAT_S = 2.0
-WORKER_ALIVE_S = 3 * WORKER_BEAT_S
 # Longest pause between two looks at an empty SQLite queue, s (Redis blocks instead).
 POLL_MAX_S = 1.0
 # Expired jobs are looked for this often, s (retention is counted in hours).

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from ..config import LaneConfig
+from ..result import FrameStatus
 from .horizon import WidthMeasure, estimate_geometry, vanishing_point_from_lines
 from .road import RoadGeometry, build_geometry
 
@@ -138,7 +139,7 @@ class RoadView:
         the best evidence of the road's own direction); the geometry is rebuilt only when
         it moved, so the remap tables are not rebuilt every frame.
         """
-        if lane.status != "measured" or geometry.source == "config":
+        if lane.status is not FrameStatus.MEASURED or geometry.source == "config":
             return
         vp = vanishing_point_from_lines(lane.left_fit, lane.right_fit, geometry)
         if vp is None:

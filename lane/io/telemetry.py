@@ -56,11 +56,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..result import Departure, Direction, FrameResult
+from ..result import Departure, Direction, FrameResult, FrameStatus
 from .probe import VideoInfo
 
 SCHEMA_VERSION = 1
-STATUSES = ("measured", "partial", "predicted", "lost")
+STATUSES = tuple(s.value for s in FrameStatus)
 
 CSV_FIELDS = (
     "index", "time_s", "detected", "measured", "status", "confidence", "radius_m", "straight",
@@ -210,8 +210,7 @@ class TelemetryRecorder:
         """Record one frame (frames must come in order)."""
         t = index / self.fps
         self.frames += 1
-        status = result.status if result.status in self.by_status else "lost"
-        self.by_status[status] += 1
+        self.by_status[FrameStatus(result.status).value] += 1
         self.by_direction[result.direction.value] += 1
         self._track_departure(index, t, result.departure)
         if self._csv is None and self._spool is None:
@@ -243,7 +242,7 @@ class TelemetryRecorder:
     def summary(self) -> dict[str, Any]:
         """Return the per-video counters (frames, statuses, direction time, events)."""
         self._close_event()
-        detected = self.frames - self.by_status["lost"]
+        detected = self.frames - self.by_status[FrameStatus.LOST.value]
         return {
             "schema_version": SCHEMA_VERSION,
             "frames_total": self.frames,

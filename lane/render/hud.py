@@ -22,7 +22,7 @@ import numpy as np
 from ..config import HudConfig
 from ..io.frames import drawable
 from ..io.yuv import blend_terms, yuv_colour
-from ..result import Departure, Direction, FrameResult, Line
+from ..result import Departure, Direction, FrameResult, FrameStatus, Line
 from .text import HudText, hud_text
 
 FONT = cv2.FONT_HERSHEY_SIMPLEX
@@ -365,7 +365,7 @@ def draw_hud(frame, result: FrameResult, *, cfg: HudConfig | None = None, text: 
     if poly is not None and len(poly) >= 3 and result.detected:
         if result.departure is not Departure.NONE:
             colour = RED
-        elif result.status == "measured":
+        elif result.status is FrameStatus.MEASURED:
             colour = (0, 200, 0)
         else:
             colour = AMBER

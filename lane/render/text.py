@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from ..result import Departure, Direction, FrameResult, Line, LineType
+from ..result import Departure, Direction, FrameResult, FrameStatus, Line, LineType
 
 TITLES = {
     Direction.STRAIGHT: "Keep Straight Ahead",
@@ -91,18 +91,18 @@ def hud_text(result: FrameResult) -> HudText:
         text, level = "Lane Departure Left", "alert"
     elif result.departure is Departure.RIGHT:
         text, level = "Lane Departure Right", "alert"
-    elif status == "measured" and result.detected:
+    elif status is FrameStatus.MEASURED and result.detected:
         text, level = "Good Lane Keeping", "ok"
-    elif status in ("partial", "predicted") and result.detected:
+    elif status in (FrameStatus.PARTIAL, FrameStatus.PREDICTED) and result.detected:
         text, level = "Lane Keeping: not confirmed", "warn"
     else:
         text, level = "Lane Lost", "info"
 
     if not result.detected:
         note = ""  # the status line already says the lane is lost
-    elif status == "partial":
+    elif status is FrameStatus.PARTIAL:
         note = "One line measured, one inferred"
-    elif status == "predicted":
+    elif status is FrameStatus.PREDICTED:
         note = "Lane predicted (no markings seen)"
     else:
         note = ""

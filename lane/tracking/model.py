@@ -45,7 +45,7 @@ import numpy as np
 
 from ..config import TrackingConfig
 from ..geometry.road import RoadGeometry
-from ..result import Departure, Direction, LineMeasurement, LineType
+from ..result import Departure, Direction, FrameStatus, LineMeasurement, LineType
 
 Fit = tuple[float, float, float]
 
@@ -78,7 +78,7 @@ class TrackedLane:
 
     Attributes
     ----------
-    status : str
+    status : FrameStatus
         "measured" (both lines measured and accepted), "partial" (one measured, the other
         inferred from the tracked width), "predicted" (bridged on the prediction) or "lost".
     left_fit, right_fit : tuple of 3 float or None
@@ -119,7 +119,7 @@ class TrackedLane:
         Consecutive frames without any accepted line.
     """
 
-    status: str
+    status: FrameStatus
     left_fit: Fit | None
     right_fit: Fit | None
     left_measured: bool
@@ -144,7 +144,7 @@ class TrackedLane:
     @property
     def detected(self) -> bool:
         """A lane is reported (measured, partial or predicted)."""
-        return self.status != "lost"
+        return self.status is not FrameStatus.LOST
 
 
 # --- conversions (pure) -------------------------------------------------------------------

@@ -39,7 +39,7 @@ import numpy as np
 
 from ..config import TrackingConfig
 from ..geometry.road import RoadGeometry
-from ..result import Departure, LaneMeasurement
+from ..result import Departure, FrameStatus, LaneMeasurement
 from .model import (
     CURV,
     EYE,
@@ -191,7 +191,7 @@ class LaneTracker:
             accepted = self._acquire(cand, rejected, events)
         status = self._status(accepted, events)
         self._count(status, accepted, lms, events)
-        if status == "measured":
+        if status is FrameStatus.MEASURED:
             self._refine_scale(cand[0][0], cand[1][0])
         return self._report(status, accepted, geometry, rejected, events)
 
@@ -250,26 +250,26 @@ class LaneTracker:
             return [accepted[1], False], [cand[1], None], [lms[1], None]
         return accepted, cand, lms
 
-    def _status(self, accepted: list[bool], events: list[str]) -> str:
+    def _status(self, accepted: list[bool], events: list[str]) -> FrameStatus:
         """This frame's status; drops the track after ``max_predicted_frames`` bridged frames."""
         if self._x is None:
-            return "lost"
+            return FrameStatus.LOST
         if all(accepted):
-            return "measured"
+            return FrameStatus.MEASURED
         if any(accepted):
-            return "partial"
+            return FrameStatus.PARTIAL
         self._n_predicted += 1
         if self._n_predicted > self.cfg.max_predicted_frames:
             self._x = self._P = None
             events.append("lost")
-            return "lost"
-        return "predicted"
+            return FrameStatus.LOST
+        return FrameStatus.PREDICTED
 
-    def _count(self, status: str, accepted: list[bool], lms, events: list[str]) -> None:
+    def _count(self, status: FrameStatus, accepted: list[bool], lms, events: list[str]) -> None:
         """Bookkeeping after a frame: streaks, unseen sides, line-type evidence."""
         if any(accepted):
             self._n_predicted = 0
-        self._n_measured = self._n_measured + 1 if status == "measured" else 0
+        self._n_measured = self._n_measured + 1 if status is FrameStatus.MEASURED else 0
         if "acquired (one line)" not in events:
             self._missed = [0 if accepted[i] else self._missed[i] + 1 for i in range(2)]
         else:  # the other side was never seen: search for it afresh at once
@@ -464,7 +464,7 @@ class LaneTracker:
         cfg = self.cfg
         s = geometry.m_per_px * self._scale_corr
         types = (self._types[0].kind, self._types[1].kind)
-        if status == "lost":
+        if status is FrameStatus.LOST:
             self._departure.clear()
             return TrackedLane(
                 status=status, left_fit=None, right_fit=None, left_measured=False, right_measured=False,
@@ -480,9 +480,9 @@ class LaneTracker:
         curvature = float(x[CURV]) / (1.0 + slope * slope) ** 1.5
         radius = math.inf if abs(curvature) < cfg.straight_curvature_per_m else 1.0 / abs(curvature)
         departure, ttc = self._departure.update(float(x[OFF]), float(x[RATE]), float(x[WIDTH]))
-        if status == "measured":
+        if status is FrameStatus.MEASURED:
             conf = 0.75 + 0.25 * min(1.0, self._n_measured / 5.0)
-        elif status == "partial":
+        elif status is FrameStatus.PARTIAL:
             conf = cfg.confidence_partial
         else:
             conf = cfg.confidence_predicted * (1.0 - (self._n_predicted - 1) / max(cfg.max_predicted_frames, 1))
