@@ -21,7 +21,6 @@ from typing import Any
 from huey import RedisHuey, SqliteHuey
 from huey.api import Huey, TaskWrapper
 
-from .jobs import JobFolder, JobStatus
 from .settings import data_paths
 from .store import JobStore
 
@@ -33,12 +32,12 @@ log = logging.getLogger("lane.worker")
 # Longest user-facing error message; the traceback goes to the log.
 MAX_ERROR_CHARS = 300
 
-# File names inside a job's folder: ``web.jobs.JobFolder`` owns them (names kept for importers).
-INPUT_NAME = JobFolder.INPUT
-VIDEO_NAME = JobFolder.VIDEO
-TELEMETRY_JSON = JobFolder.TELEMETRY_JSON
-TELEMETRY_CSV = JobFolder.TELEMETRY_CSV
-CAMERA_NAME = JobFolder.CAMERA
+# File names inside a job's folder (the folder is named by the job id, never by the client).
+INPUT_NAME = "input"
+VIDEO_NAME = "output.mp4"
+TELEMETRY_JSON = "telemetry.json"
+TELEMETRY_CSV = "telemetry.csv"
+CAMERA_NAME = "camera.json"
 
 
 @dataclass(frozen=True)
@@ -75,11 +74,15 @@ def make_huey(settings: Mapping[str, Any]) -> tuple[Huey, str]:
 
 
 def job_dir(settings: Mapping[str, Any], job_id: str) -> Path:
-    return JobFolder.of(settings, job_id).root
+    return data_paths(settings)["jobs"] / job_id
 
 
 def remove_job_files(settings: Mapping[str, Any], job_id: str) -> None:
-    JobFolder.of(settings, job_id).remove()
+    folder = job_dir(settings, job_id)
+    # the id comes from our own store, but never let a path step out of the jobs folder
+    if folder.parent != data_paths(settings)["jobs"]:
+        raise ValueError(f"bad job id {job_id!r}")
+    shutil.rmtree(folder, ignore_errors=True)
 
 
 def make_queue(settings: Mapping[str, Any]) -> JobQueue:
@@ -161,7 +164,7 @@ def run_job(job_id: str, *, settings: Mapping[str, Any], store: JobStore, requeu
     if job is None:
         log.info("job %s: not queued any more (deleted, or already taken); skipped", job_id)
         return
-    files = JobFolder.of(settings, job_id)
+    folder = job_dir(settings, job_id)
     progress = _Progress()
     stop, lost = threading.Event(), threading.Event()
     beat = threading.Thread(target=_heartbeat, name=f"heartbeat-{job_id[:8]}", daemon=True,
@@ -174,7 +177,7 @@ def run_job(job_id: str, *, settings: Mapping[str, Any], store: JobStore, requeu
         from lane.io.video import VideoError
 
         options = job.options
-        camera = files.camera if options.get("camera") is not None else None
+        camera = folder / CAMERA_NAME if options.get("camera") is not None else None
         try:
             config = LaneConfig.from_dict(options.get("config"))
         except ValueError as exc:  # checked at upload; the config schema may have changed since
@@ -182,13 +185,13 @@ def run_job(job_id: str, *, settings: Mapping[str, Any], store: JobStore, requeu
             return
         try:
             summary = annotate_video(
-                files.input, files.video,
+                folder / INPUT_NAME, folder / VIDEO_NAME,
                 config=config,
                 camera=camera,
                 preset=options.get("preset") or settings["PRESET"],
                 inset=options.get("inset"),
-                telemetry_json=files.telemetry_json,
-                telemetry_csv=files.telemetry_csv,
+                telemetry_json=folder / TELEMETRY_JSON,
+                telemetry_csv=folder / TELEMETRY_CSV,
                 progress=progress.update,
                 should_cancel=lost.is_set,
                 max_duration_s=settings["MAX_DURATION_S"],
@@ -241,7 +244,7 @@ def enqueue_orphans(store: JobStore, queue: JobQueue) -> int:
     """Enqueue queued jobs that have no task in the queue (queue file lost, crash mid-upload)."""
     waiting = queue.pending_job_ids()
     jobs, _ = store.recent(limit=10_000)
-    orphans = [j.id for j in jobs if j.status == JobStatus.QUEUED and j.id not in waiting]
+    orphans = [j.id for j in jobs if j.status == "queued" and j.id not in waiting]
     for job_id in orphans:
         queue.enqueue(job_id)  # a duplicate is harmless: the second claim finds it not queued
     return len(orphans)
