@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 import pytest
@@ -77,12 +79,23 @@ def test_blank_frames_are_not_detected(make):
     assert res.image_size == (frame.shape[1], frame.shape[0])
 
 
+def as_bgr(frame: np.ndarray) -> np.ndarray:
+    """The same picture as a contiguous (H, W, 3) BGR array."""
+    if frame.ndim == 2 or frame.shape[2] == 1:
+        return cv2.cvtColor(np.ascontiguousarray(frame.reshape(frame.shape[:2])), cv2.COLOR_GRAY2BGR)
+    if frame.shape[2] == 4:
+        return cv2.cvtColor(frame, cv2.COLOR_BGRA2BGR)
+    return np.ascontiguousarray(frame)
+
+
 @pytest.mark.parametrize("make", OTHER_LAYOUTS.values(), ids=OTHER_LAYOUTS.keys())
-def test_other_layouts_never_raise(make):
+def test_other_layouts_find_the_lane_as_the_same_bgr_picture_does(make):
     frame = make()
     res = LanePipeline().process(frame)
-    assert isinstance(res, FrameResult)
+    assert res.detected and res.status == "measured"
     assert res.image_size == (frame.shape[1], frame.shape[0])
+    same = LanePipeline().process(as_bgr(frame))        # the layout changes nothing else
+    assert (res.offset_m, res.radius_m, res.lane_width_m) == (same.offset_m, same.radius_m, same.lane_width_m)
 
 
 @pytest.mark.parametrize("frame", MALFORMED.values(), ids=MALFORMED.keys())
@@ -97,7 +110,8 @@ def test_malformed_array_mid_video_keeps_the_pipeline_usable():
     pipe.process(road())
     with pytest.raises(ValueError):
         pipe.process(np.zeros((360, 640, 2), np.uint8))
-    assert isinstance(pipe.process(road()), FrameResult)
+    res = pipe.process(road())
+    assert res.detected and res.frame_index == 1              # the bad frame was not counted
 
 
 def test_size_changes_mid_video_do_not_crash():
@@ -110,5 +124,8 @@ def test_size_changes_mid_video_do_not_crash():
         else:       # mostly road frames, so the tracker has state to carry across sizes
             frame = synthetic(width_px=w, height_px=h, seed=i, travelled_m=float(i))
         res = pipe.process(frame)
-        assert isinstance(res, FrameResult)
         assert res.image_size == (w, h)
+        # a lost frame reports no numbers; a reported lane has both lines inside its frame size
+        assert res.detected == (res.status != "lost") == (res.offset_m is not None)
+        if res.detected:
+            assert res.left is not None and res.right is not None and math.isfinite(res.offset_m)

@@ -143,14 +143,21 @@ def test_draw_hud_rejects_non_bgr(bad):
         draw_hud(bad, res)
 
 
-def test_tiny_frames_do_not_crash():
-    from lane.io.yuv import I420Frame
+def test_tiny_frames_are_drawn_on_and_clipped():
+    from lane.io.yuv import I420Frame, yuv_colour
+    from lane.render.hud import RED
 
     frame, res = lane_result(64, 36)
-    draw_hud(frame, res)
-    draw_hud(I420Frame.from_bgr(frame), res)
+    yuv = I420Frame.from_bgr(frame)
+    before, y_before = frame.copy(), yuv.y.copy()
+    assert draw_hud(frame, res) is frame and np.any(frame != before)      # drawn on, in place
+    assert draw_hud(yuv, res) is yuv and np.any(yuv.y != y_before)
     _, alarm = lane_result(64, 36, departure=Departure.LEFT)
-    draw_hud(I420Frame(np.zeros((3, 2), np.uint8)), alarm)     # a 2x2 frame: everything clipped
+    tiny = I420Frame(np.zeros((3, 2), np.uint8))                # a 2x2 frame: everything clipped
+    draw_hud(tiny, alarm)
+    # but the departure bar (4 px at least) covers it whole, in the red's own Y, U, V
+    assert [int(p[0, 0]) for p in (tiny.y, tiny.u, tiny.v)] == [int(c) for c in yuv_colour(RED)]
+    assert np.all(tiny.y == tiny.y[0, 0])
 
 
 def test_numbers_are_held_but_warnings_show_at_once():

@@ -80,7 +80,7 @@ def job_dir(settings: Mapping[str, Any], job_id: str) -> Path:
 def remove_job_files(settings: Mapping[str, Any], job_id: str) -> None:
     folder = job_dir(settings, job_id)
     # the id comes from our own store, but never let a path step out of the jobs folder
-    if folder.parent != data_paths(settings)["jobs"]:
+    if folder.parent != data_paths(settings)["jobs"] or job_id in (".", ".."):
         raise ValueError(f"bad job id {job_id!r}")
     shutil.rmtree(folder, ignore_errors=True)
 
