@@ -18,6 +18,7 @@ import os
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -36,7 +37,7 @@ CALLBACK_INTERVAL_S = 0.2
 # Decoded fewer than this share of the expected frames: say the file looks truncated.
 TRUNCATED_SHARE = 0.97
 
-__all__ = ["Cancelled", "VideoError", "EncoderError", "annotate_video", "annotate_image", "describe_camera"]
+__all__ = ["Cancelled", "VideoError", "EncoderError", "annotate_video", "annotate_clip", "annotate_image", "describe_camera"]
 
 
 class Cancelled(Exception):
@@ -191,6 +192,52 @@ def _hud_config(config: LaneConfig, inset: bool | None):
     import dataclasses
 
     return dataclasses.replace(config.hud, inset=inset)
+
+
+def annotate_clip(clip: Any, *, config: LaneConfig | None = None, inset: bool | None = None) -> Any:
+    """Return ``clip`` with the lane, the HUD and the inset drawn on every frame (moviepy).
+
+    For scripts that already edit with moviepy: the pipeline and the HUD on the clip's
+    own RGB frames, with the clip's audio, duration and fps. The tracker follows the lane
+    over time, so render the clip once, in order (``write_videofile``, ``iter_frames``);
+    seeking back restarts the track. A convenience, not the product's path:
+    ``annotate_video`` pipes the decoder's I420 frames through reused buffers with no
+    colour conversion, several times cheaper a frame. moviepy is the caller's import.
+
+    Parameters
+    ----------
+    clip : moviepy VideoClip
+        Any clip with RGB frames and an ``fps`` (a ``VideoFileClip``, a subclip, ...).
+    config : LaneConfig, optional
+        Pipeline and HUD settings.
+    inset : bool, optional
+        Override ``config.hud.inset``.
+
+    Returns
+    -------
+    moviepy VideoClip
+        The annotated clip (``clip.image_transform``): same size, duration, fps and audio.
+    """
+    from .pipeline import LanePipeline
+
+    config = config or LaneConfig()
+    hud_cfg = _hud_config(config, inset)
+    fps = float(getattr(clip, "fps", None) or 25.0)
+    state: dict[str, Any] = {"pipeline": LanePipeline(config, fps=fps), "t": None, "out": None,
+                             "hold": NumberHold(hud_cfg.numbers_hold_s, fps)}
+
+    def annotate(get_frame, t: float) -> np.ndarray:
+        if t == state["t"]:  # moviepy asks some frames twice (size, first frame): one step each
+            return state["out"]
+        if state["t"] is not None and t < state["t"]:   # seeking back: the track's past is gone
+            state["pipeline"].reset()
+        bgr = np.ascontiguousarray(get_frame(t)[..., 2::-1])      # RGB(A) -> BGR, a copy
+        result = state["pipeline"].process(bgr)
+        draw_hud(bgr, result, cfg=hud_cfg, text=state["hold"](hud_text(result)))
+        state["t"], state["out"] = t, np.ascontiguousarray(bgr[..., ::-1])
+        return state["out"]
+
+    return clip.transform(annotate, apply_to=[])
 
 
 def annotate_image(src, dst, *, config: LaneConfig | None = None, camera=None,

@@ -1,10 +1,10 @@
-"""lane.io.clips: the moviepy adapter is the pipeline and the HUD on the clip's frames, audio kept."""
+"""lane.annotate.annotate_clip: the moviepy adapter is the pipeline and the HUD on the clip's frames, audio kept."""
 
 import numpy as np
 import pytest
 
 from lane import LanePipeline
-from lane.io.clips import annotate_clip
+from lane.annotate import annotate_clip
 from lane.io.probe import probe_video
 from lane.render.hud import draw_hud
 from lane.render.text import NumberHold, hud_text
