@@ -98,6 +98,7 @@ def test_upload_runs_to_done_with_progress_and_results(api, clips, tmp_path):
     assert sum(f["detected"] for f in frames) > 0.8 * clips.road_frames
 
 
+@pytest.mark.slow   # a real process and a signal or a whole job: seconds each
 def test_progress_moves_while_the_job_runs(api, clips):
     # a clip of a few seconds' work: the worker writes progress every 0.1 s meanwhile
     job = api.upload(clips.long).get_json()

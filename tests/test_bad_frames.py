@@ -114,6 +114,7 @@ def test_malformed_array_mid_video_keeps_the_pipeline_usable():
     assert res.detected and res.frame_index == 1              # the bad frame was not counted
 
 
+@pytest.mark.slow   # 30 frames at random sizes, each a fresh geometry estimate: seconds
 def test_size_changes_mid_video_do_not_crash():
     rng = np.random.default_rng(SEED)
     pipe = LanePipeline()

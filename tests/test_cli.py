@@ -162,6 +162,7 @@ def test_an_unknown_preset_is_refused_before_any_work(clip, tmp_path):
     assert not (tmp_path / "o.mp4").exists()
 
 
+@pytest.mark.slow   # a real process and a signal or a whole job: seconds each
 @pytest.mark.parametrize("signame", ["SIGINT", "SIGTERM"])
 def test_interrupt_stops_ffmpeg_and_leaves_no_file(tmp_path, signame):
     import signal

@@ -67,6 +67,7 @@ def test_job_queued_while_no_worker_runs_is_processed_when_one_starts(tmp_path, 
     assert final["status"] == "done" and final["attempts"] == 1
 
 
+@pytest.mark.slow   # a real process and a signal or a whole job: seconds each
 def test_job_of_a_killed_worker_is_retried_by_the_next_one(tmp_path, clips):
     data = tmp_path / "data"
     api = Api(make_app(data).test_client())
@@ -100,6 +101,7 @@ def test_job_whose_worker_died_twice_is_failed_with_a_reason(tmp_path, clips):
     assert final["error"] == "the worker processing this video stopped (twice); giving up"
 
 
+@pytest.mark.slow   # a real process and a signal or a whole job: seconds each
 def test_sigterm_puts_the_running_job_back_in_the_queue(tmp_path, clips):
     data = tmp_path / "data"
     api = Api(make_app(data).test_client())
@@ -191,6 +193,7 @@ def test_finished_jobs_past_the_retention_time_are_removed(tmp_path, clips):
     assert store.get(active).status == "queued" and (data / "jobs" / active / "input").exists()
 
 
+@pytest.mark.slow   # a real process and a signal or a whole job: seconds each
 def test_two_worker_processes_run_two_jobs_at_once(tmp_path, clips):
     data = tmp_path / "data"
     api = Api(make_app(data).test_client())
