@@ -144,6 +144,10 @@ def test_camera_calibration_is_applied(api, clips):
     final, _ = api.wait(job["id"])
     assert final["status"] == "done", final["error"]
     assert final["summary"]["processing"]["camera"] == "uploaded calibration"
+    # the downloaded telemetry says the same as the job (lane writes both; the worker edits neither)
+    doc = api.get(final["links"]["telemetry"]).get_json()
+    assert doc["input"]["name"] == final["summary"]["input"]["name"] == "small.mp4"
+    assert doc["processing"]["camera"] == "uploaded calibration"
 
 
 def test_jobs_are_listed_newest_first_in_pages(api, clips):
