@@ -131,7 +131,7 @@ class ThresholdConfig:
     yellow_abs_b: float = 30.0           # yellowness of clearly yellow paint (grey and white are ~0)
     use_joints: bool = True              # a side without paint may follow raised dots + concrete slab joints (Botts' dots roads)
     joint_min_contrast: float = 8.0      # a joint is this much darker than the slab on both sides...
-    joint_noise_share: float = 0.7       # ...and than this share of the texture floor: joints are faint cuts, noise barely passes
+    joint_noise_share: float = 1.0       # ...and than this share of the texture floor (0.7: more joints, less stable)
     joint_min_level: float = 110.0       # ...only on bright road (concrete), out of a 255 bright end; asphalt seams are darker
     bright_ref_quantile: float = 0.995   # the frame's "bright end" (paint, lit cars) that exposure is judged by
     paint_max_fill: float = 0.10         # paint lights <= 6 % of a road view (measured on all videos); noise 15 %+
