@@ -215,4 +215,4 @@ def marking_mask(
     return mask
 
 
-__all__ = ["as_mask", "lane_mask", "marking_half_width_px", "marking_mask", "thin_cues"]
+__all__ = ["as_mask", "lane_mask", "marking_half_width_px", "marking_mask", "percentile_u8", "thin_cues"]
