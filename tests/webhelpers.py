@@ -242,3 +242,30 @@ def redis_url_or_skip() -> str:
     except Exception as exc:  # any failure means: no usable Redis here
         pytest.skip(f"Redis not reachable at {url} ({exc}); start redis-server to test the Redis queue")
     return url
+
+
+def postgres_admin_url() -> str:
+    """The PostgreSQL server the tests may create databases on (LANE_TEST_POSTGRES)."""
+    return os.environ.get("LANE_TEST_POSTGRES", "postgresql://postgres@127.0.0.1:5432/postgres")
+
+
+@contextmanager
+def postgres_database() -> Iterator[str]:
+    """Create a database of its own for this test run, yield its URL, drop it afterwards.
+
+    Skips the test with a message when no PostgreSQL answers (or psycopg is missing).
+    """
+    admin = postgres_admin_url()
+    try:
+        import psycopg
+
+        conn = psycopg.connect(admin, autocommit=True, connect_timeout=3)
+    except Exception as exc:  # any failure means: no usable PostgreSQL here
+        pytest.skip(f"PostgreSQL not reachable at {admin} ({exc}); start it or set LANE_TEST_POSTGRES")
+    name = f"lane_test_{os.getpid()}_{random.Random().randrange(1 << 30):x}"
+    with conn:
+        conn.execute(f'CREATE DATABASE "{name}"')
+        try:
+            yield admin.rsplit("/", 1)[0] + f"/{name}"
+        finally:
+            conn.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')

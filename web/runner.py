@@ -36,7 +36,7 @@ WORKER_STOP_TIMEOUT_S = 20.0
 # Restart delays for a worker that keeps dying, s (doubling up to the cap).
 RESTART_DELAY_S, RESTART_DELAY_MAX_S = 1.0, 30.0
 # Settings the worker never needs; kept off its command line (visible in ps).
-PRIVATE_SETTINGS = {"API_TOKEN"}
+PRIVATE_SETTINGS = {"API_TOKEN", "WORKER_TOKEN"}
 
 
 class WorkerSupervisor(threading.Thread):

@@ -13,7 +13,7 @@ from flask import Flask, abort, current_app
 
 from .errors import ApiError, _is_api_request
 from .settings import ensure_data_dir
-from .store import Job, JobStore
+from .store import Job, JobStore, open_store
 from .tasks import JobQueue, make_queue
 
 EXTENSION = "lane"
@@ -32,7 +32,7 @@ class Services:
 
 def init_services(app: Flask) -> Services:
     paths = ensure_data_dir(app.config)
-    services = Services(store=JobStore(paths["db"]), queue=make_queue(app.config),
+    services = Services(store=open_store(app.config), queue=make_queue(app.config),
                         data_dir=paths["root"], jobs_dir=paths["jobs"], tmp_dir=paths["tmp"])
     app.extensions[EXTENSION] = services
     return services

@@ -49,6 +49,15 @@ def _positive(kind: Callable[[Any], Any]) -> Callable[[Any], Any]:
     return parse
 
 
+def _non_negative(value: Any) -> float:
+    if isinstance(value, bool):
+        raise ValueError("expected a number")
+    number = float(value)
+    if number < 0:
+        raise ValueError("must be 0 or more")
+    return number
+
+
 def _port(value: Any) -> int:
     port = int(value)
     if not 0 <= port <= 65535:
@@ -104,6 +113,17 @@ SETTINGS: tuple[Setting, ...] = (
     Setting("PRESET", "veryfast", _text, "default x264 preset for the annotated video"),
     Setting("PROGRESS_INTERVAL_S", 0.5, _positive(float),
             "a running job writes progress and heartbeat this often: smooth bars, few writes"),
+    Setting("DATABASE_URL", "", _text,
+            "empty: the job store is SQLite in the data dir; postgresql://...: PostgreSQL (many machines)",
+            "--database-url"),
+    Setting("SERVER_URL", "", _text,
+            "a worker with no shared disk: the web app's URL, files go over HTTP (needs WORKER_TOKEN)"),
+    Setting("WORKER_TOKEN", None, _optional_text,
+            "secret of /internal (worker file transfer); set on the web app and its remote workers; env only"),
+    Setting("SEGMENT_S", 120.0, _non_negative,
+            "videos longer than this are split into segments of about this length, one task each (0: never)"),
+    Setting("SEGMENT_LEAD_S", 3.0, _non_negative,
+            "a segment tracks this much video before its start without writing it, so the seam has settled"),
 )
 
 BY_NAME = {s.name: s for s in SETTINGS}

@@ -22,7 +22,7 @@ from huey import RedisHuey, SqliteHuey
 from huey.api import Huey, TaskWrapper
 
 from .settings import data_paths
-from .store import JobStore
+from .store import JobStore, open_store
 
 log = logging.getLogger("lane.worker")
 
@@ -88,7 +88,7 @@ def remove_job_files(settings: Mapping[str, Any], job_id: str) -> None:
 def make_queue(settings: Mapping[str, Any]) -> JobQueue:
     """Build the queue and register the job task on it (same code for SQLite and Redis)."""
     huey, backend = make_huey(settings)
-    store = JobStore(data_paths(settings)["db"])
+    store = open_store(settings)
     frozen = dict(settings)
 
     def process_job(job_id: str) -> None:
@@ -137,14 +137,17 @@ class _Progress:
 def _heartbeat(store: JobStore, job_id: str, lease: str, progress: _Progress,
                stop: threading.Event, lost: threading.Event, interval_s: float) -> None:
     """Write progress and liveness until stopped; flag ``lost`` when the job was taken away."""
-    while not stop.wait(interval_s):
-        done, total = progress.latest()
-        try:
-            if not store.heartbeat(job_id, lease, frames_done=done, frames_total=total):
-                lost.set()  # deleted by the user, or reclaimed after a stall: stop working on it
-                return
-        except Exception:  # a locked or busy database must not kill the run; retry next beat
-            log.exception("job %s: heartbeat write failed", job_id)
+    try:
+        while not stop.wait(interval_s):
+            done, total = progress.latest()
+            try:
+                if not store.heartbeat(job_id, lease, frames_done=done, frames_total=total):
+                    lost.set()  # deleted by the user, or reclaimed after a stall: stop working on it
+                    return
+            except Exception:  # a locked or busy database must not kill the run; retry next beat
+                log.exception("job %s: heartbeat write failed", job_id)
+    finally:
+        store.close()  # this thread's connection (PostgreSQL)
 
 
 def _short(exc: BaseException) -> str:

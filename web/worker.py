@@ -27,7 +27,7 @@ from typing import Any
 from huey.consumer import Consumer, Scheduler
 
 from .settings import ensure_data_dir, load_settings
-from .store import JobStore
+from .store import JobStore, open_store
 from .tasks import JobQueue, die_with_parent, enqueue_orphans, make_queue, reclaim_stale_jobs, remove_expired
 
 log = logging.getLogger("lane.worker")
@@ -109,7 +109,7 @@ def run_worker(settings: Mapping[str, Any]) -> int:
     """Run the consumer until a signal stops it; return the exit status."""
     paths = ensure_data_dir(settings)
     queue = make_queue(settings)
-    store = JobStore(paths["db"])
+    store = open_store(settings)
     processes = settings["WORKERS"]
     orphans = enqueue_orphans(store, queue)
     if orphans:
@@ -135,6 +135,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--data-dir", help="data folder (LANE_DATA_DIR, default ./instance)")
     parser.add_argument("--workers", type=int, help="job processes (LANE_WORKERS, default 1)")
     parser.add_argument("--queue", help="redis:// URL, or empty for SQLite in the data dir (LANE_QUEUE)")
+    parser.add_argument("--database-url", help="postgresql:// URL, or empty for SQLite in the data dir "
+                                               "(LANE_DATABASE_URL)")
+    parser.add_argument("--server-url", help="the web app's URL: no shared disk, files over HTTP with "
+                                             "LANE_WORKER_TOKEN; the data dir is then scratch (LANE_SERVER_URL)")
     parser.add_argument("--settings-json", help=argparse.SUPPRESS)  # how app.py hands over its settings
     return parser
 
@@ -146,7 +150,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.settings_json:
             settings = json.loads(args.settings_json)
         else:
-            settings = load_settings({"DATA_DIR": args.data_dir, "WORKERS": args.workers, "QUEUE": args.queue})
+            settings = load_settings({"DATA_DIR": args.data_dir, "WORKERS": args.workers, "QUEUE": args.queue,
+                                      "DATABASE_URL": args.database_url, "SERVER_URL": args.server_url})
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
