@@ -13,7 +13,7 @@ from typing import Any
 
 from flask import Flask
 
-from web import api, pages
+from web import api, internal, pages
 from web.errors import register_error_handlers
 from web.services import init_services
 from web.settings import BY_NAME, load_settings
@@ -43,6 +43,7 @@ def create_app(test_config: Mapping[str, Any] | None = None) -> Flask:
     init_services(app)
     app.register_blueprint(pages.bp)
     app.register_blueprint(api.bp)
+    app.register_blueprint(internal.bp)
     register_error_handlers(app)
     return app
 

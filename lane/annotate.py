@@ -45,7 +45,8 @@ def annotate_video(src, dst, *, config: LaneConfig | None = None, camera=None, p
                    inset: bool | None = None, telemetry_json=None, telemetry_csv=None,
                    progress: Callable[[int, int | None], None] | None = None,
                    should_cancel: Callable[[], bool] | None = None,
-                   max_duration_s: float | None = None) -> dict:
+                   max_duration_s: float | None = None, start_frame: int = 0, lead_in: int = 0,
+                   frames: int | None = None, audio: bool = True) -> dict:
     """Write an annotated H.264 copy of ``src`` to ``dst`` and return the video's summary.
 
     Parameters
@@ -74,6 +75,15 @@ def annotate_video(src, dst, *, config: LaneConfig | None = None, camera=None, p
         Polled about every ``CALLBACK_INTERVAL_S``; True stops the job (``Cancelled``).
     max_duration_s : float, optional
         Process only the first seconds of the video (a warning says so).
+    start_frame, frames : int, optional
+        Write only frames ``[start_frame, start_frame + frames)`` (``frames`` None: to the
+        end) of a constant-rate video: one segment of a split job. Telemetry keeps the
+        video's own frame indices and times.
+    lead_in : int
+        Frames before ``start_frame`` that are tracked but not written, so the tracker
+        has settled when the first written frame comes (a segment's seam).
+    audio : bool
+        Mux the source's audio (a segment leaves it to the join).
 
     Returns
     -------
@@ -102,16 +112,21 @@ def annotate_video(src, dst, *, config: LaneConfig | None = None, camera=None, p
         hud_cfg = dataclasses.replace(hud_cfg, inset=inset)
     undistort = _undistorter(camera, info.width, info.height)
     pipeline = LanePipeline(config)
+    first = max(start_frame - lead_in, 0)
+    lead_in = start_frame - first
     total = estimate_total(info, max_duration_s)
+    if start_frame or frames is not None:
+        total = frames if frames is not None else (None if total is None else max(total - start_frame, 0))
     warnings: list[str] = []
     if max_duration_s is not None and info.duration_s and info.duration_s > max_duration_s + 1e-3:
         warnings.append(f"only the first {max_duration_s:g} s of {info.duration_s:.1f} s were processed")
 
-    reader = FrameReader(src, info, max_duration_s=max_duration_s, i420=True)
+    reader = FrameReader(src, info, max_duration_s=max_duration_s, i420=True, start_frame=first,
+                         max_frames=None if frames is None else lead_in + frames)
     writer = telemetry = None
     try:
         writer = FrameWriter(dst, width=info.width, height=info.height, fps=info.fps, preset=preset,
-                             audio_src=src if info.has_audio else None,
+                             audio_src=src if info.has_audio and audio else None,
                              audio_copy=info.audio_codec == "aac", max_duration_s=max_duration_s,
                              on_written=reader.release, sar=info.sar)
         telemetry = TelemetryRecorder(fps=info.fps, json_path=telemetry_json, csv_path=telemetry_csv)
@@ -131,8 +146,12 @@ def annotate_video(src, dst, *, config: LaneConfig | None = None, camera=None, p
                 reader.release(frame)
                 frame = I420Frame.from_bgr(straight) if isinstance(frame, I420Frame) else straight
             result = pipeline.process(frame)
-            draw_hud(frame, result, cfg=hud_cfg, text=hold(hud_text(result)))
-            telemetry.add(index, result)
+            text = hold(hud_text(result))
+            if index < lead_in:  # the lead-in: tracked, never written
+                reader.release(frame)
+                continue
+            draw_hud(frame, result, cfg=hud_cfg, text=text)
+            telemetry.add(first + index, result)
             writer.write(frame)
             done += 1
         warnings += reader.warnings
@@ -158,7 +177,7 @@ def annotate_video(src, dst, *, config: LaneConfig | None = None, camera=None, p
         "output": {"width": out_w, "height": out_h, "fps": round(info.fps, 4), "frames": done,
                    "codec": "h264", "pix_fmt": "yuv420p",
                    "padded": (out_w, out_h) != (info.width, info.height), "sar": info.sar,
-                   "has_audio": info.has_audio},
+                   "has_audio": info.has_audio and audio},
         "processing": {"seconds": round(seconds, 3), "fps": round(done / seconds, 2) if seconds else None,
                        "preset": preset, "inset": hud_cfg.inset, "camera": camera_label(camera),
                        "pipeline": {"version": __version__, "config": config.to_dict()}},

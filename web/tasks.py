@@ -1,17 +1,16 @@
 """The queue (a huey instance, SQLite or Redis) and the job function its workers run.
 
 The web process builds the same queue to enqueue and count; only worker processes run
-``run_job``. Nothing here imports Flask or request state, and ``lane.annotate`` is
+the tasks: ``process_job`` (``web.jobrun.run_job``) and ``process_segment`` (one segment
+of a split video, ``web.segments.run_segment``). Nothing here imports Flask or request state, and ``lane.annotate`` is
 imported inside the job so the web process never loads the pipeline.
 """
 
 from __future__ import annotations
 
 import logging
-import secrets
 import shutil
 import signal
-import threading
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -21,24 +20,16 @@ from typing import Any
 from huey import RedisHuey, SqliteHuey
 from huey.api import Huey, TaskWrapper
 
+from .jobrun import CAMERA_NAME, INPUT_NAME, TELEMETRY_CSV, TELEMETRY_JSON, VIDEO_NAME, run_job
 from .settings import data_paths
 from .store import JobStore, open_store
+from .transfer import job_files
 
 log = logging.getLogger("lane.worker")
 
-# A running job writes progress and heartbeat every PROGRESS_INTERVAL_S (settings).
-# Progress callbacks come faster; only the latest numbers are written, so the database
-# sees a few small writes a second whatever the frame rate.
-# Longest user-facing error message; the traceback goes to the log.
-MAX_ERROR_CHARS = 300
-
-# File names inside a job's folder (the folder is named by the job id, never by the client).
-INPUT_NAME = "input"
-VIDEO_NAME = "output.mp4"
-TELEMETRY_JSON = "telemetry.json"
-TELEMETRY_CSV = "telemetry.csv"
-CAMERA_NAME = "camera.json"
-
+# the job folder's file names live in web.jobrun; the views import them from here
+__all__ = ["CAMERA_NAME", "INPUT_NAME", "TELEMETRY_CSV", "TELEMETRY_JSON", "VIDEO_NAME", "JobQueue",
+           "enqueue_orphans", "make_queue", "reclaim_stale_jobs", "remove_expired", "remove_job_files"]
 
 @dataclass(frozen=True)
 class JobQueue:
@@ -46,10 +37,14 @@ class JobQueue:
 
     huey: Huey
     process_job: TaskWrapper
+    process_segment: TaskWrapper
     backend: str  # "sqlite" or "redis"
 
     def enqueue(self, job_id: str) -> None:
         self.process_job(job_id)
+
+    def enqueue_segment(self, job_id: str, idx: int) -> None:
+        self.process_segment(job_id, idx)
 
     def depth(self) -> int:
         """Tasks waiting in the queue (not counting the ones being run)."""
@@ -86,18 +81,37 @@ def remove_job_files(settings: Mapping[str, Any], job_id: str) -> None:
 
 
 def make_queue(settings: Mapping[str, Any]) -> JobQueue:
-    """Build the queue and register the job task on it (same code for SQLite and Redis)."""
+    """Build the queue and register the job tasks on it (same code for SQLite and Redis)."""
     huey, backend = make_huey(settings)
     store = open_store(settings)
     frozen = dict(settings)
+    files = job_files(frozen) if not frozen.get("SERVER_URL") or frozen.get("WORKER_TOKEN") else None
+
+    def on_gone(job_id: str) -> None:
+        if files is not None and not files.remote:
+            remove_job_files(frozen, job_id)
 
     def process_job(job_id: str) -> None:
-        run_job(job_id, settings=frozen, store=store, requeue=lambda jid: queue.enqueue(jid))
+        run_job(job_id, settings=frozen, store=store, files=_need(files), requeue=lambda jid: queue.enqueue(jid),
+                enqueue_segment=lambda jid, idx: queue.enqueue_segment(jid, idx), on_gone=on_gone)
+
+    def process_segment(job_id: str, idx: int) -> None:
+        from .segments import run_segment
+
+        run_segment(job_id, idx, settings=frozen, store=store, files=_need(files),
+                    enqueue_segment=lambda jid, i: queue.enqueue_segment(jid, i), on_gone=on_gone)
 
     task = huey.task(name="process_job")(process_job)
+    segment_task = huey.task(name="process_segment")(process_segment)
     huey.on_startup(name="die_with_consumer")(die_with_parent)
-    queue = JobQueue(huey=huey, process_job=task, backend=backend)
+    queue = JobQueue(huey=huey, process_job=task, process_segment=segment_task, backend=backend)
     return queue
+
+
+def _need(files):
+    if files is None:
+        raise ValueError("SERVER_URL is set but WORKER_TOKEN is not: the web app needs it from workers")
+    return files
 
 
 def die_with_parent() -> None:
@@ -117,132 +131,20 @@ def die_with_parent() -> None:
         pass  # not Linux: the stale-heartbeat path still recovers the job
 
 
-class _Progress:
-    """Latest progress reported by the pipeline, written out by the heartbeat thread."""
-
-    def __init__(self) -> None:
-        self.lock = threading.Lock()
-        self.done: int | None = None
-        self.total: int | None = None
-
-    def update(self, done: int, total: int | None) -> None:
-        with self.lock:
-            self.done, self.total = done, total
-
-    def latest(self) -> tuple[int | None, int | None]:
-        with self.lock:
-            return self.done, self.total
-
-
-def _heartbeat(store: JobStore, job_id: str, lease: str, progress: _Progress,
-               stop: threading.Event, lost: threading.Event, interval_s: float) -> None:
-    """Write progress and liveness until stopped; flag ``lost`` when the job was taken away."""
-    try:
-        while not stop.wait(interval_s):
-            done, total = progress.latest()
-            try:
-                if not store.heartbeat(job_id, lease, frames_done=done, frames_total=total):
-                    lost.set()  # deleted by the user, or reclaimed after a stall: stop working on it
-                    return
-            except Exception:  # a locked or busy database must not kill the run; retry next beat
-                log.exception("job %s: heartbeat write failed", job_id)
-    finally:
-        store.close()  # this thread's connection (PostgreSQL)
-
-
-def _short(exc: BaseException) -> str:
-    text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-    return text[:MAX_ERROR_CHARS]
-
-
-def run_job(job_id: str, *, settings: Mapping[str, Any], store: JobStore, requeue) -> None:
-    """Process one job: claim it, annotate the video, record the result.
-
-    Never raises for a failing video: the job becomes ``failed`` with a short message
-    and the traceback is logged, so the worker goes on with the next job. A shutdown
-    (``KeyboardInterrupt`` from the consumer) puts the job back in the queue.
-    """
-    lease = secrets.token_hex(8)
-    job = store.claim(job_id, lease)
-    if job is None:
-        log.info("job %s: not queued any more (deleted, or already taken); skipped", job_id)
-        return
-    folder = job_dir(settings, job_id)
-    progress = _Progress()
-    stop, lost = threading.Event(), threading.Event()
-    beat = threading.Thread(target=_heartbeat, name=f"heartbeat-{job_id[:8]}", daemon=True,
-                            args=(store, job_id, lease, progress, stop, lost, settings["PROGRESS_INTERVAL_S"]))
-    beat.start()
-    log.info("job %s: started (attempt %d)", job_id, job.attempts)
-    try:
-        from lane.annotate import Cancelled, annotate_video
-        from lane.config import LaneConfig
-        from lane.io.video import VideoError
-
-        options = job.options
-        camera = folder / CAMERA_NAME if options.get("camera") is not None else None
-        try:
-            config = LaneConfig.from_dict(options.get("config"))
-        except ValueError as exc:  # checked at upload; the config schema may have changed since
-            store.fail(job_id, lease, f"bad options: {_short(exc)}")
-            return
-        try:
-            summary = annotate_video(
-                folder / INPUT_NAME, folder / VIDEO_NAME,
-                config=config,
-                camera=camera,
-                preset=options.get("preset") or settings["PRESET"],
-                inset=options.get("inset"),
-                telemetry_json=folder / TELEMETRY_JSON,
-                telemetry_csv=folder / TELEMETRY_CSV,
-                progress=progress.update,
-                should_cancel=lost.is_set,
-                max_duration_s=settings["MAX_DURATION_S"],
-            )
-        except Cancelled:
-            log.info("job %s: stopped (deleted or taken over)", job_id)
-            if store.get(job_id) is None:
-                remove_job_files(settings, job_id)  # the DELETE may have raced our writes
-            return
-        except VideoError as exc:
-            # the user's file: say what is wrong with it, no traceback needed
-            log.warning("job %s: failed: %s", job_id, exc)
-            store.fail(job_id, lease, _short(exc))
-            return
-        if isinstance(summary.get("input"), dict):
-            summary["input"]["name"] = job.input.get("filename")  # theirs, not our stored name
-        if isinstance(summary.get("processing"), dict) and summary["processing"].get("camera"):
-            summary["processing"]["camera"] = "uploaded calibration"  # not a server path
-        done, _ = progress.latest()
-        if not store.finish(job_id, lease, summary=summary, frames_done=done):
-            log.info("job %s: finished but no longer ours (deleted?)", job_id)
-            if store.get(job_id) is None:
-                remove_job_files(settings, job_id)
-            return
-        log.info("job %s: done (%s frames)", job_id, done)
-    except KeyboardInterrupt:
-        # the consumer is shutting down: hand the job back so the next start runs it
-        log.warning("job %s: interrupted by shutdown; queued again", job_id)
-        if store.release(job_id, lease):
-            requeue(job_id)
-        raise
-    except Exception as exc:  # a bug, a broken encoder, a calibration that does not fit: this job
-        # fails with a short reason, the traceback goes to the log, the worker lives on
-        log.exception("job %s: failed", job_id)
-        store.fail(job_id, lease, f"processing failed: {_short(exc)}")
-    finally:
-        stop.set()
-        beat.join(timeout=5)
-
-
 def reclaim_stale_jobs(store: JobStore, queue: JobQueue, settings: Mapping[str, Any]) -> None:
-    """Re-queue (once) or fail runs whose worker stopped sending heartbeats."""
+    """Re-queue (once) or fail runs (and segments) whose worker stopped sending heartbeats."""
     requeued, failed = store.reclaim_stale(lease_s=settings["JOB_LEASE_S"])
     for job_id in requeued:
         log.warning("job %s: its worker stopped responding; queued again", job_id)
         queue.enqueue(job_id)
     for job_id in failed:
         log.error("job %s: its worker stopped responding twice; marked failed", job_id)
+    segments, failed = store.reclaim_stale_segments(lease_s=settings["JOB_LEASE_S"])
+    for job_id, idx in segments:
+        log.warning("job %s: the worker of segment %d stopped responding; queued again", job_id, idx)
+        queue.enqueue_segment(job_id, idx)
+    for job_id in failed:
+        log.error("job %s: a segment's worker stopped responding twice; marked failed", job_id)
 
 
 def enqueue_orphans(store: JobStore, queue: JobQueue) -> int:

@@ -200,7 +200,8 @@ def accept_upload(upload: FileStorage | None, options_text: str | None, *,
         input_meta = {**names, "size": size, "content_type": upload.mimetype or None,
                       "duration": meta["duration_s"], "fps": meta["fps"], "width": meta["width"],
                       "height": meta["height"], "frame_count": meta["frame_count"], "codec": meta["codec"],
-                      "has_audio": meta["has_audio"], "rotation": meta["rotation"]}
+                      "has_audio": meta["has_audio"], "rotation": meta["rotation"],
+                      "variable_fps": meta["variable_fps"], "audio_codec": meta["audio_codec"]}
         frames_total = meta["frame_count"]
         if frames_total is not None:
             frames_total = min(frames_total, int(settings["MAX_DURATION_S"] * meta["fps"]) + 1)

@@ -1,8 +1,10 @@
 """The worker process: a huey consumer running jobs, plus periodic maintenance.
 
-``python -m web.worker [--data-dir DIR] [--workers N] [--queue URL]`` runs one on its own
-(for instance on another machine sharing a Redis queue and the data folder); ``python
-app.py`` starts one next to the web server. SIGTERM stops it at once: running jobs are
+``python -m web.worker [--data-dir DIR] [--workers N] [--queue URL] [--database-url URL]
+[--server-url URL]`` runs one on its own; ``python app.py`` starts one next to the web
+server. On another machine it needs the Redis queue, the PostgreSQL job store, the web
+app's URL and ``LANE_WORKER_TOKEN``; its data dir is then only scratch (files go over
+HTTP, ``web.transfer``), see docs/deployment.md. SIGTERM stops it at once: running jobs are
 interrupted and put back in the queue, so the next start processes them. SIGINT (Ctrl-C)
 lets running jobs finish first; a second Ctrl-C stops at once.
 
@@ -18,6 +20,7 @@ import json
 import logging
 import os
 import secrets
+import shutil
 import socket
 import sys
 import time
@@ -67,7 +70,8 @@ class Maintenance:
             self.store.beat_worker(self.worker_id, pid=os.getpid(), host=socket.gethostname(),
                                    processes=self.processes, started_at=self.started_at)
             reclaim_stale_jobs(self.store, self.queue, self.settings)
-            if now >= self.next_cleanup:
+            # a worker without the web app's disk leaves retention to the web app (web.internal)
+            if now >= self.next_cleanup and not self.settings.get("SERVER_URL"):
                 self.next_cleanup = now + CLEANUP_EVERY_S
                 removed = remove_expired(self.store, self.settings)
                 if removed:
@@ -108,6 +112,9 @@ class MaintainedConsumer(Consumer):
 def run_worker(settings: Mapping[str, Any]) -> int:
     """Run the consumer until a signal stops it; return the exit status."""
     paths = ensure_data_dir(settings)
+    if settings.get("SERVER_URL"):
+        # the data dir is only scratch: what a killed run left there goes now
+        shutil.rmtree(paths["root"] / "scratch", ignore_errors=True)
     queue = make_queue(settings)
     store = open_store(settings)
     processes = settings["WORKERS"]

@@ -132,14 +132,24 @@ class TelemetryRecorder:
     def add(self, index: int, result: FrameResult) -> None:
         """Record one frame (frames must come in order)."""
         t = index / self.fps
-        self.frames += 1
-        status = result.status if result.status in self.by_status else "lost"
-        self.by_status[status] += 1
-        self.by_direction[result.direction.value] += 1
-        self._track_departure(index, t, result.departure)
+        self._count(index, t, result.status, result.direction.value, result.departure)
         if self._csv is None and self._spool is None:
             return
-        rec = frame_record(index, t, result)
+        self._write(frame_record(index, t, result))
+
+    def add_record(self, rec: dict[str, Any]) -> None:
+        """Record one frame given as its JSON record (joining the telemetry of segments)."""
+        self._count(rec["index"], rec["time_s"], rec["status"], rec["direction"],
+                    Departure(rec["departure"]))
+        self._write(rec)
+
+    def _count(self, index: int, t: float, status: str, direction: str, departure: Departure) -> None:
+        self.frames += 1
+        self.by_status[status if status in self.by_status else "lost"] += 1
+        self.by_direction[direction] += 1
+        self._track_departure(index, t, departure)
+
+    def _write(self, rec: dict[str, Any]) -> None:
         if self._csv is not None:
             self._csv.writerow(csv_row(rec))
         if self._spool is not None:

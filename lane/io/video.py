@@ -409,10 +409,15 @@ class FrameReader:
         Frame buffers shared by decoder, pipeline and encoder.
     i420 : bool
         Yield even-sized frames as ``I420Frame`` (no conversion); BGR arrays otherwise.
+    start_frame : int
+        First frame to decode (constant-rate input; the index yielded still counts from 0).
+    max_frames : int, optional
+        Stop after this many frames.
     """
 
     def __init__(self, path, info: VideoInfo, *, max_duration_s: float | None = None,
-                 stall_timeout_s: float = 60.0, pool_size: int = POOL_SIZE, i420: bool = False):
+                 stall_timeout_s: float = 60.0, pool_size: int = POOL_SIZE, i420: bool = False,
+                 start_frame: int = 0, max_frames: int | None = None):
         self.info = info
         # Even sizes come through the pipe as yuv420p (half the bytes) and are converted
         # by OpenCV, several times faster than ffmpeg's bgr24 conversion, or not at all
@@ -427,7 +432,13 @@ class FrameReader:
             # one decoder thread keeps up with the encoder and, on a machine the encoder
             # already fills, costs ~2 ms less CPU a 720p frame than frame threading
             cmd += ["-threads", "1"]
+        if start_frame:
+            # accurate input seek: decoding starts at the keyframe before and drops every
+            # frame before this time, half a frame ahead of the wanted one (rounding-proof)
+            cmd += ["-ss", f"{(start_frame - 0.5) / info.fps:.6f}"]
         cmd += ["-i", str(path), "-map", "0:v:0", "-an", "-sn", "-dn"]
+        if max_frames is not None:
+            cmd += ["-frames:v", str(max_frames)]
         if info.variable_fps:
             cmd += ["-vf", f"fps={fps_fraction(info.fps)}"]
         else:
