@@ -6,112 +6,17 @@ from __future__ import annotations
 
 import io
 import json
-import secrets
 import socket
-import subprocess
-import sys
 import threading
-import time
 import urllib.request
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 
-import pytest
-from werkzeug.datastructures import FileStorage, MultiDict
-from werkzeug.test import encode_multipart
-
-from tests.webhelpers import (
-    ROOT,
-    WAIT_S,
-    free_port,
-    make_app,
-    postgres_database,
-    redis_url_or_skip,
-    stop_process,
-    worker_env,
-)
+from tests.webhelpers import TOKEN, make_app, remote_worker, upload, wait_done, web_app
 from web.store import JobStore
 
+# fixtures: clips, services (a Redis queue name and a PostgreSQL database of the test's own)
 pytest_plugins = ("tests.webfixtures",)
 
-TOKEN = "worker-" + secrets.token_hex(8)
-
-
-@pytest.fixture
-def services():
-    """A Redis queue name and a PostgreSQL database of this test's own, both removed after."""
-    redis_url = redis_url_or_skip()
-    import redis
-
-    name = f"lane-test-{secrets.token_hex(4)}"
-    with postgres_database() as db_url:
-        yield {"QUEUE": redis_url, "QUEUE_NAME": name, "DATABASE_URL": db_url, "WORKER_TOKEN": TOKEN}
-    client = redis.Redis.from_url(redis_url)
-    for key in client.scan_iter(match=f"*{name}*"):
-        client.delete(key)
-
-
-@contextmanager
-def web_app(data: Path, log: Path, **settings) -> Iterator[str]:
-    port = free_port()
-    with open(log, "ab") as out:
-        proc = subprocess.Popen([sys.executable, "app.py", "--no-worker", "--port", str(port), "--data-dir", str(data)],
-                                cwd=ROOT, env=worker_env(**settings), stdout=out, stderr=subprocess.STDOUT,
-                                start_new_session=True)
-        try:
-            url = f"http://127.0.0.1:{port}"
-            deadline = time.monotonic() + WAIT_S
-            while True:
-                try:
-                    urllib.request.urlopen(url + "/api/health", timeout=2).close()
-                    break
-                except OSError:
-                    assert proc.poll() is None and time.monotonic() < deadline, log.read_text()[-3000:]
-                    time.sleep(0.1)
-            yield url
-        finally:
-            stop_process(proc)
-
-
-@contextmanager
-def remote_worker(scratch: Path, log: Path, server_url: str, **settings) -> Iterator[subprocess.Popen]:
-    with open(log, "ab") as out:
-        proc = subprocess.Popen([sys.executable, "-m", "web.worker", "--data-dir", str(scratch)], cwd=ROOT,
-                                env=worker_env(SERVER_URL=server_url, **settings), stdout=out,
-                                stderr=subprocess.STDOUT, start_new_session=True)
-        try:
-            store = JobStore(settings["DATABASE_URL"])
-            deadline = time.monotonic() + WAIT_S
-            while not any(w["pid"] == proc.pid for w in store.live_workers(within_s=30)):
-                assert proc.poll() is None and time.monotonic() < deadline, log.read_text()[-3000:]
-                time.sleep(0.05)
-            store.close()
-            yield proc
-        finally:
-            stop_process(proc)
-
-
-def upload(url: str, path: Path, options: str | None = None) -> dict:
-    form = {"video": FileStorage(io.BytesIO(path.read_bytes()), filename=path.name)}
-    if options:
-        form["options"] = options
-    boundary, body = encode_multipart(MultiDict(form))
-    req = urllib.request.Request(url + "/api/jobs", data=body, method="POST",
-                                 headers={"Content-Type": f"multipart/form-data; boundary={boundary}"})
-    with urllib.request.urlopen(req, timeout=30) as r:
-        return json.load(r)
-
-
-def wait_done(url: str, job_id: str) -> dict:
-    deadline = time.monotonic() + WAIT_S * 2
-    while True:
-        with urllib.request.urlopen(f"{url}/api/jobs/{job_id}", timeout=10) as r:
-            job = json.load(r)
-        if job["status"] in ("done", "failed"):
-            return job
-        assert time.monotonic() < deadline, job
-        time.sleep(0.05)
 
 
 def leftovers(scratch: Path) -> list[str]:

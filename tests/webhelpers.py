@@ -269,3 +269,73 @@ def postgres_database() -> Iterator[str]:
             yield admin.rsplit("/", 1)[0] + f"/{name}"
         finally:
             conn.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+
+
+# --- the many-machine mode: web app and workers as separate processes -------------------
+
+# The worker token of the many-machine tests.
+TOKEN = "worker-test-token"
+
+
+@contextmanager
+def web_app(data: Path, log: Path, **settings) -> Iterator[str]:
+    port = free_port()
+    with open(log, "ab") as out:
+        proc = subprocess.Popen([sys.executable, "app.py", "--no-worker", "--port", str(port), "--data-dir", str(data)],
+                                cwd=ROOT, env=worker_env(**settings), stdout=out, stderr=subprocess.STDOUT,
+                                start_new_session=True)
+        try:
+            url = f"http://127.0.0.1:{port}"
+            deadline = time.monotonic() + WAIT_S
+            while True:
+                try:
+                    urllib.request.urlopen(url + "/api/health", timeout=2).close()
+                    break
+                except OSError:
+                    assert proc.poll() is None and time.monotonic() < deadline, log.read_text()[-3000:]
+                    time.sleep(0.1)
+            yield url
+        finally:
+            stop_process(proc)
+
+
+@contextmanager
+def remote_worker(scratch: Path, log: Path, server_url: str, **settings) -> Iterator[subprocess.Popen]:
+    with open(log, "ab") as out:
+        proc = subprocess.Popen([sys.executable, "-m", "web.worker", "--data-dir", str(scratch)], cwd=ROOT,
+                                env=worker_env(SERVER_URL=server_url, **settings), stdout=out,
+                                stderr=subprocess.STDOUT, start_new_session=True)
+        try:
+            from web.store import JobStore
+
+            store = JobStore(settings["DATABASE_URL"])
+            deadline = time.monotonic() + WAIT_S
+            while not any(w["pid"] == proc.pid for w in store.live_workers(within_s=30)):
+                assert proc.poll() is None and time.monotonic() < deadline, log.read_text()[-3000:]
+                time.sleep(0.05)
+            store.close()
+            yield proc
+        finally:
+            stop_process(proc)
+
+
+def upload(url: str, path: Path, options: str | None = None) -> dict:
+    form = {"video": FileStorage(io.BytesIO(path.read_bytes()), filename=path.name)}
+    if options:
+        form["options"] = options
+    boundary, body = encode_multipart(MultiDict(form))
+    req = urllib.request.Request(url + "/api/jobs", data=body, method="POST",
+                                 headers={"Content-Type": f"multipart/form-data; boundary={boundary}"})
+    with urllib.request.urlopen(req, timeout=30) as r:
+        return json.load(r)
+
+
+def wait_done(url: str, job_id: str) -> dict:
+    deadline = time.monotonic() + WAIT_S * 2
+    while True:
+        with urllib.request.urlopen(f"{url}/api/jobs/{job_id}", timeout=10) as r:
+            job = json.load(r)
+        if job["status"] in ("done", "failed"):
+            return job
+        assert time.monotonic() < deadline, job
+        time.sleep(0.05)

@@ -41,6 +41,8 @@ log = logging.getLogger("lane.worker")
 
 # A last segment shorter than this share of SEGMENT_S is folded into the one before.
 MIN_LAST_SHARE = 0.5
+# SEGMENT_S when unset and there is more than one worker to share the segments, s.
+DEFAULT_SEGMENT_S = 120.0
 
 
 def segment_names(idx: int) -> tuple[str, str]:
@@ -58,10 +60,19 @@ def plan_bounds(frames: int, fps: float, segment_s: float) -> list[tuple[int, in
 
 def should_split(job: Job, settings: Mapping[str, Any]) -> bool:
     """Split constant-rate videos (known frame count) longer than ``SEGMENT_S``; 0 never splits."""
-    meta, segment_s = job.input, settings.get("SEGMENT_S") or 0
+    meta, segment_s = job.input, segment_seconds(settings)
     if segment_s <= 0 or meta.get("variable_fps") is not False or not meta.get("frame_count"):
         return False
     return len(plan_bounds(_frames(job, settings), meta["fps"], segment_s)) > 1
+
+
+def segment_seconds(settings: Mapping[str, Any]) -> float:
+    """``SEGMENT_S``, or when unset: 120 s where other workers can share the segments (a Redis
+    queue, several processes), 0 for the embedded single worker (splitting would only add work)."""
+    value = settings.get("SEGMENT_S")
+    if value is not None:
+        return float(value)
+    return DEFAULT_SEGMENT_S if settings.get("QUEUE") or settings.get("WORKERS", 1) > 1 else 0.0
 
 
 def _frames(job: Job, settings: Mapping[str, Any]) -> int:
@@ -73,7 +84,7 @@ def advance(job: Job, lease: str, *, settings, store: JobStore, files: JobFiles,
             enqueue_segment: Callable[[str, int], None], on_gone) -> None:
     """A claimed split job: plan it, join it (all segments done), or queue what is unfinished."""
     if not job.segments:
-        bounds = plan_bounds(_frames(job, settings), job.input["fps"], settings["SEGMENT_S"])
+        bounds = plan_bounds(_frames(job, settings), job.input["fps"], segment_seconds(settings))
         if store.plan_segments(job.id, lease, bounds):
             log.info("job %s: split into %d segments", job.id, len(bounds))
             for idx in range(len(bounds)):

@@ -58,6 +58,10 @@ def _non_negative(value: Any) -> float:
     return number
 
 
+def _optional_non_negative(value: Any) -> float | None:
+    return None if value is None or str(value).strip() == "" else _non_negative(value)
+
+
 def _port(value: Any) -> int:
     port = int(value)
     if not 0 <= port <= 65535:
@@ -120,8 +124,9 @@ SETTINGS: tuple[Setting, ...] = (
             "a worker with no shared disk: the web app's URL, files go over HTTP (needs WORKER_TOKEN)"),
     Setting("WORKER_TOKEN", None, _optional_text,
             "secret of /internal (worker file transfer); set on the web app and its remote workers; env only"),
-    Setting("SEGMENT_S", 120.0, _non_negative,
-            "videos longer than this are split into segments of about this length, one task each (0: never)"),
+    Setting("SEGMENT_S", None, _optional_non_negative,
+            "videos longer than this are split into segments of about this length, one task each (0: never; "
+            "unset: 120 with a Redis queue or several workers, never for the embedded single worker)"),
     Setting("SEGMENT_LEAD_S", 3.0, _non_negative,
             "a segment tracks this much video before its start without writing it, so the seam has settled"),
 )
