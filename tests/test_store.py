@@ -224,3 +224,14 @@ def test_stale_segments_are_requeued_and_a_rerun_queues_only_unfinished_ones(sto
     store.db.execute("UPDATE jobs SET status = 'queued' WHERE id = 'j1'")
     store.claim("j1", "rerun")
     assert store.requeue_unfinished("j1", "rerun") == [1, 2]
+
+
+def test_a_split_job_whose_segments_are_done_but_never_joined_is_run_again(store):
+    _split(store, n=2)
+    for i in range(2):
+        store.claim_segment("j1", i, f"s{i}")
+        store.finish_segment("j1", i, f"s{i}", summary={}, frames_done=10)
+    assert store.reclaim_stale(lease_s=60) == ([], [])  # its heartbeat is fresh: the joiner may be coming
+    time.sleep(0.05)
+    assert store.reclaim_stale(lease_s=0.01) == (["j1"], [])
+    assert store.get("j1").status == "queued" and store.queued_segments() == []

@@ -66,6 +66,10 @@ class SegmentStore:
         rows = self.db.execute("SELECT * FROM segments WHERE job_id = ? ORDER BY idx", (job_id,)).fetchall()
         return [_segment(r) for r in rows]
 
+    def queued_segments(self) -> list[tuple[str, int]]:
+        rows = self.db.execute(f"SELECT job_id, idx FROM segments WHERE status = 'queued' AND {_JOB_RUNNING}").fetchall()
+        return [(r["job_id"], r["idx"]) for r in rows]
+
     def claim_segment(self, job_id: str, idx: int, lease: str) -> Segment | None:
         changed = self.db.execute(
             "UPDATE segments SET status = 'running', lease = ?, started_at = {now}, heartbeat_at = {now},"

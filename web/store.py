@@ -217,7 +217,13 @@ class JobStore(SegmentStore):
             f"UPDATE jobs SET status = 'failed', finished_at = {t}, lease = NULL, error = ?"
             f" WHERE {stale} AND attempts >= ? RETURNING id",
             (*tp, GAVE_UP, *tp, lease_s, MAX_ATTEMPTS)).fetchall()
-        return [r["id"] for r in requeued], [r["id"] for r in failed]
+        # every segment done but nobody joined them (its worker died in between): run the job again
+        unjoined = self.db.execute(
+            "UPDATE jobs SET status = 'queued', heartbeat_at = NULL WHERE status = 'running' AND lease IS NULL"
+            f" AND segments > 0 AND COALESCE(heartbeat_at, started_at, 0) < {t} - ?"
+            " AND segments = (SELECT COUNT(*) FROM segments WHERE segments.job_id = jobs.id"
+            " AND segments.status = 'done') RETURNING id", (*tp, lease_s)).fetchall()
+        return [r["id"] for r in requeued + unjoined], [r["id"] for r in failed]
 
     def expired(self, *, older_than_s: float, now: float | None = None) -> list[str]:
         """Return ids of finished jobs older than the retention time."""

@@ -148,13 +148,16 @@ def reclaim_stale_jobs(store: JobStore, queue: JobQueue, settings: Mapping[str, 
 
 
 def enqueue_orphans(store: JobStore, queue: JobQueue) -> int:
-    """Enqueue queued jobs that have no task in the queue (queue file lost, crash mid-upload)."""
-    waiting = queue.pending_job_ids()
-    jobs, _ = store.recent(limit=10_000)
-    orphans = [j.id for j in jobs if j.status == "queued" and j.id not in waiting]
+    """Enqueue queued jobs and segments that have no task in the queue (queue lost, crash mid-upload)."""
+    pending = [tuple(t.args) for t in queue.huey.pending() if t.args]
+    waiting = {args[0] for args in pending if len(args) == 1}
+    orphans = [i for i in store.ids_with_status("queued") if i not in waiting]
     for job_id in orphans:
         queue.enqueue(job_id)  # a duplicate is harmless: the second claim finds it not queued
-    return len(orphans)
+    segments = [s for s in store.queued_segments() if s not in {a for a in pending if len(a) == 2}]
+    for job_id, idx in segments:
+        queue.enqueue_segment(job_id, idx)
+    return len(orphans) + len(segments)
 
 
 def remove_expired(store: JobStore, settings: Mapping[str, Any], now: float | None = None) -> int:
