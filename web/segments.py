@@ -162,7 +162,7 @@ def _annotate_segment(job: Job, seg, *, settings, files: JobFiles, beat: Beat) -
     return summary
 
 
-def joined_extra(job: Job, parts: list[dict[str, Any]], *, has_audio: bool) -> dict[str, Any]:
+def joined_extra(parts: list[dict[str, Any]], *, has_audio: bool) -> dict[str, Any]:
     """The summary fields the telemetry cannot know, for the whole video from its segments'."""
     first = parts[0]
     seconds = sum(p["processing"]["seconds"] for p in parts)
@@ -192,7 +192,7 @@ def merge(job: Job, lease: str, *, settings, store: JobStore, files: JobFiles, o
             has_audio = bool(job.input.get("has_audio"))
             audio = files.fetch(job.id, INPUT_NAME, work) if has_audio else None
             join_videos(videos, work / VIDEO_NAME, audio_src=audio, audio_copy=job.input.get("audio_codec") == "aac")
-            extra = joined_extra(job, [s.summary for s in segs], has_audio=has_audio)
+            extra = joined_extra([s.summary for s in segs], has_audio=has_audio)
             summary = join_telemetry(tele, fps=float(extra["output"]["fps"]), json_path=work / TELEMETRY_JSON,
                                      csv_path=work / TELEMETRY_CSV, extra=extra)
             for name in RESULTS:
