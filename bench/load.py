@@ -39,9 +39,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--pollers", type=int, default=4)
     ap.add_argument("--mode", choices=("remote", "shared"), default="remote")
+    ap.add_argument("--keep", type=Path, help="keep the logs and data in this (new) folder")
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix="lane-load-") as tmp, ExitStack() as stack:
-        work = Path(tmp)
+        work = Path(tmp) if args.keep is None else args.keep
+        work.mkdir(parents=True, exist_ok=True)
         clip = work / "short.mp4"
         subprocess.run([ffmpeg_exe(), "-hide_banner", "-nostdin", "-v", "error", "-f", "lavfi", "-i",
                         "testsrc=size=160x120:rate=10", "-frames:v", "10", "-pix_fmt", "yuv420p", str(clip)],
@@ -85,6 +87,9 @@ def main(argv: list[str] | None = None) -> int:
           f"{'PASS' if result.server_errors() == 0 else 'FAIL'}")
     print(f"  status polls {len(result.poll_ms)}: p50 {result.p(0.5):.1f} ms, p99 {p99:.1f} ms, "
           f"max {max(result.poll_ms, default=0):.1f} ms {'PASS' if p99 < P99_BAR_MS else 'FAIL'} (p99 < {P99_BAR_MS:g})")
+    for job in result.jobs:
+        if job["status"] != "done":
+            print(f"  not done: {job['id']} {job['status']}: {job.get('error')}")
     ok = done == args.jobs and not twice and not overlaps and result.server_errors() == 0 and p99 < P99_BAR_MS
     return 0 if ok else 1
 

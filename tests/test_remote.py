@@ -153,3 +153,17 @@ def test_transfers_resume_after_dropped_connections(tmp_path, clips, services):
 
     assert count_frames(out, decode=True) == final["frames_done"]
     assert leftovers(scratch) == []
+
+
+def test_job_ids_starting_with_a_dash_or_underscore_transfer_too(tmp_path):
+    # token_urlsafe ids start with "-" or "_" one time in 32: a real load run found it
+    app = make_app(tmp_path / "d", WORKER_TOKEN=TOKEN)
+    worker = {"Authorization": f"Bearer {TOKEN}"}
+    store = JobStore(tmp_path / "d" / "jobs.sqlite3")
+    for job_id in ("-" + "a" * 21, "_" + "b" * 21):
+        (tmp_path / "d" / "jobs" / job_id).mkdir(parents=True)
+        (tmp_path / "d" / "jobs" / job_id / "input").write_bytes(b"video bytes")
+        store.create(job_id, input_meta={}, options={}, frames_total=1)
+        response = app.test_client().get(f"/internal/jobs/{job_id}/files/input", headers=worker)
+        assert response.status_code == 200 and response.get_data() == b"video bytes"
+        response.close()

@@ -22,7 +22,7 @@ from collections.abc import Iterator
 from flask import Blueprint, current_app, request, send_file
 
 from .errors import ApiError
-from .services import services
+from .services import JOB_ID, services
 from .storage import BLOCK, NAME, ChecksumMismatch, LocalStorage, Storage
 from .tasks import CAMERA_NAME, INPUT_NAME, remove_expired
 
@@ -84,7 +84,7 @@ def require_worker_token() -> None:
 
 
 def _job(job_id: str, name: str, *, writing: bool):
-    if not NAME.match(job_id) or not NAME.match(name):
+    if not JOB_ID.match(job_id) or not NAME.match(name):
         raise ApiError(404, "not_found", "no such file")
     job = services().store.get(job_id)
     if job is None:

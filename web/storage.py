@@ -21,6 +21,8 @@ from typing import Protocol
 
 # File names a worker may ask for: letters, digits, dot, dash, underscore; never a path.
 NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,80}$")
+# Job ids (``secrets.token_urlsafe``) may start with "-" or "_"; they never hold a dot.
+JOB = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 BLOCK = 1 << 20
 
 
@@ -61,7 +63,7 @@ class LocalStorage:
         self.jobs_dir = Path(jobs_dir)
 
     def _file(self, job_id: str, name: str) -> Path:
-        if not NAME.match(name) or not NAME.match(job_id):
+        if not NAME.match(name) or not JOB.match(job_id):
             raise ValueError(f"bad file name {job_id!r}/{name!r}")
         return self.jobs_dir / job_id / name
 
