@@ -150,7 +150,7 @@ def annotate_video(src, dst, *, config: LaneConfig | None = None, camera=None, p
             result = pipeline.process(frame)
             text = hold(hud_text(result))
             if index < lead_in:  # the lead-in: tracked, never written
-                reader.release(frame)
+                reader.release(frame.data)
                 continue
             draw_hud(frame, result, cfg=hud_cfg, text=text)
             telemetry.add(first + index, result)

@@ -56,3 +56,15 @@ def test_real_video_in_segments_matches_the_unsplit_run(shared_data, tmp_path, n
     joined = probe_video(tmp_path / "joined.mp4")
     assert joined.has_audio == info.has_audio and abs(joined.duration_s - whole["output"]["frames"] / info.fps) < 0.1
     print(f"{name}: {len(bounds)} segments, offset close {close}/{n}, direction same {same}/{n}")
+
+
+def test_a_segment_of_an_odd_sized_video_keeps_the_global_indices(tmp_path):
+    from tests.media import make_clip
+
+    clip = make_clip(tmp_path / "odd.mp4", size=(161, 121), fps=10, frames=40)  # the BGR path
+    summary = annotate_video(clip, tmp_path / "seg.mp4", telemetry_json=tmp_path / "seg.json",
+                             start_frame=20, lead_in=10, audio=False)
+    frames = json.loads((tmp_path / "seg.json").read_text())["frames"]
+    assert summary["frames_total"] == 20 and [f["index"] for f in frames] == list(range(20, 40))
+    assert frames[0]["time_s"] == 2.0
+    assert count_frames(tmp_path / "seg.mp4", decode=True) == 20
