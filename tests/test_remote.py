@@ -167,3 +167,14 @@ def test_job_ids_starting_with_a_dash_or_underscore_transfer_too(tmp_path):
         response = app.test_client().get(f"/internal/jobs/{job_id}/files/input", headers=worker)
         assert response.status_code == 200 and response.get_data() == b"video bytes"
         response.close()
+
+
+def test_a_failing_job_leaves_the_workers_scratch_empty_too(tmp_path, clips, services):
+    web_dir, scratch = tmp_path / "web", tmp_path / "w"
+    with web_app(web_dir, tmp_path / "web.log", **services) as url:
+        job = upload(url, clips.small)  # no worker yet: it waits in the queue
+        (web_dir / "jobs" / job["id"] / "input").write_bytes(b"not a video any more" * 100)
+        with remote_worker(scratch, tmp_path / "w.log", url, **services):
+            final = wait_done(url, job["id"])
+    assert final["status"] == "failed" and final["error"], final
+    assert leftovers(scratch) == []
