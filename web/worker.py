@@ -159,6 +159,8 @@ def main(argv: list[str] | None = None) -> int:
         else:
             settings = load_settings({"DATA_DIR": args.data_dir, "WORKERS": args.workers, "QUEUE": args.queue,
                                       "DATABASE_URL": args.database_url, "SERVER_URL": args.server_url})
+        if settings.get("SERVER_URL") and not settings.get("WORKER_TOKEN"):
+            raise ValueError("SERVER_URL is set but WORKER_TOKEN is not: the web app needs it from workers")
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
