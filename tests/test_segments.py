@@ -128,3 +128,14 @@ def test_deleting_a_split_job_stops_all_its_segments(tmp_path, long_road):
     assert started >= 2 and ended == started, logs[-3000:]
     assert "joined" not in logs
     assert not (data / "jobs" / job["id"]).exists(), "files of the deleted job came back"
+
+
+def test_the_embedded_single_worker_never_splits_unless_asked():
+    from web.segments import segment_seconds
+    from web.settings import load_settings
+
+    assert segment_seconds(load_settings({}, environ={})) == 0  # ./run.sh: exactly as before
+    assert segment_seconds(load_settings({"QUEUE": "redis://127.0.0.1:6379/0"}, environ={})) == 120
+    assert segment_seconds(load_settings({"WORKERS": 2}, environ={})) == 120
+    assert segment_seconds(load_settings({}, environ={"LANE_SEGMENT_S": "16"})) == 16
+    assert segment_seconds(load_settings({"QUEUE": "redis://x"}, environ={"LANE_SEGMENT_S": "0"})) == 0
