@@ -117,8 +117,11 @@ class HttpFiles:
             try:
                 return step()
             except urllib.error.HTTPError as exc:
-                if exc.code < 500 and exc.code != 409:
-                    raise TransferError(f"{what}: HTTP {exc.code} {exc.read()[:200]!r}") from exc
+                body = exc.read()[:300]
+                # 409 bad_offset: a part went missing, resume from the web app's offset; any
+                # other 4xx (job deleted, not running, bad token) will not get better by trying
+                if exc.code < 500 and not (exc.code == 409 and b"bad_offset" in body):
+                    raise TransferError(f"{what}: HTTP {exc.code} {body[:200]!r}") from exc
                 error: Exception = exc
             except (OSError, ValueError) as exc:  # reset, timeout, short read, checksum mismatch
                 error = exc
