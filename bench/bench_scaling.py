@@ -177,6 +177,7 @@ def run_config(name: str, clip: Path, work: Path, args, *, workers: int, segment
         with urllib.request.urlopen(f"{url}/api/jobs/{job['id']}/video", timeout=600) as r:
             out_bytes = len(r.read())
         download_s = time.perf_counter() - t1
+        timeline = segment_timeline(shared.get("DATABASE_URL") or folder / "web" / "jobs.sqlite3", job["id"])
         transfer = worker_transfer(url, shared, job["id"], folder) if args.mode == "remote" else {}
         if args.mode == "remote":
             import redis
@@ -189,7 +190,28 @@ def run_config(name: str, clip: Path, work: Path, args, *, workers: int, segment
             "frames": job["frames_done"], "segments": job["summary"]["processing"].get("segments", 1),
             "video_h_per_worker_h": round(duration / seconds / workers, 3),
             "upload_MBps": round(clip.stat().st_size / upload_s / 1e6, 1),
-            "download_MBps": round(out_bytes / download_s / 1e6, 1), **transfer}
+            "download_MBps": round(out_bytes / download_s / 1e6, 1), **transfer, "timeline": timeline}
+
+
+def segment_timeline(where, job_id: str) -> list[str]:
+    """When each segment ran and how long the join took (database clock), for the log."""
+    from web.store import JobStore
+
+    store = JobStore(where)
+    try:
+        job = store.db.execute("SELECT started_at, finished_at FROM jobs WHERE id = ?", (job_id,)).fetchone()
+        rows = store.db.execute("SELECT idx, start_frame, end_frame, started_at, finished_at, frames_done"
+                                " FROM segments WHERE job_id = ? ORDER BY idx", (job_id,)).fetchall()
+    finally:
+        store.close()
+    if not rows:
+        return []
+    t0 = min(r["started_at"] for r in rows)
+    lines = [f"segment {r['idx']}: {r['frames_done']} frames, {r['started_at'] - t0:6.1f} s -> "
+             f"{r['finished_at'] - t0:6.1f} s ({r['finished_at'] - r['started_at']:.1f} s)" for r in rows]
+    last = max(r["finished_at"] for r in rows)
+    lines.append(f"join: {job['finished_at'] - last:.1f} s after the last segment")
+    return lines
 
 
 def worker_transfer(url: str, shared: dict, job_id: str, folder: Path) -> dict:
@@ -254,6 +276,8 @@ def main(argv: list[str] | None = None) -> int:
               f" download {r['download_MBps']} MB/s"
               + (f", worker fetch {r['worker_fetch_MBps']} / publish {r['worker_publish_MBps']} MB/s"
                  if "worker_fetch_MBps" in r else ""))
+        for line in r["timeline"]:
+            print(f"      {line}")
     if "split_over_single" in figures:
         print(f"  split / single = {figures['split_over_single']:.3f}  (target <= 0.6)")
     return 0
