@@ -8,6 +8,7 @@ import io
 import json
 import socket
 import threading
+import time
 import urllib.request
 from pathlib import Path
 
@@ -178,3 +179,20 @@ def test_a_failing_job_leaves_the_workers_scratch_empty_too(tmp_path, clips, ser
             final = wait_done(url, job["id"])
     assert final["status"] == "failed" and final["error"], final
     assert leftovers(scratch) == []
+
+
+def test_with_remote_workers_the_web_app_deletes_expired_jobs_itself(tmp_path):
+    app = make_app(tmp_path / "d", WORKER_TOKEN=TOKEN, RETENTION_HOURS=1)
+    store = JobStore(tmp_path / "d" / "jobs.sqlite3")
+    old = store.now() - 3 * 3600
+    store.create("x" * 22, input_meta={}, options={}, frames_total=1, now=old)
+    store.claim("x" * 22, "l", now=old)
+    store.finish("x" * 22, "l", summary={}, frames_done=1)
+    store.db.execute("UPDATE jobs SET finished_at = ? WHERE id = ?", (old, "x" * 22))
+    (tmp_path / "d" / "jobs" / ("x" * 22)).mkdir()
+    app.test_client().get("/api/health")  # any request starts the clean-up (at most every 10 min)
+    deadline = time.monotonic() + 10
+    while store.get("x" * 22) is not None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert store.get("x" * 22) is None
+    assert not (tmp_path / "d" / "jobs" / ("x" * 22)).exists()
