@@ -93,15 +93,9 @@ def annotate_options(job: Job, settings: Mapping[str, Any], files: JobFiles, wor
     options = job.options
     camera = files.fetch(job.id, CAMERA_NAME, work) if options.get("camera") is not None else None
     return {"config": LaneConfig.from_dict(options.get("config")), "camera": camera,
-            "preset": options.get("preset") or settings["PRESET"], "inset": options.get("inset")}
-
-
-def clean_summary(summary: dict[str, Any], job: Job) -> dict[str, Any]:
-    if isinstance(summary.get("input"), dict):
-        summary["input"]["name"] = job.input.get("filename")  # theirs, not our stored name
-    if isinstance(summary.get("processing"), dict) and summary["processing"].get("camera"):
-        summary["processing"]["camera"] = "uploaded calibration"  # not a server path
-    return summary
+            "preset": options.get("preset") or settings["PRESET"], "inset": options.get("inset"),
+            "display_name": job.input.get("filename"),   # theirs, not our stored name
+            "camera_label": "uploaded calibration"}      # not a server path
 
 
 def run_job(job_id: str, *, settings: Mapping[str, Any], store: JobStore, files: JobFiles,
@@ -177,7 +171,7 @@ def _annotate_whole(job: Job, lease: str, *, settings, store: JobStore, files: J
         for name in RESULTS:
             files.publish(job.id, name, work)
     done, _ = beat.latest()
-    if not store.finish(job.id, lease, summary=clean_summary(summary, job), frames_done=done):
+    if not store.finish(job.id, lease, summary=summary, frames_done=done):
         log.info("job %s: finished but no longer ours (deleted?)", job.id)
         if store.get(job.id) is None:
             on_gone(job.id)

@@ -31,7 +31,6 @@ from .jobrun import (
     VIDEO_NAME,
     Beat,
     annotate_options,
-    clean_summary,
     short,
 )
 from .store import Job, JobStore
@@ -205,7 +204,7 @@ def merge(job: Job, lease: str, *, settings, store: JobStore, files: JobFiles, o
         log.exception("job %s: joining the segments failed", job.id)
         store.fail(job.id, lease, f"joining the segments failed: {short(exc)}")
         return
-    if not store.finish(job.id, lease, summary=clean_summary(summary, job), frames_done=summary["frames_total"]):
+    if not store.finish(job.id, lease, summary=summary, frames_done=summary["frames_total"]):
         if store.get(job.id) is None:
             on_gone(job.id)
         return

@@ -15,6 +15,7 @@ import os
 import subprocess
 import tempfile
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -57,9 +58,23 @@ def join_videos(parts: Sequence[str | os.PathLike], dst: str | os.PathLike, *, a
     return dst
 
 
+@dataclass(frozen=True)
+class _JoinedRun:
+    """The whole video's run fields (``RunInfo.to_dict()`` shape), put together from its
+    segments' summaries by the caller: the recorder only adds the counts."""
+
+    fields: dict[str, Any]
+
+    def to_dict(self) -> dict[str, Any]:
+        return dict(self.fields)
+
+
 def join_telemetry(parts: Sequence[str | os.PathLike], *, fps: float, json_path=None, csv_path=None,
                    extra: dict[str, Any] | None = None) -> dict[str, Any]:
     """Merge segment telemetry JSON files (in order) into one; return the whole video's summary.
+
+    ``extra`` holds ``input``, ``output``, ``processing`` and ``warnings`` of the whole
+    video (``RunInfo.to_dict()``'s keys); the counts come from the merged records.
 
     Raises ``ValueError`` when the parts do not follow one another frame for frame.
     """
@@ -74,7 +89,7 @@ def join_telemetry(parts: Sequence[str | os.PathLike], *, fps: float, json_path=
                     raise ValueError(f"{Path(part).name}: frame {rec['index']} where {expected} was due")
                 recorder.add_record(rec)
                 expected = rec["index"] + 1
-        return recorder.finish(extra)
+        return recorder.finish(_JoinedRun(dict(extra or {}))).to_dict()
     except BaseException:
         recorder.abort()
         raise
