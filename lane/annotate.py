@@ -38,20 +38,60 @@ CALLBACK_INTERVAL_S = 0.2
 # Decoded fewer than this share of the expected frames: say the file looks truncated.
 TRUNCATED_SHARE = 0.97
 
-__all__ = ["Cancelled", "VideoError", "EncoderError", "annotate_video", "annotate_clip", "annotate_image", "describe_camera"]
+__all__ = ["Cancelled", "VideoError", "EncoderError", "FrameSpan", "annotate_video", "annotate_clip", "annotate_image",
+           "describe_camera"]
 
 
 class Cancelled(Exception):
     """``should_cancel()`` turned true; no output file was left behind."""
 
 
+@dataclass(frozen=True)
+class FrameSpan:
+    """The frames one run of ``annotate_video`` writes: the whole video, or one segment.
+
+    A segment of a constant-rate video writes frames ``[start_frame, start_frame +
+    frames)`` (``frames`` None: to the end) under the video's own indices and times, after
+    ``lead_in`` frames before it that are decoded and tracked but not written, so the
+    tracker has settled at the seam. ``audio`` False leaves the source's audio to the join.
+    """
+
+    start_frame: int = 0
+    frames: int | None = None
+    lead_in: int = 0
+    audio: bool = True
+
+    @property
+    def first(self) -> int:
+        """The first frame decoded (the lead-in's start)."""
+        return max(self.start_frame - self.lead_in, 0)
+
+    @property
+    def skipped(self) -> int:
+        """Decoded frames that are not written (the lead-in, cut at the video's start)."""
+        return self.start_frame - self.first
+
+    @property
+    def decoded(self) -> int | None:
+        return None if self.frames is None else self.skipped + self.frames
+
+    def written(self, total: int | None) -> int | None:
+        """Frames this run writes, given the whole video's (estimated) ``total``."""
+        if self.frames is not None:
+            return self.frames
+        return total if total is None or not self.start_frame else max(total - self.start_frame, 0)
+
+
+# The default span: every frame, with the audio.
+WHOLE_VIDEO = FrameSpan()
+
+
 def annotate_video(src, dst, *, config: LaneConfig | None = None, camera=None, preset: str = "veryfast",
                    inset: bool | None = None, telemetry_json=None, telemetry_csv=None,
                    progress: Callable[[int, int | None], None] | None = None,
                    should_cancel: Callable[[], bool] | None = None,
-                   max_duration_s: float | None = None,
-                   display_name: str | None = None, camera_label: str | None = None,
-                   start_frame: int = 0, lead_in: int = 0, frames: int | None = None, audio: bool = True) -> dict:
+                   max_duration_s: float | None = None, span: FrameSpan = WHOLE_VIDEO,
+                   display_name: str | None = None, camera_label: str | None = None) -> dict:
     """Write an annotated H.264 copy of ``src`` to ``dst`` and return the video's summary.
 
     Parameters
@@ -84,15 +124,8 @@ def annotate_video(src, dst, *, config: LaneConfig | None = None, camera=None, p
     camera_label : str, optional
         What the summary says about ``camera``; default ``describe_camera(camera)`` (the
         file's name only, never its server path).
-    start_frame, frames : int, optional
-        Write only frames ``[start_frame, start_frame + frames)`` (``frames`` None: to the
-        end) of a constant-rate video: one segment of a split job. Telemetry keeps the
-        video's own frame indices and times.
-    lead_in : int
-        Frames before ``start_frame`` that are tracked but not written, so the tracker
-        has settled when the first written frame comes (a segment's seam).
-    audio : bool
-        Mux the source's audio (a segment leaves it to the join).
+    span : FrameSpan
+        Only one segment of the video (a split job); default the whole video.
 
     Returns
     -------
@@ -117,18 +150,12 @@ def annotate_video(src, dst, *, config: LaneConfig | None = None, camera=None, p
     hud_cfg = _hud_config(config, inset)
     undistort = _undistorter(camera, info.width, info.height)
     pipeline = LanePipeline(config, fps=info.fps)   # the tracker steps 1 / fps per frame
-    span = _Span(first=max(start_frame - lead_in, 0), lead_in=min(lead_in, start_frame), frames=frames,
-                 audio=audio and info.has_audio)
-    total = estimate_total(info, max_duration_s)
-    if start_frame or frames is not None:
-        total = frames if frames is not None else (None if total is None else max(total - start_frame, 0))
-    cut = max_duration_s is not None and info.duration_s and info.duration_s > max_duration_s + 1e-3
-    warnings = [f"only the first {max_duration_s:g} s of {info.duration_s:.1f} s were processed"] if cut else []
+    total = span.written(estimate_total(info, max_duration_s))
     done, telemetry, decode_warnings = _transcode(
         src, dst, info, pipeline, preset=preset, max_duration_s=max_duration_s, telemetry_json=telemetry_json,
         telemetry_csv=telemetry_csv, hud_cfg=hud_cfg, total=total, undistort=undistort, progress=progress,
         should_cancel=should_cancel, span=span)
-    warnings += decode_warnings
+    warnings = _cut_warning(info, max_duration_s) + decode_warnings
     if info.frame_count and done < TRUNCATED_SHARE * (total or 0):
         warnings.append(f"decoded {done} of about {total} frames: the file looks truncated or damaged")
     if progress is not None:
@@ -136,23 +163,14 @@ def annotate_video(src, dst, *, config: LaneConfig | None = None, camera=None, p
     processing = Processing(seconds=time.perf_counter() - t_start, frames=done, preset=preset, inset=hud_cfg.inset,
                             camera=None if camera is None else camera_label or describe_camera(camera),
                             version=__version__, config=config.to_dict())
-    run = RunInfo(name=display_name or src.name, video=info, output=_output_info(info, done, span.audio),
+    run = RunInfo(name=display_name or src.name, video=info, output=_output_info(info, done, span.audio and info.has_audio),
                   processing=processing, warnings=tuple(warnings))
     return telemetry.finish(run).to_dict()
 
 
-@dataclass(frozen=True)
-class _Span:
-    """Which frames a run decodes and writes: all of them, or one segment with its lead-in."""
-
-    first: int = 0                # first frame decoded
-    lead_in: int = 0              # decoded and tracked, not written
-    frames: int | None = None     # written (None: to the end)
-    audio: bool = True            # the source's audio muxed in
-
-    @property
-    def decoded(self) -> int | None:
-        return None if self.frames is None else self.lead_in + self.frames
+def _cut_warning(info: VideoInfo, max_duration_s: float | None) -> list[str]:
+    cut = max_duration_s is not None and info.duration_s and info.duration_s > max_duration_s + 1e-3
+    return [f"only the first {max_duration_s:g} s of {info.duration_s:.1f} s were processed"] if cut else []
 
 
 def _output_info(info: VideoInfo, frames: int, audio: bool) -> OutputInfo:
@@ -163,14 +181,14 @@ def _output_info(info: VideoInfo, frames: int, audio: bool) -> OutputInfo:
 
 
 def _transcode(src: Path, dst: Path, info: VideoInfo, pipeline, *, preset: str, max_duration_s, telemetry_json,
-               telemetry_csv, span: _Span, **frame_kw) -> tuple[int, TelemetryRecorder, list[str]]:
+               telemetry_csv, span: FrameSpan, **frame_kw) -> tuple[int, TelemetryRecorder, list[str]]:
     """Run the decoder, the frames and the encoder; return (frames, the recorder, decoder warnings)."""
     reader = FrameReader(src, info, max_duration_s=max_duration_s, i420=True, start_frame=span.first,
                          max_frames=span.decoded)
     writer = telemetry = None
     try:
         writer = FrameWriter(dst, width=info.width, height=info.height, fps=info.fps, preset=preset,
-                             audio_src=src if span.audio else None,
+                             audio_src=src if span.audio and info.has_audio else None,
                              audio_copy=info.audio_codec == "aac", max_duration_s=max_duration_s,
                              on_written=reader.release, sar=info.sar)
         telemetry = TelemetryRecorder(fps=info.fps, json_path=telemetry_json, csv_path=telemetry_csv)
@@ -189,7 +207,7 @@ def _transcode(src: Path, dst: Path, info: VideoInfo, pipeline, *, preset: str, 
 
 
 def _annotate_frames(reader, pipeline, writer, telemetry, *, hud_cfg, fps: float, total: int | None,
-                     undistort, progress, should_cancel, span: _Span) -> int:
+                     undistort, progress, should_cancel, span: FrameSpan) -> int:
     """Decode -> (undistort) -> pipeline -> HUD -> encode and record every frame; return the count."""
     hold = NumberHold(hud_cfg.numbers_hold_s, fps)
     next_call = 0.0
@@ -209,7 +227,7 @@ def _annotate_frames(reader, pipeline, writer, telemetry, *, hud_cfg, fps: float
             frame = frame.with_bgr(straight)
         result = pipeline.process(frame)
         text = hold(hud_text(result))
-        if index < span.lead_in:   # a segment's lead-in: tracked, never written
+        if index < span.skipped:   # a segment's lead-in: tracked, never written
             reader.release(frame.data)
             continue
         draw_hud(frame, result, cfg=hud_cfg, text=text)

@@ -10,7 +10,7 @@ import json
 
 import pytest
 
-from lane.annotate import annotate_video
+from lane.annotate import FrameSpan, annotate_video
 from lane.io.concat import join_telemetry, join_videos
 from lane.io.video import count_frames, probe_video
 from web.segments import joined_extra, plan_bounds
@@ -29,10 +29,10 @@ def test_real_video_in_segments_matches_the_unsplit_run(shared_data, tmp_path, n
     assert len(bounds) >= 3
     parts, summaries = [], []
     for i, (start, end) in enumerate(bounds):
-        summaries.append(annotate_video(
-            src, tmp_path / f"seg{i}.mp4", telemetry_json=tmp_path / f"seg{i}.json", preset="ultrafast",
-            start_frame=start, lead_in=round(LEAD_S * info.fps), frames=None if end is None else end - start,
-            audio=False))
+        span = FrameSpan(start_frame=start, lead_in=round(LEAD_S * info.fps),
+                         frames=None if end is None else end - start, audio=False)
+        summaries.append(annotate_video(src, tmp_path / f"seg{i}.mp4", telemetry_json=tmp_path / f"seg{i}.json",
+                                        preset="ultrafast", span=span))
         parts.append(i)
     join_videos([tmp_path / f"seg{i}.mp4" for i in parts], tmp_path / "joined.mp4", audio_src=src,
                 audio_copy=info.audio_codec == "aac")
@@ -63,7 +63,7 @@ def test_a_segment_of_an_odd_sized_video_keeps_the_global_indices(tmp_path):
 
     clip = make_clip(tmp_path / "odd.mp4", size=(161, 121), fps=10, frames=40)  # the BGR path
     summary = annotate_video(clip, tmp_path / "seg.mp4", telemetry_json=tmp_path / "seg.json",
-                             start_frame=20, lead_in=10, audio=False)
+                             span=FrameSpan(start_frame=20, lead_in=10, audio=False))
     frames = json.loads((tmp_path / "seg.json").read_text())["frames"]
     assert summary["frames_total"] == 20 and [f["index"] for f in frames] == list(range(20, 40))
     assert frames[0]["time_s"] == 2.0

@@ -136,7 +136,7 @@ def run_segment(job_id: str, idx: int, *, settings: Mapping[str, Any], store: Jo
 
 def _annotate_segment(job: Job, seg, *, settings, files: JobFiles, beat: Beat) -> dict[str, Any] | None:
     """Run the pipeline over one segment; its summary, or None when cancelled."""
-    from lane.annotate import Cancelled, annotate_video
+    from lane.annotate import Cancelled, FrameSpan, annotate_video
     from lane.io.video import VideoError
 
     video, telemetry = segment_names(seg.idx)
@@ -148,9 +148,9 @@ def _annotate_segment(job: Job, seg, *, settings, files: JobFiles, beat: Beat) -
             raise VideoError("the uploaded video is gone")
         try:
             summary = annotate_video(src, work / video, telemetry_json=work / telemetry, progress=beat.update,
-                                     should_cancel=beat.lost.is_set, start_frame=seg.start_frame,
-                                     lead_in=round(settings["SEGMENT_LEAD_S"] * job.input["fps"]),
-                                     frames=frames, audio=False, **kwargs)
+                                     should_cancel=beat.lost.is_set, **kwargs,
+                                     span=FrameSpan(start_frame=seg.start_frame, frames=frames, audio=False,
+                                                    lead_in=round(settings["SEGMENT_LEAD_S"] * job.input["fps"])))
         except Cancelled:
             log.info("job %s: segment %d stopped (deleted or failed elsewhere)", job.id, seg.idx)
             return None
