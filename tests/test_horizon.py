@@ -1,0 +1,49 @@
+"""lane.geometry.horizon: the metre scale comes from the width measurement the caller hands in."""
+
+import functools
+
+import numpy as np
+import pytest
+
+from lane.config import GeometryConfig, ThresholdConfig
+from lane.geometry.horizon import estimate_geometry
+from lane.markings.width import marking_lane_width
+from tests.synthetic import SyntheticRoad, draw_road
+
+CFG = GeometryConfig()
+MARKINGS = functools.partial(marking_lane_width, cfg=CFG, tcfg=ThresholdConfig())
+
+
+@pytest.fixture(scope="module")
+def road():
+    spec = SyntheticRoad(width_px=960, height_px=540, supersample=1)
+    return spec, draw_road(spec)
+
+
+def true_width_px(spec, row: float) -> float:
+    lx, rx = spec.line_x_at_rows(np.array([row]))
+    return float(rx[0] - lx[0])     # between the marking centres, image px
+
+
+def test_the_marking_measurement_gives_the_lane_width_at_the_bottom_row(road):
+    spec, frame = road
+    g = estimate_geometry(frame, cfg=CFG, measure_width=MARKINGS)
+    assert g.source == "auto"
+    truth = true_width_px(spec, g.bottom_y)
+    assert g.lane_width_px == pytest.approx(truth, rel=0.05)
+
+
+def test_a_measurement_that_finds_nothing_keeps_the_segment_estimate(road):
+    _, frame = road
+    segments_only = estimate_geometry(frame, cfg=CFG)
+    nothing = estimate_geometry(frame, cfg=CFG, measure_width=lambda frame_bgr, geometry: None)
+    assert nothing.lane_width_px == segments_only.lane_width_px
+    assert nothing.vanishing_point == segments_only.vanishing_point
+
+
+def test_the_measured_width_is_the_scale_when_it_is_plausible(road):
+    _, frame = road
+    base = estimate_geometry(frame, cfg=CFG)
+    g = estimate_geometry(frame, cfg=CFG, measure_width=lambda frame_bgr, geometry: 1.05 * base.lane_width_px)
+    assert g.lane_width_px == pytest.approx(1.05 * base.lane_width_px)
+    assert g.camera_height_m == pytest.approx(base.camera_height_m / 1.05, rel=0.02)   # width ~ 1 / height
