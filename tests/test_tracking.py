@@ -718,7 +718,7 @@ def test_predicted_fits_in_a_new_geometry(geom):
     assert tracker.predicted_fits() == (left_old, right_old)  # nothing changed inside
 
 
-# --- votes (lane/votes.py) -----------------------------------------------------------------------------
+# --- votes (lane/tracking/votes.py) -----------------------------------------------------------------------------
 
 
 @pytest.mark.parametrize(
