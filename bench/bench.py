@@ -140,7 +140,7 @@ def pipeline_fps(src: Path, *, frames: int, batch: int) -> tuple[float, float]:
             if len(stored) >= frames:
                 break
     cfg = LaneConfig()
-    pipe = LanePipeline(cfg)
+    pipe = LanePipeline(cfg, fps=info.fps)
     hold = NumberHold(cfg.hud.numbers_hold_s, info.fps)   # as lane.annotate draws a video
     scratch = np.empty_like(stored[0])
     rates, hud_ms = [], []

@@ -134,7 +134,7 @@ def timed_process(pipe: LanePipeline, frame: np.ndarray) -> FrameRecord:
     return record(res, (time.perf_counter() - start) * 1000.0)
 
 
-def survey_video(path: Path, *, make_pipeline: Callable[[], LanePipeline],
+def survey_video(path: Path, *, make_pipeline: Callable[..., LanePipeline],
                  max_frames: int | None = None) -> VideoReport:
     """Decode a video as ``lane video`` does (I420 frames from ffmpeg) and run a fresh
     pipeline over its frames."""
@@ -145,7 +145,7 @@ def survey_video(path: Path, *, make_pipeline: Callable[[], LanePipeline],
         rep.failures.append(Failure(path.name, f"cannot read the video: {exc}"))
         return rep
     rep.size, rep.fps = (info.width, info.height), info.fps
-    pipe = make_pipeline()
+    pipe = make_pipeline(fps=info.fps)
     with FrameReader(path, info, i420=True) as reader:
         for _, frame in reader:
             if max_frames is not None and len(rep.frames) >= max_frames:
@@ -299,8 +299,8 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     config = LaneConfig.from_file(args.config) if args.config else LaneConfig()
 
-    def make() -> LanePipeline:
-        return LanePipeline(config)
+    def make(fps: float = 25.0) -> LanePipeline:   # stills: the rate does not matter
+        return LanePipeline(config, fps=fps)
 
     videos = []
     for path in sorted(p for p in videos_dir.glob("*") if p.suffix.lower() in VIDEO_SUFFIXES):

@@ -39,7 +39,7 @@ def main(argv=None) -> int:
         if not ok:
             break
         frames.append(frame)
-    pipe = LanePipeline()
+    pipe = LanePipeline(fps=cap.get(cv2.CAP_PROP_FPS) or 25.0)
     total, meas = [], []
     for frame in frames:
         t0 = time.perf_counter()

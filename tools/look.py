@@ -88,7 +88,7 @@ def main(argv=None) -> int:
                 print(f"cannot open {p}", file=sys.stderr)
                 continue
             wanted = sorted(int(k) for k in args.frames.split(","))
-            pipe, k, frames = LanePipeline(cfg), 0, {}
+            pipe, k, frames = LanePipeline(cfg, fps=cap.get(cv2.CAP_PROP_FPS) or 25.0), 0, {}
             while wanted and k <= wanted[-1]:
                 ok, frame = cap.read()
                 if not ok:
