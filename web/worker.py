@@ -1,8 +1,10 @@
 """The worker process: a huey consumer running jobs, plus periodic maintenance.
 
-``python -m web.worker [--data-dir DIR] [--workers N] [--queue URL]`` runs one on its own
-(for instance on another machine sharing a Redis queue and the data folder); ``python
-app.py`` starts one next to the web server. SIGTERM stops it at once: running jobs are
+``python -m web.worker [--data-dir DIR] [--workers N] [--queue URL] [--database-url URL]
+[--server-url URL]`` runs one on its own; ``python app.py`` starts one next to the web
+server. On another machine it needs the Redis queue, the PostgreSQL job store, the web
+app's URL and ``LANE_WORKER_TOKEN``; its data dir is then only scratch (files go over
+HTTP, ``web.transfer``), see docs/deployment.md. SIGTERM stops it at once: running jobs are
 interrupted and put back in the queue, so the next start processes them. SIGINT (Ctrl-C)
 lets running jobs finish first; a second Ctrl-C stops at once.
 
@@ -18,6 +20,7 @@ import json
 import logging
 import os
 import secrets
+import shutil
 import socket
 import sys
 import time
@@ -27,7 +30,7 @@ from typing import Any
 from huey.consumer import Consumer, Scheduler
 
 from .settings import WORKER_BEAT_S, ensure_data_dir, load_settings
-from .store import JobStore
+from .store import JobStore, open_store
 from .tasks import JobQueue, die_with_parent, enqueue_orphans, make_queue, reclaim_stale_jobs, remove_expired
 
 log = logging.getLogger("lane.worker")
@@ -64,7 +67,8 @@ class Maintenance:
             self.store.beat_worker(self.worker_id, pid=os.getpid(), host=socket.gethostname(),
                                    processes=self.processes, started_at=self.started_at)
             reclaim_stale_jobs(self.store, self.queue, self.settings)
-            if now >= self.next_cleanup:
+            # a worker without the web app's disk leaves retention to the web app (web.internal)
+            if now >= self.next_cleanup and not self.settings.get("SERVER_URL"):
                 self.next_cleanup = now + CLEANUP_EVERY_S
                 removed = remove_expired(self.store, self.settings)
                 if removed:
@@ -105,8 +109,11 @@ class MaintainedConsumer(Consumer):
 def run_worker(settings: Mapping[str, Any]) -> int:
     """Run the consumer until a signal stops it; return the exit status."""
     paths = ensure_data_dir(settings)
+    if settings.get("SERVER_URL"):
+        # the data dir is only scratch: what a killed run left there goes now
+        shutil.rmtree(paths["root"] / "scratch", ignore_errors=True)
     queue = make_queue(settings)
-    store = JobStore(paths["db"])
+    store = open_store(settings)
     processes = settings["WORKERS"]
     orphans = enqueue_orphans(store, queue)
     if orphans:
@@ -132,6 +139,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--data-dir", help="data folder (LANE_DATA_DIR, default ./instance)")
     parser.add_argument("--workers", type=int, help="job processes (LANE_WORKERS, default 1)")
     parser.add_argument("--queue", help="redis:// URL, or empty for SQLite in the data dir (LANE_QUEUE)")
+    parser.add_argument("--database-url", help="postgresql:// URL, or empty for SQLite in the data dir "
+                                               "(LANE_DATABASE_URL)")
+    parser.add_argument("--server-url", help="the web app's URL: no shared disk, files over HTTP with "
+                                             "LANE_WORKER_TOKEN; the data dir is then scratch (LANE_SERVER_URL)")
     parser.add_argument("--settings-json", help=argparse.SUPPRESS)  # how app.py hands over its settings
     return parser
 
@@ -143,7 +154,10 @@ def main(argv: list[str] | None = None) -> int:
         if args.settings_json:
             settings = json.loads(args.settings_json)
         else:
-            settings = load_settings({"DATA_DIR": args.data_dir, "WORKERS": args.workers, "QUEUE": args.queue})
+            settings = load_settings({"DATA_DIR": args.data_dir, "WORKERS": args.workers, "QUEUE": args.queue,
+                                      "DATABASE_URL": args.database_url, "SERVER_URL": args.server_url})
+        if settings.get("SERVER_URL") and not settings.get("WORKER_TOKEN"):
+            raise ValueError("SERVER_URL is set but WORKER_TOKEN is not: the web app needs it from workers")
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
