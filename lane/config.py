@@ -123,7 +123,7 @@ class ThresholdConfig:
 
     marking_max_width_m: float = 0.30    # 10-15 cm paint, blurred/widened by the warp: wider is not paint
     ridge_min_contrast: float = 8.0      # lightness above BOTH sides, at least: two-sided JPEG ringing (+-4 levels)
-    ridge_noise_factor: float = 3.0      # ...and this many times the road's own texture (its 95th pct contrast; ~14 in daylight)
+    ridge_noise_factor: float = 4.0      # ...and this many times the road's texture (95th pct contrast; 12-20 in daylight)
     noise_quantile: float = 0.95         # the texture statistic: paint lights < 6 % of road px, so this is road
     ridge_rel_contrast: float = 0.12     # ...and this fraction of the local road level (bright concrete)
     ridge_headroom: float = 0.5          # ...capped at this share of 255 - level: saturated paint on bright road
