@@ -137,6 +137,8 @@ class ThresholdConfig:
     paint_max_fill: float = 0.10         # paint lights <= 6 % of a road view (measured on all videos); noise 15 %+
     sparse_max_fill: float = 0.02        # dots+joints fallback only when they light < 2 % of the view (roads ~0.5 %, noise 10 %+)
     dot_max_length_m: float = 1.5        # raised dots are 10-15 cm long (stretched far away): longer bright runs are paint
+    dot_size_m: float = 0.10             # raised dots are about 10 cm across: what blur spreads them from
+    cue_sharp_blur_frac: float = 0.0027  # edge blur (sigma / width) of sharp footage: blurrier frames' dots/joints need less
     joint_max_width_m: float = 0.08      # joints are cuts a few cm wide: wider dark bands (tyre tracks) are not
     joint_min_length_m: float = 0.5      # joints are long straight cuts: shorter dark specks are texture
     dark_floor_l: float = 40.0           # markings are never this dark: shadows and night noise out...
@@ -169,6 +171,7 @@ class GeometryConfig:
     vp_canny_high: float = 1.2           # ...dark and bright footage give similar edge density
     vp_max_gap_frac: float = 0.008       # Hough joins collinear edge pieces this close (width frac)
     vp_retry_edge_scale: float = 0.66    # no VP found: retry once with Canny thresholds scaled by this
+    vp_sharp_blur_frac: float = 0.0027   # edge blur (sigma / width) of sharp footage: blurrier frames get lower Canny thresholds
     vp_min_angle_deg: float = 15.0       # flatter segments (horizon, car edges) are not road lines
     vp_max_angle_deg: float = 80.0       # near-vertical ones are poles and trees
     vp_tolerance_frac: float = 0.012     # a segment votes for a VP within this of its line (width frac)

@@ -129,3 +129,41 @@ def test_saturated_paint_on_an_over_exposed_road_passes():
     mask = lane_mask(_with_line(235, 30, noise=1.5), cfg=CFG, m_per_px=M_PER_PX)
     assert _found(mask) > 0.9
     assert (mask[:, :40] > 0).mean() < 0.01
+
+
+def test_edge_blur_is_measured_and_noise_never_reads_as_blur():
+    """The blur estimate recovers a known Gaussian blur (plus the 5x5 pre-blur Canny sees,
+    sigma 1.1) within 15 %, and noise makes a frame read sharper, never blurrier."""
+    import cv2
+
+    from lane.geometry.horizon import edge_blur_px
+
+    img = np.full((200, 400), 90, np.uint8)
+    for x0 in range(0, 400, 40):
+        img[:, x0:x0 + 20] = 200
+    rng = np.random.default_rng(0)
+    for sigma in (2.0, 3.0, 4.0):
+        blurred = cv2.GaussianBlur(img, (0, 0), sigma)
+        assert abs(edge_blur_px(blurred) - np.hypot(sigma, 1.1)) < 0.15 * np.hypot(sigma, 1.1)
+        noisy = np.clip(blurred + rng.normal(0, 8, blurred.shape), 0, 255).astype(np.uint8)
+        assert edge_blur_px(noisy) <= edge_blur_px(blurred) + 0.05
+
+
+def test_blurred_dots_found_when_the_blur_is_known():
+    """A row of 10 cm dots blurred by sigma 4 px keeps too little of its contrast for the
+    sharp-frame test; told the blur, the dots are found again, and nothing beside them."""
+    import cv2
+
+    from lane.markings.threshold import thin_cues
+
+    rng = np.random.default_rng(1)
+    road = np.clip(150 + rng.normal(0, 2, (120, 300)), 0, 255).astype(np.uint8)
+    for y in range(5, 120, 20):
+        cv2.circle(road, (150, y), 4, 200, -1)
+    road = cv2.GaussianBlur(road, (0, 0), 4.0)
+    cfg = ThresholdConfig()
+    sharp, _ = thin_cues(road, cfg=cfg, px_per_m=90.0)
+    told, _ = thin_cues(road, cfg=cfg, px_per_m=90.0, blur_px=4.0, sharp_px=1.5)
+    on = slice(140, 161)
+    assert np.count_nonzero(told[:, on]) > 4 * max(np.count_nonzero(sharp[:, on]), 1)
+    assert np.count_nonzero(told) == np.count_nonzero(told[:, on])

@@ -24,6 +24,7 @@ from .road import RoadGeometry, apply_homography, build_geometry, config_geometr
 # VP estimation and hood detection run on a copy of this width: the Hough and edge
 # parameters are then in stable units, and the cost does not grow with the frame.
 _WORK_WIDTH_PX = 640
+_BLUR_PROBE_PX = 2.0   # the known extra blur (sigma, work px) that ``edge_blur_px`` measures against
 
 WidthMeasure = Callable[[np.ndarray, RoadGeometry], "float | None"]
 """``measure(frame_bgr, geometry) -> image px`` of the ego lane at ``geometry.bottom_y``, or None."""
@@ -59,6 +60,38 @@ def _segments(gray: np.ndarray, *, cfg: GeometryConfig, bottom_y: float, edge_sc
     ang = np.degrees(np.arctan2(np.abs(seg[:, 3] - seg[:, 1]), np.abs(seg[:, 2] - seg[:, 0])))
     keep = (ang >= cfg.vp_min_angle_deg) & (ang <= cfg.vp_max_angle_deg)
     return seg[keep]
+
+
+def edge_blur_px(gray: np.ndarray) -> float:
+    """Return the blur (Gaussian sigma, px) of a gray image's edges, as Canny sees them.
+
+    A blurred edge's gradient peak falls as 1 / sigma; blurring it again by a known
+    ``_BLUR_PROBE_PX`` lowers it by sigma / hypot(sigma, probe), whatever its contrast, so
+    the ratio of the two peaks (a high percentile of the L1 gradient: the strongest edges)
+    gives sigma. Noise raises the first peak more than the second, so it reads as sharp,
+    never as blurred.
+    """
+    if gray.size < 64:
+        return 0.0
+    src = cv2.GaussianBlur(gray, (5, 5), 0).astype(np.float32)     # what Canny is given
+
+    def peak(image: np.ndarray) -> float:
+        grad = cv2.add(cv2.absdiff(cv2.Sobel(image, cv2.CV_32F, 1, 0), 0), cv2.absdiff(cv2.Sobel(image, cv2.CV_32F, 0, 1), 0))
+        return float(np.percentile(grad[::2], 99.0))
+
+    p1 = peak(src)
+    ratio = min(peak(cv2.GaussianBlur(src, (0, 0), _BLUR_PROBE_PX)) / max(p1, 1e-6), 0.99)
+    return _BLUR_PROBE_PX * ratio / math.sqrt(1.0 - ratio * ratio)
+
+
+def frame_blur_px(gray: np.ndarray) -> float:
+    """``edge_blur_px`` of a gray frame region measured on its ``_WORK_WIDTH_PX`` copy (the
+    units the sharp reference ``cfg.vp_sharp_blur_frac`` is in), in the region's own px."""
+    h, w = gray.shape[:2]
+    if w <= _WORK_WIDTH_PX:
+        return edge_blur_px(gray)
+    small = cv2.resize(gray, (_WORK_WIDTH_PX, max(8, round(h * _WORK_WIDTH_PX / w))), interpolation=cv2.INTER_AREA)
+    return edge_blur_px(small) * w / _WORK_WIDTH_PX
 
 
 def support_unit_px(size: tuple[int, int], *, cfg: GeometryConfig) -> float:
@@ -226,9 +259,15 @@ def _estimate_auto(frame_bgr: np.ndarray, *, cfg: GeometryConfig):
     else:
         hood = detect_hood_top(gray, cfg=cfg)
         bottom = (hood - 0.01 * sh) if hood is not None else sh - 0.5
+    # A blurred frame's edges are as long but less steep (gradient ~ 1 / sigma): the Canny
+    # thresholds follow the blur measured on the road region, never above their sharp value.
+    top = int(cfg.vp_search_top_frac * sh)
+    blur = edge_blur_px(gray[top:max(top + 8, int(bottom))])
+    sharp = cfg.vp_sharp_blur_frac * sw
+    blur_scale = min(1.0, sharp / blur) if blur > 0 else 1.0
     # Low-contrast frames (concrete, haze) give too few edges at the normal thresholds:
     # one retry with lower ones before giving up.
-    for edge_scale in (1.0, cfg.vp_retry_edge_scale):
+    for edge_scale in (1.0, blur_scale * cfg.vp_retry_edge_scale):
         seg = _segments(gray, cfg=cfg, bottom_y=bottom, edge_scale=edge_scale)
         vp, support = _vote_vanishing_point(seg, (sw, sh), cfg=cfg)
         if vp is not None and support >= cfg.vp_min_support_frac * support_unit_px((sw, sh), cfg=cfg) \

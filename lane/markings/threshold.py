@@ -81,7 +81,7 @@ def _relative_need(level: np.ndarray, rel: float, *, cfg: ThresholdConfig) -> np
 
 
 def _bright_ridges(light: np.ndarray, level: np.ndarray, d_px: int, *, cfg: ThresholdConfig,
-                   valid: np.ndarray | None = None) -> np.ndarray:
+                   valid: np.ndarray | None = None, rel: float | None = None) -> np.ndarray:
     """Pixels brighter than the road ``d_px`` to their left and right (paint, raised dots).
 
     The contrast needed is relative to the road measured in this frame: a share of the
@@ -91,20 +91,20 @@ def _bright_ridges(light: np.ndarray, level: np.ndarray, d_px: int, *, cfg: Thre
     """
     contrast = _side_contrast(light, d_px)
     floor = _noise_floor(contrast, valid, cfg=cfg)
-    need = cv2.max(_relative_need(level, cfg.ridge_rel_contrast, cfg=cfg), floor)
+    need = cv2.max(_relative_need(level, cfg.ridge_rel_contrast if rel is None else rel, cfg=cfg), floor)
     road = percentile_u8(light, 0.5, None if valid is None else as_mask(valid), step=_STAT_STEP)
     dark = min(float(cfg.dark_floor_l), cfg.dark_floor_rel * road)
     return cv2.bitwise_and(cv2.compare(contrast, need, cv2.CMP_GT), cv2.compare(light, dark, cv2.CMP_GT))
 
 
 def _dark_ridges(light: np.ndarray, level: np.ndarray, d_px: int, *, cfg: ThresholdConfig,
-                 bright_ref: float) -> np.ndarray:
+                 bright_ref: float, keep: float = 1.0) -> np.ndarray:
     """Thin lines darker than the road on both sides, on bright (concrete) road only: slab
     joints. "Bright" is relative to ``bright_ref`` (the frame's bright end: paint, sky), so
     that it does not depend on exposure."""
     contrast = _side_contrast(cv2.bitwise_not(light), d_px)
     floor = max(float(cfg.joint_min_contrast), cfg.joint_noise_share * _noise_floor(contrast, None, cfg=cfg))
-    need = cv2.max(_relative_need(level, 0.5 * cfg.ridge_rel_contrast, cfg=cfg), floor)
+    need = cv2.max(_relative_need(level, 0.5 * cfg.ridge_rel_contrast * keep, cfg=cfg), floor)
     return cv2.bitwise_and(
         cv2.compare(contrast, need, cv2.CMP_GT),
         cv2.compare(level, float(cfg.joint_min_level) * _exposure(bright_ref), cv2.CMP_GT),
@@ -116,8 +116,23 @@ def _exposure(bright_ref: float) -> float:
     return min(1.0, max(bright_ref, 1.0) / 255.0)
 
 
+def _blur_loss(width_px: float, blur_px: float, sharp_px: float) -> float:
+    """How much of a thin mark's contrast survives blur ``blur_px`` against a sharp frame's
+    ``sharp_px`` (Gaussian sigmas): a bar ``width_px`` wide keeps erf(width / (2 sqrt(2) sigma))
+    of its peak. 1 for a frame as sharp as the reference or sharper."""
+    if blur_px <= sharp_px or width_px <= 0:
+        return 1.0
+    keep = math.erf(width_px / (2.0 * math.sqrt(2.0) * blur_px))
+    return keep / max(math.erf(width_px / (2.0 * math.sqrt(2.0) * max(sharp_px, 1e-3))), 1e-6)
+
+
+def _spread_px(blur_px: float, sharp_px: float) -> int:
+    """How far (px) blur beyond the sharp reference spreads a mark: its sides are sampled that much further out."""
+    return math.floor(2.0 * math.sqrt(max(0.0, blur_px ** 2 - sharp_px ** 2)))   # floor: no jump at the reference
+
+
 def thin_cues(light: np.ndarray, *, cfg: ThresholdConfig, px_per_m: float,
-              bright_ref: float = 255.0) -> tuple[np.ndarray, np.ndarray]:
+              bright_ref: float = 255.0, blur_px: float = 0.0, sharp_px: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Return (dots, joints) masks of a gray image strip seen at one scale.
 
     Raised dots and slab joints are a few cm wide: in the metric bird's-eye view they
@@ -132,19 +147,27 @@ def thin_cues(light: np.ndarray, *, cfg: ThresholdConfig, px_per_m: float,
     bright_ref : float
         The frame's bright end (a high percentile of the road region's gray): joints are
         looked for on road at least ``joint_min_level / 255`` of it (concrete, not asphalt).
+    blur_px, sharp_px : float
+        The frame's measured edge blur and a sharp frame's (Gaussian sigma, px). A blurred
+        dot or joint is spread and flattened: its sides are sampled beyond the spread and
+        the share of the road level it must stand out by falls with the contrast a mark its
+        size keeps (the texture floor, measured in the same blurred frame, stays).
 
     Returns
     -------
     dots, joints : ndarray (H, W) uint8, 0 or 255
     """
-    d = marking_half_width_px(1.0 / max(px_per_m, 1e-6), cfg=cfg)
+    spread = _spread_px(blur_px, sharp_px)
+    d = marking_half_width_px(1.0 / max(px_per_m, 1e-6), cfg=cfg) + spread
     light = cv2.blur(light, (3, 1)) if px_per_m * cfg.marking_max_width_m >= 6 else light
     level = _road_level(light, d)
     # A joint is a cut, much narrower than paint: wider dark bands (tyre tracks, the
     # edges of shadows and patches) fail the narrower two-sided test.
-    d_joint = max(2, math.ceil(0.5 * cfg.joint_max_width_m * px_per_m) + 1)
-    return (_bright_ridges(light, level, d, cfg=cfg),
-            _dark_ridges(light, level, d_joint, cfg=cfg, bright_ref=bright_ref))
+    d_joint = max(2, math.ceil(0.5 * cfg.joint_max_width_m * px_per_m) + 1) + spread
+    dot_keep = _blur_loss(cfg.dot_size_m * px_per_m, blur_px, sharp_px)
+    joint_keep = _blur_loss(cfg.joint_max_width_m * px_per_m, blur_px, sharp_px)
+    return (_bright_ridges(light, level, d, cfg=cfg, rel=cfg.ridge_rel_contrast * dot_keep),
+            _dark_ridges(light, level, d_joint, cfg=cfg, bright_ref=bright_ref, keep=joint_keep))
 
 
 def as_mask(valid: np.ndarray) -> np.ndarray:
