@@ -138,7 +138,7 @@ class ThresholdConfig:
     sparse_max_fill: float = 0.02        # dots+joints fallback only when they light < 2 % of the view (roads ~0.5 %, noise 10 %+)
     dot_max_length_m: float = 1.5        # raised dots are 10-15 cm long (stretched far away): longer bright runs are paint
     dot_size_m: float = 0.10             # raised dots are about 10 cm across: what blur spreads them from
-    cue_sharp_blur_frac: float = 0.0027  # edge blur (sigma / width) of sharp footage: blurrier frames' dots/joints need less
+    cue_sharp_blur_frac: float = 0.0029  # edge blur (sigma / width) of sharp footage: blurrier frames' dots/joints need less
     joint_max_width_m: float = 0.08      # joints are cuts a few cm wide: wider dark bands (tyre tracks) are not
     joint_min_length_m: float = 0.5      # joints are long straight cuts: shorter dark specks are texture
     dark_floor_l: float = 40.0           # markings are never this dark: shadows and night noise out...
