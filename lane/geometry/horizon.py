@@ -77,7 +77,11 @@ def edge_blur_px(gray: np.ndarray) -> float:
 
     def peak(image: np.ndarray) -> float:
         grad = cv2.add(cv2.absdiff(cv2.Sobel(image, cv2.CV_32F, 1, 0), 0), cv2.absdiff(cv2.Sobel(image, cv2.CV_32F, 0, 1), 0))
-        return float(np.percentile(grad[::2], 99.0))
+        flat = grad[::2].ravel()
+        pos = 0.99 * (flat.size - 1)          # the 99th percentile (linear), by partition: no full sort
+        k = int(pos)
+        lo, hi = np.partition(flat, (k, min(k + 1, flat.size - 1)))[[k, min(k + 1, flat.size - 1)]]
+        return float(lo + (pos - k) * (hi - lo))
 
     p1 = peak(src)
     ratio = min(peak(cv2.GaussianBlur(src, (0, 0), _BLUR_PROBE_PX)) / max(p1, 1e-6), 0.99)
