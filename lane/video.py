@@ -70,6 +70,17 @@ _F_SETPIPE_SZ = 1031
 _NTSC_RATES = (24000, 30000, 48000, 60000, 120000)
 # Containers ffmpeg opens for still images: an upload of one is not a video.
 _IMAGE_FORMATS = {"image2", "png_pipe", "jpeg_pipe", "bmp_pipe", "webp_pipe", "tiff_pipe", "gif"}
+# The only demuxers ffmpeg may use on an input: self-contained media containers and raw
+# camera streams. Playlists and manifests (dash, hls, concat), image sequences and the like
+# open further files or URLs named inside the upload, so they are never allowed; neither is
+# any protocol but ``file``. Names as ``ffmpeg -demuxers`` lists them (mov covers
+# mp4/m4v/3gp/mj2, matroska covers webm, mpeg is MPEG-PS: .mpg/.vob/.mod camcorders).
+VIDEO_DEMUXERS = ("mov", "matroska", "avi", "mpegts", "mpeg", "flv", "asf", "ogg", "dv", "nut",
+                  "ivf", "h264", "hevc", "m4v", "mpegvideo", "obu", "yuv4mpegpipe")
+# Still-image demuxers that read only their own input: the probe may identify them, so a
+# photo is refused as "a still image", but nothing decodes from them.
+_STILL_PIPES = ("png_pipe", "jpeg_pipe", "bmp_pipe", "webp_pipe", "tiff_pipe", "gif")
+_NOT_ALLOWED = "Format not on whitelist"
 _MAX_WARNINGS = 20
 # Up to this many pixels (1080p) one decoder thread is faster than the encoder anyway.
 SINGLE_THREAD_DECODE_PX = 1920 * 1088
@@ -142,6 +153,19 @@ class VideoInfo:
         }
 
 
+def input_options(container: str | None = None, *, demuxers: tuple[str, ...] = VIDEO_DEMUXERS) -> list[str]:
+    """Return the ffmpeg options that go before ``-i`` for an uploaded file.
+
+    Only the ``file`` protocol and the ``VIDEO_DEMUXERS`` may be used; ``container`` (a
+    ``VideoInfo.container`` from ``probe_video``) pins the demuxer with ``-f`` so decoding
+    reads the file exactly as the probe did.
+    """
+    opts = ["-protocol_whitelist", "file", "-format_whitelist", ",".join(demuxers)]
+    if container:
+        opts += ["-f", container.split(",")[0]]
+    return opts
+
+
 def ffmpeg_exe() -> str:
     """Return the ffmpeg binary bundled with imageio-ffmpeg (or ``IMAGEIO_FFMPEG_EXE``)."""
     import imageio_ffmpeg
@@ -183,6 +207,9 @@ def parse_ffmpeg_info(stderr: str, *, name: str = "input") -> VideoInfo:
         size or frame rate is missing.
     """
     m_in = _RE_INPUT.search(stderr)
+    if m_in is None and _NOT_ALLOWED in stderr:
+        raise VideoError(f"{name} is not a video container this service reads (MP4/MOV, Matroska/WebM, "
+                         "AVI, MPEG-TS/PS, FLV, ...); playlists, manifests and image sequences are refused")
     if m_in is None:
         last = _last_error_line(stderr)
         raise VideoError(f"{name} is not a readable video ({last})" if last else
@@ -323,7 +350,8 @@ def probe_video(path: str | os.PathLike, *, timeout_s: float = 30.0) -> VideoInf
         raise VideoError(f"{p.name} is empty")
     try:
         proc = subprocess.run(
-            [ffmpeg_exe(), "-hide_banner", "-nostdin", "-i", str(p)],
+            [ffmpeg_exe(), "-hide_banner", "-nostdin", *input_options(demuxers=VIDEO_DEMUXERS + _STILL_PIPES),
+             "-i", str(p)],
             capture_output=True, timeout=timeout_s,
         )
     except subprocess.TimeoutExpired as exc:
@@ -343,7 +371,7 @@ def count_frames(path: str | os.PathLike, *, decode: bool = False, timeout_s: fl
         False: count packets by demuxing only (fast, exact for intact files).
         True: decode every frame (slow; what a player would show).
     """
-    cmd = [ffmpeg_exe(), "-hide_banner", "-nostdin", "-i", str(path), "-map", "0:v:0"]
+    cmd = [ffmpeg_exe(), "-hide_banner", "-nostdin", *input_options(), "-i", str(path), "-map", "0:v:0"]
     cmd += ["-f", "null", "-"] if decode else ["-c", "copy", "-f", "null", "-"]
     try:
         proc = subprocess.run(cmd, capture_output=True, timeout=timeout_s)
@@ -427,7 +455,7 @@ class FrameReader:
             # one decoder thread keeps up with the encoder and, on a machine the encoder
             # already fills, costs ~2 ms less CPU a 720p frame than frame threading
             cmd += ["-threads", "1"]
-        cmd += ["-i", str(path), "-map", "0:v:0", "-an", "-sn", "-dn"]
+        cmd += [*input_options(info.container), "-i", str(path), "-map", "0:v:0", "-an", "-sn", "-dn"]
         if info.variable_fps:
             cmd += ["-vf", f"fps={fps_fraction(info.fps)}"]
         else:
@@ -614,7 +642,7 @@ def encoder_command(dst: str, *, width: int, height: int, fps: float, preset: st
     if audio_src is not None:
         if max_duration_s is not None:
             cmd += ["-t", f"{max_duration_s:.3f}"]
-        cmd += ["-i", str(audio_src), "-map", "0:v:0", "-map", "1:a:0?"]
+        cmd += [*input_options(), "-i", str(audio_src), "-map", "0:v:0", "-map", "1:a:0?"]
         cmd += ["-c:a", "copy"] if audio_copy else ["-c:a", "aac", "-b:a", "128k"]
     else:
         cmd += ["-map", "0:v:0"]

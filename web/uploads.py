@@ -139,10 +139,11 @@ def _store_upload(upload: FileStorage, dst: Path) -> int:
     return dst.stat().st_size
 
 
-def _first_frame_decodes(path: Path) -> bool:
-    from lane.video import ffmpeg_exe
+def _first_frame_decodes(path: Path, container: str) -> bool:
+    from lane.video import ffmpeg_exe, input_options
 
-    cmd = [ffmpeg_exe(), "-hide_banner", "-nostdin", "-v", "error", "-i", str(path),
+    # the container the probe found, pinned: the check reads the file as the job will
+    cmd = [ffmpeg_exe(), "-hide_banner", "-nostdin", "-v", "error", *input_options(container), "-i", str(path),
            "-map", "0:v:0", "-frames:v", "1", "-f", "framecrc", "-"]
     try:
         proc = subprocess.run(cmd, capture_output=True, timeout=DECODE_CHECK_TIMEOUT_S)
@@ -164,7 +165,7 @@ def _describe(path: Path, display_name: str, max_duration_s: float) -> dict[str,
         if message.startswith(INPUT_NAME):
             message = display_name + message[len(INPUT_NAME):]
         raise ApiError(415, "unsupported_media_type", message) from exc
-    if not _first_frame_decodes(path):
+    if not _first_frame_decodes(path, info.container):
         raise ApiError(422, "no_decodable_frames",
                        f"{display_name} looks like a video ({info.codec}) but not one frame of it decodes")
     if info.duration_s is not None and info.duration_s > max_duration_s:
