@@ -152,7 +152,7 @@ def test_app_py_serves_and_stops_cleanly(tmp_path, sig):
         assert health["queue"]["backend"] == "sqlite"
         with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=5) as r:
             assert "Drop a video here" in r.read().decode()
-        # far over the limit: refused by waitress from the headers alone, still in the JSON shape
+        # far over the limit: refused by the server from the headers alone, still in the JSON shape
         with socket.create_connection(("127.0.0.1", port), timeout=10) as conn:
             conn.sendall(b"POST /api/jobs HTTP/1.1\r\nHost: t\r\nContent-Type: multipart/form-data; boundary=b\r\n"
                          b"Content-Length: 50000000\r\n\r\n")

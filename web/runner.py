@@ -1,4 +1,4 @@
-"""``python app.py``: waitress for the web app plus a supervised worker process.
+"""``python app.py``: the web app (cheroot) plus a supervised worker process.
 
 The worker (``python -m web.worker``) runs in its own session so a terminal's Ctrl-C
 reaches only this process; this process then stops the web server and sends the worker
@@ -21,11 +21,8 @@ from pathlib import Path
 from typing import Any
 
 from flask import Flask
-from waitress import create_server
-from waitress.channel import HTTPChannel
-from waitress.task import ErrorTask
 
-from .errors import CODES, human_size
+from .httpserver import make_server
 from .settings import BY_NAME, SETTINGS
 
 log = logging.getLogger("lane.runner")
@@ -93,45 +90,17 @@ class WorkerSupervisor(threading.Thread):
         log.info("worker process %d stopped", proc.pid)
 
 
-class JsonErrorTask(ErrorTask):
-    """waitress's own error answers (a body over its size limit, a malformed request) in the
-    API's one error shape, so no client ever gets text or HTML from the server."""
-
-    def execute(self) -> None:
-        error = self.request.error
-        code = CODES.get(error.code, "bad_request")
-        message = str(error.body).strip() or error.reason
-        if error.code == 413:
-            limit = getattr(self.channel.server, "upload_limit_bytes", None)
-            message = ("the upload is larger than the limit" +
-                       (f" of {human_size(limit)}" if limit else ""))
-        body = json.dumps({"error": {"code": code, "message": message}}).encode()
-        self.status = f"{error.code} {error.reason}"
-        self.response_headers.append(("Content-Type", "application/json"))
-        self.set_close_on_finish()
-        self.content_length = len(body)
-        self.write(body)
-
-
-class JsonErrorChannel(HTTPChannel):
-    error_task_class = JsonErrorTask
-
-
 def _raise_interrupt(signum: int, frame: Any) -> None:
     raise KeyboardInterrupt(signal.Signals(signum).name)
 
 
 def serve(app: Flask, *, with_worker: bool = True) -> int:
-    """Serve ``app`` with waitress and run a worker beside it until SIGINT/SIGTERM."""
+    """Serve ``app`` (cheroot, see ``web.httpserver``) with a worker beside it until SIGINT/SIGTERM."""
     cfg = app.config
-    server = create_server(
-        app, host=cfg["HOST"], port=cfg["PORT"], threads=cfg["THREADS"], ident="lane",
+    server = make_server(
+        app, host=cfg["HOST"], port=cfg["PORT"], threads=cfg["THREADS"],
         # a bit above Flask's own limit, so Flask answers an over-size upload with JSON
-        max_request_body_size=cfg["MAX_CONTENT_LENGTH"] + (1 << 20),
-        clear_untrusted_proxy_headers=True,
-    )
-    server.channel_class = JsonErrorChannel  # one listening socket: a plain TcpWSGIServer
-    server.upload_limit_bytes = cfg["MAX_UPLOAD_BYTES"]  # for JsonErrorTask's message
+        max_body_bytes=cfg["MAX_CONTENT_LENGTH"] + (1 << 20), upload_limit_bytes=cfg["MAX_UPLOAD_BYTES"])
     supervisor = WorkerSupervisor(cfg) if with_worker else None
     signal.signal(signal.SIGTERM, _raise_interrupt)
     signal.signal(signal.SIGINT, _raise_interrupt)
@@ -139,16 +108,16 @@ def serve(app: Flask, *, with_worker: bool = True) -> int:
         if supervisor is not None:
             supervisor.start()
         # the line tests and people wait for: the port is real even when 0 was asked for
-        print(f"lane: serving on http://{cfg['HOST']}:{server.effective_port} "
+        print(f"lane: serving on http://{cfg['HOST']}:{server.bind_addr[1]} "
               f"(data in {cfg['DATA_DIR']})", flush=True)
-        server.run()
+        server.serve()
     except KeyboardInterrupt as exc:
         log.info("stopping (%s)", exc or "SIGINT")
     finally:
         # ignore further signals while we shut down: a second Ctrl-C must not skip the cleanup
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        server.close()
+        server.stop()
         if supervisor is not None:
             supervisor.stop()
     print("lane: stopped", flush=True)

@@ -1,0 +1,97 @@
+"""Unauthenticated and over-size requests cost nothing; an upload lands once, in the data dir.
+
+Real ``python app.py`` processes; the server's system temp folder (``TMPDIR``) is a folder
+of the test's own, so anything the server spools there is seen.
+"""
+
+from __future__ import annotations
+
+import threading
+
+from werkzeug.datastructures import FileStorage, MultiDict
+from werkzeug.test import encode_multipart
+
+from tests.faulthelpers import DiskWatch, json_error, raw_post, running_app
+
+pytest_plugins = ("tests.webfixtures",)
+
+TOKEN = "s3cret-token"
+MB = 1000 * 1000
+UNAUTH_CLIENTS, UNAUTH_BYTES = 20, 50 * MB
+UNAUTH_DISK_LIMIT = 5 * MB  # the issue's goal for all 20 together
+
+
+def _env(tmp_path):
+    systmp = tmp_path / "systmp"
+    systmp.mkdir()
+    return systmp, {"TMPDIR": str(systmp), "LANE_API_TOKEN": TOKEN}
+
+
+def test_twenty_unauthenticated_50mb_uploads_cost_no_disk(tmp_path):
+    systmp, env = _env(tmp_path)
+    with running_app(tmp_path, env=env) as app:
+        answers = [None] * UNAUTH_CLIENTS
+        variants = [{}, {"Authorization": "Bearer wrong"}, {"X-API-Token": ""}, {"Cookie": "lane_token=nope"}]
+
+        def client(i: int) -> None:
+            answers[i] = raw_post(app.port, "/api/jobs", size=UNAUTH_BYTES, headers=variants[i % len(variants)],
+                                  chunked=i % 5 == 4)
+
+        with DiskWatch(systmp, app.data) as watch:
+            threads = [threading.Thread(target=client, args=(i,)) for i in range(UNAUTH_CLIENTS)]
+            for t in threads:
+                t.start()
+            for t in threads:
+                t.join(timeout=120)
+        sent = sum(a.sent for a in answers)
+        print(f"\n{UNAUTH_CLIENTS} unauthenticated {UNAUTH_BYTES // MB} MB uploads: disk peak {watch.peak} bytes "
+              f"(system temp + data dir); {sent / MB:.1f} MB sent in all before the 401s")
+        for a in answers:
+            assert a.status == 401 and json_error(a)["code"] == "unauthorized", a
+            assert a.headers.get("connection") == "close"
+        assert watch.peak < UNAUTH_DISK_LIMIT
+        assert not any(f.startswith(str(systmp)) for f in watch.files_seen)
+        assert not list((app.data / "tmp").iterdir())
+        # the server is still fine
+        ok = raw_post(app.port, "/api/jobs", size=10, headers={"Authorization": f"Bearer {TOKEN}"})
+        assert ok.status == 400  # authenticated, and 10 bytes are no multipart upload
+
+
+def test_oversize_bodies_are_refused_before_they_are_stored(tmp_path):
+    systmp, env = _env(tmp_path)
+    auth = {"Authorization": f"Bearer {TOKEN}"}
+    with running_app(tmp_path, "--max-upload", "1M", env=env) as app:
+        with DiskWatch(systmp, app.data) as watch:
+            by_length = raw_post(app.port, "/api/jobs", size=50 * MB, headers=auth)
+            chunked = raw_post(app.port, "/api/jobs", size=50 * MB, headers=auth, chunked=True)
+        for a in (by_length, chunked):
+            assert a.status == 413 and json_error(a)["code"] == "too_large", a
+        assert by_length.sent < 50 * MB and chunked.sent < 50 * MB
+        # at most the limit itself may have been spooled (into the data dir) before the refusal
+        assert watch.peak < 2 * MB
+        assert not any(f.startswith(str(systmp)) for f in watch.files_seen)
+        assert not list((app.data / "tmp").iterdir())
+        assert not list((app.data / "jobs").iterdir())
+
+
+def test_an_upload_lands_once_in_the_data_dirs_temp_folder(tmp_path, clips):
+    systmp, env = _env(tmp_path)
+    video = clips.long.read_bytes()
+    boundary, body = encode_multipart(MultiDict({"video": FileStorage(
+        __import__("io").BytesIO(video), filename="long.mp4", content_type="video/mp4")}))
+    with running_app(tmp_path, env=env) as app:
+        with DiskWatch(systmp, app.data, every_s=0.005) as watch:
+            # paced, so the upload is seen in flight
+            answer = raw_post(app.port, "/api/jobs", body=body, chunk=16 << 10, pace_s=0.01,
+                              headers={"Authorization": f"Bearer {TOKEN}"},
+                              content_type=f"multipart/form-data; boundary={boundary}")
+        assert answer.status == 202, answer
+        spooled = [f for f in watch.files_seen if f.startswith(str(app.data / "tmp"))]
+        assert spooled, "the upload was never seen in the data dir's temp folder"
+        assert not any(f.startswith(str(systmp)) for f in watch.files_seen), "the upload was spooled to TMPDIR"
+        job_id = __import__("json").loads(answer.body)["id"]
+        stored = app.data / "jobs" / job_id / "input"
+        assert stored.read_bytes() == video
+        assert stored.stat().st_nlink == 1 and not list((app.data / "tmp").iterdir())
+        # one copy: never more on disk than about the upload itself (plus the job database)
+        assert watch.peak < len(video) + 1 * MB
