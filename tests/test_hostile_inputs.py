@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from lane.video import VideoError, VideoInfo, ffmpeg_exe, input_options, probe_video
+from lane.io.video import VideoError, VideoInfo, ffmpeg_exe, input_options, probe_video
 from tests.webhelpers import Api, make_app
 
 pytest_plugins = ("tests.webfixtures",)
@@ -143,7 +143,7 @@ def test_probe_names_the_refusal(tmp_path):
 
 def test_decoder_pins_the_probed_container_and_the_file_protocol(tmp_path, clips):
     """Even handed a manifest with a forged VideoInfo, the decoder opens only what -f names."""
-    from lane.video import FrameReader
+    from lane.io.video import FrameReader
 
     wire = Tripwire(tmp_path / "secret.mp4")
     manifest = tmp_path / "input"
