@@ -89,7 +89,8 @@ def _parse(raw: bytes) -> tuple[int, dict[str, str], bytes]:
     return status, headers, body
 
 
-def raw_post(port: int, path: str, *, size: int = 0, body: bytes | None = None, headers: dict[str, str] | None = None, chunked: bool = False,
+def raw_post(port: int, path: str, *, size: int = 0, body: bytes | None = None,
+             headers: dict[str, str] | None = None, chunked: bool = False,
              pace_s: float = 0.0, timeout_s: float = 60.0, chunk: int = 64 << 10,
              content_type: str = "multipart/form-data; boundary=XyZ") -> RawAnswer:
     """POST ``body`` (or ``size`` zero bytes), stopping as soon as the server answers; return the answer."""

@@ -16,6 +16,7 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -23,6 +24,7 @@ from typing import Any
 from flask import Flask
 
 from .httpserver import make_server
+from .lifetime import EXIT_LOCKED, DataDirBusy, DataDirLock, die_with, lease_owner
 from .settings import BY_NAME, SETTINGS
 
 log = logging.getLogger("lane.runner")
@@ -32,28 +34,65 @@ ROOT = Path(__file__).resolve().parent.parent
 WORKER_STOP_TIMEOUT_S = 20.0
 # Restart delays for a worker that keeps dying, s (doubling up to the cap).
 RESTART_DELAY_S, RESTART_DELAY_MAX_S = 1.0, 30.0
+# A worker that ran this long before dying is restarted after the first delay again, s.
+HEALTHY_RUN_S = 60.0
 # Settings the worker never needs; kept off its command line (visible in ps).
 PRIVATE_SETTINGS = {"API_TOKEN"}
 
 
 class WorkerSupervisor(threading.Thread):
-    """Start the worker process, restart it when it dies, stop it on request."""
+    """Start the worker process, restart it when it dies, stop it on request.
 
-    def __init__(self, settings: Mapping[str, Any]):
+    The worker gets a parent-death signal (``web.lifetime``): it never outlives this
+    process. With the embedded queue this process holds the data dir's lock and hands it to
+    the worker. A worker that exits on its own has its running jobs handed back to the
+    queue at once (their lease names it), not a lease period later.
+    """
+
+    def __init__(self, settings: Mapping[str, Any], services: Any = None):
         super().__init__(name="worker-supervisor", daemon=True)
         shared = {k: v for k, v in settings.items() if k in BY_NAME and k not in PRIVATE_SETTINGS}
         self.command = [sys.executable, "-m", "web.worker", "--settings-json", json.dumps(shared)]
+        self.settings = settings
+        self.services = services
+        self.data_lock: DataDirLock | None = None
         self.stopping = threading.Event()
         self.lock = threading.Lock()
         self.proc: subprocess.Popen | None = None
+
+    def take_data_dir(self) -> None:
+        """Take the data dir's consumer lock (embedded queue only); raises ``DataDirBusy``."""
+        if not self.settings["QUEUE"]:
+            self.data_lock = DataDirLock.acquire(self.settings["DATA_DIR"], what="app")
 
     def _spawn(self) -> None:
         with self.lock:
             if self.stopping.is_set():
                 return
-            # own session: Ctrl-C in the terminal goes to us only, we stop the worker ourselves
-            self.proc = subprocess.Popen(self.command, cwd=ROOT, start_new_session=True)
+            command, fds = self.command, ()
+            if self.data_lock is not None:
+                command, fds = [*command, "--lock-fd", str(self.data_lock.fd)], (self.data_lock.fd,)
+            # own session: Ctrl-C in the terminal goes to us only, we stop the worker ourselves;
+            # parent-death signal: a SIGKILL of this process still stops the worker
+            self.proc = subprocess.Popen(command, cwd=ROOT, start_new_session=True, pass_fds=fds,
+                                         preexec_fn=die_with(os.getpid()))
+            if self.data_lock is not None:
+                self.data_lock.note_holder(self.proc.pid)
             log.info("worker process %d started", self.proc.pid)
+
+    def _hand_back_jobs(self, pid: int) -> None:
+        """Requeue the running jobs of the dead worker ``pid`` (the lease stays as the fallback)."""
+        if self.services is None:
+            return
+        try:
+            requeued, failed = self.services.store.requeue_owned(lease_owner(pid))
+            for job_id in requeued:
+                log.warning("job %s: its worker died; queued again", job_id)
+                self.services.queue.enqueue(job_id)
+            for job_id in failed:
+                log.error("job %s: its worker died twice; marked failed", job_id)
+        except Exception:  # the lease recovers them later
+            log.exception("could not hand back the jobs of worker %d", pid)
 
     def run(self) -> None:
         delay = RESTART_DELAY_S
@@ -62,12 +101,16 @@ class WorkerSupervisor(threading.Thread):
             proc = self.proc
             if proc is None:
                 return
-            try:
-                code = proc.wait(timeout=1.0)
-            except subprocess.TimeoutExpired:
-                continue
-            if self.stopping.is_set():
+            started = time.monotonic()
+            code = _wait(proc, self.stopping)
+            if code is None or self.stopping.is_set():
                 return
+            self._hand_back_jobs(proc.pid)
+            if code == EXIT_LOCKED:
+                log.error("worker process %d found the data dir taken; not restarting it", proc.pid)
+                return
+            if time.monotonic() - started > HEALTHY_RUN_S:
+                delay = RESTART_DELAY_S
             log.error("worker process %d exited with status %s; restarting in %.0f s", proc.pid, code, delay)
             if self.stopping.wait(delay):
                 return
@@ -88,6 +131,18 @@ class WorkerSupervisor(threading.Thread):
             os.killpg(proc.pid, signal.SIGKILL)  # its own group: only the worker and its children
             proc.wait(timeout=5)
         log.info("worker process %d stopped", proc.pid)
+        if self.data_lock is not None:
+            self.data_lock.release()
+
+
+def _wait(proc: subprocess.Popen, stopping: threading.Event) -> int | None:
+    """Wait for ``proc`` to exit; None when asked to stop first."""
+    while not stopping.is_set():
+        try:
+            return proc.wait(timeout=0.2)
+        except subprocess.TimeoutExpired:
+            continue
+    return None
 
 
 def _raise_interrupt(signum: int, frame: Any) -> None:
@@ -97,11 +152,17 @@ def _raise_interrupt(signum: int, frame: Any) -> None:
 def serve(app: Flask, *, with_worker: bool = True) -> int:
     """Serve ``app`` (cheroot, see ``web.httpserver``) with a worker beside it until SIGINT/SIGTERM."""
     cfg = app.config
+    supervisor = WorkerSupervisor(cfg, app.extensions.get("lane")) if with_worker else None
+    if supervisor is not None:
+        try:
+            supervisor.take_data_dir()
+        except DataDirBusy as exc:
+            print(f"error: {exc}", file=sys.stderr, flush=True)
+            return 2
     server = make_server(
         app, host=cfg["HOST"], port=cfg["PORT"], threads=cfg["THREADS"],
         # a bit above Flask's own limit, so Flask answers an over-size upload with JSON
         max_body_bytes=cfg["MAX_CONTENT_LENGTH"] + (1 << 20), upload_limit_bytes=cfg["MAX_UPLOAD_BYTES"])
-    supervisor = WorkerSupervisor(cfg) if with_worker else None
     signal.signal(signal.SIGTERM, _raise_interrupt)
     signal.signal(signal.SIGINT, _raise_interrupt)
     try:

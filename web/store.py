@@ -235,13 +235,21 @@ class JobStore:
         ``queued`` (the caller enqueues it again), one without is failed with a reason.
         """
         now = time.time() if now is None else now
-        cutoff = now - lease_s
+        return self._take_back("COALESCE(heartbeat_at, started_at, 0) < ?", (now - lease_s,), now)
+
+    def requeue_owned(self, owner: str, now: float | None = None) -> tuple[list[str], list[str]]:
+        """Take back the runs whose lease starts with ``owner`` (a worker known to be dead).
+
+        Same outcome as ``reclaim_stale``, without waiting for the lease to go stale.
+        """
+        return self._take_back("substr(lease, 1, ?) = ?", (len(owner), owner), time.time() if now is None else now)
+
+    def _take_back(self, where: str, params: tuple, now: float) -> tuple[list[str], list[str]]:
         with self._connect() as db:
             db.execute("BEGIN IMMEDIATE")
             try:
-                rows = db.execute(
-                    "SELECT id, attempts FROM jobs WHERE status = 'running' AND"
-                    " COALESCE(heartbeat_at, started_at, 0) < ?", (cutoff,)).fetchall()
+                rows = db.execute(f"SELECT id, attempts FROM jobs WHERE status = 'running' AND {where}",
+                                  params).fetchall()
                 requeued = [r["id"] for r in rows if r["attempts"] < MAX_ATTEMPTS]
                 failed = [r["id"] for r in rows if r["attempts"] >= MAX_ATTEMPTS]
                 for job_id in requeued:

@@ -21,6 +21,7 @@ from typing import Any
 from huey import RedisHuey, SqliteHuey
 from huey.api import Huey, TaskWrapper
 
+from .lifetime import lease_owner
 from .settings import data_paths
 from .store import JobStore
 
@@ -83,6 +84,13 @@ def remove_job_files(settings: Mapping[str, Any], job_id: str) -> None:
     if folder.parent != data_paths(settings)["jobs"]:
         raise ValueError(f"bad job id {job_id!r}")
     shutil.rmtree(folder, ignore_errors=True)
+
+
+def clear_attempt_files(folder: Path) -> None:
+    """Remove what an earlier attempt left in a job folder (``.part`` files, partial results)."""
+    for path in folder.iterdir() if folder.is_dir() else ():
+        if path.name not in (INPUT_NAME, CAMERA_NAME) and path.is_file():
+            path.unlink(missing_ok=True)
 
 
 def make_queue(settings: Mapping[str, Any]) -> JobQueue:
@@ -159,12 +167,14 @@ def run_job(job_id: str, *, settings: Mapping[str, Any], store: JobStore, requeu
     and the traceback is logged, so the worker goes on with the next job. A shutdown
     (``KeyboardInterrupt`` from the consumer) puts the job back in the queue.
     """
-    lease = secrets.token_hex(8)
+    # the lease names this consumer, so its supervisor can hand the job back if it dies
+    lease = lease_owner() + secrets.token_hex(8)
     job = store.claim(job_id, lease)
     if job is None:
         log.info("job %s: not queued any more (deleted, or already taken); skipped", job_id)
         return
     folder = job_dir(settings, job_id)
+    clear_attempt_files(folder)
     progress = _Progress()
     stop, lost = threading.Event(), threading.Event()
     beat = threading.Thread(target=_heartbeat, name=f"heartbeat-{job_id[:8]}", daemon=True,

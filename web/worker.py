@@ -26,6 +26,7 @@ from typing import Any
 
 from huey.consumer import Consumer, Scheduler
 
+from .lifetime import EXIT_LOCKED, DataDirBusy, DataDirLock
 from .settings import ensure_data_dir, load_settings
 from .store import JobStore
 from .tasks import JobQueue, die_with_parent, enqueue_orphans, make_queue, reclaim_stale_jobs, remove_expired
@@ -105,9 +106,25 @@ class MaintainedConsumer(Consumer):
         return health_check_ts
 
 
-def run_worker(settings: Mapping[str, Any]) -> int:
+def _data_dir_lock(settings: Mapping[str, Any], root: Any, lock_fd: int | None) -> DataDirLock | None:
+    """The data dir's consumer lock (embedded queue only): handed over by app.py, or taken here."""
+    if settings["QUEUE"]:
+        return None  # Redis: many workers on many machines are the point
+    if lock_fd is not None:
+        lock = DataDirLock.inherited(lock_fd, root)
+        os.set_inheritable(lock_fd, False)  # job processes' ffmpeg children must not hold it
+        return lock
+    return DataDirLock.acquire(root)
+
+
+def run_worker(settings: Mapping[str, Any], lock_fd: int | None = None) -> int:
     """Run the consumer until a signal stops it; return the exit status."""
     paths = ensure_data_dir(settings)
+    try:
+        data_lock = _data_dir_lock(settings, paths["root"], lock_fd)
+    except DataDirBusy as exc:
+        print(f"error: {exc}", file=sys.stderr, flush=True)
+        return EXIT_LOCKED
     queue = make_queue(settings)
     store = JobStore(paths["db"])
     processes = settings["WORKERS"]
@@ -127,6 +144,8 @@ def run_worker(settings: Mapping[str, Any]) -> int:
         consumer.run()
     finally:
         consumer.maintenance.stop()
+        if data_lock is not None:
+            data_lock.release()
     return 0
 
 
@@ -136,6 +155,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--workers", type=int, help="job processes (LANE_WORKERS, default 1)")
     parser.add_argument("--queue", help="redis:// URL, or empty for SQLite in the data dir (LANE_QUEUE)")
     parser.add_argument("--settings-json", help=argparse.SUPPRESS)  # how app.py hands over its settings
+    parser.add_argument("--lock-fd", type=int, help=argparse.SUPPRESS)  # app.py's data-dir lock, inherited
     return parser
 
 
@@ -150,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    return run_worker(settings)
+    return run_worker(settings, lock_fd=args.lock_fd)
 
 
 if __name__ == "__main__":
