@@ -111,16 +111,21 @@ def test_progress_moves_while_the_job_runs(api, clips):
     assert final["progress"] == 1.0
 
 
-def test_failing_job_fails_alone_and_the_worker_goes_on(api, clips, worker):
-    # a calibration of a square camera cannot undistort a 160x120 video: the job fails inside
-    camera = {"image_size": [100, 100], "camera_matrix": [[90, 0, 50], [0, 90, 50], [0, 0, 1]],
+def test_failing_job_fails_alone_and_the_worker_goes_on(data_dir, api, clips, worker):
+    # a calibration of a square camera cannot undistort a 160x120 video: refused at upload...
+    square = {"image_size": [100, 100], "camera_matrix": [[90, 0, 50], [0, 90, 50], [0, 0, 1]],
               "dist_coeffs": [0.1, 0, 0, 0, 0]}
-    bad = api.upload(clips.small, options=json.dumps({"camera": camera})).get_json()
+    refused = api.upload(clips.small, options=json.dumps({"camera": square}))
+    assert refused.status_code == 400 and "aspect ratio" in refused.get_json()["error"]["message"]
+    # ...and if the job's file is swapped for it afterwards, the job fails inside, alone
+    fitting = {**square, "image_size": [160, 120], "camera_matrix": [[90, 0, 80], [0, 90, 60], [0, 0, 1]]}
+    bad = api.upload(clips.small, options=json.dumps({"camera": fitting})).get_json()
+    (data_dir / "jobs" / bad["id"] / "camera.json").write_text(json.dumps(square))
     good = api.upload(clips.small).get_json()
     bad_final, _ = api.wait(bad["id"])
     good_final, _ = api.wait(good["id"])
     assert bad_final["status"] == "failed"
-    assert bad_final["error"].startswith("processing failed: ") and "aspect ratio" in bad_final["error"]
+    assert bad_final["error"].startswith("bad options: ") and "aspect ratio" in bad_final["error"]
     assert bad_final["links"] == {"self": f"/api/jobs/{bad['id']}", "page": f"/jobs/{bad['id']}"}
     assert good_final["status"] == "done"
     assert worker.poll() is None

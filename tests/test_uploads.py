@@ -214,9 +214,11 @@ def test_unexpected_error_is_json_500_with_the_traceback_in_the_log(tmp_path, ca
 
     app.add_url_rule("/api/boom", "boom", boom)
     response = app.test_client().get("/api/boom")
-    assert_error(response, 500, "internal_error", "server log")
+    assert_error(response, 500, "internal_error", "internal error, reference ")
     assert "kaboom" not in response.get_data(as_text=True)
-    assert any(r.exc_info and "kaboom" in str(r.exc_info[1]) for r in caplog.records)
+    reference = response.get_json()["error"]["message"].rsplit(" ", 1)[1]
+    assert any(r.exc_info and "kaboom" in str(r.exc_info[1]) and reference in r.getMessage()
+               for r in caplog.records)
 
 
 def test_settings_come_from_defaults_instance_config_environment_then_overrides(tmp_path, monkeypatch):

@@ -8,9 +8,12 @@ request path decides which shape a client gets.
 from __future__ import annotations
 
 import logging
+import sqlite3
 
 from flask import Flask, current_app, jsonify, render_template, request
 from werkzeug.exceptions import HTTPException
+
+from .faults import DISK_FULL_MESSAGE, internal_error_message, is_disk_full
 
 log = logging.getLogger("lane.web")
 
@@ -25,11 +28,16 @@ CODES = {
     409: "not_ready",
     413: "too_large",
     415: "unsupported_media_type",
+    416: "range_not_satisfiable",
     422: "unprocessable_video",
     429: "too_many_requests",
     500: "internal_error",
     503: "unavailable",
+    507: "insufficient_storage",
 }
+
+__all__ = ["CODES", "DISK_FULL_MESSAGE", "ApiError", "error_response", "human_size", "is_disk_full",
+           "register_error_handlers"]
 
 
 class ApiError(Exception):
@@ -77,13 +85,31 @@ def register_error_handlers(app: Flask) -> None:
     def handle_api_error(exc: ApiError):
         return error_response(exc.status, exc.code, exc.message, exc.headers)
 
+    @app.errorhandler(OSError)
+    @app.errorhandler(sqlite3.Error)
+    def handle_storage_error(exc: Exception):
+        # a full disk is an answer (507), whichever write hit it; anything else is a bug
+        if not is_disk_full(exc):
+            raise exc
+        log.error("disk full on %s %s: %s", request.method, request.path, exc)
+        if _is_api_request():
+            return error_response(507, "insufficient_storage", DISK_FULL_MESSAGE)
+        return render_template("error.html", status=507, title="Insufficient Storage",
+                               message=DISK_FULL_MESSAGE), 507
+
     @app.errorhandler(HTTPException)
     def handle_http_error(exc: HTTPException):
-        # an unhandled exception arrives here as a 500 wrapping it: log it once, with traceback
-        original = getattr(exc, "original_exception", None)
-        if original is not None:
-            log.error("unhandled error on %s %s", request.method, request.path, exc_info=original)
         headers = {}
+        original = getattr(exc, "original_exception", None)
+        if original is not None and is_disk_full(original):
+            return handle_storage_error(original)
+        if original is not None:
+            # an unhandled exception arrives here as a 500 wrapping it: the user gets a
+            # reference, the log the traceback under it
+            message = internal_error_message(original, f"{request.method} {request.path}")
+            if _is_api_request():
+                return error_response(500, "internal_error", message)
+            return render_template("error.html", status=500, title="Internal Server Error", message=message), 500
         if exc.code == 405 and exc.valid_methods:
             headers["Allow"] = ", ".join(exc.valid_methods)
         if _is_api_request():

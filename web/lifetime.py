@@ -26,6 +26,7 @@ import fcntl
 import os
 import signal
 import socket
+import sqlite3
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -125,3 +126,18 @@ def _read_holder(fd: int) -> str:
     except OSError:
         text = ""
     return text or "pid unknown"
+
+
+def hold_sqlite_open(path: str | Path) -> sqlite3.Connection | None:
+    """Open ``path`` for the life of this process so its WAL files are never deleted.
+
+    SQLite removes ``-wal`` and ``-shm`` when its last connection closes, and a later
+    reader must create them again: on a full disk that fails ("disk I/O error") and even
+    listing jobs breaks. One idle connection per web process keeps them; the WAL keeps its
+    size, so the small writes that record a failure reuse its space. None for no file.
+    """
+    if not Path(path).is_file():
+        return None
+    db = sqlite3.connect(path, timeout=15, isolation_level=None, check_same_thread=False)
+    db.execute("SELECT 1 FROM sqlite_master LIMIT 1").fetchall()  # attaches to the WAL
+    return db

@@ -12,6 +12,7 @@ from pathlib import Path
 from flask import Flask, abort, current_app
 
 from .errors import ApiError, _is_api_request
+from .lifetime import hold_sqlite_open
 from .settings import ensure_data_dir
 from .store import Job, JobStore
 from .tasks import JobQueue, make_queue
@@ -35,6 +36,8 @@ def init_services(app: Flask) -> Services:
     services = Services(store=JobStore(paths["db"]), queue=make_queue(app.config),
                         data_dir=paths["root"], jobs_dir=paths["jobs"], tmp_dir=paths["tmp"])
     app.extensions[EXTENSION] = services
+    # the job and queue databases' WAL files stay while the app lives (a full disk keeps reading)
+    app.extensions[EXTENSION + ".held"] = [hold_sqlite_open(paths[k]) for k in ("db", "queue")]
     return services
 
 

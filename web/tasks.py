@@ -21,6 +21,7 @@ from typing import Any
 from huey import RedisHuey, SqliteHuey
 from huey.api import Huey, TaskWrapper
 
+from .faults import JOB_DISK_FULL_MESSAGE, internal_error_message, is_disk_full, release_reserve
 from .lifetime import lease_owner
 from .settings import data_paths
 from .store import JobStore
@@ -32,6 +33,8 @@ log = logging.getLogger("lane.worker")
 # sees a few small writes a second whatever the frame rate.
 # Longest user-facing error message; the traceback goes to the log.
 MAX_ERROR_CHARS = 300
+# How long recording a job's failure is retried (disk full, database busy), s.
+FAIL_WRITE_S = 10.0
 
 # File names inside a job's folder (the folder is named by the job id, never by the client).
 INPUT_NAME = "input"
@@ -188,10 +191,11 @@ def run_job(job_id: str, *, settings: Mapping[str, Any], store: JobStore, requeu
 
         options = job.options
         camera = folder / CAMERA_NAME if options.get("camera") is not None else None
-        try:
+        try:  # checked at upload; the schema may have changed since, or the file been replaced
             config = LaneConfig.from_dict(options.get("config"))
-        except ValueError as exc:  # checked at upload; the config schema may have changed since
-            store.fail(job_id, lease, f"bad options: {_short(exc)}")
+            _check_camera(camera, job.input)
+        except ValueError as exc:
+            record_failure(store, job_id, lease, f"bad options: {_short(exc)}")
             return
         try:
             summary = annotate_video(
@@ -214,7 +218,7 @@ def run_job(job_id: str, *, settings: Mapping[str, Any], store: JobStore, requeu
         except VideoError as exc:
             # the user's file: say what is wrong with it, no traceback needed
             log.warning("job %s: failed: %s", job_id, exc)
-            store.fail(job_id, lease, _short(exc))
+            record_failure(store, job_id, lease, _short(exc))
             return
         if isinstance(summary.get("input"), dict):
             summary["input"]["name"] = job.input.get("filename")  # theirs, not our stored name
@@ -233,13 +237,48 @@ def run_job(job_id: str, *, settings: Mapping[str, Any], store: JobStore, requeu
         if store.release(job_id, lease):
             requeue(job_id)
         raise
-    except Exception as exc:  # a bug, a broken encoder, a calibration that does not fit: this job
-        # fails with a short reason, the traceback goes to the log, the worker lives on
-        log.exception("job %s: failed", job_id)
-        store.fail(job_id, lease, f"processing failed: {_short(exc)}")
+    except Exception as exc:  # a bug, a broken encoder, a full disk: this job fails, the worker lives on
+        if is_disk_full(exc):
+            log.error("job %s: failed, disk full: %s", job_id, exc)
+            clear_attempt_files(folder)  # frees the partial outputs' space for the failure record
+            message = JOB_DISK_FULL_MESSAGE
+        else:  # the user gets a reference, the log the traceback (never a numpy message)
+            message = internal_error_message(exc, f"job {job_id}", log)
+        record_failure(store, job_id, lease, message, data_dir=data_paths(settings)["root"])
     finally:
         stop.set()
         beat.join(timeout=5)
+
+
+def _check_camera(camera: Path | None, input_meta: Mapping[str, Any]) -> None:
+    """Raise ``ValueError`` (a message for the user) when the calibration cannot fit the video."""
+    if camera is None or not input_meta.get("width") or not input_meta.get("height"):
+        return
+    from lane.geometry.calibration import CameraModel
+
+    CameraModel.load(camera).matrix_for(int(input_meta["width"]), int(input_meta["height"]))
+
+
+def record_failure(store: JobStore, job_id: str, lease: str, message: str, *,
+                   data_dir: Path | None = None) -> bool:
+    """Mark the run failed, retrying a write that fails (a full disk, a locked database).
+
+    The write is one small UPDATE; it is tried for about ``FAIL_WRITE_S`` so a job never
+    stays ``running`` because recording its failure failed once. On a full disk the data
+    dir's reserve (``web.faults``) is given up first to make room.
+    """
+    delay, deadline = 0.05, time.monotonic() + FAIL_WRITE_S
+    while True:
+        try:
+            return store.fail(job_id, lease, message)
+        except Exception as exc:
+            if data_dir is not None and is_disk_full(exc) and release_reserve(data_dir):
+                continue
+            if time.monotonic() >= deadline:
+                log.exception("job %s: could not record its failure; the lease will retry it", job_id)
+                return False
+            time.sleep(delay)
+            delay = min(delay * 2, 1.0)
 
 
 def reclaim_stale_jobs(store: JobStore, queue: JobQueue, settings: Mapping[str, Any]) -> None:

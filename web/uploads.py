@@ -30,7 +30,7 @@ from flask import Request, current_app
 from werkzeug.datastructures import FileStorage
 from werkzeug.utils import secure_filename
 
-from .errors import ApiError
+from .errors import DISK_FULL_MESSAGE, ApiError, is_disk_full
 from .services import Services
 from .store import Job
 from .tasks import CAMERA_NAME, INPUT_NAME, remove_job_files
@@ -54,7 +54,19 @@ class UploadRequest(Request):
 
     def _get_file_stream(self, total_content_length, content_type, filename=None, content_length=None):
         tmp_dir = current_app.extensions["lane"].tmp_dir
-        return tempfile.NamedTemporaryFile("wb+", dir=tmp_dir, prefix="upload-", suffix=".part")
+        spool = tempfile.NamedTemporaryFile("wb+", dir=tmp_dir, prefix="upload-", suffix=".part")
+        self.__dict__.setdefault("_spools", []).append(spool)
+        return spool
+
+    def close(self) -> None:
+        """Also remove the spooled files of a body whose parsing failed (a full disk, a cut
+        connection): Flask calls this at the end of every request."""
+        super().close()
+        for spool in self.__dict__.pop("_spools", []):
+            try:
+                spool.close()
+            except OSError:
+                pass  # already gone
 
 
 def clean_filename(raw: str | None) -> dict[str, str]:
@@ -174,6 +186,17 @@ def _describe(path: Path, display_name: str, max_duration_s: float) -> dict[str,
     return info.to_dict()
 
 
+def _check_camera_fits(options: Mapping[str, Any], meta: Mapping[str, Any]) -> None:
+    if options.get("camera") is None:
+        return
+    from lane.geometry.calibration import CameraModel
+
+    try:
+        CameraModel.from_dict(options["camera"]).matrix_for(meta["width"], meta["height"])
+    except ValueError as exc:
+        raise ApiError(400, "bad_options", f"`options.camera` does not fit this video: {exc}") from exc
+
+
 def accept_upload(upload: FileStorage | None, options_text: str | None, *,
                   settings: Mapping[str, Any], services: Services) -> Job:
     """Check an upload, store it under a new job id and enqueue the job."""
@@ -196,6 +219,7 @@ def accept_upload(upload: FileStorage | None, options_text: str | None, *,
             raise ApiError(413, "too_large", f"{names['filename']} is {size} bytes; the limit is "
                                              f"{settings['MAX_UPLOAD_BYTES']} bytes")
         meta = _describe(folder / INPUT_NAME, names["filename"], settings["MAX_DURATION_S"])
+        _check_camera_fits(options, meta)
         if "camera" in options:
             (folder / CAMERA_NAME).write_text(json.dumps(options["camera"]), encoding="utf-8")
         input_meta = {**names, "size": size, "content_type": upload.mimetype or None,
@@ -213,8 +237,10 @@ def accept_upload(upload: FileStorage | None, options_text: str | None, *,
         services.queue.enqueue(job_id)
     except Exception as exc:  # Redis down or the queue file unwritable: the upload cannot be kept
         log.exception("could not enqueue job %s", job_id)
+        remove_job_files(settings, job_id)  # first: frees the space a full disk needs for the delete
         services.store.delete(job_id)
-        remove_job_files(settings, job_id)
+        if is_disk_full(exc):
+            raise ApiError(507, "insufficient_storage", DISK_FULL_MESSAGE) from exc
         raise ApiError(503, "queue_unavailable", "the job queue is not reachable; try again later",
                        {"Retry-After": "30"}) from exc
     return job

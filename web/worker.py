@@ -26,6 +26,7 @@ from typing import Any
 
 from huey.consumer import Consumer, Scheduler
 
+from .faults import ensure_reserve
 from .lifetime import EXIT_LOCKED, DataDirBusy, DataDirLock
 from .settings import ensure_data_dir, load_settings
 from .store import JobStore
@@ -68,6 +69,7 @@ class Maintenance:
             self.store.beat_worker(self.worker_id, pid=os.getpid(), host=socket.gethostname(),
                                    processes=self.processes, started_at=self.started_at)
             reclaim_stale_jobs(self.store, self.queue, self.settings)
+            ensure_reserve(self.settings["DATA_DIR"])  # room to record failures on a full disk
             if now >= self.next_cleanup:
                 self.next_cleanup = now + CLEANUP_EVERY_S
                 removed = remove_expired(self.store, self.settings)
@@ -128,6 +130,7 @@ def run_worker(settings: Mapping[str, Any], lock_fd: int | None = None) -> int:
     queue = make_queue(settings)
     store = JobStore(paths["db"])
     processes = settings["WORKERS"]
+    ensure_reserve(paths["root"])
     orphans = enqueue_orphans(store, queue)
     if orphans:
         log.info("queued %d job(s) that had no task in the queue", orphans)
