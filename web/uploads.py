@@ -9,7 +9,9 @@ Status codes (the API's error table)
     415 ``unsupported_media_type``: ffmpeg cannot open it as a video: random bytes, a
         still image, an audio-only file, an MP4 truncated before its index (``moov``)
     422 ``no_decodable_frames``: it opens as a video but not one frame decodes (e.g. an
-        MP4 whose header survived and whose frame data did not); ``too_long``
+        MP4 whose header survived and whose frame data did not); ``too_long``; ``too_small``
+        (a side under ``MIN_SIDE_PX``)
+    507 ``insufficient_storage``: the data dir's disk is full (nothing is kept)
     503 ``queue_full`` / ``queue_unavailable``
 """
 
@@ -42,6 +44,10 @@ MAX_NAME_CHARS = 120
 # Opening a file and decoding one frame takes well under a second; a file that needs
 # longer is treated as undecodable rather than holding a request thread.
 DECODE_CHECK_TIMEOUT_S = 20.0
+# Smallest accepted frame side, px: below it there is no road to measure in a dash-cam
+# picture (the pipeline itself runs on any size from 1x1; this keeps users from waiting
+# for a result that cannot mean anything). 422 ``too_small`` names it.
+MIN_SIDE_PX = 64
 
 
 class UploadRequest(Request):
@@ -177,6 +183,9 @@ def _describe(path: Path, display_name: str, max_duration_s: float) -> dict[str,
         if message.startswith(INPUT_NAME):
             message = display_name + message[len(INPUT_NAME):]
         raise ApiError(415, "unsupported_media_type", message) from exc
+    if min(info.width, info.height) < MIN_SIDE_PX:
+        raise ApiError(422, "too_small", f"{display_name} is {info.width}x{info.height} px; videos must be at "
+                                         f"least {MIN_SIDE_PX} px on each side")
     if not _first_frame_decodes(path, info.container):
         raise ApiError(422, "no_decodable_frames",
                        f"{display_name} looks like a video ({info.codec}) but not one frame of it decodes")

@@ -445,7 +445,7 @@ def _draw_inset(frame, result: FrameResult, sc: _Scale, frac: float) -> None:
     # is stretched sideways (up to the box below) to keep lines and windows readable.
     ih = max(16, round(0.40 * h))
     iw = int(np.clip(round(ih * mw / mh), round(0.6 * frac * w), round(frac * w)))
-    iw = max(16, min(iw, w - 2 * sc.pad))
+    iw = min(max(16, iw), w - 2 * sc.pad)  # never wider than the frame leaves room for
     ih = min(ih, h - 2 * sc.pad)
     if iw <= 0 or ih <= 0:
         return
