@@ -17,7 +17,7 @@ from web import api, pages
 from web.errors import register_error_handlers
 from web.services import init_services
 from web.settings import BY_NAME, load_settings
-from web.uploads import UploadRequest
+from web.uploads import UploadGate, UploadRequest
 
 # Room for the multipart envelope around a file of exactly the size limit.
 MULTIPART_SLACK_BYTES = 64 * 1024
@@ -41,6 +41,7 @@ def create_app(test_config: Mapping[str, Any] | None = None) -> Flask:
     app.config.update(flask_only)
 
     init_services(app)
+    app.extensions["lane.uploads"] = UploadGate(settings)
     app.register_blueprint(pages.bp)
     app.register_blueprint(api.bp)
     register_error_handlers(app)

@@ -8,10 +8,12 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
 import time
+import urllib.error
 import urllib.request
 from pathlib import Path
 
@@ -19,7 +21,7 @@ import psutil
 import pytest
 
 from tests.faulthelpers import running_app
-from tests.webhelpers import ROOT, WAIT_S, Api, make_app, worker_env
+from tests.webhelpers import ROOT, WAIT_S, Api, free_port, make_app, worker_env
 from web.store import JobStore
 
 pytest_plugins = ("tests.webfixtures",)
@@ -27,6 +29,8 @@ pytest_plugins = ("tests.webfixtures",)
 # The issue's bounds: workers gone after their app died, and a killed worker's job running again.
 ORPHAN_GONE_S = 5.0
 REQUEUE_S = 10.0
+# "a Redis outage gives 503 within a few seconds": a bound that catches a hang, not a speed
+REDIS_ANSWER_S = 10.0
 
 
 def processes_using(marker: str) -> list[psutil.Process]:
@@ -156,3 +160,104 @@ def test_sigterm_with_queued_jobs_loses_none(tmp_path, clips):
         for job_id in ids:
             final = wait_status(store, job_id, lambda j: j.status in ("done", "failed"))
             assert final.status == "done" and final.attempts == 1, final
+
+
+class OwnRedis:
+    """A redis-server of this test's own on a spare port (the machine's is never touched)."""
+
+    def __init__(self, folder: Path):
+        self.exe = shutil.which("redis-server")
+        if self.exe is None:
+            pytest.skip("redis-server is not installed: the Redis outage test needs one of its own")
+        self.folder, self.port = folder, free_port()
+        self.proc: subprocess.Popen | None = None
+
+    @property
+    def url(self) -> str:
+        return f"redis://127.0.0.1:{self.port}/0"
+
+    def start(self) -> None:
+        import redis
+
+        self.proc = subprocess.Popen([self.exe, "--port", str(self.port), "--bind", "127.0.0.1", "--save", "",
+                                      "--appendonly", "no", "--dir", str(self.folder)],
+                                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        deadline = time.monotonic() + 20
+        while True:
+            try:
+                with redis.Redis.from_url(self.url, socket_connect_timeout=1) as client:
+                    client.ping()
+                return
+            except redis.RedisError:
+                if time.monotonic() > deadline or self.proc.poll() is not None:
+                    raise AssertionError("our redis-server did not start") from None
+                time.sleep(0.05)
+
+    def stop(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.terminate()
+            self.proc.wait(timeout=20)
+
+
+@pytest.fixture
+def own_redis(tmp_path):
+    server = OwnRedis(tmp_path)
+    server.start()
+    try:
+        yield server
+    finally:
+        server.stop()
+
+
+@pytest.mark.slow
+def test_redis_stopped_mid_run_loses_nothing(tmp_path, clips, own_redis):
+    data = tmp_path / "data"
+    settings = {"QUEUE": own_redis.url, "QUEUE_NAME": "faults"}
+    with running_app(tmp_path, data=data, **settings) as app:
+        api = Api(make_app(data, **settings).test_client())
+        store = JobStore(data / "jobs.sqlite3")
+        running = api.upload(clips.long).get_json()["id"]
+        waiting = api.upload(clips.small).get_json()["id"]  # its task is in Redis only
+        wait_status(store, running, lambda j: j.status == "running" and j.frames_done > 0)
+        own_redis.stop()
+        start = time.monotonic()
+        refused = api.upload(clips.small)
+        took = time.monotonic() - start
+        print(f"\nupload during the Redis outage answered {refused.status_code} in {took:.2f} s")
+        assert refused.status_code == 503 and refused.get_json()["error"]["code"] == "queue_unavailable"
+        assert took < REDIS_ANSWER_S
+        with pytest.raises(urllib.error.HTTPError) as health:
+            http_json(app.url("/api/health"))
+        assert health.value.code == 503
+        health.value.close()
+        assert http_json(app.url("/api/jobs"))["total"] == 2  # the refused upload left nothing
+        final = wait_status(store, running, lambda j: j.status in ("done", "failed"))
+        assert final.status == "done"  # a running job needs no queue
+        own_redis.start()  # empty: the waiting job's task is gone with the old server
+        later = api.upload(clips.small).get_json()["id"]
+        for job_id in (waiting, later):
+            final = wait_status(store, job_id, lambda j: j.status in ("done", "failed"))
+            assert final.status == "done", final
+        assert store.count("queued", "running") == 0
+        api.client.application.extensions["lane"].queue.huey.storage.pool.disconnect()
+
+
+@pytest.mark.slow
+def test_hung_redis_is_503_within_seconds_not_a_hung_request(tmp_path, clips, own_redis):
+    app = make_app(tmp_path / "data", QUEUE=own_redis.url, QUEUE_NAME="hung")
+    api = Api(app.test_client())
+    assert api.upload(clips.small).status_code == 202
+    own_redis.proc.send_signal(signal.SIGSTOP)  # accepts connections, answers nothing
+    try:
+        for call in (lambda: api.upload(clips.small), lambda: api.get("/api/health")):
+            start = time.monotonic()
+            response = call()
+            took = time.monotonic() - start
+            print(f"\nhung Redis: {response.status_code} after {took:.2f} s")
+            assert response.status_code == 503 and response.get_json()["error"]["code"] == "queue_unavailable"
+            assert took < REDIS_ANSWER_S
+    finally:
+        own_redis.proc.send_signal(signal.SIGCONT)
+    assert api.upload(clips.small).status_code == 202
+    assert api.get("/api/jobs").get_json()["total"] == 2
+    app.extensions["lane"].queue.huey.storage.pool.disconnect()

@@ -10,6 +10,7 @@ from typing import Any
 from urllib.parse import quote
 
 from flask import Blueprint, current_app, jsonify, request, send_from_directory, url_for
+from werkzeug.http import parse_range_header
 
 from .errors import ApiError
 from .openapi import openapi_document
@@ -66,8 +67,28 @@ def job_json(job: Job) -> dict[str, Any]:
     }
 
 
+def _check_range(size: int) -> None:
+    """Answer 416 for a range outside the file; drop a malformed or multi-range header.
+
+    One satisfiable range gets 206 (werkzeug); a ``Range`` that does not parse, or asks for
+    several ranges (a multipart answer werkzeug cannot make), is ignored: the whole file,
+    200, as RFC 9110 allows.
+    """
+    header = request.environ.get("HTTP_RANGE")
+    if not header:
+        return
+    parsed = parse_range_header(header)
+    if parsed is None or parsed.units != "bytes" or len(parsed.ranges) != 1:
+        request.environ.pop("HTTP_RANGE", None)
+        return
+    if size > 0 and parsed.range_for_length(size) is None:
+        raise ApiError(416, "range_not_satisfiable", f"the range {header!r} is outside the file's {size} bytes",
+                       {"Content-Range": f"bytes */{size}"})
+
+
 def _send_result(job: Job, folder: Path, name: str, mimetype: str, suffix: str):
     """Send one result file; with ?download=1 as an attachment named after the upload."""
+    _check_range((folder / name).stat().st_size)
     response = send_from_directory(folder, name, mimetype=mimetype, conditional=True, max_age=0)
     if request.args.get("download") not in (None, "", "0"):
         # both names: Flask's own ASCII fallback turns a non-ASCII name into "-lanes.mp4"
@@ -104,8 +125,10 @@ def require_token() -> None:
 @bp.post("/jobs")
 def create_job():
     """Accept a video upload and queue a job for it."""
-    job = accept_upload(request.files.get("video"), request.form.get("options"),
-                        settings=current_app.config, services=services())
+    gate = current_app.extensions["lane.uploads"]
+    with gate.upload():  # taken before the body is read: over the limit costs nothing
+        job = accept_upload(request.files.get("video"), request.form.get("options"),
+                            settings=current_app.config, services=services(), gate=gate)
     body = job_json(job)
     return body, 202, {"Location": body["links"]["self"]}
 

@@ -112,6 +112,8 @@ def register_error_handlers(app: Flask) -> None:
             return render_template("error.html", status=500, title="Internal Server Error", message=message), 500
         if exc.code == 405 and exc.valid_methods:
             headers["Allow"] = ", ".join(exc.valid_methods)
+        if exc.code == 416 and getattr(exc, "length", None) is not None:
+            headers["Content-Range"] = f"bytes */{exc.length}"
         if _is_api_request():
             return error_response(exc.code or 500, CODES.get(exc.code or 500, "error"), _message(exc), headers)
         return render_template("error.html", status=exc.code, title=exc.name,

@@ -25,6 +25,9 @@ _DOWNLOAD = {"name": "download", "in": "query", "required": False,
 _UNAUTHORIZED = _error("an API token is configured and was not sent")
 _NOT_FOUND = _error("no job with this id")
 _NOT_READY = _error("the job is not done yet (code not_ready)")
+_RANGE_NOT_SATISFIABLE = {**_error("range_not_satisfiable: the one range asked for starts past the end"),
+                          "headers": {"Content-Range": {"description": "bytes */<size of the file>",
+                                                        "schema": {"type": "string"}}}}
 
 _NUM = {"type": ["number", "null"]}
 _INT = {"type": ["integer", "null"]}
@@ -94,9 +97,11 @@ PATHS: dict[str, Any] = {
                 "400": _error("no_file, empty_file or bad_options"),
                 "401": _UNAUTHORIZED,
                 "413": _error("larger than the upload limit"),
-                "415": _error("not a video ffmpeg can open (image, audio only, random bytes, truncated index)"),
-                "422": _error("no_decodable_frames or too_long"),
-                "503": _error("queue_full or queue_unavailable (Retry-After)"),
+                "415": _error("unsupported_media_type: not a self-contained video container (image, audio only, "
+                              "random bytes, truncated index, or a playlist/manifest such as DASH, HLS, ffconcat)"),
+                "422": _error("no_decodable_frames, too_long or too_small (a side under 64 px)"),
+                "503": _error("queue_full, queue_unavailable or busy (too many uploads at once; Retry-After)"),
+                "507": _error("insufficient_storage: the server's disk is full; nothing was kept"),
             },
         },
         "get": {
@@ -124,10 +129,11 @@ PATHS: dict[str, Any] = {
         "get": {"summary": "The annotated video (H.264 MP4, range requests)", "operationId": "getVideo",
                 "parameters": [_DOWNLOAD,
                                {"name": "Range", "in": "header", "required": False, "schema": {"type": "string"}}],
-                "responses": {"200": {"description": "the whole file", "content": {"video/mp4": {}}},
+                "responses": {"200": {"description": "the whole file (also when Range does not parse or names "
+                                                     "several ranges)", "content": {"video/mp4": {}}},
                               "206": {"description": "the requested byte range", "content": {"video/mp4": {}}},
                               "401": _UNAUTHORIZED, "404": _NOT_FOUND, "409": _NOT_READY,
-                              "416": {"description": "range not satisfiable"}}},
+                              "416": _RANGE_NOT_SATISFIABLE}},
     },
     "/api/jobs/{job_id}/telemetry": {
         "parameters": [_JOB_ID],
@@ -137,8 +143,9 @@ PATHS: dict[str, Any] = {
                                _DOWNLOAD],
                 "responses": {"200": {"description": "telemetry",
                                       "content": {"application/json": {}, "text/csv": {}}},
+                              "206": {"description": "the requested byte range"},
                               "400": _error("unknown format"), "401": _UNAUTHORIZED, "404": _NOT_FOUND,
-                              "409": _NOT_READY}},
+                              "409": _NOT_READY, "416": _RANGE_NOT_SATISFIABLE}},
     },
     "/api/health": {
         "get": {"summary": "Queue depth and worker liveness (no token needed)", "operationId": "health",

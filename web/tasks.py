@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from huey import RedisHuey, SqliteHuey
+from redis import ConnectionPool
 from huey.api import Huey, TaskWrapper
 
 from .faults import JOB_DISK_FULL_MESSAGE, internal_error_message, is_disk_full, release_reserve
@@ -33,6 +34,8 @@ log = logging.getLogger("lane.worker")
 # sees a few small writes a second whatever the frame rate.
 # Longest user-facing error message; the traceback goes to the log.
 MAX_ERROR_CHARS = 300
+# Redis client limits, s: connecting, and any one reply.
+REDIS_CONNECT_TIMEOUT_S, REDIS_SOCKET_TIMEOUT_S = 2.0, 5.0
 # How long recording a job's failure is retried (disk full, database busy), s.
 FAIL_WRITE_S = 10.0
 
@@ -73,7 +76,11 @@ def make_huey(settings: Mapping[str, Any]) -> tuple[Huey, str]:
         # results=False: job results live in the job store, not in the queue
         return SqliteHuey(name, filename=str(path), results=False), "sqlite"
     if url.startswith(("redis://", "rediss://", "unix://")):
-        return RedisHuey(name, url=url, results=False), "redis"
+        # bounded waits: a hung or unreachable Redis is an error within seconds, never a hung
+        # request (the socket timeout must outlast huey's 1 s blocking read)
+        pool = ConnectionPool.from_url(url, socket_connect_timeout=REDIS_CONNECT_TIMEOUT_S,
+                                       socket_timeout=REDIS_SOCKET_TIMEOUT_S)
+        return RedisHuey(name, connection_pool=pool, results=False), "redis"
     raise ValueError(f"QUEUE must be empty (SQLite in the data dir) or a redis:// URL, not {url!r}")
 
 

@@ -23,8 +23,10 @@ import os
 import secrets
 import subprocess
 import tempfile
+import threading
 import unicodedata
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -48,6 +50,38 @@ DECODE_CHECK_TIMEOUT_S = 20.0
 # picture (the pipeline itself runs on any size from 1x1; this keeps users from waiting
 # for a result that cannot mean anything). 422 ``too_small`` names it.
 MIN_SIDE_PX = 64
+# ffmpeg probes and decode checks run at once, at most (2 cores: more only queue for CPU);
+# an upload waits this long for its turn before it is answered 503 busy, s.
+PROBE_CONCURRENCY = 2
+PROBE_WAIT_S = 60.0
+
+
+class UploadGate:
+    """Bounds on uploads in progress (each holds a server thread) and on probes at once."""
+
+    def __init__(self, settings: Mapping[str, Any]):
+        self.slots = threading.BoundedSemaphore(min(settings["MAX_UPLOADS"], max(1, settings["THREADS"] // 2)))
+        self.probes = threading.BoundedSemaphore(PROBE_CONCURRENCY)
+
+    @contextmanager
+    def upload(self) -> Iterator[None]:
+        """Hold an upload slot; 503 ``busy`` at once (before the body is read) when none is free."""
+        if not self.slots.acquire(blocking=False):
+            raise ApiError(503, "busy", "too many uploads at once; try again in a few seconds", {"Retry-After": "5"})
+        try:
+            yield
+        finally:
+            self.slots.release()
+
+    @contextmanager
+    def probe(self) -> Iterator[None]:
+        if not self.probes.acquire(timeout=PROBE_WAIT_S):
+            raise ApiError(503, "busy", "too many uploads are being checked; try again in a minute",
+                           {"Retry-After": "30"})
+        try:
+            yield
+        finally:
+            self.probes.release()
 
 
 class UploadRequest(Request):
@@ -207,7 +241,7 @@ def _check_camera_fits(options: Mapping[str, Any], meta: Mapping[str, Any]) -> N
 
 
 def accept_upload(upload: FileStorage | None, options_text: str | None, *,
-                  settings: Mapping[str, Any], services: Services) -> Job:
+                  settings: Mapping[str, Any], services: Services, gate: UploadGate) -> Job:
     """Check an upload, store it under a new job id and enqueue the job."""
     if upload is None:
         raise ApiError(400, "no_file", "no file: send the video as the multipart/form-data field `video`")
@@ -227,7 +261,8 @@ def accept_upload(upload: FileStorage | None, options_text: str | None, *,
             # the request limit allows for the multipart envelope; the file itself may not
             raise ApiError(413, "too_large", f"{names['filename']} is {size} bytes; the limit is "
                                              f"{settings['MAX_UPLOAD_BYTES']} bytes")
-        meta = _describe(folder / INPUT_NAME, names["filename"], settings["MAX_DURATION_S"])
+        with gate.probe():
+            meta = _describe(folder / INPUT_NAME, names["filename"], settings["MAX_DURATION_S"])
         _check_camera_fits(options, meta)
         if "camera" in options:
             (folder / CAMERA_NAME).write_text(json.dumps(options["camera"]), encoding="utf-8")

@@ -41,6 +41,8 @@ WORKER_ALIVE_S = 3 * WORKER_BEAT_S
 POLL_MAX_S = 1.0
 # Expired jobs are looked for this often, s (retention is counted in hours).
 CLEANUP_EVERY_S = 600.0
+# Queued jobs without a task in the queue (a Redis restarted empty) are looked for this often, s.
+ORPHANS_EVERY_S = 15.0
 
 
 class Maintenance:
@@ -58,6 +60,7 @@ class Maintenance:
         self.started_at = time.time()
         self.next_beat = 0.0
         self.next_cleanup = 0.0
+        self.next_orphans = time.monotonic() + ORPHANS_EVERY_S  # run_worker did it at start
 
     def tick(self) -> None:
         now = time.monotonic()
@@ -70,6 +73,11 @@ class Maintenance:
                                    processes=self.processes, started_at=self.started_at)
             reclaim_stale_jobs(self.store, self.queue, self.settings)
             ensure_reserve(self.settings["DATA_DIR"])  # room to record failures on a full disk
+            if now >= self.next_orphans:
+                self.next_orphans = now + ORPHANS_EVERY_S
+                orphans = enqueue_orphans(self.store, self.queue)
+                if orphans:
+                    log.warning("queued %d job(s) that had lost their task (queue restarted?)", orphans)
             if now >= self.next_cleanup:
                 self.next_cleanup = now + CLEANUP_EVERY_S
                 removed = remove_expired(self.store, self.settings)
