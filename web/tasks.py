@@ -19,8 +19,8 @@ from pathlib import Path
 from typing import Any
 
 from huey import RedisHuey, SqliteHuey
-from redis import ConnectionPool
 from huey.api import Huey, TaskWrapper
+from redis import ConnectionPool
 
 from .faults import JOB_DISK_FULL_MESSAGE, internal_error_message, is_disk_full, release_reserve
 from .lifetime import lease_owner
