@@ -192,7 +192,7 @@ def _store_upload(upload: FileStorage, dst: Path) -> int:
 
 
 def _first_frame_decodes(path: Path, container: str) -> bool:
-    from lane.io.video import ffmpeg_exe, input_options
+    from lane.io.probe import ffmpeg_exe, input_options
 
     # the container the probe found, pinned: the check reads the file as the job will
     cmd = [ffmpeg_exe(), "-hide_banner", "-nostdin", "-v", "error", *input_options(container), "-i", str(path),
@@ -207,7 +207,7 @@ def _first_frame_decodes(path: Path, container: str) -> bool:
 
 def _describe(path: Path, display_name: str, max_duration_s: float) -> dict[str, Any]:
     """Open the stored file; return its metadata or raise the matching ApiError."""
-    from lane.io.video import VideoError, probe_video
+    from lane.io.probe import VideoError, probe_video
 
     try:
         info = probe_video(path)
