@@ -7,6 +7,7 @@ of the test's own, so anything the server spools there is seen.
 from __future__ import annotations
 
 import threading
+import time
 
 from werkzeug.datastructures import FileStorage, MultiDict
 from werkzeug.test import encode_multipart
@@ -95,3 +96,35 @@ def test_an_upload_lands_once_in_the_data_dirs_temp_folder(tmp_path, clips):
         assert stored.stat().st_nlink == 1 and not list((app.data / "tmp").iterdir())
         # one copy: never more on disk than about the upload itself (plus the job database)
         assert watch.peak < len(video) + 1 * MB
+
+
+def test_uploads_over_the_slots_are_503_busy_and_the_api_keeps_answering(tmp_path, clips):
+    import json
+    import urllib.request
+
+    video = clips.long.read_bytes()
+    boundary, body = encode_multipart(MultiDict({"video": FileStorage(
+        __import__("io").BytesIO(video), filename="long.mp4", content_type="video/mp4")}))
+    ctype = f"multipart/form-data; boundary={boundary}"
+    with running_app(tmp_path, "--threads", "4", env={"LANE_MAX_UPLOADS": "2"}) as app:
+        slow = [None, None]
+
+        def send(i: int) -> None:  # ~6 s each: both slots held
+            slow[i] = raw_post(app.port, "/api/jobs", body=body, chunk=4 << 10, pace_s=6 / (len(body) / (4 << 10)),
+                               content_type=ctype)
+
+        threads = [threading.Thread(target=send, args=(i,)) for i in range(2)]
+        for t in threads:
+            t.start()
+        deadline = time.monotonic() + 60
+        while len(list((app.data / "tmp").glob("upload-*"))) < 2:  # both are streaming in: slots held
+            assert time.monotonic() < deadline, "the slow uploads never started"
+            time.sleep(0.01)
+        busy = raw_post(app.port, "/api/jobs", body=body, content_type=ctype)
+        assert busy.status == 503, busy
+        assert json_error(busy)["code"] == "busy" and busy.headers.get("retry-after") == "5"
+        with urllib.request.urlopen(app.url("/api/jobs"), timeout=10) as r:  # the API still has threads
+            assert json.load(r)["total"] >= 0
+        for t in threads:
+            t.join(timeout=60)
+        assert [a.status for a in slow] == [202, 202]
