@@ -261,3 +261,27 @@ def test_hung_redis_is_503_within_seconds_not_a_hung_request(tmp_path, clips, ow
     assert api.upload(clips.small).status_code == 202
     assert api.get("/api/jobs").get_json()["total"] == 2
     app.extensions["lane"].queue.huey.storage.pool.disconnect()
+
+
+@pytest.mark.slow
+def test_a_killed_job_process_hands_its_job_back_at_once(tmp_path, clips):
+    """SIGKILL of the job process only (a native crash): the consumer requeues, no lease wait."""
+    data = tmp_path / "data"
+    with running_app(tmp_path, data=data) as app:
+        store = JobStore(data / "jobs.sqlite3")
+        (job_id,) = upload_direct(data, clips.long)
+        wait_status(store, job_id, lambda j: j.status == "running" and j.frames_done > 0)
+        worker = worker_of(app.proc.pid)
+        children = [c for c in worker.children() if "ffmpeg" not in " ".join(c.cmdline())]
+        target = children
+        # the job process is the one with ffmpeg children (the scheduler has none)
+        target = [c for c in target if c.children()] or target
+        target[0].kill()
+        killed = time.monotonic()
+        again = wait_status(store, job_id, lambda j: j.attempts == 2, timeout_s=30)
+        took = time.monotonic() - killed
+        print(f"\nkilled job process's job running again after {took:.2f} s")
+        assert took <= REQUEUE_S and again.status != "failed"
+        final = wait_status(store, job_id, lambda j: j.status in ("done", "failed"))
+        assert final.status == "done"
+        assert worker.is_running()  # the consumer itself lived on

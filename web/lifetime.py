@@ -15,9 +15,10 @@ One consumer per data dir
     with a message naming the holder. A Redis queue is meant for many workers: no lock.
 
 Lease owners
-    A job's lease token starts with ``<host>:<consumer pid>:``, so the supervisor that sees
-    its worker exit can hand that worker's running jobs back at once (``JobStore.requeue_owned``)
-    instead of waiting for the lease to go stale.
+    A job's lease token starts with ``<host>:<consumer pid>:<job process pid>:``, so the
+    supervisor that sees its worker exit, and the consumer that sees one of its job processes
+    die, hand the running jobs back at once (``JobStore.requeue_owned``) instead of waiting
+    for the lease to go stale (still the fallback for workers on other machines).
 """
 
 from __future__ import annotations

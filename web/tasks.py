@@ -8,6 +8,7 @@ imported inside the job so the web process never loads the pipeline.
 from __future__ import annotations
 
 import logging
+import os
 import secrets
 import shutil
 import signal
@@ -178,7 +179,7 @@ def run_job(job_id: str, *, settings: Mapping[str, Any], store: JobStore, requeu
     (``KeyboardInterrupt`` from the consumer) puts the job back in the queue.
     """
     # the lease names this consumer, so its supervisor can hand the job back if it dies
-    lease = lease_owner() + secrets.token_hex(8)
+    lease = f"{lease_owner()}{os.getpid()}:{secrets.token_hex(8)}"
     job = store.claim(job_id, lease)
     if job is None:
         log.info("job %s: not queued any more (deleted, or already taken); skipped", job_id)

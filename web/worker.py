@@ -27,7 +27,7 @@ from typing import Any
 from huey.consumer import Consumer, Scheduler
 
 from .faults import ensure_reserve
-from .lifetime import EXIT_LOCKED, DataDirBusy, DataDirLock
+from .lifetime import EXIT_LOCKED, DataDirBusy, DataDirLock, lease_owner
 from .settings import ensure_data_dir, load_settings
 from .store import JobStore
 from .tasks import JobQueue, die_with_parent, enqueue_orphans, make_queue, reclaim_stale_jobs, remove_expired
@@ -89,6 +89,20 @@ class Maintenance:
             # no queue connection may be open when huey forks a replacement job process
             self.queue.huey.storage.close()
 
+    def hand_back(self, job_pid: int) -> None:
+        """Requeue the running jobs of this consumer's dead job process ``job_pid``."""
+        try:
+            requeued, failed = self.store.requeue_owned(f"{lease_owner(os.getpid())}{job_pid}:")
+            for job_id in requeued:
+                log.warning("job %s: its job process %d died; queued again", job_id, job_pid)
+                self.queue.enqueue(job_id)
+            for job_id in failed:
+                log.error("job %s: its job process died twice; marked failed", job_id)
+        except Exception:  # the lease recovers it later
+            log.exception("could not hand back the jobs of job process %d", job_pid)
+        finally:
+            self.queue.huey.storage.close()
+
     def stop(self) -> None:
         try:
             self.store.remove_worker(self.worker_id)
@@ -114,6 +128,18 @@ class MaintainedConsumer(Consumer):
         health_check_ts = super().loop(health_check_ts)
         self.maintenance.tick()
         return health_check_ts
+
+    def check_worker_health(self):
+        """Replace dead job processes (huey), then hand their jobs back at once.
+
+        A job process killed mid-job (a crash in native code, the OOM killer) would otherwise
+        leave its job ``running`` until the lease went stale.
+        """
+        dead = [t.pid for _, t in self.worker_threads if not self.environment.is_alive(t) and t.pid]
+        healthy = super().check_worker_health()
+        for pid in dead:
+            self.maintenance.hand_back(pid)
+        return healthy
 
 
 def _data_dir_lock(settings: Mapping[str, Any], root: Any, lock_fd: int | None) -> DataDirLock | None:
