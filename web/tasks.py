@@ -246,16 +246,21 @@ def run_job(job_id: str, *, settings: Mapping[str, Any], store: JobStore, requeu
             requeue(job_id)
         raise
     except Exception as exc:  # a bug, a broken encoder, a full disk: this job fails, the worker lives on
-        if is_disk_full(exc):
-            log.error("job %s: failed, disk full: %s", job_id, exc)
-            clear_attempt_files(folder)  # frees the partial outputs' space for the failure record
-            message = JOB_DISK_FULL_MESSAGE
-        else:  # the user gets a reference, the log the traceback (never a numpy message)
-            message = internal_error_message(exc, f"job {job_id}", log)
-        record_failure(store, job_id, lease, message, data_dir=data_paths(settings)["root"])
+        record_failure(store, job_id, lease, _failure_message(exc, job_id, folder),
+                       data_dir=data_paths(settings)["root"])
     finally:
         stop.set()
         beat.join(timeout=5)
+
+
+def _failure_message(exc: Exception, job_id: str, folder: Path) -> str:
+    """What the user reads for an unexpected failure: "disk full", or a reference to the log."""
+    if is_disk_full(exc):
+        log.error("job %s: failed, disk full: %s", job_id, exc)
+        clear_attempt_files(folder)  # frees the partial outputs' space for the failure record
+        return JOB_DISK_FULL_MESSAGE
+    # the traceback goes to the log under the reference, never a numpy message to the user
+    return internal_error_message(exc, f"job {job_id}", log)
 
 
 def _check_camera(camera: Path | None, input_meta: Mapping[str, Any]) -> None:

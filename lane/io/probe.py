@@ -166,6 +166,15 @@ def _rate(value: str, kilo: str) -> float:
     return float(value) * (1000.0 if kilo else 1.0)
 
 
+def _unreadable(stderr: str, name: str) -> VideoError:
+    """The error for a file ffmpeg did not open: refused by the allow-list, or unreadable."""
+    if _NOT_ALLOWED in stderr:
+        return VideoError(f"{name} is not a video container this service reads (MP4/MOV, Matroska/WebM, "
+                          "AVI, MPEG-TS/PS, FLV, ...); playlists, manifests and image sequences are refused")
+    last = _last_error_line(stderr)
+    return VideoError(f"{name} is not a readable video ({last})" if last else f"{name} is not a readable video")
+
+
 def parse_ffmpeg_info(stderr: str, *, name: str = "input") -> VideoInfo:
     """Parse the banner ``ffmpeg -i FILE`` prints into a ``VideoInfo``.
 
@@ -183,13 +192,8 @@ def parse_ffmpeg_info(stderr: str, *, name: str = "input") -> VideoInfo:
         size or frame rate is missing.
     """
     m_in = _RE_INPUT.search(stderr)
-    if m_in is None and _NOT_ALLOWED in stderr:
-        raise VideoError(f"{name} is not a video container this service reads (MP4/MOV, Matroska/WebM, "
-                         "AVI, MPEG-TS/PS, FLV, ...); playlists, manifests and image sequences are refused")
     if m_in is None:
-        last = _last_error_line(stderr)
-        raise VideoError(f"{name} is not a readable video ({last})" if last else
-                         f"{name} is not a readable video")
+        raise _unreadable(stderr, name)
     container = m_in.group("fmt")
     m_v = _RE_VIDEO.search(stderr)
     if m_v is None:
