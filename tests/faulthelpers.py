@@ -26,6 +26,10 @@ class RunningApp:
     port: int
     data: Path
     log: Path
+    systmp: Path  # the app's TMPDIR: nothing of ours may land there
+
+    def temp_files(self) -> list[str]:
+        return [str(p) for p in self.systmp.rglob("*")]
 
     def url(self, path: str) -> str:
         return f"http://127.0.0.1:{self.port}{path}"
@@ -37,12 +41,17 @@ class RunningApp:
 @contextmanager
 def running_app(tmp_path: Path, *args: str, env: dict[str, str] | None = None, wait_worker: bool = True,
                 name: str = "app", data: Path | None = None, **settings) -> Iterator[RunningApp]:
-    """Run ``python app.py`` on a free port and ``tmp_path/data``; SIGTERM it afterwards."""
+    """Run ``python app.py`` on a free port and ``tmp_path/data``; SIGTERM it afterwards.
+
+    Its ``TMPDIR`` is a folder of its own (``RunningApp.systmp``) unless ``env`` names one.
+    """
     port = free_port()
     data = data or tmp_path / "data"
     log_path = tmp_path / f"{name}.log"
     log = open(log_path, "ab")
-    full_env = {**worker_env(**settings), **(env or {})}
+    systmp = tmp_path / f"systmp-{name}"
+    systmp.mkdir(exist_ok=True)
+    full_env = {**worker_env(**settings), "TMPDIR": str(systmp), **(env or {})}
     proc = subprocess.Popen([sys.executable, "app.py", "--port", str(port), "--data-dir", str(data), *args],
                             cwd=ROOT, env=full_env, stdout=log, stderr=subprocess.STDOUT,
                             start_new_session=True)
@@ -51,7 +60,7 @@ def running_app(tmp_path: Path, *args: str, env: dict[str, str] | None = None, w
             wait_for_app(port, proc)
         else:
             _wait_listening(port, proc)
-        yield RunningApp(proc, port, data, log_path)
+        yield RunningApp(proc, port, data, log_path, Path(full_env["TMPDIR"]))
     finally:
         stop_process(proc)
         log.close()

@@ -103,6 +103,7 @@ def test_sigkill_of_the_apps_group_leaves_no_worker_and_loses_no_job(tmp_path, c
         final = wait_status(store, job_id, lambda j: j.status in ("done", "failed"))
         assert final.status == "done", final.error
         assert http_json(app2.url("/api/health"))["workers"]["count"] == 1
+        assert app.temp_files() == [] and app2.temp_files() == []
     assert not [p for p in (data / "jobs" / job_id).iterdir() if ".part" in p.name]
 
 
@@ -143,6 +144,7 @@ def test_a_killed_workers_job_runs_again_within_seconds_from_a_clean_folder(tmp_
         assert final.status == "done" and final.attempts == 2 and first.started_at != final.started_at
         assert not [p for p in folder.iterdir() if ".part" in p.name]
         assert "its worker died; queued again" in app.output()
+        assert app.temp_files() == []
 
 
 @pytest.mark.slow
@@ -239,6 +241,7 @@ def test_redis_stopped_mid_run_loses_nothing(tmp_path, clips, own_redis):
             final = wait_status(store, job_id, lambda j: j.status in ("done", "failed"))
             assert final.status == "done", final
         assert store.count("queued", "running") == 0
+        assert app.temp_files() == []
         api.client.application.extensions["lane"].queue.huey.storage.pool.disconnect()
 
 
@@ -285,3 +288,4 @@ def test_a_killed_job_process_hands_its_job_back_at_once(tmp_path, clips):
         final = wait_status(store, job_id, lambda j: j.status in ("done", "failed"))
         assert final.status == "done"
         assert worker.is_running()  # the consumer itself lived on
+        assert app.temp_files() == []

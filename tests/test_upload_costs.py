@@ -128,3 +128,37 @@ def test_uploads_over_the_slots_are_503_busy_and_the_api_keeps_answering(tmp_pat
         for t in threads:
             t.join(timeout=60)
         assert [a.status for a in slow] == [202, 202]
+
+
+def _expect_continue(port: int, body: bytes, headers: dict[str, str]) -> tuple[bytes, bytes]:
+    """Send headers with ``Expect: 100-continue``; the body only after a 100. Return (first, final)."""
+    import socket
+
+    head = "POST /api/jobs HTTP/1.1\r\nHost: t\r\nExpect: 100-continue\r\n" + "".join(
+        f"{k}: {v}\r\n" for k, v in {**headers, "Content-Length": str(len(body))}.items()) + "\r\n"
+    with socket.create_connection(("127.0.0.1", port), timeout=30) as conn:
+        conn.sendall(head.encode())
+        first = conn.recv(65536)
+        if not first.startswith(b"HTTP/1.1 100"):
+            return first, b""
+        conn.sendall(body)
+        final = b""
+        while b"\r\n\r\n" not in final or len(final.partition(b"\r\n\r\n")[2]) < 10:
+            chunk = conn.recv(65536)
+            if not chunk:
+                break
+            final += chunk
+        return first, final
+
+
+def test_100_continue_is_sent_only_to_a_request_that_will_be_read(tmp_path, clips):
+    _, env = _env(tmp_path)
+    boundary, body = encode_multipart(MultiDict({"video": FileStorage(
+        __import__("io").BytesIO(clips.small.read_bytes()), filename="small.mp4", content_type="video/mp4")}))
+    ctype = {"Content-Type": f"multipart/form-data; boundary={boundary}"}
+    with running_app(tmp_path, env=env) as app:
+        first, _ = _expect_continue(app.port, body, ctype)  # no token: 401 instead of 100, body never sent
+        assert first.startswith(b"HTTP/1.1 401") and b"100 Continue" not in first
+        first, final = _expect_continue(app.port, body, {**ctype, "Authorization": f"Bearer {TOKEN}"})
+        assert first.startswith(b"HTTP/1.1 100 Continue")
+        assert final.startswith(b"HTTP/1.1 202"), final[:200]

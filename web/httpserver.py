@@ -22,7 +22,7 @@ import time
 from typing import Any
 
 from cheroot.server import HTTPConnection, HTTPRequest
-from cheroot.wsgi import Server
+from cheroot.wsgi import Gateway_10, Server
 
 from .errors import CODES, human_size
 
@@ -31,6 +31,40 @@ from .errors import CODES, human_size
 LINGER_S = 2.0
 LINGER_MAX_BYTES = 64 << 20
 _CHUNK = 64 << 10
+_CONTINUE = b" 100 Continue\r\n\r\n"
+
+
+class _HoldContinue:
+    """Stands in for the connection's output while headers are read: keeps back the
+    "100 Continue" cheroot would send at once, so it goes out only if the app reads."""
+
+    def __init__(self, wfile: Any):
+        self.wfile, self.held = wfile, None
+
+    def write(self, data: bytes) -> Any:
+        if data.startswith(b"HTTP/") and data.endswith(_CONTINUE):
+            self.held = data
+            return len(data)
+        return self.wfile.write(data)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.wfile, name)
+
+
+class _ContinueOnRead:
+    """``wsgi.input`` that sends the held "100 Continue" when the app first touches it."""
+
+    def __init__(self, rfile: Any, send: Any):
+        self._rfile, self._send = rfile, send
+
+    def __getattr__(self, name: str) -> Any:
+        if self._send is not None:
+            send, self._send = self._send, None
+            send()
+        return getattr(self._rfile, name)
+
+    def __iter__(self) -> Any:
+        return iter(self.__getattr__("__iter__")())
 
 
 def _unread_body(req: HTTPRequest) -> bool:
@@ -43,7 +77,20 @@ def _unread_body(req: HTTPRequest) -> bool:
 
 
 class LaneRequest(HTTPRequest):
-    """cheroot's request, closing instead of draining an unread body, errors as JSON."""
+    """cheroot's request, closing instead of draining an unread body, errors as JSON, and
+    "100 Continue" only once the app reads the body (a 401 or 413 goes out instead of it,
+    so a client that waits for it never sends the body at all)."""
+
+    held_continue: bytes | None = None
+
+    def read_request_headers(self) -> Any:
+        real = self.conn.wfile
+        self.conn.wfile = hold = _HoldContinue(real)
+        try:
+            return super().read_request_headers()
+        finally:
+            self.conn.wfile = real
+            self.held_continue = hold.held
 
     def send_headers(self) -> None:
         if _unread_body(self):
@@ -68,6 +115,16 @@ class LaneRequest(HTTPRequest):
             pass  # the client is gone
         if _unread_body(self) or code in (408, 413):
             self.conn.unread_body = True
+
+
+class LaneGateway(Gateway_10):
+    def get_environ(self) -> dict:
+        env = super().get_environ()
+        held = getattr(self.req, "held_continue", None)
+        if held:
+            wfile = self.req.conn.wfile
+            env["wsgi.input"] = _ContinueOnRead(env["wsgi.input"], lambda: wfile.write(held))
+        return env
 
 
 class LaneConnection(HTTPConnection):
@@ -108,6 +165,7 @@ def make_server(app: Any, *, host: str, port: int, threads: int, max_body_bytes:
     """Return a bound (not yet serving) cheroot server for ``app``; ``.bind_addr`` has the port."""
     server = Server((host, port), app, numthreads=threads, server_name="lane", timeout=30)
     server.ConnectionClass = LaneConnection
+    server.gateway = LaneGateway
     server.max_request_body_size = max_body_bytes
     server.upload_limit_bytes = upload_limit_bytes
     server.prepare()
