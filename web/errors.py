@@ -32,6 +32,7 @@ CODES = {
     422: "unprocessable_video",
     429: "too_many_requests",
     500: "internal_error",
+    501: "not_implemented",
     503: "unavailable",
     507: "insufficient_storage",
 }
