@@ -98,6 +98,7 @@ def test_upload_runs_to_done_with_progress_and_results(api, clips, tmp_path):
     assert sum(f["detected"] for f in frames) > 0.8 * clips.road_frames
 
 
+@pytest.mark.slow   # a real process and a signal or a whole job: seconds each
 def test_progress_moves_while_the_job_runs(api, clips):
     # a clip of a few seconds' work: the worker writes progress every 0.1 s meanwhile
     job = api.upload(clips.long).get_json()
@@ -148,6 +149,10 @@ def test_camera_calibration_is_applied(api, clips):
     final, _ = api.wait(job["id"])
     assert final["status"] == "done", final["error"]
     assert final["summary"]["processing"]["camera"] == "uploaded calibration"
+    # the downloaded telemetry says the same as the job (lane writes both; the worker edits neither)
+    doc = api.get(final["links"]["telemetry"]).get_json()
+    assert doc["input"]["name"] == final["summary"]["input"]["name"] == "small.mp4"
+    assert doc["processing"]["camera"] == "uploaded calibration"
 
 
 def test_jobs_are_listed_newest_first_in_pages(api, clips):
