@@ -120,7 +120,10 @@ def raw_post(port: int, path: str, *, size: int = 0, body: bytes | None = None,
         while time.monotonic() < deadline:
             readable, writable, _ = select.select([conn], [conn] if sent < size else [], [], 1.0)
             if readable:
-                data = conn.recv(65536)
+                try:
+                    data = conn.recv(65536)
+                except OSError:
+                    break  # reset after the answer: keep what was read
                 if not data:
                     break
                 raw += data

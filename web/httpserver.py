@@ -10,14 +10,18 @@ own temp folder (``web.uploads.UploadRequest``).
 A response sent while part of the body is unread closes the connection instead of
 reading the rest (cheroot would otherwise drain it to keep the connection alive). The
 close lingers briefly, discarding what still arrives, so the client sees the answer
-rather than a reset. Errors cheroot answers itself (malformed request line, body over
+rather than a reset (in one background thread: the request threads are free at once).
+Errors cheroot answers itself (malformed request line, body over
 the server's limit) come in the API's JSON error shape.
 """
 
 from __future__ import annotations
 
 import json
+import queue
+import selectors
 import socket
+import threading
 import time
 from typing import Any
 
@@ -28,8 +32,10 @@ from .errors import CODES, human_size
 
 # After answering a request whose body was not read: how long to keep discarding what the
 # client still sends, so it can read the answer before the socket closes (memory only).
-LINGER_S = 2.0
+LINGER_S = 5.0
 LINGER_MAX_BYTES = 64 << 20
+# Sockets lingering at once, at most; more are closed at once.
+LINGER_MAX_SOCKETS = 256
 _CHUNK = 64 << 10
 _CONTINUE = b" 100 Continue\r\n\r\n"
 
@@ -132,38 +138,86 @@ class LaneConnection(HTTPConnection):
     unread_body = False
 
     def close(self) -> None:
-        if self.unread_body:
-            try:
-                self.wfile.flush()
-            except OSError:
-                pass
-            linger(self.socket)
-        super().close()
+        if not self.unread_body:
+            super().close()
+            return
+        try:
+            self.wfile.flush()
+        except OSError:
+            pass
+        linger(self.socket)
+        # not cheroot's close: its shutdown(SHUT_RDWR) would end the linger with a reset
+        self.rfile.close()
+        self.socket.close()
+
+
+class _Lingerer(threading.Thread):
+    """One thread for every lingering socket: discards what still arrives until the client
+    closes, ``LINGER_S`` passes or ``LINGER_MAX_BYTES`` came, then closes. The server's
+    request threads are free as soon as they answered."""
+
+    def __init__(self) -> None:
+        super().__init__(name="linger", daemon=True)
+        self.incoming: queue.SimpleQueue = queue.SimpleQueue()
+        self.selector = selectors.DefaultSelector()
+        self.count = 0
+
+    def add(self, sock: socket.socket) -> None:
+        if self.count >= LINGER_MAX_SOCKETS:
+            sock.close()  # a flood: no more waiting for anyone's client to read
+            return
+        self.count += 1
+        self.incoming.put(sock)
+
+    def _drop(self, sock: socket.socket) -> None:
+        self.selector.unregister(sock)
+        sock.close()
+        self.count -= 1
+
+    def run(self) -> None:
+        while True:
+            while not self.incoming.empty():
+                sock = self.incoming.get()
+                sock.setblocking(False)
+                self.selector.register(sock, selectors.EVENT_READ, [time.monotonic() + LINGER_S, 0])
+            for key, _ in self.selector.select(timeout=0.1):
+                try:
+                    chunk = key.fileobj.recv(_CHUNK)
+                except OSError:
+                    chunk = b""
+                key.data[1] += len(chunk)
+                if not chunk or key.data[1] >= LINGER_MAX_BYTES:
+                    self._drop(key.fileobj)
+            now = time.monotonic()
+            for key in list(self.selector.get_map().values()):
+                if key.data[0] < now:
+                    self._drop(key.fileobj)
+
+
+_LINGERER: _Lingerer | None = None
+_LINGERER_LOCK = threading.Lock()
 
 
 def linger(sock: socket.socket) -> None:
-    """Half-close ``sock`` and discard incoming bytes for a moment (bounded in time and bytes)."""
+    """Half-close ``sock`` and let the linger thread discard what still arrives, then close."""
+    global _LINGERER
     try:
         sock.shutdown(socket.SHUT_WR)
-        deadline = time.monotonic() + LINGER_S
-        discarded = 0
-        while discarded < LINGER_MAX_BYTES:
-            left = deadline - time.monotonic()
-            if left <= 0:
-                break
-            sock.settimeout(left)
-            chunk = sock.recv(_CHUNK)
-            if not chunk:
-                break
-            discarded += len(chunk)
+        kept = sock.dup()  # the connection outlives cheroot's close of its own descriptor
     except OSError:
-        pass
+        return
+    with _LINGERER_LOCK:
+        if _LINGERER is None:
+            _LINGERER = _Lingerer()
+            _LINGERER.start()
+    _LINGERER.add(kept)
 
 
 def make_server(app: Any, *, host: str, port: int, threads: int, max_body_bytes: int,
                 upload_limit_bytes: int) -> Server:
     """Return a bound (not yet serving) cheroot server for ``app``; ``.bind_addr`` has the port."""
-    server = Server((host, port), app, numthreads=threads, server_name="lane", timeout=30)
+    # a listen backlog of 128 (cheroot: 5): a burst of connections waits instead of being reset
+    server = Server((host, port), app, numthreads=threads, server_name="lane", timeout=30, request_queue_size=128)
     server.ConnectionClass = LaneConnection
     server.gateway = LaneGateway
     server.max_request_body_size = max_body_bytes
