@@ -13,7 +13,9 @@ import logging
 import os
 import secrets
 import sqlite3
+import time
 from pathlib import Path
+from typing import Any
 
 log = logging.getLogger("lane.web")
 
@@ -84,3 +86,27 @@ def release_reserve(data_dir: str | Path) -> bool:
         return False
     log.warning("disk full: released the %d-byte reserve in %s to record a failure", RESERVE_BYTES, data_dir)
     return True
+
+# How long recording a job's failure is retried (disk full, database busy), s.
+FAIL_WRITE_S = 10.0
+
+
+def record_failure(store: Any, job_id: str, lease: str, message: str, *, data_dir: str | Path | None = None) -> bool:
+    """Mark the run failed (``store.fail``), retrying a write that fails (a full disk, a busy database).
+
+    The write is one small UPDATE, tried for about ``FAIL_WRITE_S`` so a job never stays
+    ``running`` because recording its failure failed once. On a full disk the data dir's
+    reserve is given up first to make room.
+    """
+    delay, deadline = 0.05, time.monotonic() + FAIL_WRITE_S
+    while True:
+        try:
+            return store.fail(job_id, lease, message)
+        except Exception as exc:
+            if data_dir is not None and is_disk_full(exc) and release_reserve(data_dir):
+                continue
+            if time.monotonic() >= deadline:
+                log.exception("job %s: could not record its failure; the lease will retry it", job_id)
+                return False
+            time.sleep(delay)
+            delay = min(delay * 2, 1.0)

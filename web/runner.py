@@ -37,7 +37,7 @@ RESTART_DELAY_S, RESTART_DELAY_MAX_S = 1.0, 30.0
 # A worker that ran this long before dying is restarted after the first delay again, s.
 HEALTHY_RUN_S = 60.0
 # Settings the worker never needs; kept off its command line (visible in ps).
-PRIVATE_SETTINGS = {"API_TOKEN"}
+PRIVATE_SETTINGS = {"API_TOKEN", "WORKER_TOKEN"}
 
 
 class WorkerSupervisor(threading.Thread):
