@@ -135,6 +135,8 @@ def test_a_killed_workers_job_runs_again_within_seconds_from_a_clean_folder(tmp_
         again = wait_status(store, job_id, lambda j: j.status in ("running", "done", "failed")
                             and j.attempts == 2, timeout_s=30)
         took = time.monotonic() - killed
+        # once the retry is under way (it clears the folder before its first frame)
+        wait_status(store, job_id, lambda j: j.frames_done > 0 or j.status in ("done", "failed"))
         print(f"\nkilled worker's job running again after {took:.2f} s")
         assert again.status != "failed", again.error
         assert took <= REQUEUE_S

@@ -10,9 +10,10 @@ import logging
 import numpy as np
 
 from tests.webhelpers import Api, make_app
+from web.jobrun import run_job
 from web.settings import load_settings
 from web.store import JobStore
-from web.tasks import run_job
+from web.transfer import job_files
 
 pytest_plugins = ("tests.webfixtures",)
 
@@ -31,7 +32,8 @@ def test_unexpected_job_error_is_a_reference_with_the_traceback_in_the_log(tmp_p
     store = JobStore(data / "jobs.sqlite3")
     settings = load_settings({"DATA_DIR": str(data)})
     with caplog.at_level(logging.ERROR, logger="lane.worker"):
-        run_job(job["id"], settings=settings, store=store, requeue=lambda _: None)
+        run_job(job["id"], settings=settings, store=store, files=job_files(settings), requeue=lambda _: None,
+                enqueue_segment=lambda *_: None, on_gone=lambda _: None)
     failed = store.get(job["id"])
     assert failed.status == "failed"
     assert failed.error.startswith("internal error, reference ") and "broadcast" not in failed.error
