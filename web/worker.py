@@ -72,7 +72,8 @@ class Maintenance:
             self.store.beat_worker(self.worker_id, pid=os.getpid(), host=socket.gethostname(),
                                    processes=self.processes, started_at=self.started_at)
             reclaim_stale_jobs(self.store, self.queue, self.settings)
-            ensure_reserve(self.settings["DATA_DIR"])  # room to record failures on a full disk
+            if not self.settings.get("DATABASE_URL"):  # the job store is SQLite on this disk
+                ensure_reserve(self.settings["DATA_DIR"])  # room to record failures when it is full
             if now >= self.next_orphans:
                 self.next_orphans = now + ORPHANS_EVERY_S
                 orphans = enqueue_orphans(self.store, self.queue)
@@ -136,7 +137,9 @@ class MaintainedConsumer(Consumer):
         A job process killed mid-job (a crash in native code, the OOM killer) would otherwise
         leave its job ``running`` until the lease went stale.
         """
-        dead = [t.pid for _, t in self.worker_threads if not self.environment.is_alive(t) and t.pid]
+        stopping = self._signum is not None or self.stop_flag.is_set()  # a shutdown hands jobs back itself
+        dead = [] if stopping else [t.pid for _, t in self.worker_threads
+                                    if not self.environment.is_alive(t) and t.pid]
         healthy = super().check_worker_health()
         for pid in dead:
             self.maintenance.hand_back(pid)
@@ -168,7 +171,8 @@ def run_worker(settings: Mapping[str, Any], lock_fd: int | None = None) -> int:
     queue = make_queue(settings)
     store = open_store(settings)
     processes = settings["WORKERS"]
-    ensure_reserve(paths["root"])
+    if not settings.get("DATABASE_URL"):
+        ensure_reserve(paths["root"])
     orphans = enqueue_orphans(store, queue)
     if orphans:
         log.info("queued %d job(s) that had no task in the queue", orphans)
