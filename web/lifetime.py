@@ -7,12 +7,14 @@ Parent death
     app is stopped by the data-dir lock of the next start instead of double-consuming.
 
 One consumer per data dir
-    With the embedded (SQLite) queue, the consumer of a data dir holds an exclusive
-    ``flock`` on ``<data>/worker.lock`` for its whole life. ``python app.py`` takes it before
-    it starts its worker and hands the open file to the worker, so the lock outlives the app
-    exactly as long as the worker does; a second app or worker on the same data dir waits a
-    few seconds (a killed predecessor's worker is finishing its hand-back) and then refuses
-    with a message naming the holder. A Redis queue is meant for many workers: no lock.
+    With the embedded (SQLite) queue, ``python app.py`` holds an exclusive ``flock`` on
+    ``<data>/worker.lock``: it takes it before it starts its worker and hands the open file
+    to the worker, so the lock outlives the app exactly as long as the worker does. A second
+    app, or a standalone ``python -m web.worker``, on the same data dir waits a few seconds
+    (a killed predecessor's worker is finishing its hand-back) and then refuses with a
+    message naming the holder. Standalone workers take the lock shared: several of them may
+    consume one data dir on purpose, but never beside an app's workers. A Redis queue is
+    meant for many workers: no lock.
 
 Lease owners
     A job's lease token starts with ``<host>:<consumer pid>:<job process pid>:``, so the
@@ -81,13 +83,19 @@ class DataDirLock:
         self.fd, self.path = fd, path
 
     @classmethod
-    def acquire(cls, data_dir: str | Path, *, wait_s: float = LOCK_WAIT_S, what: str = "worker") -> DataDirLock:
+    def acquire(cls, data_dir: str | Path, *, wait_s: float = LOCK_WAIT_S, what: str = "worker",
+                shared: bool = False) -> DataDirLock:
+        """Take the lock: exclusive for an app's worker set, ``shared`` for a standalone worker.
+
+        Standalone workers may share a data dir with each other (the operator scales on
+        purpose), never with an app's workers, and an app never with anyone.
+        """
         path = Path(data_dir) / LOCK_NAME
         fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
         deadline = time.monotonic() + wait_s
         while True:
             try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                fcntl.flock(fd, (fcntl.LOCK_SH if shared else fcntl.LOCK_EX) | fcntl.LOCK_NB)
                 break
             except BlockingIOError:
                 if time.monotonic() >= deadline:
@@ -98,9 +106,9 @@ class DataDirLock:
                         f"stop it first, or give this {what} another --data-dir "
                         "(a Redis queue, --queue redis://..., allows many workers)") from None
                 time.sleep(0.1)
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()}\n".encode(), 0)
-        return cls(fd, path)
+        lock = cls(fd, path)
+        lock.note_holder(os.getpid(), "standalone worker" if shared else what)
+        return lock
 
     @classmethod
     def inherited(cls, fd: int, data_dir: str | Path) -> DataDirLock:
@@ -111,9 +119,9 @@ class DataDirLock:
             raise DataDirBusy(f"the lock handed over for {data_dir} is not held ({exc})") from exc
         return cls(fd, Path(data_dir) / LOCK_NAME)
 
-    def note_holder(self, pid: int) -> None:
+    def note_holder(self, pid: int, what: str = "worker") -> None:
         os.ftruncate(self.fd, 0)
-        os.pwrite(self.fd, f"pid {pid} on {socket.gethostname()}\n".encode(), 0)
+        os.pwrite(self.fd, f"{what} pid {pid} on {socket.gethostname()}\n".encode(), 0)
 
     def release(self) -> None:
         if self.fd >= 0:

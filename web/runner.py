@@ -77,7 +77,7 @@ class WorkerSupervisor(threading.Thread):
             self.proc = subprocess.Popen(command, cwd=ROOT, start_new_session=True, pass_fds=fds,
                                          preexec_fn=die_with(os.getpid()))
             if self.data_lock is not None:
-                self.data_lock.note_holder(self.proc.pid)
+                self.data_lock.note_holder(self.proc.pid, f"python app.py (pid {os.getpid()}), its worker")
             log.info("worker process %d started", self.proc.pid)
 
     def _hand_back_jobs(self, pid: int) -> None:

@@ -154,7 +154,7 @@ def _data_dir_lock(settings: Mapping[str, Any], root: Any, lock_fd: int | None) 
         lock = DataDirLock.inherited(lock_fd, root)
         os.set_inheritable(lock_fd, False)  # job processes' ffmpeg children must not hold it
         return lock
-    return DataDirLock.acquire(root)
+    return DataDirLock.acquire(root, shared=True)  # beside other standalone workers, never an app's
 
 
 def run_worker(settings: Mapping[str, Any], lock_fd: int | None = None) -> int:
