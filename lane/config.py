@@ -122,19 +122,25 @@ class ThresholdConfig:
     """
 
     marking_max_width_m: float = 0.30    # 10-15 cm paint, blurred/widened by the warp: wider is not paint
-    ridge_min_contrast: float = 14.0     # lightness above BOTH sides: faint worn paint still passes
+    ridge_min_contrast: float = 8.0      # lightness above BOTH sides, at least: two-sided JPEG ringing (+-4 levels)
+    ridge_noise_factor: float = 4.0      # ...and this many times the road's texture (95th pct contrast; 12-20 in daylight)
+    noise_quantile: float = 0.95         # the texture statistic: paint lights < 6 % of road px, so this is road
     ridge_rel_contrast: float = 0.12     # ...and this fraction of the local road level (bright concrete)
+    ridge_headroom: float = 0.5          # ...capped at this share of 255 - level: saturated paint on bright road
     yellow_min_b: float = 14.0           # yellowness (R+G)/2-B above both sides: yellow paint on concrete
     yellow_abs_b: float = 30.0           # yellowness of clearly yellow paint (grey and white are ~0)
     use_joints: bool = True              # a side without paint may follow raised dots + concrete slab joints (Botts' dots roads)
-    joint_min_contrast: float = 8.0      # a joint is this much darker than the slab on both sides
-    joint_min_level: float = 110.0       # ...only on bright road (concrete); asphalt seams and tar are darker
+    joint_min_contrast: float = 8.0      # a joint is this much darker than the slab on both sides...
+    joint_noise_share: float = 1.0       # ...and than this share of the texture floor (0.7: more joints, less stable)
+    joint_min_level: float = 110.0       # ...only on bright road (concrete), out of a 255 bright end; asphalt seams are darker
+    bright_ref_quantile: float = 0.995   # the frame's "bright end" (paint, lit cars) that exposure is judged by
     paint_max_fill: float = 0.10         # paint lights <= 6 % of a road view (measured on all videos); noise 15 %+
     sparse_max_fill: float = 0.02        # dots+joints fallback only when they light < 2 % of the view (roads ~0.5 %, noise 10 %+)
     dot_max_length_m: float = 1.5        # raised dots are 10-15 cm long (stretched far away): longer bright runs are paint
     joint_max_width_m: float = 0.08      # joints are cuts a few cm wide: wider dark bands (tyre tracks) are not
     joint_min_length_m: float = 0.5      # joints are long straight cuts: shorter dark specks are texture
-    dark_floor_l: float = 40.0           # markings are never this dark: shadows and night noise out
+    dark_floor_l: float = 40.0           # markings are never this dark: shadows and night noise out...
+    dark_floor_rel: float = 0.4          # ...nor darker than this share of the road's median (dark frames)
     min_length_m: float = 0.15           # paint runs along the road: shorter vertical specks are noise (0: off)
 
 
@@ -166,12 +172,13 @@ class GeometryConfig:
     vp_min_angle_deg: float = 15.0       # flatter segments (horizon, car edges) are not road lines
     vp_max_angle_deg: float = 80.0       # near-vertical ones are poles and trees
     vp_tolerance_frac: float = 0.012     # a segment votes for a VP within this of its line (width frac)
-    vp_min_support_frac: float = 0.12    # VP needs this much depth-weighted segment length (width fracs)
+    vp_min_support_frac: float = 0.12    # VP needs this much depth-weighted segment length (support units, below)
+    vp_support_aspect: float = 16 / 9    # support unit = min(width, this * height): wide frames have short road lines
     # no usable VP: horizon rows tried (TuSimple ~0.33, CarND ~0.58)
     fallback_horizon_fracs: tuple = (0.3, 0.36, 0.42, 0.48, 0.54, 0.6)
     fallback_horizon_step: float = 0.03  # ...then the best row's neighbours this far up and down
     fallback_max_spread: float = 0.04    # ...one wins only if its two lines are this parallel (slope difference)
-    vp_min_side_frac: float = 0.02       # depth-weighted segment length each side of the VP must reach (width frac)
+    vp_min_side_frac: float = 0.02       # depth-weighted segment length each side of the VP must reach (support units)
     vp_min_inlier_frac: float = 0.15     # share of all segment length through the VP: noise has ~none
     vp_blend: float = 0.3                # weight of a new estimate against the previous one (stable video)
     vp_jump_frac: float = 0.04           # a new VP further than this (width frac) from the settled one is ignored
@@ -179,6 +186,10 @@ class GeometryConfig:
     line_vp_min_shift_frac: float = 0.004  # ...only when the median moved this much (width frac): no churn
     hood_search_frac: float = 0.15       # the hood edge is searched in this bottom fraction (CarND: 8 %)
     hood_min_edge: float = 40.0          # median |d gray/dy| along the hood edge row (CarND ~120; shadows less)
+    hood_deep_frac: float = 0.35         # a deeper hood is looked for this far up (CULane's covers 31 % of the frame)
+    hood_deep_min_edge: float = 25.0     # ...its edge at least this strong (CULane night 35-70)
+    hood_deep_rel: float = 4.0           # ...and this many times the band's median row edge: it stands out, road texture does not
+    hood_dark_ratio: float = 0.7         # ...with the hood below darker than this share of the road just above it
     reestimate_every: int = 50           # frames between geometry re-estimates (2 s at 25 fps)
     warmup_frames: int = 5               # first frames each re-estimate geometry (then blend settles)
 

@@ -23,6 +23,8 @@ import numpy as np
 from ..config import ThresholdConfig
 from ..io.yuv import colour_features
 
+_STAT_STEP = 2    # frame statistics (texture, road level) from every other row and column: the same figures, 1/4 of the cost
+
 
 def _side_contrast(channel: np.ndarray, d_px: int) -> np.ndarray:
     """Return ``min(c - c[x - d], c - c[x + d])`` per pixel, saturated to uint8 (0 at borders).
@@ -44,25 +46,78 @@ def _road_level(light: np.ndarray, d_px: int) -> np.ndarray:
     return cv2.blur(light, (max(3, 6 * d_px) | 1, max(3, 2 * d_px) | 1))
 
 
-def _bright_ridges(light: np.ndarray, level: np.ndarray, d_px: int, *, cfg: ThresholdConfig) -> np.ndarray:
-    """Pixels brighter than the road ``d_px`` to their left and right (paint, raised dots)."""
-    need = cv2.max(cv2.convertScaleAbs(level, alpha=cfg.ridge_rel_contrast), float(cfg.ridge_min_contrast))
+def percentile_u8(image: np.ndarray, q: float, mask: np.ndarray | None = None, *, step: int = 1) -> float:
+    """Return the ``q`` quantile (0..1) of a uint8 image (over ``mask`` when given) from a
+    256-bin histogram of every ``step``-th row and every other column when ``step`` > 1:
+    a frame statistic, cheap enough for every frame."""
+    if step > 1:
+        image = image[::step, ::2]
+        mask = None if mask is None else mask[::step, ::2]
+    values = image.ravel() if mask is None else image[mask > 0]
+    if values.size == 0:
+        return 0.0
+    counts = np.bincount(values, minlength=256)
+    return float(np.searchsorted(np.cumsum(counts), q * values.size))
+
+
+def _noise_floor(contrast: np.ndarray, valid: np.ndarray | None, *, cfg: ThresholdConfig) -> float:
+    """The contrast the road's own texture and noise reach in this frame: a multiple of the
+    95th percentile of the two-sided contrast on road pixels (paint lights < 6 % of them),
+    never below the quantisation floor ``cfg.ridge_min_contrast``. It follows exposure (a
+    dark frame's texture is dark too), noise and blur, where a fixed level cannot."""
+    texture = percentile_u8(contrast, cfg.noise_quantile, None if valid is None else as_mask(valid), step=_STAT_STEP)
+    return max(float(cfg.ridge_min_contrast), cfg.ridge_noise_factor * texture)
+
+
+def _relative_need(level: np.ndarray, rel: float, *, cfg: ThresholdConfig) -> np.ndarray:
+    """``rel`` times the local road level, but never more than ``cfg.ridge_headroom`` of the
+    levels left above it: on a bright (over-exposed) road paint saturates at 255, so its
+    contrast cannot exceed ``255 - level``."""
+    need = cv2.convertScaleAbs(level, alpha=rel)
+    # the cap binds only above level 255 * headroom / (rel + headroom) (205 by default)
+    if cv2.minMaxLoc(level)[1] * (rel + cfg.ridge_headroom) <= 255.0 * cfg.ridge_headroom:
+        return need
+    return cv2.min(need, cv2.convertScaleAbs(cv2.bitwise_not(level), alpha=cfg.ridge_headroom))
+
+
+def _bright_ridges(light: np.ndarray, level: np.ndarray, d_px: int, *, cfg: ThresholdConfig,
+                   valid: np.ndarray | None = None) -> np.ndarray:
+    """Pixels brighter than the road ``d_px`` to their left and right (paint, raised dots).
+
+    The contrast needed is relative to the road measured in this frame: a share of the
+    local level (capped by the headroom to saturation) and a multiple of the texture on
+    road pixels (``valid``), whichever is higher; dark pixels (``cfg.dark_floor_rel`` of the
+    road's median) are never paint.
+    """
+    contrast = _side_contrast(light, d_px)
+    floor = _noise_floor(contrast, valid, cfg=cfg)
+    need = cv2.max(_relative_need(level, cfg.ridge_rel_contrast, cfg=cfg), floor)
+    road = percentile_u8(light, 0.5, None if valid is None else as_mask(valid), step=_STAT_STEP)
+    dark = min(float(cfg.dark_floor_l), cfg.dark_floor_rel * road)
+    return cv2.bitwise_and(cv2.compare(contrast, need, cv2.CMP_GT), cv2.compare(light, dark, cv2.CMP_GT))
+
+
+def _dark_ridges(light: np.ndarray, level: np.ndarray, d_px: int, *, cfg: ThresholdConfig,
+                 bright_ref: float) -> np.ndarray:
+    """Thin lines darker than the road on both sides, on bright (concrete) road only: slab
+    joints. "Bright" is relative to ``bright_ref`` (the frame's bright end: paint, sky), so
+    that it does not depend on exposure."""
+    contrast = _side_contrast(cv2.bitwise_not(light), d_px)
+    floor = max(float(cfg.joint_min_contrast), cfg.joint_noise_share * _noise_floor(contrast, None, cfg=cfg))
+    need = cv2.max(_relative_need(level, 0.5 * cfg.ridge_rel_contrast, cfg=cfg), floor)
     return cv2.bitwise_and(
-        cv2.compare(_side_contrast(light, d_px), need, cv2.CMP_GT),
-        cv2.compare(light, float(cfg.dark_floor_l), cv2.CMP_GT),
+        cv2.compare(contrast, need, cv2.CMP_GT),
+        cv2.compare(level, float(cfg.joint_min_level) * _exposure(bright_ref), cv2.CMP_GT),
     )
 
 
-def _dark_ridges(light: np.ndarray, level: np.ndarray, d_px: int, *, cfg: ThresholdConfig) -> np.ndarray:
-    """Thin lines darker than the road on both sides, on bright (concrete) road only: slab joints."""
-    need = cv2.max(cv2.convertScaleAbs(level, alpha=0.5 * cfg.ridge_rel_contrast), float(cfg.joint_min_contrast))
-    return cv2.bitwise_and(
-        cv2.compare(_side_contrast(cv2.bitwise_not(light), d_px), need, cv2.CMP_GT),
-        cv2.compare(level, float(cfg.joint_min_level), cv2.CMP_GT),
-    )
+def _exposure(bright_ref: float) -> float:
+    """How bright the frame is against a normally exposed one (whose bright end is 255)."""
+    return min(1.0, max(bright_ref, 1.0) / 255.0)
 
 
-def thin_cues(light: np.ndarray, *, cfg: ThresholdConfig, px_per_m: float) -> tuple[np.ndarray, np.ndarray]:
+def thin_cues(light: np.ndarray, *, cfg: ThresholdConfig, px_per_m: float,
+              bright_ref: float = 255.0) -> tuple[np.ndarray, np.ndarray]:
     """Return (dots, joints) masks of a gray image strip seen at one scale.
 
     Raised dots and slab joints are a few cm wide: in the metric bird's-eye view they
@@ -74,6 +129,9 @@ def thin_cues(light: np.ndarray, *, cfg: ThresholdConfig, px_per_m: float) -> tu
     light : ndarray (H, W) uint8, gray
     cfg : ThresholdConfig
     px_per_m : float
+    bright_ref : float
+        The frame's bright end (a high percentile of the road region's gray): joints are
+        looked for on road at least ``joint_min_level / 255`` of it (concrete, not asphalt).
 
     Returns
     -------
@@ -85,7 +143,8 @@ def thin_cues(light: np.ndarray, *, cfg: ThresholdConfig, px_per_m: float) -> tu
     # A joint is a cut, much narrower than paint: wider dark bands (tyre tracks, the
     # edges of shadows and patches) fail the narrower two-sided test.
     d_joint = max(2, math.ceil(0.5 * cfg.joint_max_width_m * px_per_m) + 1)
-    return _bright_ridges(light, level, d, cfg=cfg), _dark_ridges(light, level, d_joint, cfg=cfg)
+    return (_bright_ridges(light, level, d, cfg=cfg),
+            _dark_ridges(light, level, d_joint, cfg=cfg, bright_ref=bright_ref))
 
 
 def as_mask(valid: np.ndarray) -> np.ndarray:
@@ -140,7 +199,7 @@ def marking_mask(
     if m_per_px is None:
         m_per_px = cfg.marking_max_width_m / max(0.01 * w, 1.0)
     d = marking_half_width_px(m_per_px, cfg=cfg)
-    white = _bright_ridges(light, _road_level(light, d), d, cfg=cfg)
+    white = _bright_ridges(light, _road_level(light, d), d, cfg=cfg, valid=valid)
     yellow = cv2.bitwise_and(
         cv2.compare(_side_contrast(yel, d), float(cfg.yellow_min_b), cv2.CMP_GT),
         cv2.compare(yel, float(cfg.yellow_abs_b), cv2.CMP_GT),
@@ -156,4 +215,4 @@ def marking_mask(
     return mask
 
 
-__all__ = ["as_mask", "lane_mask", "marking_half_width_px", "marking_mask", "thin_cues"]
+__all__ = ["as_mask", "lane_mask", "marking_half_width_px", "marking_mask", "percentile_u8", "thin_cues"]
