@@ -9,12 +9,16 @@ instead: this run then only plans the segments, and the last segment to finish j
 from __future__ import annotations
 
 import logging
+import os
 import secrets
 import threading
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
+from .faults import JOB_DISK_FULL_MESSAGE, internal_error_message, is_disk_full, record_failure
+from .lifetime import lease_owner
+from .settings import data_paths
 from .store import Job, JobStore
 from .transfer import JobFiles, TransferError
 
@@ -83,6 +87,32 @@ def short(exc: BaseException) -> str:
     return text[:MAX_ERROR_CHARS]
 
 
+def clear_attempt_files(folder: Path) -> None:
+    """Remove what an earlier attempt left in a job folder (``.part`` files, partial results)."""
+    for path in folder.iterdir() if folder.is_dir() else ():
+        if path.name not in (INPUT_NAME, CAMERA_NAME) and path.is_file():
+            path.unlink(missing_ok=True)
+
+
+def check_camera(camera: Path | None, input_meta: Mapping[str, Any]) -> None:
+    """Raise ``ValueError`` (a message for the user) when the calibration cannot fit the video."""
+    if camera is None or not input_meta.get("width") or not input_meta.get("height"):
+        return
+    from lane.geometry.calibration import CameraModel
+
+    CameraModel.load(camera).matrix_for(int(input_meta["width"]), int(input_meta["height"]))
+
+
+def failure_message(exc: Exception, job_id: str, settings: Mapping[str, Any]) -> str:
+    """What the user reads for an unexpected failure: "disk full", or a reference to the log."""
+    if is_disk_full(exc):
+        log.error("job %s: failed, disk full: %s", job_id, exc)
+        clear_attempt_files(data_paths(settings)["jobs"] / job_id)  # frees space for the failure record
+        return JOB_DISK_FULL_MESSAGE
+    # the traceback goes to the log under the reference, never a numpy message to the user
+    return internal_error_message(exc, f"job {job_id}", log)
+
+
 def annotate_options(job: Job, settings: Mapping[str, Any], files: JobFiles, work: Path) -> dict[str, Any]:
     """The keyword arguments of ``annotate_video`` for this job (the camera fetched first).
 
@@ -110,7 +140,8 @@ def run_job(job_id: str, *, settings: Mapping[str, Any], store: JobStore, files:
     """
     from . import segments
 
-    lease = secrets.token_hex(8)
+    # the lease names this consumer and job process, so either dying hands the job back at once
+    lease = f"{lease_owner()}{os.getpid()}:{secrets.token_hex(8)}"
     job = store.claim(job_id, lease)
     if job is None:
         log.info("job %s: not queued any more (deleted, or already taken); skipped", job_id)
@@ -133,10 +164,9 @@ def run_job(job_id: str, *, settings: Mapping[str, Any], store: JobStore, files:
     except TransferError as exc:
         log.error("job %s: failed: %s", job_id, exc)
         store.fail(job_id, lease, f"could not move the files between the web app and the worker: {short(exc)}")
-    except Exception as exc:  # a bug, a broken encoder, a calibration that does not fit: this job
-        # fails with a short reason, the traceback goes to the log, the worker lives on
-        log.exception("job %s: failed", job_id)
-        store.fail(job_id, lease, f"processing failed: {short(exc)}")
+    except Exception as exc:  # a bug, a broken encoder, a full disk: this job fails, the worker lives on
+        record_failure(store, job_id, lease, failure_message(exc, job_id, settings),
+                       data_dir=data_paths(settings)["root"])
 
 
 def _annotate_whole(job: Job, lease: str, *, settings, store: JobStore, files: JobFiles, beat: Beat,
@@ -145,10 +175,12 @@ def _annotate_whole(job: Job, lease: str, *, settings, store: JobStore, files: J
     from lane.io.video import VideoError
 
     with files.workspace(job.id) as work:
-        try:
+        clear_attempt_files(work)  # a retry starts clean: no .part files of a killed attempt
+        try:  # checked at upload; the schema may have changed since, or the file been replaced
             kwargs = annotate_options(job, settings, files, work)
-        except ValueError as exc:  # checked at upload; the config schema may have changed since
-            store.fail(job.id, lease, f"bad options: {short(exc)}")
+            check_camera(kwargs["camera"], job.input)
+        except ValueError as exc:
+            record_failure(store, job.id, lease, f"bad options: {short(exc)}")
             return
         src = files.fetch(job.id, INPUT_NAME, work)
         if src is None:
@@ -166,7 +198,7 @@ def _annotate_whole(job: Job, lease: str, *, settings, store: JobStore, files: J
         except VideoError as exc:
             # the user's file: say what is wrong with it, no traceback needed
             log.warning("job %s: failed: %s", job.id, exc)
-            store.fail(job.id, lease, short(exc))
+            record_failure(store, job.id, lease, short(exc))
             return
         for name in RESULTS:
             files.publish(job.id, name, work)

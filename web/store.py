@@ -225,6 +225,24 @@ class JobStore(SegmentStore):
             " AND segments.status = 'done') RETURNING id", (*tp, lease_s)).fetchall()
         return [r["id"] for r in requeued + unjoined], [r["id"] for r in failed]
 
+    def requeue_owned(self, owner: str, now: float | None = None) -> tuple[list[str], list[str]]:
+        """Take back the runs whose lease starts with ``owner`` (a worker known to be dead).
+
+        Same outcome as ``reclaim_stale`` (re-queued once, then failed), without waiting for
+        the lease to go stale. Segment leases are left to ``reclaim_stale_segments``.
+        """
+        t, tp = _t(now)
+        mine = "status = 'running' AND substr(lease, 1, ?) = ?"
+        requeued = self.db.execute(
+            "UPDATE jobs SET status = 'queued', lease = NULL, started_at = NULL, heartbeat_at = NULL,"
+            f" frames_done = 0 WHERE {mine} AND attempts < ? RETURNING id",
+            (len(owner), owner, MAX_ATTEMPTS)).fetchall()
+        failed = self.db.execute(
+            f"UPDATE jobs SET status = 'failed', finished_at = {t}, lease = NULL, error = ?"
+            f" WHERE {mine} AND attempts >= ? RETURNING id",
+            (*tp, GAVE_UP, len(owner), owner, MAX_ATTEMPTS)).fetchall()
+        return [r["id"] for r in requeued], [r["id"] for r in failed]
+
     def expired(self, *, older_than_s: float, now: float | None = None) -> list[str]:
         """Return ids of finished jobs older than the retention time."""
         t, tp = _t(now)

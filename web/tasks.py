@@ -19,6 +19,7 @@ from typing import Any
 
 from huey import RedisHuey, SqliteHuey
 from huey.api import Huey, TaskWrapper
+from redis import ConnectionPool
 
 from .jobrun import CAMERA_NAME, INPUT_NAME, TELEMETRY_CSV, TELEMETRY_JSON, VIDEO_NAME, run_job
 from .settings import data_paths
@@ -26,6 +27,8 @@ from .store import JobStore, open_store
 from .transfer import job_files
 
 log = logging.getLogger("lane.worker")
+# Redis client limits, s: connecting, and any one reply.
+REDIS_CONNECT_TIMEOUT_S, REDIS_SOCKET_TIMEOUT_S = 2.0, 5.0
 
 # the job folder's file names live in web.jobrun; the views import them from here
 __all__ = ["CAMERA_NAME", "INPUT_NAME", "TELEMETRY_CSV", "TELEMETRY_JSON", "VIDEO_NAME", "JobQueue",
@@ -64,7 +67,11 @@ def make_huey(settings: Mapping[str, Any]) -> tuple[Huey, str]:
         # results=False: job results live in the job store, not in the queue
         return SqliteHuey(name, filename=str(path), results=False), "sqlite"
     if url.startswith(("redis://", "rediss://", "unix://")):
-        return RedisHuey(name, url=url, results=False), "redis"
+        # bounded waits: a hung or unreachable Redis is an error within seconds, never a hung
+        # request (the socket timeout must outlast huey's 1 s blocking read)
+        pool = ConnectionPool.from_url(url, socket_connect_timeout=REDIS_CONNECT_TIMEOUT_S,
+                                       socket_timeout=REDIS_SOCKET_TIMEOUT_S)
+        return RedisHuey(name, connection_pool=pool, results=False), "redis"
     raise ValueError(f"QUEUE must be empty (SQLite in the data dir) or a redis:// URL, not {url!r}")
 
 

@@ -29,6 +29,8 @@ from typing import Any
 
 from huey.consumer import Consumer, Scheduler
 
+from .faults import ensure_reserve
+from .lifetime import EXIT_LOCKED, DataDirBusy, DataDirLock, lease_owner
 from .settings import WORKER_BEAT_S, ensure_data_dir, load_settings
 from .store import JobStore, open_store
 from .tasks import JobQueue, die_with_parent, enqueue_orphans, make_queue, reclaim_stale_jobs, remove_expired
@@ -39,6 +41,8 @@ log = logging.getLogger("lane.worker")
 POLL_MAX_S = 1.0
 # Expired jobs are looked for this often, s (retention is counted in hours).
 CLEANUP_EVERY_S = 600.0
+# Queued jobs without a task in the queue (a Redis restarted empty) are looked for this often, s.
+ORPHANS_EVERY_S = 15.0
 
 
 class Maintenance:
@@ -56,6 +60,7 @@ class Maintenance:
         self.started_at = time.time()
         self.next_beat = 0.0
         self.next_cleanup = 0.0
+        self.next_orphans = time.monotonic() + ORPHANS_EVERY_S  # run_worker did it at start
 
     def tick(self) -> None:
         now = time.monotonic()
@@ -67,6 +72,13 @@ class Maintenance:
             self.store.beat_worker(self.worker_id, pid=os.getpid(), host=socket.gethostname(),
                                    processes=self.processes, started_at=self.started_at)
             reclaim_stale_jobs(self.store, self.queue, self.settings)
+            if not self.settings.get("DATABASE_URL"):  # the job store is SQLite on this disk
+                ensure_reserve(self.settings["DATA_DIR"])  # room to record failures when it is full
+            if now >= self.next_orphans:
+                self.next_orphans = now + ORPHANS_EVERY_S
+                orphans = enqueue_orphans(self.store, self.queue)
+                if orphans:
+                    log.warning("queued %d job(s) that had lost their task (queue restarted?)", orphans)
             # a worker without the web app's disk leaves retention to the web app (web.internal)
             if now >= self.next_cleanup and not self.settings.get("SERVER_URL"):
                 self.next_cleanup = now + CLEANUP_EVERY_S
@@ -77,6 +89,20 @@ class Maintenance:
             log.exception("maintenance step failed; trying again shortly")
         finally:
             # no queue connection may be open when huey forks a replacement job process
+            self.queue.huey.storage.close()
+
+    def hand_back(self, job_pid: int) -> None:
+        """Requeue the running jobs of this consumer's dead job process ``job_pid``."""
+        try:
+            requeued, failed = self.store.requeue_owned(f"{lease_owner(os.getpid())}{job_pid}:")
+            for job_id in requeued:
+                log.warning("job %s: its job process %d died; queued again", job_id, job_pid)
+                self.queue.enqueue(job_id)
+            for job_id in failed:
+                log.error("job %s: its job process died twice; marked failed", job_id)
+        except Exception:  # the lease recovers it later
+            log.exception("could not hand back the jobs of job process %d", job_pid)
+        finally:
             self.queue.huey.storage.close()
 
     def stop(self) -> None:
@@ -105,16 +131,48 @@ class MaintainedConsumer(Consumer):
         self.maintenance.tick()
         return health_check_ts
 
+    def check_worker_health(self):
+        """Replace dead job processes (huey), then hand their jobs back at once.
 
-def run_worker(settings: Mapping[str, Any]) -> int:
+        A job process killed mid-job (a crash in native code, the OOM killer) would otherwise
+        leave its job ``running`` until the lease went stale.
+        """
+        stopping = self._signum is not None or self.stop_flag.is_set()  # a shutdown hands jobs back itself
+        dead = [] if stopping else [t.pid for _, t in self.worker_threads
+                                    if not self.environment.is_alive(t) and t.pid]
+        healthy = super().check_worker_health()
+        for pid in dead:
+            self.maintenance.hand_back(pid)
+        return healthy
+
+
+def _data_dir_lock(settings: Mapping[str, Any], root: Any, lock_fd: int | None) -> DataDirLock | None:
+    """The data dir's consumer lock (embedded queue only): handed over by app.py, or taken here."""
+    if settings["QUEUE"]:
+        return None  # Redis: many workers on many machines are the point
+    if lock_fd is not None:
+        lock = DataDirLock.inherited(lock_fd, root)
+        os.set_inheritable(lock_fd, False)  # job processes' ffmpeg children must not hold it
+        return lock
+    return DataDirLock.acquire(root, shared=True)  # beside other standalone workers, never an app's
+
+
+def run_worker(settings: Mapping[str, Any], lock_fd: int | None = None) -> int:
     """Run the consumer until a signal stops it; return the exit status."""
     paths = ensure_data_dir(settings)
+    try:
+        data_lock = _data_dir_lock(settings, paths["root"], lock_fd)
+    except DataDirBusy as exc:
+        print(f"error: {exc}", file=sys.stderr, flush=True)
+        return EXIT_LOCKED
     if settings.get("SERVER_URL"):
         # the data dir is only scratch: what a killed run left there goes now
         shutil.rmtree(paths["root"] / "scratch", ignore_errors=True)
     queue = make_queue(settings)
     store = open_store(settings)
     processes = settings["WORKERS"]
+    if not settings.get("DATABASE_URL"):
+        ensure_reserve(paths["root"])
     orphans = enqueue_orphans(store, queue)
     if orphans:
         log.info("queued %d job(s) that had no task in the queue", orphans)
@@ -131,6 +189,8 @@ def run_worker(settings: Mapping[str, Any]) -> int:
         consumer.run()
     finally:
         consumer.maintenance.stop()
+        if data_lock is not None:
+            data_lock.release()
     return 0
 
 
@@ -144,6 +204,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--server-url", help="the web app's URL: no shared disk, files over HTTP with "
                                              "LANE_WORKER_TOKEN; the data dir is then scratch (LANE_SERVER_URL)")
     parser.add_argument("--settings-json", help=argparse.SUPPRESS)  # how app.py hands over its settings
+    parser.add_argument("--lock-fd", type=int, help=argparse.SUPPRESS)  # app.py's data-dir lock, inherited
     return parser
 
 
@@ -161,7 +222,7 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    return run_worker(settings)
+    return run_worker(settings, lock_fd=args.lock_fd)
 
 
 if __name__ == "__main__":

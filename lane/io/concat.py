@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from .telemetry import TelemetryRecorder
-from .video import EncoderError, ffmpeg_exe
+from .video import EncoderError, ffmpeg_exe, input_options
 
 # Longest a join may take, s: it only copies packets, so minutes mean something is wrong.
 JOIN_TIMEOUT_S = 600.0
@@ -41,7 +41,7 @@ def join_videos(parts: Sequence[str | os.PathLike], dst: str | os.PathLike, *, a
     cmd = [ffmpeg_exe(), "-hide_banner", "-nostdin", "-v", "error", "-y",
            "-f", "concat", "-safe", "0", "-i", listing.name]
     if audio_src is not None:
-        cmd += ["-i", str(audio_src), "-map", "0:v:0", "-map", "1:a:0?"]
+        cmd += [*input_options(), "-i", str(audio_src), "-map", "0:v:0", "-map", "1:a:0?"]  # the upload: allow-listed
         cmd += ["-c:a", "copy"] if audio_copy else ["-c:a", "aac", "-b:a", "128k"]
     else:
         cmd += ["-map", "0:v:0"]

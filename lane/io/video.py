@@ -50,6 +50,7 @@ from .probe import (  # noqa: F401 (re-exported: callers import the video I/O fr
     estimate_total,
     ffmpeg_exe,
     fps_fraction,
+    input_options,
     parse_ffmpeg_info,
     probe_video,
 )
@@ -150,7 +151,7 @@ class FrameReader:
             # accurate input seek: decoding starts at the keyframe before and drops every
             # frame before this time, half a frame ahead of the wanted one (rounding-proof)
             cmd += ["-ss", f"{(start_frame - 0.5) / info.fps:.6f}"]
-        cmd += ["-i", str(path), "-map", "0:v:0", "-an", "-sn", "-dn"]
+        cmd += [*input_options(info.container), "-i", str(path), "-map", "0:v:0", "-an", "-sn", "-dn"]
         if max_frames is not None:
             cmd += ["-frames:v", str(max_frames)]
         if info.variable_fps:
@@ -336,7 +337,7 @@ def encoder_command(dst: str, *, width: int, height: int, fps: float, preset: st
     if audio_src is not None:
         if max_duration_s is not None:
             cmd += ["-t", f"{max_duration_s:.3f}"]
-        cmd += ["-i", str(audio_src), "-map", "0:v:0", "-map", "1:a:0?"]
+        cmd += [*input_options(), "-i", str(audio_src), "-map", "0:v:0", "-map", "1:a:0?"]
         cmd += ["-c:a", "copy"] if audio_copy else ["-c:a", "aac", "-b:a", "128k"]
     else:
         cmd += ["-map", "0:v:0"]
