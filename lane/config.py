@@ -216,12 +216,77 @@ class SearchConfig:
 
 
 @dataclass(frozen=True)
+class VehicleConfig:
+    """The vehicle ahead (lane/vehicles/): dark contact band, side edges, its tracker."""
+
+    enabled: bool = True                 # off: no vehicle search (the feature's cost can be measured)
+    min_distance_m: float = 6.0          # nearer, a car's contact row is under the hood / frame edge
+    max_distance_m: float = 80.0         # farther, a 1.8 m car is < 26 px at 720p: too few rows to place it
+    default_lane_width_m: float = 3.7    # lanes straight ahead of the camera this wide when no lane is tracked
+    samples_per_lane: int = 16           # lateral samples across each of the three lanes (~23 cm each)
+    core_half_width_m: float = 0.45      # lane-centre strip searched for the band: clear of the lane lines
+    band_height_m: float = 0.2           # dark band looked at above the contact row (tyres, shadow under the car)
+    road_window_m: tuple = (0.8, 5.0)    # road in front of the band, m nearer than it: the band's reference level
+    dark_ratio: float = 0.62             # band / road below this is a contact band (under-car shadow ~0.2-0.5)
+    min_width_m: float = 1.3             # narrower dark runs are tar seams, oil spots, motorbikes (not handled)
+    max_width_m: float = 2.9             # wider runs are shadows across the road (bridges, trees), not one car
+    edge_height_m: float = 1.0           # side edges looked for up to this height above the contact row
+    edge_contrast: float = 0.08          # a side edge steps by this fraction of the road level
+    min_edge_frac: float = 0.4           # both sides need an edge on this share of the rows (vertical sides)
+    max_candidates: int = 4              # contact rows tried per lane, nearest first: bounds the cost
+    confirm_hits: int = 3                # detections before a track is reported (one dark frame is not a car)
+    max_coast_frames: int = 3            # a confirmed track bridges this many misses (0.12 s), as predicted
+    gate_m: float = 2.5                  # a detection joins a track within this distance of its prediction...
+    gate_frac: float = 0.15              # ...or this fraction of the distance (far rows are coarse)
+    rate_window_s: float = 0.6           # distance rate: straight-line fit over this much history
+    rate_min_points: int = 5             # fewer measured frames: no closing speed
+    min_closing_mps: float = 0.3         # slower closing is distance noise: no time to collision
+    fcw_ttc_s: float = 2.5               # issue 12: forward collision warning under 2.5 s and closing
+    fcw_enter_frames: int = 2            # consecutive frames to raise the warning
+    fcw_exit_frames: int = 5             # consecutive clear frames to drop it
+    follow_headway_s: float = 1.0        # issue 12: following too closely under 1.0 s of headway...
+    follow_min_s: float = 3.0            # ...for more than 3 s
+    follow_gap_s: float = 0.5            # a headway gap (no speed / no car) this short does not end the run
+
+
+@dataclass(frozen=True)
+class MotionConfig:
+    """The car's own speed from the road sliding through the bird's-eye view (lane/motion/)."""
+
+    enabled: bool = True                 # off: no speed (the feature's cost can be measured)
+    strip_half_width_m: float = 2.6      # strip across the ego lane and both its lines (dashes move, solid ones do not)
+    strip_length_m: float = 12.8         # nearest road only: sharp texture, no cars in it at a safe headway
+    min_response: float = 0.08           # phase-correlation peak below this: no clear shift (nothing to measure)
+    max_lateral_m: float = 0.3           # sideways shift above this between frames: not road motion
+    max_speed_mps: float = 70.0          # 250 km/h: faster shifts are aliasing of the dash period
+    min_texture: float = 2.0             # std of the strip (grey levels) below this: blank road, no speed
+    smooth_frames: int = 5               # median of the last speeds: one bad correlation is outvoted
+
+
+@dataclass(frozen=True)
+class FarFieldConfig:
+    """Lines beyond the bird's-eye view, straight then bending (lane/lines/farfield.py)."""
+
+    enabled: bool = True                 # off: direction from the near field alone
+    max_distance_m: float = 90.0         # markings are followed up to here (15 cm paint is ~2 px at 720p)
+    search_m: float = 0.9                # each row searched this far beside the followed line
+    min_contrast: float = 12.0           # a marking is this many grey levels above the road beside it
+    min_points: int = 10                 # rows with paint needed for a far fit
+    bend_step_m: float = 5.0             # bend start searched on this grid of distances
+    max_rms_m: float = 0.35              # far points this close to the model, or the fit is clutter
+    min_deviation_m: float = 0.5         # a bend must move the line this far off the near tangent (noise ~0.1 m)
+
+
+@dataclass(frozen=True)
 class LaneConfig:
     hud: HudConfig = field(default_factory=HudConfig)
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
     threshold: ThresholdConfig = field(default_factory=ThresholdConfig)
     geometry: GeometryConfig = field(default_factory=GeometryConfig)
     search: SearchConfig = field(default_factory=SearchConfig)
+    vehicles: VehicleConfig = field(default_factory=VehicleConfig)
+    motion: MotionConfig = field(default_factory=MotionConfig)
+    far_field: FarFieldConfig = field(default_factory=FarFieldConfig)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any] | None) -> LaneConfig:

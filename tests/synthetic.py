@@ -22,6 +22,13 @@ Use::
     frame = draw_road(spec)                 # (540, 960, 3) uint8 BGR
     spec.vanishing_point()                  # image px of the straight-road vanishing point
     spec.line_x_at_rows(np.array([500.0]))  # image x of the ego lines at given rows
+
+Lead vehicles (``vehicles=(Vehicle(distance_m=25.0),)``) are boxes standing on the road: a
+rear face of body colour over a dark band (tyres and the shadow under the car) down to the
+road, a darker rear window and two red tail lights; the road behind them is hidden. Their
+distance is the road distance ``Z`` of the rear face, the quantity the pipeline reports.
+``bend_at_m`` keeps the road straight up to that distance and bends it with
+``curvature_per_m`` beyond (a road that starts to curve ahead).
 """
 
 from __future__ import annotations
@@ -38,6 +45,20 @@ WHITE_BGR = (225, 225, 225)
 YELLOW_BGR = (40, 190, 230)
 SKY_BGR = (200, 170, 140)
 HOOD_BGR = (30, 30, 35)
+
+
+@dataclass(frozen=True)
+class Vehicle:
+    """A car ahead: a box standing on the road (metres; lane -1 left, 0 ego, +1 right)."""
+
+    distance_m: float                 # road distance Z of its rear face from the camera
+    lane: int = 0                     # lane index relative to the ego lane
+    shift_m: float = 0.0              # lateral offset from that lane's centre, > 0 right
+    width_m: float = 1.8
+    height_m: float = 1.45
+    clearance_m: float = 0.3          # height of the dark band (tyres, shadow) under the body
+    body_bgr: tuple = (70, 60, 55)
+    lights_on: bool = False           # tail lights lit (night)
 
 
 @dataclass(frozen=True)
@@ -72,6 +93,9 @@ class SyntheticRoad:
     noise_sigma: float = 4.0           # asphalt texture noise, grey levels
     seed: int = 0
     supersample: int = 2
+    bend_at_m: float | None = None     # straight up to here, then ``curvature_per_m`` (None: curved from the car)
+    vehicles: tuple = ()               # ``Vehicle``s standing on the road
+    scene_gain: float = 1.0            # < 1 darkens the whole scene (night), lit tail lights excepted
 
     def with_(self, **changes) -> SyntheticRoad:
         """Return a copy with some fields changed."""
@@ -89,7 +113,8 @@ class SyntheticRoad:
     def centre_x_m(self, z_m: np.ndarray) -> np.ndarray:
         """Lateral position (m) of the lane centre at distances ``z_m`` ahead."""
         z = np.asarray(z_m, dtype=np.float64)
-        return -self.offset_m + self.heading_rad * z + 0.5 * self.curvature_per_m * z**2
+        zc = z if self.bend_at_m is None else np.maximum(z - self.bend_at_m, 0.0)
+        return -self.offset_m + self.heading_rad * z + 0.5 * self.curvature_per_m * zc**2
 
     def ground_from_image(self, u_px: np.ndarray, v_px: np.ndarray):
         """Ray-cast image px onto the road. Returns (X_m, Z_m, valid)."""
@@ -105,13 +130,13 @@ class SyntheticRoad:
         z_m = t * (c - dy * s)
         return x_m, z_m, valid
 
-    def image_from_ground(self, x_m: np.ndarray, z_m: np.ndarray):
-        """Project road points (X_m, Z_m) to image px (u, v)."""
+    def image_from_ground(self, x_m: np.ndarray, z_m: np.ndarray, up_m: float | np.ndarray = 0.0):
+        """Project points (X_m, Z_m) at ``up_m`` above the road to image px (u, v)."""
         f = self.focal_px
         cx, cy = self.width_px / 2.0, self.height_px / 2.0
         s, c = math.sin(self.pitch_rad), math.cos(self.pitch_rad)
         x = np.asarray(x_m, dtype=np.float64)
-        y = np.full_like(x, self.camera_height_m)
+        y = self.camera_height_m - np.asarray(up_m, dtype=np.float64) + np.zeros_like(x)
         z = np.asarray(z_m, dtype=np.float64)
         yc = c * y - s * z
         zc = s * y + c * z
@@ -174,6 +199,40 @@ def _marking_mask(spec: SyntheticRoad, x_m, z_m, valid) -> tuple[np.ndarray, np.
     return white, yellow
 
 
+def vehicle_box(spec: SyntheticRoad, car: Vehicle) -> tuple[float, float, float, float]:
+    """Image box (x0, y0, x1, y1) px of a vehicle's rear face; y1 is its road contact row."""
+    xc = float(spec.centre_x_m(car.distance_m)) + car.lane * spec.lane_width_m + car.shift_m
+    xs = np.array([xc - car.width_m / 2, xc + car.width_m / 2])
+    u, v_low = spec.image_from_ground(xs, np.full(2, car.distance_m), 0.0)
+    _, v_top = spec.image_from_ground(xs, np.full(2, car.distance_m), car.height_m)
+    return float(u[0]), float(v_top.min()), float(u[1]), float(v_low.max())
+
+
+def _draw_vehicle(img: np.ndarray, spec: SyntheticRoad, car: Vehicle, ss: int) -> None:
+    """Paint one vehicle's rear face onto the supersampled float image (in place)."""
+    xc = float(spec.centre_x_m(car.distance_m)) + car.lane * spec.lane_width_m + car.shift_m
+    z = car.distance_m
+
+    def rect(x0, x1, up0, up1, colour):
+        xs = np.array([x0, x1, x1, x0])
+        ups = np.array([up0, up0, up1, up1])
+        u, v = spec.image_from_ground(xs, np.full(4, z), ups)
+        pts = np.round(np.column_stack([u, v]) * ss * 16).astype(np.int32)
+        cv2.fillConvexPoly(img, pts, colour, cv2.LINE_AA, shift=4)
+
+    half = car.width_m / 2
+    g = spec.scene_gain
+    dim = lambda bgr, k=g: tuple(float(c) * k for c in bgr)  # noqa: E731
+    rect(xc - half, xc + half, 0.0, car.clearance_m, dim((18, 18, 20)))
+    rect(xc - half, xc + half, car.clearance_m, car.height_m, dim(car.body_bgr))
+    rect(xc - 0.8 * half, xc + 0.8 * half, 0.65 * car.height_m, 0.92 * car.height_m, dim((35, 35, 40)))
+    lamp = (70, 70, 255) if car.lights_on else dim((30, 30, 170))
+    for side in (-1, 1):
+        x_out = xc + side * 0.95 * half
+        x_in = xc + side * 0.7 * half
+        rect(min(x_out, x_in), max(x_out, x_in), 0.5 * car.height_m, 0.6 * car.height_m, lamp)
+
+
 def draw_road(spec: SyntheticRoad) -> np.ndarray:
     """Render one frame.
 
@@ -204,6 +263,11 @@ def draw_road(spec: SyntheticRoad) -> np.ndarray:
     low[white] = WHITE_BGR
     low[yellow] = YELLOW_BGR
     img[first:] = low
+    if spec.scene_gain != 1.0:
+        img *= spec.scene_gain
+    for car in sorted(spec.vehicles, key=lambda c: -c.distance_m):   # far first: near ones occlude
+        if car.distance_m > 1.0:
+            _draw_vehicle(img, spec, car, ss)
     out = cv2.resize(img, (spec.width_px, spec.height_px), interpolation=cv2.INTER_AREA)
     rng = np.random.default_rng(spec.seed)
     out += rng.normal(0.0, spec.noise_sigma, size=out.shape[:2])[..., None].astype(np.float32)
@@ -218,4 +282,28 @@ def road_sequence(spec: SyntheticRoad, n_frames: int, *, speed_mps: float = 25.0
         yield draw_road(spec.with_(travelled_m=spec.travelled_m + i * speed_mps / fps, seed=spec.seed + i))
 
 
-__all__ = ["SyntheticRoad", "draw_road", "road_sequence"]
+def drive(spec: SyntheticRoad, n_frames: int, *, speed_mps, fps: float = 25.0, lead_distance_m=None, lead: Vehicle | None = None):
+    """Yield ``(frame, truth)`` for a drive at changing speed behind a lead at changing distance.
+
+    ``speed_mps`` and ``lead_distance_m`` are callables of time (s) or constants (None: no
+    lead). The car's travel is the integral of its speed (dashes move by it); a bend at
+    ``spec.bend_at_m`` comes nearer by it. ``truth`` holds ``time_s``, ``speed_mps``,
+    ``travelled_m``, ``lead_distance_m`` (None when no lead) and ``bend_distance_m``.
+    """
+    spd = speed_mps if callable(speed_mps) else (lambda _t, v=speed_mps: v)
+    dist = lead_distance_m if callable(lead_distance_m) or lead_distance_m is None else (lambda _t, d=lead_distance_m: d)
+    travelled = spec.travelled_m
+    for i in range(n_frames):
+        t = i / fps
+        if i:
+            travelled += 0.5 * (spd(t - 1.0 / fps) + spd(t)) / fps   # trapezoid: exact for linear ramps
+        d = None if dist is None else dist(t)
+        bend = None if spec.bend_at_m is None else spec.bend_at_m - (travelled - spec.travelled_m)
+        cars = () if d is None else (replace(lead or Vehicle(distance_m=d), distance_m=d),)
+        frame = draw_road(spec.with_(travelled_m=travelled, seed=spec.seed + i, vehicles=cars + tuple(spec.vehicles),
+                                     bend_at_m=bend))
+        yield frame, {"time_s": t, "speed_mps": spd(t), "travelled_m": travelled, "lead_distance_m": d,
+                      "bend_distance_m": bend}
+
+
+__all__ = ["SyntheticRoad", "Vehicle", "draw_road", "drive", "road_sequence", "vehicle_box"]

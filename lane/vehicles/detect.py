@@ -1,0 +1,277 @@
+"""Vehicles ahead in one frame: the dark band where a car meets the road (pure, no state).
+
+A car standing on the road shows, at the row where its tyres touch the road, a band
+darker than the road just in front of it (tyres, the shadow under the car, the dark
+underbody), bounded left and right by near-vertical edges of its body. The distance of
+that contact row follows from the road geometry alone (``RoadGeometry`` is metric), so
+no car size is assumed.
+
+How (cost: a few image rows, not the frame):
+
+1. A *road strip*: for every image row between ``max_distance_m`` and ``min_distance_m``
+   ahead, the gray values at ``3 * samples_per_lane`` points across the ego lane and its
+   two neighbours (the lanes follow the tracked lane lines when there are any, else the
+   camera's straight-ahead lane). One ``cv2.remap`` of a (rows, 48) grid.
+2. Per lane, the mean of its centre strip per row; the mean over ``band_height_m`` above a
+   row against the mean over ``road_window_m`` of road in front of it gives a darkness
+   ratio. Rows where the band is darker than ``dark_ratio`` and the row just nearer is not
+   are contact candidates, nearest first.
+3. A candidate is kept when the dark run across the strip at that row is as wide as a car
+   (``min_width_m``..``max_width_m``: shadows across the whole road are wider) and both of
+   its ends carry a vertical edge over most of ``edge_height_m`` above it.
+
+Distances are road distances from the camera along the road (as ``bev_y_at_distance``).
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from ..config import VehicleConfig
+from ..perspective import RoadGeometry, bev_y_at_distance, image_to_bev_points
+from ..yuv import I420Frame, gray_from_luma
+
+LANES = ("left", "ego", "right")
+Fit = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class VehicleCandidate:
+    """One vehicle seen in one frame.
+
+    Attributes
+    ----------
+    lane : str
+        "ego", "left" or "right": the lane its contact centre lies in.
+    distance_m : float
+        Road distance of its contact row from the camera, m.
+    lateral_m : float
+        Its centre relative to the ego lane centre at that distance, m, > 0 right.
+    width_m : float
+        Width of its dark contact run, m.
+    box : (float, float, float, float)
+        (x0, y0, x1, y1) image px; y1 is the contact row, y0 the top of its side edges.
+    score : float
+        0..1, how dark the band and how complete the side edges are.
+    """
+
+    lane: str
+    distance_m: float
+    lateral_m: float
+    width_m: float
+    box: tuple[float, float, float, float]
+    score: float
+
+
+@functools.lru_cache(maxsize=16)
+def _rows(geometry: RoadGeometry, near_m: float, far_m: float):
+    """Image rows searched (far to near), their road distance and bird's-eye row."""
+    w, h = geometry.image_size
+    bh = geometry.bev_size[1]
+    cx = geometry.camera_x_px
+    ends = np.array([[cx, bev_y_at_distance(d, geometry)] for d in (far_m, max(near_m, geometry.near_distance_m))])
+    img = _to_image(ends, geometry)
+    top = int(np.clip(np.ceil(img[0, 1]), 0, h - 1))
+    bottom = int(np.clip(np.floor(min(img[1, 1], geometry.bottom_y - 1)), 0, h - 1))
+    ys = np.arange(top, bottom + 1, dtype=np.float64)
+    bev = image_to_bev_points(np.column_stack([np.full_like(ys, w / 2.0), ys]), geometry)
+    dist = geometry.near_distance_m + (bh - 1 - bev[:, 1]) * geometry.m_per_px
+    for a in (ys, dist, bev):
+        a.setflags(write=False)
+    return ys, dist, bev[:, 1].copy()
+
+
+def _to_image(pts: np.ndarray, geometry: RoadGeometry) -> np.ndarray:
+    ph = np.column_stack([pts, np.ones(len(pts))]) @ geometry.image_from_bev.T
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return ph[:, :2] / ph[:, 2:3]
+
+
+def _lane_frame(geometry: RoadGeometry, bev_y: np.ndarray, fits: tuple[Fit | None, Fit | None] | None, lane_m: float):
+    """Ego lane centre and width (bird's-eye px) at each bird's-eye row."""
+    s = geometry.m_per_px
+    if fits is None or fits[0] is None or fits[1] is None:
+        return np.full_like(bev_y, geometry.camera_x_px), np.full_like(bev_y, lane_m / s)
+    xs = []
+    for a, b, c in fits:
+        x = (a * bev_y + b) * bev_y + c
+        far = bev_y < 0   # beyond the view nothing was measured: along the tangent (as line_image_xy)
+        x[far] = c + b * bev_y[far]
+        xs.append(x)
+    width = np.clip(xs[1] - xs[0], 2.5 / s, 5.0 / s)
+    return 0.5 * (xs[0] + xs[1]), width
+
+
+def road_strip(frame, geometry: RoadGeometry, fits, *, cfg: VehicleConfig):
+    """Sample the three lanes' road: (rows, 3 * samples_per_lane) float32 gray, plus grids.
+
+    Returns
+    -------
+    strip : ndarray (R, K) float32 gray (0..255); R image rows far to near
+    ys, dist : ndarray (R,) image row and road distance, m
+    map_x : ndarray (R, K) float32 image x of each sample
+    sample_m : float
+        lateral spacing of the samples, m
+    """
+    ys, dist, bev_y = _rows(geometry, cfg.min_distance_m, cfg.max_distance_m)
+    n = max(2, cfg.samples_per_lane)
+    k = (np.arange(3 * n, dtype=np.float64) + 0.5) / n - 1.5      # lane widths from the ego centre
+    centre, width = _lane_frame(geometry, bev_y, fits, cfg.default_lane_width_m)
+    bx = centre[:, None] + k[None, :] * width[:, None]
+    by = np.broadcast_to(bev_y[:, None], bx.shape)
+    hm = geometry.image_from_bev
+    den = hm[2, 0] * bx + hm[2, 1] * by + hm[2, 2]
+    map_x = ((hm[0, 0] * bx + hm[0, 1] * by + hm[0, 2]) / den).astype(np.float32)
+    map_y = np.broadcast_to(ys[:, None], bx.shape).astype(np.float32)
+    plane = frame.y if isinstance(frame, I420Frame) else (
+        cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY) if frame.ndim == 3 else frame)
+    strip = cv2.remap(plane, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    if isinstance(frame, I420Frame):
+        strip = gray_from_luma(strip)
+    sample_m = float(np.median(width)) * geometry.m_per_px / n
+    return strip.astype(np.float32), ys, dist, map_x, sample_m
+
+
+def _window_means(m: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Mean of rows lo[i]..hi[i]-1 of m (R, L) for each i (empty windows give NaN)."""
+    c = np.vstack([np.zeros((1, m.shape[1])), np.cumsum(m, axis=0)])
+    n = (hi - lo).astype(np.float64)[:, None]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(n > 0, (c[hi] - c[lo]) / n, np.nan)
+
+
+def _edge_extent(gray_plane, x: float, y1: float, px_per_m: float, *, cfg: VehicleConfig, ref: float):
+    """Share of rows above the contact with a vertical edge near column x, and the edges' top row."""
+    h, w = gray_plane.shape[:2]
+    half = max(2, round(0.2 * px_per_m))
+    rows = max(3, round(cfg.edge_height_m * px_per_m))
+    y_hi = int(min(h, round(y1)))
+    y_lo = max(0, y_hi - rows)
+    x0, x1 = max(0, round(x) - half), min(w, round(x) + half + 1)
+    if y_hi - y_lo < 3 or x1 - x0 < 3:
+        return 0.0, float(y_lo)
+    patch = gray_plane[y_lo:y_hi, x0:x1].astype(np.int16)
+    step = np.abs(patch[:, 2:] - patch[:, :-2]).max(axis=1)
+    strong = step > cfg.edge_contrast * max(ref, 20.0)
+    if not strong.any():
+        return 0.0, float(y_hi)
+    return float(strong.mean()), float(y_lo + np.argmax(strong))
+
+
+def find_vehicles(frame, geometry: RoadGeometry, *, fits=None, cfg: VehicleConfig) -> tuple[VehicleCandidate, ...]:
+    """Find the nearest vehicle in each of the ego and neighbouring lanes.
+
+    Parameters
+    ----------
+    frame : ndarray (H, W, 3) uint8 BGR, (H, W) uint8 gray, or I420Frame
+    geometry : RoadGeometry
+    fits : (left, right) bird's-eye fits of the tracked ego lines, optional
+        The lanes follow them; without them the camera's straight-ahead lane is used.
+    cfg : VehicleConfig
+
+    Returns
+    -------
+    tuple of VehicleCandidate, at most one per lane, nearest first.
+    """
+    strip, ys, dist, map_x, sample_m = road_strip(frame, geometry, fits, cfg=cfg)
+    if len(ys) < 4:
+        return ()
+    n = max(2, cfg.samples_per_lane)
+    core = max(1, round(cfg.core_half_width_m / max(sample_m, 1e-6)))
+    cols = [slice(j * n + n // 2 - core, j * n + n // 2 + core) for j in range(3)]
+    m = np.column_stack([strip[:, c].mean(axis=1) for c in cols])     # (R, 3)
+    r = len(ys)
+    idx = np.arange(r)
+    # Image px per metre at each row (lateral; the car's rear face is as far, so vertical too).
+    px_per_m = np.abs(map_x[:, -1] - map_x[:, 0]) / (3 * n * sample_m)
+    band_rows = np.maximum(1, np.round(cfg.band_height_m * px_per_m)).astype(int)
+    band = _window_means(m, np.maximum(0, idx - band_rows + 1), idx + 1)
+    near_lo = np.searchsorted(-dist, -(dist - cfg.road_window_m[0]))   # rows are far->near: dist falls
+    near_hi = np.searchsorted(-dist, -(dist - cfg.road_window_m[1]))
+    road = _window_means(m, np.minimum(near_lo, r), np.minimum(np.maximum(near_hi, near_lo + 2), r))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratio = band / np.maximum(road, 1.0)
+        below = np.vstack([m[1:], m[-1:]]) / np.maximum(road, 1.0)
+        here = m / np.maximum(road, 1.0)
+    mid = 0.5 * (1.0 + cfg.dark_ratio)
+    # The contact row: the band above it is dark, the row itself darker than half-way, the
+    # row just nearer is road.
+    contact = (ratio < cfg.dark_ratio) & (here < mid) & (below > mid) & np.isfinite(road)
+    plane = None
+    found: list[VehicleCandidate] = []
+    for j, lane in enumerate(LANES):
+        rows = np.nonzero(contact[:, j])[0][::-1][: cfg.max_candidates]   # nearest first
+        for i in rows:
+            if plane is None:
+                plane = _gray_plane(frame)
+            cand = _check(strip, i, j, ys, dist, map_x, sample_m, px_per_m[i], band_rows[i], road[i, j], ratio[i, j],
+                          plane, cfg=cfg)
+            if cand is not None:
+                found.append(cand)
+                break
+    return _dedupe(found)
+
+
+def _gray_plane(frame) -> np.ndarray:
+    if isinstance(frame, I420Frame):
+        return frame.y   # luma: edges are relative steps, the offset does not matter
+    return cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY) if frame.ndim == 3 else frame
+
+
+def _check(strip, i, j, ys, dist, map_x, sample_m, px_per_m, nb, road_level, ratio, plane, *, cfg: VehicleConfig):
+    """Width and side-edge tests of one contact candidate; a VehicleCandidate or None."""
+    n = max(2, cfg.samples_per_lane)
+    row = strip[max(0, i - nb + 1):i + 1].mean(axis=0)
+    dark = row < 0.5 * (1.0 + cfg.dark_ratio) * road_level
+    seed = j * n + n // 2
+    if not dark[seed]:
+        seed = j * n + n // 2 - 1 + int(np.argmin(row[j * n + n // 2 - 1:j * n + n // 2 + 2]))
+        if not dark[seed]:
+            return None
+    lo = seed
+    while lo > 0 and dark[lo - 1]:
+        lo -= 1
+    hi = seed
+    while hi < len(dark) - 1 and dark[hi + 1]:
+        hi += 1
+    if lo == 0 or hi == len(dark) - 1:
+        return None            # runs off the strip: a shadow across the road, not a car
+    width_m = (hi - lo + 1) * sample_m
+    if not cfg.min_width_m <= width_m <= cfg.max_width_m:
+        return None
+    # Sub-row edge: the dark share of the contact row's px (its upper part) moves the edge.
+    level = strip[max(0, i - nb + 1):i, lo:hi + 1].mean() if nb > 1 else row[lo:hi + 1].mean()
+    frac = float(np.clip((road_level - row[lo:hi + 1].mean()) / max(road_level - level, 1.0), 0.0, 1.0)) if nb > 1 else 0.5
+    y1 = float(ys[i]) - 0.5 + frac
+    distance = float(np.interp(y1, ys, dist))
+    xl = float(map_x[i, lo]) - 0.5 * (map_x[i, 1] - map_x[i, 0])
+    xr = float(map_x[i, hi]) + 0.5 * (map_x[i, 1] - map_x[i, 0])
+    y_band = y1 - nb
+    fl, top_l = _edge_extent(plane, xl, y_band, px_per_m, cfg=cfg, ref=road_level)
+    fr, top_r = _edge_extent(plane, xr, y_band, px_per_m, cfg=cfg, ref=road_level)
+    if min(fl, fr) < cfg.min_edge_frac:
+        return None
+    centre_k = 0.5 * (lo + hi + 1) / n - 1.5           # lane widths from the ego centre
+    lane = LANES[int(np.clip(np.floor(centre_k + 1.5), 0, 2))]
+    darkness = float(np.clip((cfg.dark_ratio - ratio) / cfg.dark_ratio + 0.5, 0.0, 1.0))
+    score = float(np.clip(0.5 * darkness + 0.5 * min(fl, fr), 0.0, 1.0))
+    return VehicleCandidate(
+        lane=lane, distance_m=distance, lateral_m=float(centre_k * n * sample_m),
+        width_m=float(width_m), box=(xl, min(top_l, top_r), xr, y1), score=score,
+    )
+
+
+def _dedupe(found: list[VehicleCandidate]) -> tuple[VehicleCandidate, ...]:
+    """One candidate per lane (a car straddling two lanes is found from both): nearest wins."""
+    best: dict[str, VehicleCandidate] = {}
+    for c in sorted(found, key=lambda c: c.distance_m):
+        if c.lane not in best and not any(abs(c.box[0] - b.box[0]) < 2 and abs(c.box[3] - b.box[3]) < 2 for b in best.values()):
+            best[c.lane] = c
+    return tuple(sorted(best.values(), key=lambda c: c.distance_m))
+
+
+__all__ = ["LANES", "VehicleCandidate", "find_vehicles", "road_strip"]
