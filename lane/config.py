@@ -255,6 +255,7 @@ class MotionConfig:
 
     enabled: bool = True                 # off: no speed (the feature's cost can be measured)
     strip_half_width_m: float = 2.6      # strip across the ego lane and both its lines (dashes move, solid ones do not)
+    strip_m_per_px: float = 0.1          # strip sampled at 10 cm: a 1 m shift is 10 px (0.1 px peak precision = 1 %), 4x cheaper than 5 cm
     strip_length_m: float = 12.8         # nearest road only: sharp texture, no cars in it at a safe headway
     min_response: float = 0.08           # phase-correlation peak below this: no clear shift (nothing to measure)
     max_lateral_m: float = 0.3           # sideways shift above this between frames: not road motion

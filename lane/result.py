@@ -17,6 +17,18 @@ Signs
     ``radius_m`` is ``math.inf`` on a straight road (|curvature| below the configured
     floor) and ``None`` when no lane is reported; ``None`` is used the same way for
     every metric that needs a lane.
+
+Beyond the lane (issue 12)
+    ``VehicleAhead.distance_m``: road distance (m, along the road) from the camera to the
+    row where the vehicle's tyres meet the road. ``closing_mps`` > 0: the gap shrinks
+    (the rate of that distance, negated); ``ttc_s`` = distance / closing, only while
+    closing. ``lane``: "ego", "left" or "right" of the ego lane. ``box``: [x0, y0, x1, y1]
+    image px (y1 = the contact row).
+    ``speed_mps`` >= 0: the car's own speed along the road, from the road sliding through
+    the bird's-eye view; ``headway_s`` = ego-lane vehicle distance / speed.
+    ``lookahead_curvature_per_m``: curvature of the road beyond the near field (same sign
+    as ``curvature_per_m``), with ``lookahead_bend_m`` the distance where it starts.
+    Each is ``None`` when it was not measured in this frame (never filled from a prior).
 """
 
 from __future__ import annotations
@@ -98,6 +110,33 @@ class SearchDebug:
     windows: tuple[tuple[int, int, int, int], ...] = ()  # (x0, y0, x1, y1) bev px
 
 
+@dataclass(frozen=True)
+class VehicleAhead:
+    """A vehicle ahead, as the vehicle tracker reports it (units and signs: module doc).
+
+    ``measured`` is False on the few frames a confirmed track is bridged without a
+    detection (its distance is then the track's prediction, its confidence halved).
+    """
+
+    distance_m: float
+    lane: str                                 # "ego" | "left" | "right"
+    closing_mps: float | None                 # > 0: getting closer; None: too little history
+    ttc_s: float | None                       # None unless closing
+    box: tuple[float, float, float, float]    # x0, y0, x1, y1 image px
+    confidence: float                         # 0..1
+    measured: bool = True
+
+    def to_dict(self) -> dict:
+        def num(v, nd=3):
+            return None if v is None or not math.isfinite(v) else round(float(v), nd)
+
+        return {
+            "distance_m": num(self.distance_m, 2), "lane": self.lane, "closing_mps": num(self.closing_mps, 2),
+            "ttc_s": num(self.ttc_s, 2), "box": [round(float(v), 1) for v in self.box],
+            "confidence": round(float(self.confidence), 3), "measured": bool(self.measured),
+        }
+
+
 @dataclass(frozen=True, eq=False)
 class FrameResult:
     """Everything the pipeline reports for one frame.
@@ -124,6 +163,16 @@ class FrameResult:
     image_size: tuple[int, int] = (0, 0)  # (width, height) of the input frame
     image_from_bev: np.ndarray | None = field(default=None, repr=False)  # 3x3 homography
     debug: SearchDebug | None = field(default=None, repr=False)
+    # --- beyond the lane (issue 12); None / empty / False when not measured
+    vehicle_ahead: VehicleAhead | None = None          # nearest in the ego lane
+    vehicles_beside: tuple[VehicleAhead, ...] = ()      # nearest in the left and right lanes
+    forward_collision_warning: bool = False
+    speed_mps: float | None = None
+    speed_confidence: float = 0.0                       # 0..1
+    headway_s: float | None = None
+    following_too_closely: bool = False
+    lookahead_curvature_per_m: float | None = None
+    lookahead_bend_m: float | None = None
 
     @property
     def is_straight(self) -> bool:
@@ -171,6 +220,15 @@ class FrameResult:
             "departure": self.departure.value,
             "left": line(self.left),
             "right": line(self.right),
+            "vehicle_ahead": None if self.vehicle_ahead is None else self.vehicle_ahead.to_dict(),
+            "vehicles_beside": [v.to_dict() for v in self.vehicles_beside],
+            "forward_collision_warning": bool(self.forward_collision_warning),
+            "speed_mps": num(self.speed_mps),
+            "speed_confidence": round(float(self.speed_confidence), 3),
+            "headway_s": num(self.headway_s),
+            "following_too_closely": bool(self.following_too_closely),
+            "lookahead_curvature_per_m": num(self.lookahead_curvature_per_m),
+            "lookahead_bend_m": num(self.lookahead_bend_m),
         }
 
 
