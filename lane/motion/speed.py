@@ -22,8 +22,8 @@ import cv2
 import numpy as np
 
 from ..config import MotionConfig
-from ..perspective import RoadGeometry, bev_y_at_distance
-from ..yuv import I420Frame
+from ..geometry.road import RoadGeometry, bev_y_at_distance
+from ..io.yuv import I420Frame
 
 
 @functools.lru_cache(maxsize=8)

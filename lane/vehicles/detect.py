@@ -32,8 +32,8 @@ import cv2
 import numpy as np
 
 from ..config import VehicleConfig
-from ..perspective import RoadGeometry, bev_y_at_distance, image_to_bev_points
-from ..yuv import I420Frame, gray_from_luma
+from ..geometry.road import RoadGeometry, bev_y_at_distance, bev_from_image_points
+from ..io.yuv import I420Frame, gray_from_luma
 
 LANES = ("left", "ego", "right")
 Fit = tuple[float, float, float]
@@ -78,7 +78,7 @@ def _rows(geometry: RoadGeometry, near_m: float, far_m: float):
     top = int(np.clip(np.ceil(img[0, 1]), 0, h - 1))
     bottom = int(np.clip(np.floor(min(img[1, 1], geometry.bottom_y - 1)), 0, h - 1))
     ys = np.arange(top, bottom + 1, dtype=np.float64)
-    bev = image_to_bev_points(np.column_stack([np.full_like(ys, w / 2.0), ys]), geometry)
+    bev = bev_from_image_points(np.column_stack([np.full_like(ys, w / 2.0), ys]), geometry)
     dist = geometry.near_distance_m + (bh - 1 - bev[:, 1]) * geometry.m_per_px
     for a in (ys, dist, bev):
         a.setflags(write=False)
