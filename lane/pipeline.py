@@ -31,6 +31,7 @@ from .io.yuv import I420Frame, as_bgr, frame_size
 from .lines.detect import measure_lane
 from .markings.width import marking_lane_width
 from .result import FrameResult, Line, LineMeasurement
+from .tracking.ahead import AheadTracker
 from .tracking.tracker import LaneTracker, TrackedLane
 
 
@@ -74,6 +75,7 @@ class LanePipeline:
         self.config = config or LaneConfig()
         self.fps = float(fps) if fps and fps > 0 else 25.0
         self._tracker = LaneTracker(self.config.tracking)
+        self._ahead = AheadTracker(self.config)   # issue 12: vehicle ahead, ego speed, far field
         self.reset()
 
     @classmethod
@@ -93,6 +95,7 @@ class LanePipeline:
         self._line_vps: deque[tuple[float, float]] = deque(maxlen=max(1, self.config.geometry.line_vp_samples))
         self._aimed_by_lines = False
         self._tracker.reset()
+        self._ahead.reset()
 
     def _update_geometry(self, frame) -> RoadGeometry:
         w, h = frame_size(frame)
@@ -161,8 +164,12 @@ class LanePipeline:
                 meas = measure_lane(frame, geometry, config=self.config, prior=prior, debug=debug)
         if fresh and meas.found_both:
             geometry, meas = self._aim_at_measured_lines(frame, geometry, meas)
-        lane = self._tracker.update(meas, geometry=geometry, dt_s=(1.0 / self.fps) if dt_s is None else float(dt_s))
+        dt = (1.0 / self.fps) if dt_s is None else float(dt_s)
+        far = self._ahead.far_curvature(frame, geometry, prior)   # issue 12: the road beyond the view
+        lane = self._tracker.update(meas, geometry=geometry, dt_s=dt,
+                                    ahead_curvature_per_m=None if far is None else far.curvature_per_m)
         result = self._result(index, (w, h), geometry, meas.left, meas.right, lane, meas.debug)
+        result = self._ahead.update(frame, geometry, result, dt_s=dt, far=far)   # issue 12: vehicle, speed
         if lane.status == "measured" and geometry.source != "config":
             self._aim_from_lines(lane, geometry)
         return result

@@ -27,14 +27,19 @@ from ..io.yuv import I420Frame
 
 
 @functools.lru_cache(maxsize=8)
-def _strip_maps(geometry: RoadGeometry, half_width_m: float, length_m: float, step_m: float):
-    """Remap tables (fixed point) of the road strip and its Hanning window."""
-    bw, bh = geometry.bev_size
-    k = max(step_m, geometry.m_per_px) / geometry.m_per_px      # strip px per bird's-eye px
+def _strip_maps(geometry: RoadGeometry, half_width_m: float, length_m: float, across_m: float):
+    """Remap tables (fixed point) of the road strip and its Hanning window.
+
+    Rows are the bird's-eye rows (``m_per_px`` along the road: the shift is measured in
+    them); columns are ``across_m`` apart (the motion is along the road, so coarser
+    columns lose nothing and halve the cost).
+    """
+    _bw, bh = geometry.bev_size
+    k = max(across_m, geometry.m_per_px) / geometry.m_per_px      # bird's-eye px per strip column
     cols = cv2.getOptimalDFTSize(max(8, round(2 * half_width_m / (k * geometry.m_per_px))))
-    rows = cv2.getOptimalDFTSize(max(8, min(round(bh / k), round(length_m / (k * geometry.m_per_px)))))
+    rows = cv2.getOptimalDFTSize(max(8, min(bh, round(length_m / geometry.m_per_px))))
     u = geometry.camera_x_px + k * (np.arange(cols, dtype=np.float64)[None, :] - cols / 2.0)
-    v = (bh - 1.0) - k * np.arange(rows, dtype=np.float64)[::-1, None]
+    v = (bh - 1.0) - np.arange(rows, dtype=np.float64)[::-1, None]
     hm = geometry.image_from_bev
     den = hm[2, 0] * u + hm[2, 1] * v + hm[2, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -45,7 +50,8 @@ def _strip_maps(geometry: RoadGeometry, half_width_m: float, length_m: float, st
     my[bad] = -1.0
     m1, m2 = cv2.convertMaps(mx, my, cv2.CV_16SC2)
     window = cv2.createHanningWindow((cols, rows), cv2.CV_32F)
-    return m1, m2, window, rows
+    window.setflags(write=False)
+    return m1, m2, window, rows, k * geometry.m_per_px
 
 
 def road_strip_bev(frame, geometry: RoadGeometry, *, cfg: MotionConfig) -> np.ndarray:
@@ -57,7 +63,7 @@ def road_strip_bev(frame, geometry: RoadGeometry, *, cfg: MotionConfig) -> np.nd
     geometry : RoadGeometry
     cfg : MotionConfig
     """
-    m1, m2, _, _ = _strip_maps(geometry, cfg.strip_half_width_m, cfg.strip_length_m, cfg.strip_m_per_px)
+    m1, m2, *_ = _strip_maps(geometry, cfg.strip_half_width_m, cfg.strip_length_m, cfg.strip_m_per_px)
     if isinstance(frame, I420Frame):
         plane = frame.y
     else:
@@ -66,26 +72,46 @@ def road_strip_bev(frame, geometry: RoadGeometry, *, cfg: MotionConfig) -> np.nd
     return strip.astype(np.float32)
 
 
-def road_motion(previous: np.ndarray, current: np.ndarray, geometry: RoadGeometry, *, cfg: MotionConfig,
-                clear_rows: int | None = None) -> tuple[float, float, float] | None:
-    """Shift of the road between two strips: (along_m, across_m, response) or None.
+def strip_spectrum(strip: np.ndarray, geometry: RoadGeometry, *, cfg: MotionConfig, clear_rows: int | None = None):
+    """Windowed spectrum of a strip (column means removed), or None without texture.
 
-    ``along_m`` > 0: the road moved towards the car (the car drove forward). Rows above
-    ``clear_rows`` from the bottom (a vehicle stands there) are left out. None when the
-    strips have no texture.
+    Rows farther than ``clear_rows`` from the bottom (a vehicle stands there) are zeroed.
     """
-    _, _, window, rows = _strip_maps(geometry, cfg.strip_half_width_m, cfg.strip_length_m, cfg.strip_m_per_px)
-    a = previous - previous.mean(axis=0, keepdims=True)
-    b = current - current.mean(axis=0, keepdims=True)
+    _, _, window, rows, _ = _strip_maps(geometry, cfg.strip_half_width_m, cfg.strip_length_m, cfg.strip_m_per_px)
+    a = strip - strip.mean(axis=0, keepdims=True)
     if clear_rows is not None and clear_rows < rows:
-        cut = rows - max(clear_rows, 0)
-        a[:cut] = 0.0
-        b[:cut] = 0.0
-    if float(b.std()) < cfg.min_texture or float(a.std()) < cfg.min_texture:
+        a[: rows - max(clear_rows, 0)] = 0.0
+    if float(a.std()) < cfg.min_texture:
         return None
-    (dx, dy), response = cv2.phaseCorrelate(a, b, window)
-    s = max(cfg.strip_m_per_px, geometry.m_per_px)
-    return float(dy) * s, float(dx) * s, float(response)
+    return cv2.dft(a * window, flags=cv2.DFT_COMPLEX_OUTPUT)
+
+
+def _peak_offset(c_m: float, c_0: float, c_p: float) -> float:
+    """Sub-px peak position from three samples (parabola through them)."""
+    den = c_m - 2.0 * c_0 + c_p
+    return 0.0 if abs(den) < 1e-12 else float(np.clip(0.5 * (c_m - c_p) / den, -0.5, 0.5))
+
+
+def road_motion(previous, current, geometry: RoadGeometry, *, cfg: MotionConfig) -> tuple[float, float, float]:
+    """Shift of the road between two strip spectra: (along_m, across_m, peak response).
+
+    ``along_m`` > 0: the road moved towards the car (the car drove forward). The peak of
+    the phase correlation is refined to a fraction of a px by a parabola through its
+    neighbours along each axis; the response is the peak's share of the surface's energy.
+    """
+    cross = cv2.mulSpectrums(current, previous, 0, conjB=True)
+    mag = cv2.magnitude(cross[..., 0], cross[..., 1])
+    cross /= np.maximum(mag, 1e-9)[..., None] ** 0.0
+    surf = cv2.idft(cross, flags=cv2.DFT_REAL_OUTPUT | cv2.DFT_SCALE)
+    rows, cols = surf.shape
+    iy, ix = np.unravel_index(int(np.argmax(surf)), surf.shape)
+    c0 = float(surf[iy, ix])
+    dy = iy + _peak_offset(float(surf[(iy - 1) % rows, ix]), c0, float(surf[(iy + 1) % rows, ix]))
+    dx = ix + _peak_offset(float(surf[iy, (ix - 1) % cols]), c0, float(surf[iy, (ix + 1) % cols]))
+    dy = dy - rows if dy > rows / 2 else dy
+    dx = dx - cols if dx > cols / 2 else dx
+    *_, across_m = _strip_maps(geometry, cfg.strip_half_width_m, cfg.strip_length_m, cfg.strip_m_per_px)
+    return dy * geometry.m_per_px, dx * across_m, c0
 
 
 class SpeedEstimator:
@@ -113,22 +139,18 @@ class SpeedEstimator:
         """
         cfg = self.cfg
         self._frame += 1
-        cur = road_strip_bev(frame, geometry, cfg=cfg)
+        clear_rows = None
+        if clear_m is not None:
+            clear_rows = int((geometry.bev_size[1] - 1) - bev_y_at_distance(clear_m - 1.0, geometry))
+        cur = strip_spectrum(road_strip_bev(frame, geometry, cfg=cfg), geometry, cfg=cfg, clear_rows=clear_rows)
         prev, same = self._prev, self._prev_geometry is geometry
         self._prev, self._prev_geometry = cur, geometry
         raw = None
-        if prev is not None and same and dt_s > 0:
-            clear_rows = None
-            if clear_m is not None:
-                bh = geometry.bev_size[1]
-                step = max(cfg.strip_m_per_px, geometry.m_per_px) / geometry.m_per_px
-                clear_rows = int(((bh - 1) - bev_y_at_distance(clear_m - 1.0, geometry)) / step)
-            got = road_motion(prev, cur, geometry, cfg=cfg, clear_rows=clear_rows)
-            if got is not None:
-                along, across, response = got
-                v = along / dt_s
-                if response >= cfg.min_response and abs(across) <= cfg.max_lateral_m and 0.0 <= v <= cfg.max_speed_mps:
-                    raw = (v, response)
+        if prev is not None and cur is not None and same and dt_s > 0:
+            along, across, response = road_motion(prev, cur, geometry, cfg=cfg)
+            v = along / dt_s
+            if response >= cfg.min_response and abs(across) <= cfg.max_lateral_m and 0.0 <= v <= cfg.max_speed_mps:
+                raw = (v, response)
         if raw is not None:
             self._recent.append((self._frame, raw[0], raw[1]))
         fresh = [(v, r) for f, v, r in self._recent if self._frame - f < 2 * cfg.smooth_frames]
@@ -141,4 +163,4 @@ class SpeedEstimator:
         return float(speed), float(np.clip(conf, 0.0, 1.0))
 
 
-__all__ = ["SpeedEstimator", "road_motion", "road_strip_bev"]
+__all__ = ["SpeedEstimator", "road_motion", "road_strip_bev", "strip_spectrum"]

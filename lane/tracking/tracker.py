@@ -263,6 +263,7 @@ class LaneTracker:
         self._missed = [0, 0]              # consecutive frames each side was not accepted
         self._reject_streak = 0            # consecutive frames a self-consistent pair was refused
         self._direction = DirectionVote(self.cfg)
+        self._ahead_k: float | None = None
         self._departure = DepartureMonitor(self.cfg)
         self._types = [LineTypeVote(), LineTypeVote()]
         self._fq_dt = -1.0  # cache key of (F, Q, F.T)
@@ -314,7 +315,8 @@ class LaneTracker:
         drop = self.cfg.prior_drop_frames
         return (None if self._missed[0] >= drop else left), (None if self._missed[1] >= drop else right)
 
-    def update(self, meas: LaneMeasurement, *, geometry: RoadGeometry, dt_s: float) -> TrackedLane:
+    def update(self, meas: LaneMeasurement, *, geometry: RoadGeometry, dt_s: float,
+               ahead_curvature_per_m: float | None = None) -> TrackedLane:
         """Fold one frame's measurement into the track.
 
         Parameters
@@ -325,6 +327,9 @@ class LaneTracker:
             The bird's-eye geometry the fits are expressed in.
         dt_s : float
             Time since the previous frame, s (>= 0; 0 for a repeated still).
+        ahead_curvature_per_m : float, optional
+            Curvature of the road beyond the near field (``lines.farfield``); when given,
+            the direction is voted with it (the road ahead) instead of the curvature at the car.
 
         Returns
         -------
@@ -339,6 +344,7 @@ class LaneTracker:
                 f"`geometry` needs m_per_px > 0 and a bird's-eye view at least 2 rows high, "
                 f"got m_per_px={geometry.m_per_px!r}, bev_size={tuple(geometry.bev_size)!r}"
             )
+        self._ahead_k = ahead_curvature_per_m
         cfg = self.cfg
         if self._geometry is not None and geometry is not self._geometry and self._x is not None:
             self._rebase(self._geometry, geometry)
@@ -779,7 +785,8 @@ class LaneTracker:
             left_type=types[0], right_type=types[1],
             offset_m=float(x[OFF]), offset_rate_mps=float(x[RATE]), heading_rad=math.atan(slope),
             curvature_per_m=curvature, radius_m=radius, lane_width_m=float(x[WIDTH]),
-            time_to_crossing_s=ttc, direction=self._direction.update(curvature),
+            time_to_crossing_s=ttc,
+            direction=self._direction.update(curvature if self._ahead_k is None else self._ahead_k),
             departure=departure, confidence=float(min(max(conf, 0.0), 1.0)),
             rejected=tuple(rejected), events=tuple(events), m_per_px=s, frames_predicted=self._n_predicted,
         )

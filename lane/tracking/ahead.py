@@ -1,0 +1,79 @@
+"""Beyond the lane over time: the vehicle ahead, the car's own speed, the road far ahead.
+
+``AheadTracker`` owns the three small states of issue 12 (the vehicle tracker, the speed
+estimator and the following-too-closely monitor) and calls their pure stages; the
+pipeline calls it once a frame (``far_curvature`` before the lane tracker votes the
+direction, ``update`` after the lane is known). Units and signs: lane/result.py.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from ..config import LaneConfig
+from ..geometry.road import RoadGeometry
+from ..lines.farfield import FarField, far_field
+from ..motion.speed import SpeedEstimator
+from ..result import FrameResult
+from ..vehicles.detect import find_vehicles
+from ..vehicles.track import FollowingMonitor, VehicleTracker
+
+_MIN_SPEED_FOR_HEADWAY_MPS = 1.0   # below walking pace a headway (distance / speed) means nothing
+
+
+class AheadTracker:
+    """Vehicle ahead, ego speed, headway and far-field state of one video."""
+
+    def __init__(self, config: LaneConfig):
+        self.config = config
+        self._vehicles = VehicleTracker(config.vehicles)
+        self._speed = SpeedEstimator(config.motion)
+        self._following = FollowingMonitor(config.vehicles)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything (new video)."""
+        self._vehicles.reset()
+        self._speed.reset()
+        self._following.reset()
+        self._ego_distance_m: float | None = None
+
+    def far_curvature(self, frame, geometry: RoadGeometry, fits) -> FarField | None:
+        """The far field from this frame's far rows along the predicted lines (or None)."""
+        if not self.config.far_field.enabled or fits is None or all(f is None for f in fits):
+            return None
+        return far_field(frame, geometry, fits, cfg=self.config.far_field, stop_m=self._ego_distance_m)
+
+    def update(self, frame, geometry: RoadGeometry, result: FrameResult, *, dt_s: float,
+               far: FarField | None = None) -> FrameResult:
+        """Return ``result`` with the vehicle, speed, headway and far-field fields filled."""
+        cfg = self.config
+        vehicles = ()
+        if cfg.vehicles.enabled:
+            fits = (result.left.bev_fit, result.right.bev_fit) if result.left and result.right else None
+            vehicles = self._vehicles.update(find_vehicles(frame, geometry, fits=fits, cfg=cfg.vehicles), dt_s=dt_s)
+        ego = next((v for v in vehicles if v.lane == "ego"), None)
+        self._ego_distance_m = None if ego is None else ego.distance_m
+        fcw = self._vehicles.collision_warning(ego) if cfg.vehicles.enabled else False
+        speed, speed_conf = None, 0.0
+        if cfg.motion.enabled:
+            speed, speed_conf = self._speed.update(frame, geometry, dt_s=dt_s, clear_m=self._ego_distance_m)
+        headway = None
+        if ego is not None and speed is not None and speed > _MIN_SPEED_FOR_HEADWAY_MPS:
+            headway = ego.distance_m / speed
+        following = self._following.update(headway, dt_s=dt_s)
+        return dataclasses.replace(
+            result,
+            vehicle_ahead=ego,
+            vehicles_beside=tuple(v for v in vehicles if v.lane != "ego"),
+            forward_collision_warning=fcw,
+            speed_mps=speed,
+            speed_confidence=speed_conf,
+            headway_s=headway,
+            following_too_closely=following,
+            lookahead_curvature_per_m=None if far is None else far.curvature_per_m,
+            lookahead_bend_m=None if far is None else far.bend_m,
+        )
+
+
+__all__ = ["AheadTracker"]
