@@ -257,7 +257,8 @@ class MotionConfig:
     strip_half_width_m: float = 2.6      # strip across the ego lane and both its lines (dashes move, solid ones do not)
     strip_m_per_px: float = 0.1          # strip sampled at 10 cm: a 1 m shift is 10 px (0.1 px peak precision = 1 %), 4x cheaper than 5 cm
     strip_length_m: float = 12.8         # nearest road only: sharp texture, no cars in it at a safe headway
-    min_response: float = 0.08           # phase-correlation peak below this: no clear shift (nothing to measure)
+    min_strip_m: float = 8.0             # less visible road before a vehicle (a dash period is 12 m): no speed
+    min_response: float = 0.3            # normalised correlation peak below this: no clear shift (nothing to measure)
     max_lateral_m: float = 0.3           # sideways shift above this between frames: not road motion
     max_speed_mps: float = 70.0          # 250 km/h: faster shifts are aliasing of the dash period
     min_texture: float = 2.0             # std of the strip (grey levels) below this: blank road, no speed

@@ -182,7 +182,14 @@ class FrameResult:
         """Return the lane area as an (N, 2) int32 polygon in image px, or None."""
         if self.left is None or self.right is None:
             return None
-        pts = np.vstack([self.left.image_xy, self.right.image_xy[::-1]])
+        left, right = self.left.image_xy, self.right.image_xy
+        if self.vehicle_ahead is not None:
+            # the fill stops at the car's contact row instead of being painted over it
+            cut = float(self.vehicle_ahead.box[3])
+            left, right = _below(left, cut), _below(right, cut)
+            if len(left) < 2 or len(right) < 2:
+                return None
+        pts = np.vstack([left, right[::-1]])
         return np.round(pts).astype(np.int32)
 
     def to_dict(self) -> dict:
@@ -230,6 +237,17 @@ class FrameResult:
             "lookahead_curvature_per_m": num(self.lookahead_curvature_per_m),
             "lookahead_bend_m": num(self.lookahead_bend_m),
         }
+
+
+def _below(xy: np.ndarray, y_cut: float) -> np.ndarray:
+    """The part of a bottom-up image polyline at or below row ``y_cut``, ending on it."""
+    keep = xy[:, 1] >= y_cut
+    n = int(np.argmin(keep)) if not keep.all() else len(xy)
+    if n == 0 or n == len(xy):
+        return xy[:n]
+    (x0, y0), (x1, y1) = xy[n - 1], xy[n]
+    t = (y_cut - y0) / (y1 - y0) if y1 != y0 else 0.0
+    return np.vstack([xy[:n], [[x0 + t * (x1 - x0), y_cut]]]).astype(xy.dtype)
 
 
 # --- Stage outputs (single frame, no tracking) -------------------------------------------

@@ -25,13 +25,21 @@ JSON schema (``schema_version`` 1)
                            "unknown"},            # seconds spent in each class
       "departure_events": [{"side": "left"|"right", "start_frame", "end_frame",
                             "start_s", "end_s", "duration_s"}],   # end_* inclusive
+      "collision_warning_events": [{"start_frame", "end_frame", "start_s", "end_s", "duration_s"}],
+      "following_events": [same],     # following too closely: headway < 1.0 s for > 3 s
+                                      # (the event starts once the 3 s have passed)
       "warnings": [str],                           # decoder complaints, truncation
       "frames": [                                  # one record per output frame
         {"index", "time_s", "detected", "measured", "status", "confidence", "radius_m",
          "straight", "curvature_per_m", "offset_m", "lane_width_m", "heading_rad",
          "time_to_crossing_s", "direction", "departure",
          "left": null | {"bev_fit": [a, b, c], "line_type", "measured", "n_pixels"},
-         "right": same as left}
+         "right": same as left,
+         "vehicle_ahead": null | {"distance_m", "lane", "closing_mps", "ttc_s", "box": [x0, y0, x1, y1],
+                                  "confidence", "measured"},    # nearest in the ego lane
+         "vehicles_beside": [same, ...],     # nearest in the left / right lane
+         "forward_collision_warning", "speed_mps", "speed_confidence", "headway_s",
+         "following_too_closely", "lookahead_curvature_per_m", "lookahead_bend_m"}
       ]
     }
 
@@ -66,8 +74,13 @@ CSV_FIELDS = (
     "direction", "departure",
     "left_a", "left_b", "left_c", "left_type", "left_measured", "left_n_pixels",
     "right_a", "right_b", "right_c", "right_type", "right_measured", "right_n_pixels",
+    "vehicle_distance_m", "vehicle_lane", "vehicle_closing_mps", "vehicle_ttc_s", "vehicle_confidence",
+    "forward_collision_warning", "speed_mps", "speed_confidence", "headway_s", "following_too_closely",
+    "lookahead_curvature_per_m",
 )
 _SCALAR_FIELDS = CSV_FIELDS[:15]  # the per-frame fields before the two lines' six each
+_AHEAD_SCALARS = ("forward_collision_warning", "speed_mps", "speed_confidence", "headway_s",
+                  "following_too_closely", "lookahead_curvature_per_m")
 
 
 # One compact encoder for every frame line (json.dumps with options builds one per call).
@@ -93,7 +106,15 @@ def csv_row(record: dict[str, Any]) -> list[Any]:
             a, b, c = ln["bev_fit"]
             row += [f"{a:.6g}", f"{b:.6g}", f"{c:.6g}", ln["line_type"], int(ln["measured"]),
                     ln["n_pixels"]]
+    v = record.get("vehicle_ahead")
+    row += [""] * 5 if v is None else [v["distance_m"], v["lane"], _cell(v["closing_mps"]), _cell(v["ttc_s"]),
+                                       v["confidence"]]
+    row += [_cell(record.get(k)) for k in _AHEAD_SCALARS]
     return row
+
+
+def _cell(v):
+    return "" if v is None else (int(v) if isinstance(v, bool) else v)
 
 
 class TelemetryRecorder:
@@ -118,6 +139,8 @@ class TelemetryRecorder:
         self.by_direction = dict.fromkeys((d.value for d in Direction), 0)
         self.events: list[dict[str, Any]] = []
         self._open_event: dict[str, Any] | None = None
+        self._fcw = FlagEvents(self.fps)        # forward collision warnings
+        self._follow = FlagEvents(self.fps)     # following too closely
         self._csv_file = self._csv = None
         self._spool = None
         if self.csv_path is not None:
@@ -137,6 +160,8 @@ class TelemetryRecorder:
         self.by_status[status] += 1
         self.by_direction[result.direction.value] += 1
         self._track_departure(index, t, result.departure)
+        self._fcw.add(index, result.forward_collision_warning)
+        self._follow.add(index, result.following_too_closely)
         if self._csv is None and self._spool is None:
             return
         rec = frame_record(index, t, result)
@@ -174,6 +199,8 @@ class TelemetryRecorder:
             "detection_rate": round(detected / self.frames, 4) if self.frames else 0.0,
             "direction_time_s": {k: round(v / self.fps, 3) for k, v in self.by_direction.items()},
             "departure_events": list(self.events),
+            "collision_warning_events": self._fcw.close(),
+            "following_events": self._follow.close(),
         }
 
     def finish(self, extra: dict[str, Any] | None = None) -> dict[str, Any]:
@@ -221,6 +248,36 @@ class TelemetryRecorder:
             self._spool.close()
             self._spool = None
             _unlink(self._json_tmp)
+
+
+class FlagEvents:
+    """Runs of frames where a per-frame flag is on, as events like the departure events."""
+
+    def __init__(self, fps: float):
+        self.fps = fps
+        self.events: list[dict[str, Any]] = []
+        self._open: dict[str, Any] | None = None
+
+    def add(self, index: int, on: bool) -> None:
+        if on and self._open is None:
+            self._open = {"start_frame": index, "start_s": round(index / self.fps, 3)}
+        if on:
+            self._open["end_frame"] = index
+        elif self._open is not None:
+            self._finish()
+
+    def _finish(self) -> None:
+        ev = self._open
+        ev["end_s"] = round(ev["end_frame"] / self.fps, 3)
+        ev["duration_s"] = round((ev["end_frame"] - ev["start_frame"] + 1) / self.fps, 3)
+        self.events.append(ev)
+        self._open = None
+
+    def close(self) -> list[dict[str, Any]]:
+        """Close an open run and return every event so far."""
+        if self._open is not None:
+            self._finish()
+        return list(self.events)
 
 
 def split_telemetry_path(path) -> tuple[Path | None, Path | None]:

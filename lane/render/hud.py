@@ -75,6 +75,8 @@ class HudText:
     level: str
     note: str
     direction: Direction
+    ahead: str = ""        # "Speed 90 km/h  Headway 1.4 s" (held like the numbers)
+    alert: str = ""        # "FORWARD COLLISION WARNING" / "Following too closely" (never held)
 
 
 def radius_text(radius_m: float | None) -> str:
@@ -110,6 +112,13 @@ def lines_text(left: Line | None, right: Line | None) -> str:
     return f"Lines: {one(left)} | {one(right)}"
 
 
+def ahead_text(speed_mps: float | None, headway_s: float | None) -> str:
+    """Format speed and headway: ``"Speed: 90 km/h  Headway: 1.4 s"`` (dashes when unmeasured)."""
+    speed = "--" if speed_mps is None else f"{speed_mps * 3.6:.0f} km/h"
+    head = "" if headway_s is None else f"  Headway: {headway_s:.1f} s"
+    return f"Speed: {speed}{head}"
+
+
 def hud_text(result: FrameResult) -> HudText:
     """Choose every word of the panel for one frame (pure)."""
     status = result.status
@@ -134,7 +143,14 @@ def hud_text(result: FrameResult) -> HudText:
         note = ""
     detected = result.detected
     direction = result.direction if detected else Direction.UNKNOWN
+    if result.forward_collision_warning:
+        alert = "FORWARD COLLISION WARNING"
+    elif result.following_too_closely:
+        alert = "Following too closely"
+    else:
+        alert = ""
     return HudText(
+        ahead=ahead_text(result.speed_mps, result.headway_s), alert=alert,
         title=TITLES[direction],
         # numbers without a lane would be stale: show dashes
         radius=radius_text(result.radius_m if detected else None),
@@ -160,8 +176,8 @@ class NumberHold:
     def __call__(self, text: HudText) -> HudText:
         shown = self._shown
         if (shown is not None and self._age + 1 < self.frames
-                and (text.title, text.lines, text.status, text.level, text.note, text.direction)
-                == (shown.title, shown.lines, shown.status, shown.level, shown.note, shown.direction)):
+                and (text.title, text.lines, text.status, text.level, text.note, text.direction, text.alert)
+                == (shown.title, shown.lines, shown.status, shown.level, shown.note, shown.direction, shown.alert)):
             self._age += 1
             return shown
         self._shown, self._age = text, 0
@@ -323,9 +339,13 @@ def _panel_layout(text: HudText, sc: _Scale, w: int, h: int):
     status_thick = max(1, round(2.2 * sc.font / 0.62))
     rows = [(text.title, title_font, title_thick, WHITE)]
     rows += [(b, sc.font, sc.thick, WHITE) for b in (text.radius, text.offset, text.lines)]
+    if text.ahead:
+        rows.append((text.ahead, sc.font, sc.thick, WHITE))
     rows.append((text.status, sc.font * 1.1, status_thick, LEVEL_COLOURS[text.level]))
     if text.note:
         rows.append((text.note, sc.font * 0.9, sc.thick, AMBER))
+    if text.alert:
+        rows.append((text.alert, sc.font * 1.1, status_thick, RED if text.alert.isupper() else AMBER))
     sizes = [cv2.getTextSize(r[0], FONT, r[1], r[2])[0] for r in rows]
     arrow = round(2.6 * sc.line_px)
     pitch = [round(sz[1] * 1.75) for sz in sizes]
@@ -478,6 +498,25 @@ def _draw_inset(frame, result: FrameResult, sc: _Scale, frac: float) -> None:
     _paste(frame, x0, y0, canvas)
 
 
+def _draw_vehicles(frame, result: FrameResult, sc: _Scale) -> None:
+    """Box the vehicles ahead; label the ego-lane one with its distance."""
+    cars = ([result.vehicle_ahead] if result.vehicle_ahead is not None else []) + list(result.vehicles_beside)
+    for i, car in enumerate(cars):
+        ego = i == 0 and result.vehicle_ahead is not None
+        colour = RED if (ego and result.forward_collision_warning) else (AMBER if ego else GREY)
+        x0, y0, x1, y1 = (int(round(v)) for v in car.box)
+        thick = max(1, round((3 if ego else 1) * sc.s))
+        for plane, shift, ch in _planes(frame):
+            cv2.rectangle(plane, (x0 >> shift, y0 >> shift), (x1 >> shift, y1 >> shift), _plane_colour(colour, ch),
+                          max(1, thick >> shift))
+        if ego:
+            label = f"Vehicle ahead {car.distance_m:.0f} m"
+            org = (max(0, x0), max(int(sc.line_px), y0 - sc.pad // 2))
+            plane, _shift, ch = _planes(frame)[0]
+            ink = WHITE if ch is None else 235   # white on the BGR frame, bright luma on I420
+            cv2.putText(plane, label, org, FONT, sc.font * 0.9, ink, sc.thick, cv2.LINE_8)
+
+
 def draw_hud(frame, result: FrameResult, *, cfg: HudConfig | None = None, text: HudText | None = None):
     """Draw the lane, lines, panel and inset onto ``frame`` in place.
 
@@ -519,6 +558,7 @@ def draw_hud(frame, result: FrameResult, *, cfg: HudConfig | None = None, text: 
     for ln, colour in ((result.left, (60, 60, 255)), (result.right, (255, 120, 40))):
         if ln is not None and result.detected:
             _draw_line(frame, ln, colour, thick)
+    _draw_vehicles(frame, result, sc)
     if cfg.inset:
         _draw_inset(frame, result, sc, cfg.inset_width_frac)
     _draw_panel(frame, text, sc, cfg.panel_keep)
