@@ -261,7 +261,7 @@ class MotionConfig:
     min_response: float = 0.3            # normalised correlation peak below this: no clear shift (nothing to measure)
     max_lateral_m: float = 0.3           # sideways shift above this between frames: not road motion
     max_speed_mps: float = 70.0          # 250 km/h: faster shifts are aliasing of the dash period
-    min_texture: float = 2.0             # std of the strip (grey levels) below this: blank road, no speed
+    min_texture: float = 5.0             # std of the strip (grey levels) below this: blank road or sensor noise only, no speed
     smooth_frames: int = 5               # median of the last speeds: one bad correlation is outvoted
 
 
@@ -274,7 +274,7 @@ class FarFieldConfig:
     search_m: float = 0.9                # each row searched this far beside the followed line
     min_contrast: float = 12.0           # a marking is this many grey levels above the road beside it
     min_points: int = 10                 # rows with paint needed for a far fit
-    bend_step_m: float = 5.0             # bend start searched on this grid of distances
+    bend_step_m: float = 10.0            # bend start searched on this grid of distances (the class needs k, not where it starts)
     max_rms_m: float = 0.35              # far points this close to the model, or the fit is clutter
     min_deviation_m: float = 0.5         # a bend must move the line this far off the near tangent (noise ~0.1 m)
 

@@ -265,15 +265,31 @@
                           Lane.el("td", { class: "num", text: share })));
     }
 
-    const departures = $("departures");
-    departures.replaceChildren();
-    const events = s.departure_events || [];
-    if (events.length === 0) departures.append(Lane.el("li", { text: "None: good lane keeping." }));
-    for (const ev of events) {
-      departures.append(Lane.el("li", {
-        text: "Towards the " + ev.side + " line from " + Lane.formatSeconds(ev.start_s) + " to " +
-              Lane.formatSeconds(ev.end_s) + " (" + Lane.formatSeconds(ev.duration_s) + ")",
-      }));
+    showEvents(s);
+  }
+
+  // Every event of the summary, in time order; choosing one seeks the player to its start.
+  function showEvents(s) {
+    const list = $("events");
+    list.replaceChildren();
+    const events = [];
+    for (const ev of s.departure_events || []) events.push([ev, "Lane departure towards the " + ev.side + " line"]);
+    for (const ev of s.collision_warning_events || []) events.push([ev, "Forward collision warning"]);
+    for (const ev of s.following_events || []) events.push([ev, "Following too closely"]);
+    events.sort((a, b) => a[0].start_s - b[0].start_s);
+    if (events.length === 0) list.append(Lane.el("li", { text: "None: good lane keeping, no close following." }));
+    for (const [ev, what] of events) {
+      const button = Lane.el("button", {
+        type: "button", class: "event", "data-start": String(ev.start_s),
+        text: what + " at " + Lane.formatSeconds(ev.start_s) + " (until " + Lane.formatSeconds(ev.end_s) + ", " +
+              Lane.formatSeconds(ev.duration_s) + ")",
+      });
+      button.addEventListener("click", () => {
+        const video = $("result-video");
+        video.currentTime = ev.start_s;
+        video.focus();
+      });
+      list.append(Lane.el("li", {}, button));
     }
   }
 

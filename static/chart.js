@@ -1,11 +1,13 @@
-/* A small canvas chart of the telemetry: lateral offset (m) and curve radius (m, log
-   scale) against time, sharing the time axis. No library: the machine is offline. */
+/* A small canvas chart of the telemetry: lateral offset (m), curve radius (m, log scale),
+   distance to the vehicle ahead (m) and the car's own speed (km/h) against time, sharing
+   the time axis; gaps where a value was not measured. No library: the machine is offline. */
 "use strict";
 
 const LaneChart = (() => {
   const RADIUS_MIN_M = 50;        // tighter than any road a dash-cam video shows
   const RADIUS_MAX_M = 10000;     // beyond this a road reads as straight; drawn on the top line
-  const COLORS = { offset: "#1f5fbf", radius: "#b45309", grid: "#d4d8de", text: "#333", zero: "#777" };
+  const COLORS = { offset: "#1f5fbf", radius: "#b45309", distance: "#047857", speed: "#7c3aed",
+                   grid: "#d4d8de", text: "#333", zero: "#777" };
 
   function niceStep(range, ticks) {
     const raw = range / ticks;
@@ -66,6 +68,19 @@ const LaneChart = (() => {
     }
   }
 
+  // a linear panel from 0 up to a round maximum (distance, speed)
+  function linearPanel(ctx, box, frames, value, title, color, minMax) {
+    const values = frames.map(value).filter((v) => v != null && isFinite(v));
+    const step = niceStep(Math.max(minMax, ...values), 4);
+    const vMax = Math.max(step, Math.ceil(Math.max(minMax, ...values) / step) * step);
+    const y = (v) => box.top + ((vMax - Math.min(Math.max(v, 0), vMax)) / vMax) * box.height;
+    panel(ctx, box, title, color);
+    const ticks = [];
+    for (let v = 0; v <= vMax + 1e-9; v += step) ticks.push(Number(v.toFixed(3)));
+    yTicks(ctx, box, ticks, y, (v) => String(v));
+    return y;
+  }
+
   function describe(frames) {
     const offsets = frames.map((f) => f.offset_m).filter((v) => v != null);
     const radii = frames.filter((f) => f.radius_m != null);
@@ -82,6 +97,19 @@ const LaneChart = (() => {
       text += " The road looked straight throughout.";
     }
     if (lost) text += " " + lost + " of " + frames.length + " frames had no lane (gaps).";
+    const ahead = frames.filter((f) => f.vehicle_ahead);
+    if (ahead.length) {
+      const near = ahead.reduce((a, b) => (b.vehicle_ahead.distance_m < a.vehicle_ahead.distance_m ? b : a));
+      text += " A vehicle ahead was seen on " + ahead.length + " frames, nearest " +
+              near.vehicle_ahead.distance_m.toFixed(0) + " m at " + near.time_s.toFixed(1) + " s.";
+    } else {
+      text += " No vehicle ahead was seen.";
+    }
+    const speeds = frames.map((f) => f.speed_mps).filter((v) => v != null);
+    if (speeds.length) {
+      const mean = speeds.reduce((a, b) => a + b, 0) / speeds.length;
+      text += " Speed measured on " + speeds.length + " frames, mean " + (3.6 * mean).toFixed(0) + " km/h.";
+    }
     return text + " Positive offset: the car is right of the lane centre.";
   }
 
@@ -97,9 +125,12 @@ const LaneChart = (() => {
       ctx.clearRect(0, 0, width, height);
 
       const left = 64, right = 12, gap = 44;
-      const plotH = (height - 24 - gap - 36) / 2;
-      const top = { left, top: 24, width: width - left - right, height: plotH };
-      const bottom = { left, top: 24 + plotH + gap, width: width - left - right, height: plotH };
+      const plotH = (height - 24 - 3 * gap - 36) / 4;
+      const box = (i) => ({ left, top: 24 + i * (plotH + gap), width: width - left - right, height: plotH });
+      const top = box(0);
+      const bottom = box(1);
+      const third = box(2);
+      const fourth = box(3);
       const tMax = frames.length ? Math.max(frames[frames.length - 1].time_s, 1e-3) : 1;
       const x = (t) => left + (t / tMax) * top.width;
 
@@ -131,6 +162,14 @@ const LaneChart = (() => {
       yTicks(ctx, bottom, [100, 300, 1000, 3000, 10000], yr, (v) => (v >= 10000 ? "straight" : v >= 1000 ? v / 1000 + "k" : String(v)));
       plotLine(ctx, series(frames, (f) => (f.straight ? RADIUS_MAX_M : f.radius_m)), x, yr, COLORS.radius);
 
+      // distance to the vehicle ahead (ego lane) and the car's own speed
+      const dist = (f) => (f.vehicle_ahead ? f.vehicle_ahead.distance_m : null);
+      const yd = linearPanel(ctx, third, frames, dist, "Distance to the vehicle ahead (m)", COLORS.distance, 20);
+      plotLine(ctx, series(frames, dist), x, yd, COLORS.distance);
+      const kmh = (f) => (f.speed_mps == null ? null : 3.6 * f.speed_mps);
+      const ys = linearPanel(ctx, fourth, frames, kmh, "Speed (km/h, from the road's motion)", COLORS.speed, 50);
+      plotLine(ctx, series(frames, kmh), x, ys, COLORS.speed);
+
       // shared time axis
       ctx.fillStyle = COLORS.text;
       ctx.font = "12px system-ui, sans-serif";
@@ -138,14 +177,14 @@ const LaneChart = (() => {
       ctx.textBaseline = "top";
       const tStep = niceStep(tMax, 6);
       for (let t = 0; t <= tMax + 1e-9; t += tStep) {
-        for (const box of [top, bottom]) {
+        for (const b of [top, bottom, third, fourth]) {
           ctx.strokeStyle = COLORS.grid;
           ctx.beginPath();
-          ctx.moveTo(x(t), box.top);
-          ctx.lineTo(x(t), box.top + box.height);
+          ctx.moveTo(x(t), b.top);
+          ctx.lineTo(x(t), b.top + b.height);
           ctx.stroke();
         }
-        ctx.fillText(Number(t.toFixed(2)) + " s", x(t), bottom.top + bottom.height + 6);
+        ctx.fillText(Number(t.toFixed(2)) + " s", x(t), fourth.top + fourth.height + 6);
       }
     };
     render();

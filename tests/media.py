@@ -145,6 +145,30 @@ def make_road_clip(path, *, size: tuple[int, int] = (320, 180), frames: int = 24
     return path
 
 
+def make_drive_clip(path, *, size: tuple[int, int] = (480, 270), frames: int = 150, fps: float = 25,
+                    speed_mps=25.0, lead_distance_m=None, **road) -> Path:
+    """Encode ``tests.synthetic.drive`` (a lead vehicle at known distances) as H.264 MP4."""
+    from tests.synthetic import SyntheticRoad, drive
+
+    path = Path(path)
+    w, h = size
+    spec = SyntheticRoad(width_px=w, height_px=h, supersample=1, **road)
+    cmd = [ffmpeg_exe(), "-hide_banner", "-nostdin", "-y", "-v", "error",
+           "-f", "rawvideo", "-pix_fmt", "bgr24", "-s", f"{w}x{h}", "-framerate", str(fps), "-i", "pipe:0",
+           "-c:v", "libx264", "-preset", "ultrafast", "-pix_fmt", "yuv420p", "-movflags", "+faststart", str(path)]
+    proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        for frame, _truth in drive(spec, frames, speed_mps=speed_mps, fps=fps, lead_distance_m=lead_distance_m):
+            proc.stdin.write(np.ascontiguousarray(frame).tobytes())
+        _, err = proc.communicate(timeout=TIMEOUT_S)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    if proc.returncode != 0:
+        raise RuntimeError(f"ffmpeg failed: {err.decode(errors='replace')[-2000:]}")
+    return path
+
+
 def truncate_file(src, dst, keep: float) -> Path:
     """Copy the first ``keep`` fraction (0..1) of the bytes of ``src`` to ``dst``."""
     data = Path(src).read_bytes()

@@ -145,3 +145,37 @@ def test_page_asks_for_the_token_and_then_uses_it(start_server, page, clips):
     # the <video> element fetches with the cookie too
     page.wait_for_function("document.getElementById('result-video').readyState >= 1", timeout=RESULT_TIMEOUT_MS)
     assert page.eval_on_selector("#result-video", "v => v.duration") == pytest.approx(1.0, abs=0.1)
+
+
+def _lead(t: float) -> float:
+    """15 m ahead for 4 s at 25 m/s (0.6 s headway), then closing at 6 m/s (ttc under 2.5 s)."""
+    return 15.0 if t < 4.0 else max(7.0, 15.0 - 6.0 * (t - 4.0))
+
+
+def test_events_are_listed_and_seek_the_player(server, page, tmp_path):
+    from tests.media import make_drive_clip
+
+    clip = make_drive_clip(tmp_path / "lead.mp4", size=(480, 270), frames=150, speed_mps=25.0, lead_distance_m=_lead)
+    errors: list[str] = []
+    page.on("pageerror", lambda exc: errors.append(str(exc)))
+    page.goto(server + "/")
+    page.set_input_files("#video-input", str(clip))
+    page.click("#upload-button")
+    page.wait_for_selector("#result-panel:not([hidden])", timeout=RESULT_TIMEOUT_MS)
+    page.wait_for_function("document.getElementById('result-video').readyState >= 1", timeout=RESULT_TIMEOUT_MS)
+    events = page.locator("#events button.event")
+    texts = [events.nth(i).inner_text() for i in range(events.count())]
+    assert any(t.startswith("Following too closely") for t in texts), texts
+    assert any(t.startswith("Forward collision warning") for t in texts), texts
+    starts = [float(events.nth(i).get_attribute("data-start")) for i in range(events.count())]
+    assert starts == sorted(starts)
+    # following starts once 3 s under 1 s of headway have passed; the warning once closing
+    assert 3.0 <= starts[0] <= 4.0 and 4.0 <= starts[-1] <= 5.0
+    for i, start in enumerate(starts):
+        events.nth(i).click()
+        page.wait_for_function(f"Math.abs(document.getElementById('result-video').currentTime - {start}) < 0.05")
+    page.wait_for_function("document.getElementById('chart-caption').textContent.includes('vehicle ahead')")
+    caption = page.inner_text("#chart-caption")
+    assert "A vehicle ahead was seen" in caption and "Speed measured" in caption
+    page.screenshot(path=str(tmp_path / "events.png"), full_page=True)
+    assert not errors

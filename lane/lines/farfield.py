@@ -55,41 +55,61 @@ def _far_rows(geometry: RoadGeometry, far_m: float) -> tuple[np.ndarray, np.ndar
     return ys, dist, bev[:, 1].copy()
 
 
+_BLOCK_ROWS = 6   # rows searched together: the window follows the line block by block
+
+
 def _follow(plane, geometry: RoadGeometry, fit: Fit, ys, dist, bev_y, *, cfg: FarFieldConfig, stop_m: float | None):
-    """Paint centres of one line in the far rows: (distance_m, deviation_m) arrays."""
+    """Paint centres of one line in the far rows: (distance_m, deviation_m) arrays.
+
+    Rows are searched in blocks of ``_BLOCK_ROWS`` (one vectorised gather each); each block's
+    windows are centred on the deviation extrapolated from the paint found so far.
+    """
     h, w = plane.shape[:2]
     s = geometry.m_per_px
-    a, b, c = fit
-    found_z, found_e = [], []
+    _a, b, c = fit
     hm = geometry.image_from_bev
-    for v, z, yb in zip(ys, dist, bev_y):
-        if stop_m is not None and z > stop_m - 1.0:
-            break
-        # predicted deviation: the last two finds extrapolated, else 0 (the tangent)
+    if stop_m is not None:
+        keep = dist < stop_m - 1.0
+        ys, dist, bev_y = ys[keep], dist[keep], bev_y[keep]
+    x_tan = c + b * bev_y
+    # image px per bird's-eye px across the road at each row (for the window width)
+    den0 = hm[2, 0] * x_tan + hm[2, 1] * bev_y + hm[2, 2]
+    u_tan = (hm[0, 0] * x_tan + hm[0, 1] * bev_y + hm[0, 2]) / den0
+    u_next = (hm[0, 0] * (x_tan + 1) + hm[0, 1] * bev_y + hm[0, 2]) / (den0 + hm[2, 0])
+    du_dx = np.abs(u_next - u_tan)
+    half = np.maximum(3, np.round(cfg.search_m / s * du_dx)).astype(int)
+    found_z: list[float] = []
+    found_e: list[float] = []
+    for start in range(0, len(ys), _BLOCK_ROWS):
+        sl = slice(start, start + _BLOCK_ROWS)
+        z = dist[sl]
         if len(found_z) >= 2:
-            e_pred = found_e[-1] + (found_e[-1] - found_e[-2]) / max(found_z[-1] - found_z[-2], 1e-3) * (z - found_z[-1])
+            slope = (found_e[-1] - found_e[-2]) / max(found_z[-1] - found_z[-2], 1e-3)
+            e_pred = found_e[-1] + slope * (z - found_z[-1])
         else:
-            e_pred = found_e[-1] if found_e else 0.0
-        x_tan = c + b * yb
-        xb = x_tan + e_pred / s
-        den = hm[2, 0] * xb + hm[2, 1] * yb + hm[2, 2]
-        u = (hm[0, 0] * xb + hm[0, 1] * yb + hm[0, 2]) / den
-        du_dx = abs((hm[0, 0] * (xb + 1) + hm[0, 1] * yb + hm[0, 2]) / (den + hm[2, 0]) - u)   # image px per bev px
-        half = max(3, int(round(cfg.search_m / s * du_dx)))
-        u0, u1 = int(round(u)) - half, int(round(u)) + half + 1
-        if u0 < 0 or u1 > w or not 0 <= v < h:
+            e_pred = np.full(len(z), found_e[-1] if found_e else 0.0)
+        xb = x_tan[sl] + e_pred / s
+        yb = bev_y[sl]
+        u = (hm[0, 0] * xb + hm[0, 1] * yb + hm[0, 2]) / (hm[2, 0] * xb + hm[2, 1] * yb + hm[2, 2])
+        width = 2 * int(half[sl].max()) + 1      # one scale per block: its rows are close
+        offs = np.arange(width) - width // 2
+        cols = np.round(u).astype(int)[:, None] + offs[None, :]
+        inside = (cols[:, 0] >= 0) & (cols[:, -1] < w)
+        rows = ys[sl].astype(int)
+        seg = plane[np.clip(rows, 0, h - 1)[:, None], np.clip(cols, 0, w - 1)].astype(np.float32)
+        road = np.median(seg, axis=1)
+        k = np.argmax(seg, axis=1)
+        peak = seg[np.arange(len(k)), k]
+        ok = inside & (peak - road >= cfg.min_contrast)
+        if not ok.any():
             continue
-        seg = plane[int(v), u0:u1].astype(np.float32)
-        road = float(np.median(seg))
-        k = int(np.argmax(seg))
-        if seg[k] - road < cfg.min_contrast:
-            continue
-        lo, hi = max(0, k - 1), min(len(seg), k + 2)
-        wts = np.maximum(seg[lo:hi] - road, 0.0)
-        uc = u0 + float((np.arange(lo, hi) * wts).sum() / max(wts.sum(), 1e-6))
-        x_bev = xb + (uc - u) / max(du_dx, 1e-6)
-        found_z.append(float(z))
-        found_e.append(float((x_bev - x_tan) * s))
+        i = np.nonzero(ok)[0]
+        taps = np.clip(k[i, None] + np.arange(-1, 2)[None, :], 0, width - 1)      # centroid of 3 px
+        wts = np.maximum(seg[i[:, None], taps] - road[i, None], 0.0)
+        uc = cols[i, 0] + (taps * wts).sum(axis=1) / np.maximum(wts.sum(axis=1), 1e-6)
+        x_bev = xb[i] + (uc - u[i]) / np.maximum(du_dx[sl][i], 1e-6)
+        found_z.extend(z[i].tolist())
+        found_e.extend(((x_bev - x_tan[sl][i]) * s).tolist())
     return np.asarray(found_z), np.asarray(found_e)
 
 

@@ -5,8 +5,8 @@ when the car drives ``v * dt`` metres the road in it slides ``v * dt / m_per_px`
 towards the bottom row. The shift between two frames is measured by phase correlation
 on a strip of the nearest road (``MotionConfig.strip_length_m`` long, across the ego lane
 and its two lines): dashes, road texture and patches all move with the road; each column's
-mean is removed first, so solid lines and the lateral road profile (which do not move
-along) do not pull the peak to zero.
+and each row's mean are removed first, so solid lines, the lateral road profile and the
+light falling off with distance (which do not move along) do not pull the peak to zero.
 
 Nothing to measure (no texture, a weak peak, a sideways or too large shift, a changed
 view) gives ``None``: never a speed from a prior.
@@ -76,7 +76,10 @@ def strip_spectrum(strip: np.ndarray, *, cfg: MotionConfig, rows: int | None = N
     """Windowed spectrum of the nearest ``rows`` of a strip (column means removed), or None
     without texture. Fewer rows when a vehicle stands in the strip: only road is compared."""
     part = strip if rows is None or rows >= strip.shape[0] else strip[strip.shape[0] - rows:]
+    # column means (solid lines, the lateral profile) and row means (light falling off with
+    # distance, haze) do not move with the road: both removed
     a = part - part.mean(axis=0, keepdims=True)
+    a -= a.mean(axis=1, keepdims=True)
     if float(a.std()) < cfg.min_texture:
         return None
     window = _window(a.shape[0], a.shape[1])

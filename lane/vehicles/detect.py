@@ -32,7 +32,7 @@ import cv2
 import numpy as np
 
 from ..config import VehicleConfig
-from ..geometry.road import RoadGeometry, bev_y_at_distance, bev_from_image_points
+from ..geometry.road import RoadGeometry, bev_from_image_points, bev_y_at_distance
 from ..io.yuv import I420Frame, gray_from_luma
 
 LANES = ("left", "ego", "right")
@@ -203,7 +203,7 @@ def find_vehicles(frame, geometry: RoadGeometry, *, fits=None, cfg: VehicleConfi
     contact = (ratio < cfg.dark_ratio) & (here < mid) & (below > mid) & np.isfinite(road)
     plane = None
     found: list[VehicleCandidate] = []
-    for j, lane in enumerate(LANES):
+    for j in range(len(LANES)):
         rows = np.nonzero(contact[:, j])[0][::-1][: cfg.max_candidates]   # nearest first
         for i in rows:
             if plane is None:

@@ -90,7 +90,8 @@ class VehicleTracker:
                 tr.history.popleft()
             tr.hits, tr.misses, tr.box, tr.score = tr.hits + 1, 0, c.box, c.score
         for c in free:
-            self._tracks.append(_Track(lane=c.lane, box=c.box, score=c.score, history=deque([(self._time, c.distance_m)]), hits=1))
+            first = deque([(self._time, c.distance_m)])
+            self._tracks.append(_Track(lane=c.lane, box=c.box, score=c.score, history=first, hits=1))
         keep = []
         for tr in self._tracks:
             limit = cfg.max_coast_frames if tr.hits >= cfg.confirm_hits else 0
