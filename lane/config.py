@@ -261,8 +261,9 @@ class MotionConfig:
     min_response: float = 0.3            # normalised correlation peak below this: no clear shift (nothing to measure)
     max_lateral_m: float = 0.3           # sideways shift above this between frames: not road motion
     max_speed_mps: float = 70.0          # 250 km/h: faster shifts are aliasing of the dash period
-    min_texture: float = 5.0             # std of the strip (grey levels) below this: blank road or sensor noise only, no speed
-    smooth_frames: int = 5               # median of the last speeds: one bad correlation is outvoted
+    smooth_px: float = 1.5               # strip smoothed (sigma, px) before the texture test and the correlation: noise out
+    min_texture: float = 1.6             # std of the smoothed strip (grey levels) below this: blank road, no speed
+    smooth_frames: int = 9               # median of the last 9 speeds (0.36 s at 25 fps): a dash crossing a slightly mis-aimed view (~5 frames) is outvoted
 
 
 @dataclass(frozen=True)

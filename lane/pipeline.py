@@ -169,7 +169,8 @@ class LanePipeline:
         lane = self._tracker.update(meas, geometry=geometry, dt_s=dt,
                                     ahead_curvature_per_m=None if far is None else far.curvature_per_m)
         result = self._result(index, (w, h), geometry, meas.left, meas.right, lane, meas.debug)
-        result = self._ahead.update(frame, geometry, result, dt_s=dt, far=far)   # issue 12: vehicle, speed
+        scale = lane.m_per_px / geometry.m_per_px if lane.m_per_px else 1.0
+        result = self._ahead.update(frame, geometry, result, dt_s=dt, far=far, scale=scale)   # issue 12: vehicle, speed
         if lane.status == "measured" and geometry.source != "config":
             self._aim_from_lines(lane, geometry)
         return result

@@ -78,7 +78,10 @@ def strip_spectrum(strip: np.ndarray, *, cfg: MotionConfig, rows: int | None = N
     part = strip if rows is None or rows >= strip.shape[0] else strip[strip.shape[0] - rows:]
     # column means (solid lines, the lateral profile) and row means (light falling off with
     # distance, haze) do not move with the road: both removed
-    a = part - part.mean(axis=0, keepdims=True)
+    # smoothed first: per-frame sensor noise (and noise a video encoder copies from frame to
+    # frame, which does not move with the road) must not count as texture
+    a = cv2.GaussianBlur(part, (0, 0), cfg.smooth_px)
+    a -= a.mean(axis=0, keepdims=True)
     a -= a.mean(axis=1, keepdims=True)
     if float(a.std()) < cfg.min_texture:
         return None
@@ -127,6 +130,38 @@ def road_motion(previous, current, geometry: RoadGeometry, *, cfg: MotionConfig)
     return dy * geometry.m_per_px, dx * across_m, float(response)
 
 
+def _shift(prev: np.ndarray, cur: np.ndarray, rows: int, geometry: RoadGeometry, *, cfg: MotionConfig):
+    """Road shift between two strips (their nearest ``rows``), refined once on the overlap.
+
+    A feature near the window's edge is weighted differently in the two strips, which
+    biases the first estimate (measured: up to 15 % as a dash enters or leaves). The
+    strips are then aligned by the whole-px part of it and the rest is measured on the
+    rows both see, where the window weights the same road alike.
+    """
+    a = strip_spectrum(prev, cfg=cfg, rows=rows)
+    b = strip_spectrum(cur, cfg=cfg, rows=rows)
+    if a is None or b is None:
+        return None
+    along, across, response = road_motion(a, b, geometry, cfg=cfg)
+    k = int(round(along / geometry.m_per_px))
+    n = prev.shape[0]
+    overlap = min(rows, n) - abs(k)
+    if k == 0 or overlap < 16:
+        return along, across, response
+    lo = n - min(rows, n)
+    # the road moved k rows towards the bottom: prev row r is cur row r + k
+    pa = prev[lo:n - k] if k > 0 else prev[lo - k:n]
+    pb = cur[lo + k:n] if k > 0 else cur[lo:n + k]
+    a2 = strip_spectrum(pa, cfg=cfg)
+    b2 = strip_spectrum(pb, cfg=cfg)
+    if a2 is None or b2 is None:
+        return along, across, response
+    rest, across2, response2 = road_motion(a2, b2, geometry, cfg=cfg)
+    if abs(rest) > 2 * geometry.m_per_px:
+        return along, across, response      # the refinement disagrees: keep the first answer
+    return k * geometry.m_per_px + rest, across2, response2
+
+
 class SpeedEstimator:
     """Per-frame speed from consecutive strips, median over ``smooth_frames``.
 
@@ -163,10 +198,9 @@ class SpeedEstimator:
             rows = 0              # a vehicle close ahead hides the road: nothing to measure
         if prev is not None and same and dt_s > 0 and rows > 0:
             rows = min(rows, strip.shape[0])
-            a = strip_spectrum(prev, cfg=cfg, rows=rows)
-            b = strip_spectrum(strip, cfg=cfg, rows=rows)
-            if a is not None and b is not None:
-                along, across, response = road_motion(a, b, geometry, cfg=cfg)
+            got = _shift(prev, strip, rows, geometry, cfg=cfg)
+            if got is not None:
+                along, across, response = got
                 v = along / dt_s
                 if response >= cfg.min_response and abs(across) <= cfg.max_lateral_m and 0.0 <= v <= cfg.max_speed_mps:
                     raw = (v, response)

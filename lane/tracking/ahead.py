@@ -43,21 +43,32 @@ class AheadTracker:
         if not self.config.far_field.enabled or fits is None or all(f is None for f in fits):
             return None
         return far_field(frame, geometry, fits, cfg=self.config.far_field, stop_m=self._ego_distance_m)
+        # (curvature is per metre of the geometry's scale: the class thresholds are coarse
+        # enough that the tracker's few-per-cent scale refinement does not matter there)
 
     def update(self, frame, geometry: RoadGeometry, result: FrameResult, *, dt_s: float,
-               far: FarField | None = None) -> FrameResult:
-        """Return ``result`` with the vehicle, speed, headway and far-field fields filled."""
+               far: FarField | None = None, scale: float = 1.0) -> FrameResult:
+        """Return ``result`` with the vehicle, speed, headway and far-field fields filled.
+
+        ``scale``: the lane tracker's refined metres per bird's-eye px over the geometry's
+        (the measured lane width corrects the camera height, so every road distance and
+        the speed scale with it).
+        """
         cfg = self.config
         vehicles = ()
         if cfg.vehicles.enabled:
             fits = (result.left.bev_fit, result.right.bev_fit) if result.left and result.right else None
-            vehicles = self._vehicles.update(find_vehicles(frame, geometry, fits=fits, cfg=cfg.vehicles), dt_s=dt_s)
+            found = find_vehicles(frame, geometry, fits=fits, cfg=cfg.vehicles)
+            found = tuple(dataclasses.replace(c, distance_m=c.distance_m * scale) for c in found)
+            vehicles = self._vehicles.update(found, dt_s=dt_s)
         ego = next((v for v in vehicles if v.lane == "ego"), None)
         self._ego_distance_m = None if ego is None else ego.distance_m
         fcw = self._vehicles.collision_warning(ego) if cfg.vehicles.enabled else False
         speed, speed_conf = None, 0.0
         if cfg.motion.enabled:
-            speed, speed_conf = self._speed.update(frame, geometry, dt_s=dt_s, clear_m=self._ego_distance_m)
+            clear = None if self._ego_distance_m is None else self._ego_distance_m / scale
+            speed, speed_conf = self._speed.update(frame, geometry, dt_s=dt_s, clear_m=clear)
+            speed = None if speed is None else speed * scale
         headway = None
         if ego is not None and speed is not None and speed > _MIN_SPEED_FOR_HEADWAY_MPS:
             headway = ego.distance_m / speed
