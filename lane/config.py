@@ -255,7 +255,7 @@ class MotionConfig:
 
     enabled: bool = True                 # off: no speed (the feature's cost can be measured)
     strip_half_width_m: float = 2.6      # strip across the ego lane and both its lines (dashes move, solid ones do not)
-    strip_m_per_px: float = 0.1          # strip sampled at 10 cm: a 1 m shift is 10 px (0.1 px peak precision = 1 %), 4x cheaper than 5 cm
+    strip_m_per_px: float = 0.1          # strip columns 10 cm apart: the motion is along the road, coarse columns halve the cost
     strip_length_m: float = 12.8         # nearest road only: sharp texture, no cars in it at a safe headway
     min_strip_m: float = 8.0             # less visible road before a vehicle (a dash period is 12 m): no speed
     min_response: float = 0.3            # normalised correlation peak below this: no clear shift (nothing to measure)
@@ -263,7 +263,7 @@ class MotionConfig:
     max_speed_mps: float = 70.0          # 250 km/h: faster shifts are aliasing of the dash period
     smooth_px: float = 1.5               # strip smoothed (sigma, px) before the texture test and the correlation: noise out
     min_texture: float = 1.6             # std of the smoothed strip (grey levels) below this: blank road, no speed
-    smooth_frames: int = 9               # median of the last 9 speeds (0.36 s at 25 fps): a dash crossing a slightly mis-aimed view (~5 frames) is outvoted
+    smooth_frames: int = 9               # median of 9 (0.36 s at 25 fps): a dash crossing a slightly off view (~5 frames) is outvoted
 
 
 @dataclass(frozen=True)
