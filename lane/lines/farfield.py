@@ -25,7 +25,7 @@ import numpy as np
 
 from ..config import FarFieldConfig
 from ..geometry.road import RoadGeometry, apply_homography, bev_y_at_distance
-from ..io.yuv import I420Frame
+from ..io.frames import gray_plane
 
 Fit = tuple[float, float, float]
 
@@ -153,7 +153,7 @@ def far_field(frame, geometry: RoadGeometry, fits: tuple[Fit | None, Fit | None]
 
     Parameters
     ----------
-    frame : ndarray (H, W, 3) uint8 BGR, (H, W) gray, or I420Frame
+    frame : BgrFrame or I420Frame (or an (H, W, 3) uint8 BGR / (H, W) gray array)
     geometry : RoadGeometry
     fits : (left, right) bird's-eye fits of the tracked lines (either may be None)
     cfg : FarFieldConfig
@@ -169,10 +169,7 @@ def far_field(frame, geometry: RoadGeometry, fits: tuple[Fit | None, Fit | None]
     ys, dist, bev_y = _far_rows(geometry, cfg.max_distance_m)
     if len(ys) < 3:
         return None
-    if isinstance(frame, I420Frame):
-        plane = frame.y
-    else:
-        plane = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY) if frame.ndim == 3 else frame
+    plane = gray_plane(frame)
     lines = [_follow(plane, geometry, f, ys, dist, bev_y, cfg=cfg, stop_m=stop_m) for f in fits if f is not None]
     lines = [(z, e) for z, e in lines if len(z) >= 3]
     n = sum(len(z) for z, _ in lines)

@@ -23,7 +23,7 @@ import numpy as np
 
 from ..config import MotionConfig
 from ..geometry.road import RoadGeometry, bev_y_at_distance
-from ..io.yuv import I420Frame
+from ..io.frames import gray_plane
 
 
 @functools.lru_cache(maxsize=8)
@@ -59,15 +59,12 @@ def road_strip_bev(frame, geometry: RoadGeometry, *, cfg: MotionConfig) -> np.nd
 
     Parameters
     ----------
-    frame : ndarray (H, W, 3) uint8 BGR, (H, W) gray, or I420Frame
+    frame : BgrFrame or I420Frame (or an (H, W, 3) uint8 BGR / (H, W) gray array)
     geometry : RoadGeometry
     cfg : MotionConfig
     """
     m1, m2, *_ = _strip_maps(geometry, cfg.strip_half_width_m, cfg.strip_length_m, cfg.strip_m_per_px)
-    if isinstance(frame, I420Frame):
-        plane = frame.y
-    else:
-        plane = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY) if frame.ndim == 3 else frame
+    plane = gray_plane(frame)
     strip = cv2.remap(plane, m1, m2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     return strip.astype(np.float32)
 

@@ -2,8 +2,8 @@
 
 Pure drawing: ``draw_hud`` draws IN PLACE on the frame it is given and returns that same
 array (the video path reuses pooled buffers, so no per-frame copy); pass a copy to keep
-the original. The words on the panel come from ``hud_text``, a pure function of the
-``FrameResult`` (tested on its own).
+the original. The words on the panel come from ``render.text.hud_text``, a pure
+function of the ``FrameResult`` (tested on its own).
 
 Sizes are fractions of the frame (``_scale``), so the HUD reads the same from 640x360 to
 1920x1080. Cost is kept to about 1 ms a 1280x720 frame: the lane fill is a masked tint of the
@@ -14,15 +14,16 @@ the inset is drawn on a canvas the size of the inset.
 from __future__ import annotations
 
 import functools
-import math
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
 from ..config import HudConfig
-from ..io.yuv import I420Frame, blend_terms, frame_size, yuv_colour
-from ..result import Departure, Direction, FrameResult, Line, LineType
+from ..io.frames import drawable
+from ..io.yuv import blend_terms, yuv_colour
+from ..result import Departure, Direction, FrameResult, FrameStatus, Line
+from .text import HudText, hud_text
 
 FONT = cv2.FONT_HERSHEY_SIMPLEX
 WHITE = (255, 255, 255)
@@ -31,160 +32,12 @@ GREEN = (80, 220, 80)
 AMBER = (0, 190, 255)
 RED = (40, 40, 240)
 
-TITLES = {
-    Direction.STRAIGHT: "Keep Straight Ahead",
-    Direction.SLIGHT_LEFT: "Slight Left Curve Ahead",
-    Direction.LEFT: "Left Curve Ahead",
-    Direction.SLIGHT_RIGHT: "Slight Right Curve Ahead",
-    Direction.RIGHT: "Right Curve Ahead",
-    Direction.UNKNOWN: "Direction Unknown",
-}
 # Arrow bend per direction: 0 straight, +-0.5 slight, +-1 full (positive = right).
 BEND = {
     Direction.STRAIGHT: 0.0, Direction.SLIGHT_LEFT: -0.5, Direction.LEFT: -1.0,
     Direction.SLIGHT_RIGHT: 0.5, Direction.RIGHT: 1.0, Direction.UNKNOWN: 0.0,
 }
 LEVEL_COLOURS = {"ok": GREEN, "alert": RED, "warn": AMBER, "info": GREY}
-
-
-@dataclass(frozen=True)
-class HudText:
-    """The words and state the panel shows for one frame.
-
-    Attributes
-    ----------
-    title : str
-        Curve indicator ("Keep Straight Ahead", "Slight Left Curve Ahead", ...).
-    radius, offset, lines : str
-        Metric lines of the panel.
-    status : str
-        Lane-keeping line ("Good Lane Keeping", "Lane Departure Left", ...).
-    level : str
-        Colour of the status: "ok" (green), "alert" (red), "warn" (amber), "info" (grey).
-    note : str
-        Extra line for predicted/partial/lost frames ("" when measured).
-    direction : Direction
-        What the arrow shows; UNKNOWN draws a grey straight arrow.
-    """
-
-    title: str
-    radius: str
-    offset: str
-    lines: str
-    status: str
-    level: str
-    note: str
-    direction: Direction
-    ahead: str = ""        # "Speed 90 km/h  Headway 1.4 s" (held like the numbers)
-    alert: str = ""        # "FORWARD COLLISION WARNING" / "Following too closely" (never held)
-
-
-def radius_text(radius_m: float | None) -> str:
-    """Format a radius: ``"Radius: 850 m"``, ``"Radius: straight"`` or ``"Radius: --"``."""
-    if radius_m is None or (isinstance(radius_m, float) and math.isnan(radius_m)):
-        return "Radius: --"
-    if math.isinf(radius_m):
-        return "Radius: straight"
-    r = abs(radius_m)
-    # more digits than the estimate carries would flicker: 10 m steps below 1 km, 100 m above
-    return f"Radius: {round(r, -1):,.0f} m" if r < 1000 else f"Radius: {round(r, -2):,.0f} m"
-
-
-def offset_text(offset_m: float | None) -> str:
-    """Format the offset with its side (``offset_m`` > 0: vehicle right of centre)."""
-    if offset_m is None or math.isnan(offset_m):
-        return "Offset: --"
-    if abs(offset_m) < 0.005:
-        return "Offset: centred in lane"
-    side = "right" if offset_m > 0 else "left"
-    return f"Offset: {abs(offset_m):.2f} m {side} of centre"
-
-
-def lines_text(left: Line | None, right: Line | None) -> str:
-    """Format the two line types: ``"Lines: dashed | solid"`` (left | right)."""
-
-    def one(ln: Line | None) -> str:
-        if ln is None:
-            return "none"
-        name = ln.line_type.value if ln.line_type is not LineType.UNKNOWN else "?"
-        return name if ln.measured else f"{name} (pred.)"
-
-    return f"Lines: {one(left)} | {one(right)}"
-
-
-def ahead_text(speed_mps: float | None, headway_s: float | None) -> str:
-    """Format speed and headway: ``"Speed: 90 km/h  Headway: 1.4 s"`` (dashes when unmeasured)."""
-    speed = "--" if speed_mps is None else f"{speed_mps * 3.6:.0f} km/h"
-    head = "" if headway_s is None else f"  Headway: {headway_s:.1f} s"
-    return f"Speed: {speed}{head}"
-
-
-def hud_text(result: FrameResult) -> HudText:
-    """Choose every word of the panel for one frame (pure)."""
-    status = result.status
-    if result.departure is Departure.LEFT:
-        text, level = "Lane Departure Left", "alert"
-    elif result.departure is Departure.RIGHT:
-        text, level = "Lane Departure Right", "alert"
-    elif status == "measured" and result.detected:
-        text, level = "Good Lane Keeping", "ok"
-    elif status in ("partial", "predicted") and result.detected:
-        text, level = "Lane Keeping: not confirmed", "warn"
-    else:
-        text, level = "Lane Lost", "info"
-
-    if not result.detected:
-        note = ""  # the status line already says the lane is lost
-    elif status == "partial":
-        note = "One line measured, one inferred"
-    elif status == "predicted":
-        note = "Lane predicted (no markings seen)"
-    else:
-        note = ""
-    detected = result.detected
-    direction = result.direction if detected else Direction.UNKNOWN
-    if result.forward_collision_warning:
-        alert = "FORWARD COLLISION WARNING"
-    elif result.following_too_closely:
-        alert = "Following too closely"
-    else:
-        alert = ""
-    return HudText(
-        ahead=ahead_text(result.speed_mps, result.headway_s), alert=alert,
-        title=TITLES[direction],
-        # numbers without a lane would be stale: show dashes
-        radius=radius_text(result.radius_m if detected else None),
-        offset=offset_text(result.offset_m if detected else None),
-        lines=lines_text(result.left, result.right),
-        status=text, level=level, note=note, direction=direction,
-    )
-
-
-class NumberHold:
-    """Hold the panel's numbers (radius, offset) for ``hold_s`` so they can be read.
-
-    A value redrawn 25 times a second in its last digit is unreadable; the title, the
-    line types, the lane-keeping status and the notes are never held: a change there
-    (a departure warning, a lost lane) shows at once. The only state of the HUD.
-    """
-
-    def __init__(self, hold_s: float, fps: float):
-        self.frames = max(1, round(max(hold_s, 0.0) * (fps if fps > 0 else 25.0)))
-        self._shown: HudText | None = None
-        self._age = 0
-
-    def __call__(self, text: HudText) -> HudText:
-        shown = self._shown
-        if (shown is not None and self._age + 1 < self.frames
-                and (text.title, text.lines, text.status, text.level, text.note, text.direction, text.alert)
-                == (shown.title, shown.lines, shown.status, shown.level, shown.note, shown.direction, shown.alert)):
-            self._age += 1
-            return shown
-        self._shown, self._age = text, 0
-        return text
-
-
-# --- drawing ------------------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
@@ -211,15 +64,6 @@ def _scale(width: int, height: int, min_text_scale: float = 0.5) -> _Scale:
 ROAD_GREY = 110.0
 
 
-def _planes(frame) -> tuple[tuple[np.ndarray, int, int | None], ...]:
-    """What to draw on: (plane, shift, channel) per plane. A BGR frame is one 3-channel
-    plane (channel None: colours are BGR); an I420 frame is Y at full size and U, V at
-    half size (shift 1: full-size coordinates are halved), colours converted per plane."""
-    if isinstance(frame, I420Frame):
-        return (frame.y, 0, 0), (frame.u, 1, 1), (frame.v, 1, 2)
-    return ((frame, 0, None),)
-
-
 @functools.lru_cache(maxsize=64)
 def _plane_colour(colour: tuple, channel: int | None):
     """A BGR colour as a plane draws it: the tuple itself, or its Y, U or V value."""
@@ -234,7 +78,7 @@ def _fill_lane(frame, poly: np.ndarray, colour, alpha: float) -> None:
     """
     grey = (ROAD_GREY,) * 3
     masks: dict[int, tuple] = {}     # U and V share theirs
-    for plane, shift, ch in _planes(frame):
+    for plane, shift, ch in frame.planes:
         if shift not in masks:
             h, w = plane.shape[:2]
             x0, y0 = np.maximum(poly.min(axis=0) >> shift, 0)
@@ -262,7 +106,7 @@ def _draw_line(frame, line: Line, colour, thick: int) -> None:
         return
     # anti-aliasing a 4+ px line costs 4x and hardly shows: only thin lines get it
     kind = cv2.LINE_AA if thick < 4 else cv2.LINE_8
-    for plane, shift, ch in _planes(frame):
+    for plane, shift, ch in frame.planes:
         c, t = _plane_colour(colour, ch), max(1, round(thick / (1 << shift)))
         if line.measured:
             cv2.polylines(plane, [pts], False, c, t, kind, shift)
@@ -426,15 +270,15 @@ def _panel_planes(text: HudText, sc: _Scale, w: int, h: int, keep: float):
 
 def _draw_panel(frame, text: HudText, sc: _Scale, keep: float = 0.35) -> None:
     """Draw the text panel at the top-left."""
-    w, h = frame_size(frame)
-    if isinstance(frame, I420Frame):
+    w, h = frame.size
+    if frame.chroma_shift:
         layers = _panel_planes(text, sc, w, h, keep)
     else:
         sprite = _panel_sprite(text, sc, w, h, keep)
         layers = None if sprite is None else (sprite,)
     if layers is None:
         return      # no room for a panel
-    for (plane, _shift, _ch), ((x, y, bw, bh), factor, ink) in zip(_planes(frame), layers):
+    for (plane, _shift, _ch), ((x, y, bw, bh), factor, ink) in zip(frame.planes, layers):
         roi = plane[y:y + bh, x:x + bw]
         # out = scene * keep * (1 - coverage) + ink: a translucent dark panel under the words
         cv2.multiply(roi, factor, dst=roi, scale=1.0 / 255.0)
@@ -444,11 +288,8 @@ def _draw_panel(frame, text: HudText, sc: _Scale, keep: float = 0.35) -> None:
 def _paste(frame, x0: int, y0: int, patch_bgr: np.ndarray) -> None:
     """Copy a BGR patch into the frame at (x0, y0) (even corner and size for I420)."""
     ph, pw = patch_bgr.shape[:2]
-    if not isinstance(frame, I420Frame):
-        frame[y0:y0 + ph, x0:x0 + pw] = patch_bgr
-        return
-    patch = I420Frame.from_bgr(patch_bgr)
-    for (plane, shift, _ch), part in zip(_planes(frame), (patch.y, patch.u, patch.v)):
+    patch = frame.with_bgr(patch_bgr)
+    for (plane, shift, _ch), (part, _, _) in zip(frame.planes, patch.planes):
         x, y = x0 >> shift, y0 >> shift
         plane[y:y + part.shape[0], x:x + part.shape[1]] = part
 
@@ -459,7 +300,7 @@ def _draw_inset(frame, result: FrameResult, sc: _Scale, frac: float) -> None:
     mask = None if dbg is None else dbg.bev_mask
     if mask is None or mask.ndim != 2 or mask.size == 0:
         return
-    w, h = frame_size(frame)
+    w, h = frame.size
     mh, mw = mask.shape
     # A schematic, not a measurement: a bird's-eye view is usually tall and narrow, so it
     # is stretched sideways (up to the box below) to keep lines and windows readable.
@@ -469,7 +310,7 @@ def _draw_inset(frame, result: FrameResult, sc: _Scale, frac: float) -> None:
     ih = min(ih, h - 2 * sc.pad)
     if iw <= 0 or ih <= 0:
         return
-    if isinstance(frame, I420Frame):   # whole chroma samples: even corner and size
+    if frame.chroma_shift:   # whole chroma samples: even corner and size
         iw, ih = iw // 2 * 2, ih // 2 * 2
         if iw <= 0 or ih <= 0:
             return
@@ -506,13 +347,13 @@ def _draw_vehicles(frame, result: FrameResult, sc: _Scale) -> None:
         colour = RED if (ego and result.forward_collision_warning) else (AMBER if ego else GREY)
         x0, y0, x1, y1 = (int(round(v)) for v in car.box)
         thick = max(1, round((3 if ego else 1) * sc.s))
-        for plane, shift, ch in _planes(frame):
+        for plane, shift, ch in frame.planes:
             cv2.rectangle(plane, (x0 >> shift, y0 >> shift), (x1 >> shift, y1 >> shift), _plane_colour(colour, ch),
                           max(1, thick >> shift))
         if ego:
             label = f"Vehicle ahead {car.distance_m:.0f} m"
             org = (max(0, x0), max(int(sc.line_px), y0 - sc.pad // 2))
-            plane, _shift, ch = _planes(frame)[0]
+            plane, _shift, ch = frame.planes[0]
             ink = WHITE if ch is None else 235   # white on the BGR frame, bright luma on I420
             cv2.putText(plane, label, org, FONT, sc.font * 0.9, ink, sc.thick, cv2.LINE_8)
 
@@ -522,7 +363,7 @@ def draw_hud(frame, result: FrameResult, *, cfg: HudConfig | None = None, text: 
 
     Parameters
     ----------
-    frame : ndarray (H, W, 3) uint8 BGR, or I420Frame
+    frame : ndarray (H, W, 3) uint8 BGR, BgrFrame or I420Frame
         Drawn on in place (an I420 frame plane by plane: a video frame is never
         converted whole).
     result : FrameResult
@@ -535,21 +376,19 @@ def draw_hud(frame, result: FrameResult, *, cfg: HudConfig | None = None, text: 
 
     Returns
     -------
-    ndarray or I420Frame
+    ndarray, BgrFrame or I420Frame
         ``frame`` itself.
     """
-    if not isinstance(frame, I420Frame) and not (
-            isinstance(frame, np.ndarray) and frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8):
-        raise ValueError("`frame` must be an (H, W, 3) uint8 BGR array or an I420Frame")
+    drawn, frame = frame, drawable(frame)
     cfg = cfg or HudConfig()
-    w, h = frame_size(frame)
+    w, h = frame.size
     sc = _scale(w, h, cfg.min_text_scale)
     text = hud_text(result) if text is None else text
     poly = result.lane_polygon()
     if poly is not None and len(poly) >= 3 and result.detected:
         if result.departure is not Departure.NONE:
             colour = RED
-        elif result.status == "measured":
+        elif result.status is FrameStatus.MEASURED:
             colour = (0, 200, 0)
         else:
             colour = AMBER
@@ -565,9 +404,9 @@ def draw_hud(frame, result: FrameResult, *, cfg: HudConfig | None = None, text: 
     if result.departure is not Departure.NONE:
         # a red bar on the side the car drifts to, visible without reading the panel
         bar = max(4, round(14 * sc.s)) // 2 * 2
-        for plane, shift, ch in _planes(frame):
+        for plane, shift, ch in frame.planes:
             pw, b = plane.shape[1], bar >> shift
             xs = slice(0, b) if result.departure is Departure.LEFT else slice(pw - b, pw)
             plane[:, xs] = _plane_colour(RED, ch)
-    return frame
+    return drawn
 

@@ -33,6 +33,7 @@ import numpy as np
 
 from ..config import VehicleConfig
 from ..geometry.road import RoadGeometry, bev_from_image_points, bev_y_at_distance
+from ..io.frames import gray_plane
 from ..io.yuv import I420Frame, gray_from_luma
 
 LANES = ("left", "ego", "right")
@@ -127,8 +128,7 @@ def road_strip(frame, geometry: RoadGeometry, fits, *, cfg: VehicleConfig):
     den = hm[2, 0] * bx + hm[2, 1] * by + hm[2, 2]
     map_x = ((hm[0, 0] * bx + hm[0, 1] * by + hm[0, 2]) / den).astype(np.float32)
     map_y = np.broadcast_to(ys[:, None], bx.shape).astype(np.float32)
-    plane = frame.y if isinstance(frame, I420Frame) else (
-        cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY) if frame.ndim == 3 else frame)
+    plane = gray_plane(frame)
     strip = cv2.remap(plane, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     if isinstance(frame, I420Frame):
         strip = gray_from_luma(strip)
@@ -144,9 +144,9 @@ def _window_means(m: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         return np.where(n > 0, (c[hi] - c[lo]) / n, np.nan)
 
 
-def _edge_extent(gray_plane, x: float, y1: float, px_per_m: float, *, cfg: VehicleConfig, ref: float):
+def _edge_extent(plane, x: float, y1: float, px_per_m: float, *, cfg: VehicleConfig, ref: float):
     """Share of rows above the contact with a vertical edge near column x, and the edges' top row."""
-    h, w = gray_plane.shape[:2]
+    h, w = plane.shape[:2]
     half = max(2, round(0.2 * px_per_m))
     rows = max(3, round(cfg.edge_height_m * px_per_m))
     y_hi = int(min(h, round(y1)))
@@ -154,7 +154,7 @@ def _edge_extent(gray_plane, x: float, y1: float, px_per_m: float, *, cfg: Vehic
     x0, x1 = max(0, round(x) - half), min(w, round(x) + half + 1)
     if y_hi - y_lo < 3 or x1 - x0 < 3:
         return 0.0, float(y_lo)
-    patch = gray_plane[y_lo:y_hi, x0:x1].astype(np.int16)
+    patch = plane[y_lo:y_hi, x0:x1].astype(np.int16)
     step = np.abs(patch[:, 2:] - patch[:, :-2]).max(axis=1)
     strong = step > cfg.edge_contrast * max(ref, 20.0)
     if not strong.any():
@@ -167,7 +167,7 @@ def find_vehicles(frame, geometry: RoadGeometry, *, fits=None, cfg: VehicleConfi
 
     Parameters
     ----------
-    frame : ndarray (H, W, 3) uint8 BGR, (H, W) uint8 gray, or I420Frame
+    frame : BgrFrame or I420Frame (or an (H, W, 3) uint8 BGR / (H, W) gray array)
     geometry : RoadGeometry
     fits : (left, right) bird's-eye fits of the tracked ego lines, optional
         The lanes follow them; without them the camera's straight-ahead lane is used.
@@ -207,19 +207,13 @@ def find_vehicles(frame, geometry: RoadGeometry, *, fits=None, cfg: VehicleConfi
         rows = np.nonzero(contact[:, j])[0][::-1][: cfg.max_candidates]   # nearest first
         for i in rows:
             if plane is None:
-                plane = _gray_plane(frame)
+                plane = gray_plane(frame)   # luma for I420: edges are relative steps
             cand = _check(strip, i, j, ys, dist, map_x, sample_m, px_per_m[i], band_rows[i], road[i, j], ratio[i, j],
                           plane, cfg=cfg)
             if cand is not None:
                 found.append(cand)
                 break
     return _dedupe(found)
-
-
-def _gray_plane(frame) -> np.ndarray:
-    if isinstance(frame, I420Frame):
-        return frame.y   # luma: edges are relative steps, the offset does not matter
-    return cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY) if frame.ndim == 3 else frame
 
 
 def _check(strip, i, j, ys, dist, map_x, sample_m, px_per_m, nb, road_level, ratio, plane, *, cfg: VehicleConfig):
