@@ -263,7 +263,7 @@ class MotionConfig:
     max_speed_mps: float = 70.0          # 250 km/h: faster shifts are aliasing of the dash period
     smooth_px: float = 1.5               # strip smoothed (sigma, px) before the texture test and the correlation: noise out
     min_texture: float = 1.6             # std of the smoothed strip (grey levels) below this: blank road, no speed
-    smooth_frames: int = 9               # median of 9 (0.36 s at 25 fps): a dash crossing a slightly off view (~5 frames) is outvoted
+    smooth_frames: int = 9               # median of 9 (0.36 s at 25 fps): a dash crossing an off view (~5 frames) is outvoted
 
 
 @dataclass(frozen=True)

@@ -28,8 +28,8 @@ from .io.frames import as_frame
 from .lines.detect import measure_lane
 from .markings.width import marking_lane_width
 from .result import FrameResult, FrameStatus, Line, LineMeasurement
-from .tracking.model import TrackedLane
 from .tracking.ahead import AheadTracker
+from .tracking.model import TrackedLane
 from .tracking.tracker import LaneTracker
 
 
