@@ -14,7 +14,7 @@ from ..config import LaneConfig
 from ..geometry.road import RoadGeometry
 from ..lines.farfield import FarField, far_field
 from ..motion.speed import SpeedEstimator
-from ..result import FrameResult
+from ..result import FrameResult, LineType
 from ..vehicles.detect import find_vehicles
 from ..vehicles.track import FollowingMonitor, VehicleTracker
 
@@ -58,7 +58,10 @@ class AheadTracker:
         vehicles = ()
         if cfg.vehicles.enabled:
             fits = (result.left.bev_fit, result.right.bev_fit) if result.left and result.right else None
-            found = find_vehicles(frame, geometry, fits=fits, cfg=cfg.vehicles)
+            # beyond a solid line is a shoulder or a barrier more often than a lane
+            lanes = tuple(name for name, line in (("left", result.left), ("ego", None), ("right", result.right))
+                          if line is None or line.line_type is not LineType.SOLID)
+            found = find_vehicles(frame, geometry, fits=fits, lanes=lanes, cfg=cfg.vehicles)
             found = tuple(dataclasses.replace(c, distance_m=c.distance_m * scale) for c in found)
             vehicles = self._vehicles.update(found, dt_s=dt_s)
         ego = next((v for v in vehicles if v.lane == "ego"), None)

@@ -162,7 +162,8 @@ def _edge_extent(plane, x: float, y1: float, px_per_m: float, *, cfg: VehicleCon
     return float(strong.mean()), float(y_lo + np.argmax(strong))
 
 
-def find_vehicles(frame, geometry: RoadGeometry, *, fits=None, cfg: VehicleConfig) -> tuple[VehicleCandidate, ...]:
+def find_vehicles(frame, geometry: RoadGeometry, *, fits=None, lanes: tuple[str, ...] = LANES,
+                  cfg: VehicleConfig) -> tuple[VehicleCandidate, ...]:
     """Find the nearest vehicle in each of the ego and neighbouring lanes.
 
     Parameters
@@ -171,6 +172,9 @@ def find_vehicles(frame, geometry: RoadGeometry, *, fits=None, cfg: VehicleConfi
     geometry : RoadGeometry
     fits : (left, right) bird's-eye fits of the tracked ego lines, optional
         The lanes follow them; without them the camera's straight-ahead lane is used.
+    lanes : tuple of str
+        The lanes searched ("left", "ego", "right"); the caller leaves out a side beyond a
+        solid line (a shoulder or a barrier more often than a lane).
     cfg : VehicleConfig
 
     Returns
@@ -204,6 +208,8 @@ def find_vehicles(frame, geometry: RoadGeometry, *, fits=None, cfg: VehicleConfi
     plane = None
     found: list[VehicleCandidate] = []
     for j in range(len(LANES)):
+        if LANES[j] not in lanes:
+            continue
         rows = np.nonzero(contact[:, j])[0][::-1][: cfg.max_candidates]   # nearest first
         for i in rows:
             if plane is None:
