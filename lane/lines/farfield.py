@@ -96,7 +96,7 @@ def _follow(plane, geometry: RoadGeometry, fit: Fit, ys, dist, bev_y, *, cfg: Fa
         inside = (cols[:, 0] >= 0) & (cols[:, -1] < w)
         rows = ys[sl].astype(int)
         seg = plane[np.clip(rows, 0, h - 1)[:, None], np.clip(cols, 0, w - 1)].astype(np.float32)
-        road = np.median(seg, axis=1)
+        road = np.partition(seg, width // 2, axis=1)[:, width // 2]     # the median, cheaply
         k = np.argmax(seg, axis=1)
         peak = seg[np.arange(len(k)), k]
         ok = inside & (peak - road >= cfg.min_contrast)
@@ -126,7 +126,9 @@ def _solve(lines, z_edge: float, zb: float | None) -> tuple[float, float]:
     amat, y = np.vstack(blocks), np.concatenate(rhs)
     if zb is None:
         amat = amat[:, :-1]
-    sol, *_ = np.linalg.lstsq(amat, y, rcond=None)
+    # normal equations: a handful of unknowns, well conditioned by construction
+    ata = amat.T @ amat + 1e-9 * np.eye(amat.shape[1])
+    sol = np.linalg.solve(ata, amat.T @ y)
     return (0.0 if zb is None else float(sol[-1])), float(np.sqrt(np.mean((amat @ sol - y) ** 2)))
 
 

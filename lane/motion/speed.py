@@ -69,21 +69,27 @@ def road_strip_bev(frame, geometry: RoadGeometry, *, cfg: MotionConfig) -> np.nd
     return strip.astype(np.float32)
 
 
-def strip_spectrum(strip: np.ndarray, *, cfg: MotionConfig, rows: int | None = None):
-    """Windowed spectrum of the nearest ``rows`` of a strip (column means removed), or None
-    without texture. Fewer rows when a vehicle stands in the strip: only road is compared."""
+def prepare_strip(strip: np.ndarray, *, cfg: MotionConfig, rows: int | None = None) -> np.ndarray | None:
+    """The nearest ``rows`` of a strip ready to correlate, or None without texture.
+
+    Smoothed first: per-frame sensor noise (and noise a video encoder copies from frame to
+    frame, which does not move with the road) must not count as texture. Then column
+    means (solid lines, the lateral profile) and row means (light falling off with
+    distance, haze), which do not move with the road, are removed. Fewer rows when a
+    vehicle stands in the strip: only road is compared.
+    """
     part = strip if rows is None or rows >= strip.shape[0] else strip[strip.shape[0] - rows:]
-    # column means (solid lines, the lateral profile) and row means (light falling off with
-    # distance, haze) do not move with the road: both removed
-    # smoothed first: per-frame sensor noise (and noise a video encoder copies from frame to
-    # frame, which does not move with the road) must not count as texture
     a = cv2.GaussianBlur(part, (0, 0), cfg.smooth_px)
     a -= a.mean(axis=0, keepdims=True)
     a -= a.mean(axis=1, keepdims=True)
     if float(a.std()) < cfg.min_texture:
         return None
-    window = _window(a.shape[0], a.shape[1])
-    return cv2.dft(a * window, flags=cv2.DFT_COMPLEX_OUTPUT)
+    return a
+
+
+def strip_spectrum(prepared: np.ndarray) -> np.ndarray:
+    """Hanning-windowed spectrum (complex, 2 channels) of a prepared strip."""
+    return cv2.dft(prepared * _window(*prepared.shape), flags=cv2.DFT_COMPLEX_OUTPUT)
 
 
 @functools.lru_cache(maxsize=64)
@@ -127,36 +133,33 @@ def road_motion(previous, current, geometry: RoadGeometry, *, cfg: MotionConfig)
     return dy * geometry.m_per_px, dx * across_m, float(response)
 
 
-def _shift(prev: np.ndarray, cur: np.ndarray, rows: int, geometry: RoadGeometry, *, cfg: MotionConfig):
-    """Road shift between two strips (their nearest ``rows``), refined once on the overlap.
+def _aligned_correlation(pa: np.ndarray, pb: np.ndarray, k: int) -> float:
+    """Normalised correlation of two prepared strips when the road moved ``k`` rows down."""
+    n = pa.shape[0]
+    if abs(k) >= n - 8:
+        return -1.0
+    x, y = (pa[:n - k], pb[k:]) if k >= 0 else (pa[-k:], pb[:n + k])
+    # rows weighted by a Hanning window over the overlap: the same road gets the same weight
+    # in both strips, and a dash entering the overlap comes in smoothly
+    w = np.hanning(x.shape[0] + 2)[1:-1, None].astype(np.float32)
+    xw = x * w
+    den = math.sqrt(float((xw * x).sum()) * float((y * w * y).sum()))
+    return float((xw * y).sum()) / den if den > 0 else -1.0
 
-    A feature near the window's edge is weighted differently in the two strips, which
-    biases the first estimate (measured: up to 15 % as a dash enters or leaves). The
-    strips are then aligned by the whole-px part of it and the rest is measured on the
-    rows both see, where the window weights the same road alike.
+
+def refine_shift(pa: np.ndarray, pb: np.ndarray, along_px: float) -> float | None:
+    """Refine a shift (rows) on the rows both strips see: a parabola through the aligned
+    correlation at the three whole shifts around it, or None when it peaks elsewhere.
+
+    A feature near the window's edge is weighted differently in the two windowed strips,
+    which biases the first estimate (measured: up to 15 % as a dash enters or leaves);
+    windowed over the overlap, both strips weight the same road alike.
     """
-    a = strip_spectrum(prev, cfg=cfg, rows=rows)
-    b = strip_spectrum(cur, cfg=cfg, rows=rows)
-    if a is None or b is None:
+    k = int(round(along_px))
+    c = [_aligned_correlation(pa, pb, k + d) for d in (-1, 0, 1)]
+    if not (c[1] >= c[0] and c[1] >= c[2]):
         return None
-    along, across, response = road_motion(a, b, geometry, cfg=cfg)
-    k = int(round(along / geometry.m_per_px))
-    n = prev.shape[0]
-    overlap = min(rows, n) - abs(k)
-    if k == 0 or overlap < 16:
-        return along, across, response
-    lo = n - min(rows, n)
-    # the road moved k rows towards the bottom: prev row r is cur row r + k
-    pa = prev[lo:n - k] if k > 0 else prev[lo - k:n]
-    pb = cur[lo + k:n] if k > 0 else cur[lo:n + k]
-    a2 = strip_spectrum(pa, cfg=cfg)
-    b2 = strip_spectrum(pb, cfg=cfg)
-    if a2 is None or b2 is None:
-        return along, across, response
-    rest, across2, response2 = road_motion(a2, b2, geometry, cfg=cfg)
-    if abs(rest) > 2 * geometry.m_per_px:
-        return along, across, response      # the refinement disagrees: keep the first answer
-    return k * geometry.m_per_px + rest, across2, response2
+    return k + _peak_offset(c[0], c[1], c[2])
 
 
 class SpeedEstimator:
@@ -188,16 +191,24 @@ class SpeedEstimator:
         rows = strip.shape[0]
         if clear_m is not None:
             rows = int((geometry.bev_size[1] - 1) - bev_y_at_distance(clear_m - 1.0, geometry))
-        prev, same = self._prev, self._prev_geometry is geometry
-        self._prev, self._prev_geometry = strip, geometry
-        raw = None
         if rows * geometry.m_per_px < cfg.min_strip_m:
             rows = 0              # a vehicle close ahead hides the road: nothing to measure
-        if prev is not None and same and dt_s > 0 and rows > 0:
-            rows = min(rows, strip.shape[0])
-            got = _shift(prev, strip, rows, geometry, cfg=cfg)
-            if got is not None:
-                along, across, response = got
+        rows = min(rows, strip.shape[0])
+        prev, same = self._prev, self._prev_geometry is geometry
+        cur = prepare_strip(strip, cfg=cfg, rows=rows) if rows > 0 else None
+        cur_spec = None if cur is None else strip_spectrum(cur)
+        self._prev, self._prev_geometry = (strip, rows, cur, cur_spec), geometry
+        raw = None
+        if prev is not None and same and dt_s > 0 and cur is not None:
+            p_strip, p_rows, p_a, p_spec = prev
+            if p_rows != rows or p_a is None:   # a vehicle moved the cut: the same rows of both
+                p_a = prepare_strip(p_strip, cfg=cfg, rows=rows)
+                p_spec = None if p_a is None else strip_spectrum(p_a)
+            if p_a is not None:
+                along, across, response = road_motion(p_spec, cur_spec, geometry, cfg=cfg)
+                fine = refine_shift(p_a, cur, along / geometry.m_per_px)
+                if fine is not None:
+                    along = fine * geometry.m_per_px
                 v = along / dt_s
                 if response >= cfg.min_response and abs(across) <= cfg.max_lateral_m and 0.0 <= v <= cfg.max_speed_mps:
                     raw = (v, response)
@@ -213,4 +224,4 @@ class SpeedEstimator:
         return float(speed), float(np.clip(conf, 0.0, 1.0))
 
 
-__all__ = ["SpeedEstimator", "road_motion", "road_strip_bev", "strip_spectrum"]
+__all__ = ["SpeedEstimator", "prepare_strip", "refine_shift", "road_motion", "road_strip_bev", "strip_spectrum"]
