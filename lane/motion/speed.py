@@ -133,33 +133,26 @@ def road_motion(previous, current, geometry: RoadGeometry, *, cfg: MotionConfig)
     return dy * geometry.m_per_px, dx * across_m, float(response)
 
 
-def _aligned_correlation(pa: np.ndarray, pb: np.ndarray, k: int) -> float:
-    """Normalised correlation of two prepared strips when the road moved ``k`` rows down."""
-    n = pa.shape[0]
-    if abs(k) >= n - 8:
-        return -1.0
-    x, y = (pa[:n - k], pb[k:]) if k >= 0 else (pa[-k:], pb[:n + k])
-    # rows weighted by a Hanning window over the overlap: the same road gets the same weight
-    # in both strips, and a dash entering the overlap comes in smoothly
-    w = np.hanning(x.shape[0] + 2)[1:-1, None].astype(np.float32)
-    xw = x * w
-    den = math.sqrt(float((xw * x).sum()) * float((y * w * y).sum()))
-    return float((xw * y).sum()) / den if den > 0 else -1.0
-
-
-def refine_shift(pa: np.ndarray, pb: np.ndarray, along_px: float) -> float | None:
-    """Refine a shift (rows) on the rows both strips see: a parabola through the aligned
-    correlation at the three whole shifts around it, or None when it peaks elsewhere.
+def refine_shift(pa: np.ndarray, pb: np.ndarray, along_px: float, geometry: RoadGeometry, *,
+                 cfg: MotionConfig) -> float | None:
+    """Refine a shift (rows) on the rows both prepared strips see, or None.
 
     A feature near the window's edge is weighted differently in the two windowed strips,
-    which biases the first estimate (measured: up to 15 % as a dash enters or leaves);
-    windowed over the overlap, both strips weight the same road alike.
+    which biases the first estimate (measured: up to 15 % as a dash enters or leaves). The
+    strips are aligned by its whole-px part and the rest is measured between the rows both
+    see, each windowed alike (measured on rendered drives: p95 error 4.5 % against 6.1 %
+    for a parabola through the aligned correlation at three whole shifts).
     """
     k = int(round(along_px))
-    c = [_aligned_correlation(pa, pb, k + d) for d in (-1, 0, 1)]
-    if not (c[1] >= c[0] and c[1] >= c[2]):
+    n = pa.shape[0]
+    if k == 0 or n - abs(k) < 16:
         return None
-    return k + _peak_offset(c[0], c[1], c[2])
+    x, y = (pa[:n - k], pb[k:]) if k > 0 else (pa[-k:], pb[:n + k])
+    rest, _, _ = road_motion(strip_spectrum(np.ascontiguousarray(x)), strip_spectrum(np.ascontiguousarray(y)),
+                             geometry, cfg=cfg)
+    if abs(rest) > 2 * geometry.m_per_px:
+        return None               # the refinement disagrees: keep the first answer
+    return k + rest / geometry.m_per_px
 
 
 class SpeedEstimator:
@@ -206,7 +199,7 @@ class SpeedEstimator:
                 p_spec = None if p_a is None else strip_spectrum(p_a)
             if p_a is not None:
                 along, across, response = road_motion(p_spec, cur_spec, geometry, cfg=cfg)
-                fine = refine_shift(p_a, cur, along / geometry.m_per_px)
+                fine = refine_shift(p_a, cur, along / geometry.m_per_px, geometry, cfg=cfg)
                 if fine is not None:
                     along = fine * geometry.m_per_px
                 v = along / dt_s
