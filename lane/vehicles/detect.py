@@ -244,8 +244,9 @@ def _check(strip, i, j, ys, dist, map_x, sample_m, px_per_m, nb, road_level, rat
     if not cfg.min_width_m <= width_m <= cfg.max_width_m:
         return None
     # Sub-row edge: the dark share of the contact row's px (its upper part) moves the edge.
-    level = strip[max(0, i - nb + 1):i, lo:hi + 1].mean() if nb > 1 else row[lo:hi + 1].mean()
-    frac = float(np.clip((road_level - row[lo:hi + 1].mean()) / max(road_level - level, 1.0), 0.0, 1.0)) if nb > 1 else 0.5
+    contact = float(strip[i, lo:hi + 1].mean())
+    level = float(strip[max(0, i - nb + 1):i, lo:hi + 1].mean()) if nb > 1 else contact
+    frac = float(np.clip((road_level - contact) / max(road_level - level, 1.0), 0.0, 1.0)) if nb > 1 else 0.5
     y1 = float(ys[i]) - 0.5 + frac
     distance = float(np.interp(y1, ys, dist))
     xl = float(map_x[i, lo]) - 0.5 * (map_x[i, 1] - map_x[i, 0])

@@ -1,0 +1,84 @@
+"""The single-frame vehicle detector and the per-frame fields, on rendered frames (fast)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from lane.config import LaneConfig
+from lane.geometry.road import build_geometry
+from lane.io.telemetry import CSV_FIELDS, TelemetryRecorder, csv_row, frame_record
+from lane.io.yuv import I420Frame
+from lane.render.text import hud_text
+from lane.result import FrameResult, Line, VehicleAhead
+from lane.vehicles import find_vehicles
+from tests.synthetic import SyntheticRoad, Vehicle, draw_road, vehicle_box
+
+CFG = LaneConfig()
+
+
+def _geometry(spec: SyntheticRoad):
+    return build_geometry((spec.width_px, spec.height_px), spec.vanishing_point(), cfg=CFG.geometry,
+                          bottom_y=spec.height_px - 0.5, lane_width_px=spec.bottom_lane_width_px())
+
+
+@pytest.mark.parametrize("size", [(1280, 720), (960, 540)])
+@pytest.mark.parametrize(("distance", "lane"), [(9.0, 0), (20.0, 0), (45.0, 0), (20.0, -1), (30.0, 1)])
+def test_contact_row_gives_the_distance(size, distance, lane):
+    spec = SyntheticRoad(width_px=size[0], height_px=size[1], seed=1)
+    car = Vehicle(distance_m=distance, lane=lane)
+    found = find_vehicles(I420Frame.from_bgr(draw_road(spec.with_(vehicles=(car,)))), _geometry(spec), cfg=CFG.vehicles)
+    want = {0: "ego", -1: "left", 1: "right"}[lane]
+    assert [c.lane for c in found] == [want]
+    assert found[0].distance_m == pytest.approx(distance, rel=0.05)
+    x0, _, x1, y1 = vehicle_box(spec, car)
+    px_per_m = (x1 - x0) / car.width_m
+    assert found[0].box[3] == pytest.approx(y1, abs=2.0)                 # the contact row
+    # the sides within a lateral sample (~0.23 m) for the ego lane; a car beside reads up
+    # to ~0.5 m wide on its outer side (the band's rows see its face further out)
+    tol = (0.3 if lane == 0 else 0.6) * px_per_m + 2
+    assert found[0].box[0] == pytest.approx(x0, abs=tol)
+    assert found[0].box[2] == pytest.approx(x1, abs=tol)
+
+
+def test_empty_road_and_a_shadow_across_it_are_no_vehicle():
+    spec = SyntheticRoad(seed=2)
+    g = _geometry(spec)
+    assert find_vehicles(draw_road(spec), g, cfg=CFG.vehicles) == ()
+    # a bridge's shadow: a dark band across the whole road (12 m deep) 25 m ahead
+    frame = draw_road(spec).copy()
+    _, y_far = spec.image_from_ground(np.array([0.0]), np.array([37.0]))
+    _, y_near = spec.image_from_ground(np.array([0.0]), np.array([25.0]))
+    frame[int(y_far[0]):int(y_near[0])] = (frame[int(y_far[0]):int(y_near[0])] * 0.35).astype(np.uint8)
+    assert find_vehicles(frame, g, cfg=CFG.vehicles) == ()
+
+
+def test_lane_fill_stops_at_the_contact_row_and_fields_reach_telemetry_and_hud():
+    ys = np.linspace(700.0, 420.0, 20)
+    left = Line(bev_fit=(0.0, 0.0, 50.0), image_xy=np.column_stack([400 + 0 * ys, ys]).astype(np.float32))
+    right = Line(bev_fit=(0.0, 0.0, 120.0), image_xy=np.column_stack([800 + 0 * ys, ys]).astype(np.float32))
+    car = VehicleAhead(distance_m=23.4, lane="ego", closing_mps=9.0, ttc_s=2.2, box=(560.0, 420.0, 700.0, 500.0),
+                       confidence=0.8)
+    r = FrameResult(frame_index=0, detected=True, left=left, right=right, vehicle_ahead=car,
+                    forward_collision_warning=True, speed_mps=25.0, headway_s=0.94)
+    poly = r.lane_polygon()
+    assert poly[:, 1].min() == 500 and poly[:, 1].max() == 700
+    rec = frame_record(0, 0.0, r)
+    assert rec["vehicle_ahead"]["distance_m"] == 23.4 and rec["vehicle_ahead"]["box"] == [560.0, 420.0, 700.0, 500.0]
+    row = dict(zip(CSV_FIELDS, csv_row(rec)))
+    assert row["vehicle_distance_m"] == 23.4 and row["forward_collision_warning"] == 1 and row["headway_s"] == 0.94
+    text = hud_text(r)
+    assert text.alert == "FORWARD COLLISION WARNING" and text.ahead == "Speed: 90 km/h  Headway: 0.9 s"
+    assert hud_text(FrameResult(frame_index=0)).ahead == "Speed: --"
+    rec_none = frame_record(1, 0.04, FrameResult(frame_index=1))
+    assert rec_none["vehicle_ahead"] is None and rec_none["speed_mps"] is None and rec_none["headway_s"] is None
+
+
+def test_flag_runs_become_events():
+    rec = TelemetryRecorder(fps=25.0)
+    for i in range(40):
+        rec.add(i, FrameResult(frame_index=i, forward_collision_warning=10 <= i < 20, following_too_closely=i >= 30))
+    s = rec.summary()
+    assert s["collision_warning_events"] == [{"start_frame": 10, "start_s": 0.4, "end_frame": 19, "end_s": 0.76,
+                                              "duration_s": 0.4}]
+    assert s["following_events"][0]["start_frame"] == 30 and s["following_events"][0]["end_frame"] == 39
