@@ -173,8 +173,8 @@ class LaneTracker:
         dt_s : float
             Time since the previous frame, s (>= 0; 0 for a repeated still).
         ahead_curvature_per_m : float, optional
-            Curvature of the road beyond the near field (``lines.farfield``); when given,
-            the direction is voted with it (the road ahead) instead of the curvature at the car.
+            Curvature of the road beyond the near field (``lines.farfield``); when given and
+            stronger than the curvature at the car, the direction is voted with it (a curve ahead).
 
         Returns
         -------
@@ -499,7 +499,10 @@ class LaneTracker:
             offset_m=float(x[OFF]), offset_rate_mps=float(x[RATE]), heading_rad=math.atan(slope),
             curvature_per_m=curvature, radius_m=radius, lane_width_m=float(x[WIDTH]),
             time_to_crossing_s=ttc,
-            direction=self._direction.update(curvature if self._ahead_k is None else self._ahead_k),
+            # the road ahead votes when it bends more than the road at the car (a curve coming);
+            # leaving a curve is still voted by the near field (fewer class changes on real roads)
+            direction=self._direction.update(
+                self._ahead_k if self._ahead_k is not None and abs(self._ahead_k) > abs(curvature) else curvature),
             departure=departure, confidence=float(min(max(conf, 0.0), 1.0)),
             rejected=tuple(rejected), events=tuple(events), m_per_px=s, frames_predicted=self._n_predicted,
         )

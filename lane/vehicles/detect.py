@@ -225,7 +225,9 @@ def find_vehicles(frame, geometry: RoadGeometry, *, fits=None, lanes: tuple[str,
 def _check(strip, i, j, ys, dist, map_x, sample_m, px_per_m, nb, road_level, ratio, plane, *, cfg: VehicleConfig):
     """Width and side-edge tests of one contact candidate; a VehicleCandidate or None."""
     n = max(2, cfg.samples_per_lane)
-    row = strip[max(0, i - nb + 1):i + 1].mean(axis=0)
+    if i < nb:
+        return None               # the band above runs off the searched rows (beyond max_distance_m)
+    row = strip[i - nb + 1:i + 1].mean(axis=0)
     dark = row < 0.5 * (1.0 + cfg.dark_ratio) * road_level
     seed = j * n + n // 2
     if not dark[seed]:
@@ -245,7 +247,7 @@ def _check(strip, i, j, ys, dist, map_x, sample_m, px_per_m, nb, road_level, rat
         return None
     # Sub-row edge: the dark share of the contact row's px (its upper part) moves the edge.
     contact = float(strip[i, lo:hi + 1].mean())
-    level = float(strip[max(0, i - nb + 1):i, lo:hi + 1].mean()) if nb > 1 else contact
+    level = float(strip[i - nb + 1:i, lo:hi + 1].mean()) if nb > 1 else contact
     frac = float(np.clip((road_level - contact) / max(road_level - level, 1.0), 0.0, 1.0)) if nb > 1 else 0.5
     y1 = float(ys[i]) - 0.5 + frac
     distance = float(np.interp(y1, ys, dist))
