@@ -3,6 +3,7 @@ test run, dropped afterwards; skipped with a message when no server answers)."""
 
 from __future__ import annotations
 
+import json
 import sqlite3
 import threading
 import time
@@ -235,3 +236,24 @@ def test_a_split_job_whose_segments_are_done_but_never_joined_is_run_again(store
     time.sleep(0.05)
     assert store.reclaim_stale(lease_s=0.01) == (["j1"], [])
     assert store.get("j1").status == "queued" and store.queued_segments() == []
+
+
+def test_every_status_a_job_passes_through_reads_back_as_its_job_status(store):
+    from web.jobs import JobStatus
+
+    make(store, "a")
+    make(store, "b")
+    seen = {store.get("a").status}
+    store.claim("a", "L")
+    seen.add(store.get("a").status)
+    assert store.count(JobStatus.QUEUED) == 1 and store.count(*JobStatus) == 2
+    assert store.ids_with_status(JobStatus.RUNNING) == ["a"]
+    store.finish("a", "L", summary={}, frames_done=100)
+    seen.add(store.get("a").status)
+    store.fail("b", None, "boom")
+    seen.add(store.get("b").status)
+    assert seen == set(JobStatus)
+    for job_id in ("a", "b"):
+        status = store.get(job_id).status
+        assert type(status) is JobStatus and str(status) == f"{status}" == status.value
+        assert json.dumps({"s": status}) == json.dumps({"s": status.value})  # the API's JSON is the plain word

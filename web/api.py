@@ -13,11 +13,12 @@ from flask import Blueprint, current_app, jsonify, request, send_from_directory,
 from werkzeug.http import parse_range_header
 
 from .errors import ApiError
+from .jobs import JobFolder, JobStatus
 from .openapi import openapi_document
 from .services import get_job_or_404, services
 from .settings import WORKER_ALIVE_S
 from .store import Job
-from .tasks import TELEMETRY_CSV, TELEMETRY_JSON, VIDEO_NAME, remove_job_files
+from .tasks import remove_job_files
 from .uploads import accept_upload
 
 bp = Blueprint("api", __name__, url_prefix="/api")
@@ -36,7 +37,7 @@ def _iso(ts: float | None) -> str | None:
 
 def job_links(job: Job) -> dict[str, str]:
     links = {"self": url_for("api.get_job", job_id=job.id), "page": url_for("pages.job", job_id=job.id)}
-    if job.status == "done":
+    if job.status is JobStatus.DONE:
         links.update(
             video=url_for("api.job_video", job_id=job.id),
             download=url_for("api.job_video", job_id=job.id, download=1),
@@ -100,9 +101,9 @@ def _send_result(job: Job, folder: Path, name: str, mimetype: str, suffix: str):
 
 
 def _job_file(job: Job, name: str) -> Path:
-    if job.status != "done":
+    if job.status is not JobStatus.DONE:
         raise ApiError(409, "not_ready", f"job {job.id} is {job.status}; results exist once it is done")
-    folder = services().jobs_dir / job.id
+    folder = JobFolder.of(services().jobs_dir, job.id).root
     if not (folder / name).is_file():
         raise ApiError(404, "result_missing", f"the result file of job {job.id} is gone")
     return folder
@@ -170,8 +171,8 @@ def delete_job(job_id: str):
 def job_video(job_id: str):
     """Stream the annotated H.264 MP4 (range requests; ?download=1 for an attachment)."""
     job = get_job_or_404(job_id)
-    folder = _job_file(job, VIDEO_NAME)
-    return _send_result(job, folder, VIDEO_NAME, "video/mp4", "-lanes.mp4")
+    folder = _job_file(job, JobFolder.VIDEO)
+    return _send_result(job, folder, JobFolder.VIDEO, "video/mp4", "-lanes.mp4")
 
 
 @bp.get("/jobs/<job_id>/telemetry")
@@ -181,7 +182,7 @@ def job_telemetry(job_id: str):
     fmt = request.args.get("format", "json")
     if fmt not in ("json", "csv"):
         raise ApiError(400, "bad_request", "`format` must be json or csv")
-    name, mimetype = (TELEMETRY_JSON, "application/json") if fmt == "json" else (TELEMETRY_CSV, "text/csv")
+    name, mimetype = (JobFolder.TELEMETRY_JSON, "application/json") if fmt == "json" else (JobFolder.TELEMETRY_CSV, "text/csv")
     folder = _job_file(job, name)
     return _send_result(job, folder, name, mimetype, f"-telemetry.{fmt}")
 
@@ -199,7 +200,7 @@ def health():
         "status": "ok" if workers else "degraded",
         "time": _iso(time.time()),
         "queue": {"backend": svc.queue.backend, "name": current_app.config["QUEUE_NAME"], "depth": depth,
-                  "queued_jobs": svc.store.count("queued"), "running_jobs": svc.store.count("running")},
+                  "queued_jobs": svc.store.count(JobStatus.QUEUED), "running_jobs": svc.store.count(JobStatus.RUNNING)},
         "workers": {"alive": bool(workers), "count": len(workers),
                     "processes": sum(w["processes"] for w in workers),
                     "last_seen": _iso(max((w["seen_at"] for w in workers), default=None))},

@@ -22,15 +22,16 @@ from collections.abc import Iterator
 from flask import Blueprint, current_app, request, send_file
 
 from .errors import ApiError
+from .jobs import JobFolder, JobStatus
 from .services import JOB_ID, services
 from .storage import BLOCK, NAME, ChecksumMismatch, LocalStorage, Storage
-from .tasks import CAMERA_NAME, INPUT_NAME, remove_expired
+from .tasks import remove_expired
 
 log = logging.getLogger("lane.web")
 
 bp = Blueprint("internal", __name__, url_prefix="/internal")
 # The user's files: a worker reads them, never replaces them.
-READ_ONLY = {INPUT_NAME, CAMERA_NAME}
+READ_ONLY = set(JobFolder.USER_FILES)
 SHA_HEADER = "X-Lane-Sha256"
 # With remote workers the web app owns retention (they never see its disk): at most this
 # often, a request starts a clean-up thread, s.
@@ -89,7 +90,7 @@ def _job(job_id: str, name: str, *, writing: bool):
     job = services().store.get(job_id)
     if job is None:
         raise ApiError(404, "job_not_found", f"no job with id {job_id!r}")
-    if writing and (name in READ_ONLY or job.status != "running"):
+    if writing and (name in READ_ONLY or job.status is not JobStatus.RUNNING):
         raise ApiError(409, "not_writable", f"job {job_id} is {job.status}; {name} cannot be written")
     return job
 

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from .faults import JOB_DISK_FULL_MESSAGE, internal_error_message, is_disk_full, record_failure
+from .jobs import JobFolder
 from .lifetime import lease_owner
 from .settings import data_paths
 from .store import Job, JobStore
@@ -27,13 +28,6 @@ log = logging.getLogger("lane.worker")
 # Longest user-facing error message; the traceback goes to the log.
 MAX_ERROR_CHARS = 300
 
-# File names inside a job's folder (the folder is named by the job id, never by the client).
-INPUT_NAME = "input"
-VIDEO_NAME = "output.mp4"
-TELEMETRY_JSON = "telemetry.json"
-TELEMETRY_CSV = "telemetry.csv"
-CAMERA_NAME = "camera.json"
-RESULTS = (VIDEO_NAME, TELEMETRY_JSON, TELEMETRY_CSV)
 
 
 class Beat:
@@ -87,13 +81,6 @@ def short(exc: BaseException) -> str:
     return text[:MAX_ERROR_CHARS]
 
 
-def clear_attempt_files(folder: Path) -> None:
-    """Remove what an earlier attempt left in a job folder (``.part`` files, partial results)."""
-    for path in folder.iterdir() if folder.is_dir() else ():
-        if path.name not in (INPUT_NAME, CAMERA_NAME) and path.is_file():
-            path.unlink(missing_ok=True)
-
-
 def check_camera(camera: Path | None, input_meta: Mapping[str, Any]) -> None:
     """Raise ``ValueError`` (a message for the user) when the calibration cannot fit the video."""
     if camera is None or not input_meta.get("width") or not input_meta.get("height"):
@@ -107,7 +94,7 @@ def failure_message(exc: Exception, job_id: str, settings: Mapping[str, Any]) ->
     """What the user reads for an unexpected failure: "disk full", or a reference to the log."""
     if is_disk_full(exc):
         log.error("job %s: failed, disk full: %s", job_id, exc)
-        clear_attempt_files(data_paths(settings)["jobs"] / job_id)  # frees space for the failure record
+        JobFolder.of(data_paths(settings)["jobs"], job_id).clear_attempt()  # frees space for the failure record
         return JOB_DISK_FULL_MESSAGE
     # the traceback goes to the log under the reference, never a numpy message to the user
     return internal_error_message(exc, f"job {job_id}", log)
@@ -121,7 +108,7 @@ def annotate_options(job: Job, settings: Mapping[str, Any], files: JobFiles, wor
     from lane.config import LaneConfig
 
     options = job.options
-    camera = files.fetch(job.id, CAMERA_NAME, work) if options.get("camera") is not None else None
+    camera = files.fetch(job.id, JobFolder.CAMERA, work) if options.get("camera") is not None else None
     return {"config": LaneConfig.from_dict(options.get("config")), "camera": camera,
             "preset": options.get("preset") or settings["PRESET"], "inset": options.get("inset"),
             "display_name": job.input.get("filename"),   # theirs, not our stored name
@@ -175,19 +162,20 @@ def _annotate_whole(job: Job, lease: str, *, settings, store: JobStore, files: J
     from lane.io.video import VideoError
 
     with files.workspace(job.id) as work:
-        clear_attempt_files(work)  # a retry starts clean: no .part files of a killed attempt
+        folder = JobFolder(work)
+        folder.clear_attempt()  # a retry starts clean: no .part files of a killed attempt
         try:  # checked at upload; the schema may have changed since, or the file been replaced
             kwargs = annotate_options(job, settings, files, work)
             check_camera(kwargs["camera"], job.input)
         except ValueError as exc:
             record_failure(store, job.id, lease, f"bad options: {short(exc)}")
             return
-        src = files.fetch(job.id, INPUT_NAME, work)
+        src = files.fetch(job.id, JobFolder.INPUT, work)
         if src is None:
             raise VideoError("the uploaded video is gone")
         try:
-            summary = annotate_video(src, work / VIDEO_NAME, telemetry_json=work / TELEMETRY_JSON,
-                                     telemetry_csv=work / TELEMETRY_CSV, progress=beat.update,
+            summary = annotate_video(src, folder.video, telemetry_json=folder.telemetry_json,
+                                     telemetry_csv=folder.telemetry_csv, progress=beat.update,
                                      should_cancel=beat.lost.is_set, max_duration_s=settings["MAX_DURATION_S"],
                                      **kwargs)
         except Cancelled:
@@ -200,7 +188,7 @@ def _annotate_whole(job: Job, lease: str, *, settings, store: JobStore, files: J
             log.warning("job %s: failed: %s", job.id, exc)
             record_failure(store, job.id, lease, short(exc))
             return
-        for name in RESULTS:
+        for name in JobFolder.RESULTS:
             files.publish(job.id, name, work)
     done, _ = beat.latest()
     if not store.finish(job.id, lease, summary=summary, frames_done=done):

@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 from .errors import CODES
+from .jobs import JobStatus
 
 
 def _error(description: str) -> dict[str, Any]:
@@ -48,7 +49,7 @@ SCHEMAS: dict[str, Any] = {
                      "started_at", "finished_at", "input", "summary", "links"],
         "properties": {
             "id": {"type": "string"},
-            "status": {"type": "string", "enum": ["queued", "running", "done", "failed"]},
+            "status": {"type": "string", "enum": [str(s) for s in JobStatus]},
             "progress": {"type": "number", "minimum": 0, "maximum": 1},
             "frames_done": {"type": "integer"},
             "frames_total": _INT,

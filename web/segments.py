@@ -23,16 +23,8 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
-from .jobrun import (
-    INPUT_NAME,
-    RESULTS,
-    TELEMETRY_CSV,
-    TELEMETRY_JSON,
-    VIDEO_NAME,
-    Beat,
-    annotate_options,
-    short,
-)
+from .jobrun import Beat, annotate_options, short
+from .jobs import JobFolder, JobStatus
 from .store import Job, JobStore
 from .transfer import JobFiles, TransferError
 
@@ -42,11 +34,6 @@ log = logging.getLogger("lane.worker")
 MIN_LAST_SHARE = 0.5
 # SEGMENT_S when unset and there is more than one worker to share the segments, s.
 DEFAULT_SEGMENT_S = 120.0
-
-
-def segment_names(idx: int) -> tuple[str, str]:
-    """The intermediate files of segment ``idx``: its video and its telemetry."""
-    return f"seg-{idx:03d}.mp4", f"seg-{idx:03d}.json"
 
 
 def plan_bounds(frames: int, fps: float, segment_s: float) -> list[tuple[int, int | None]]:
@@ -89,7 +76,7 @@ def advance(job: Job, lease: str, *, settings, store: JobStore, files: JobFiles,
             for idx in range(len(bounds)):
                 enqueue_segment(job.id, idx)
         return
-    if all(s.status == "done" for s in store.segments(job.id)):
+    if all(s.status is JobStatus.DONE for s in store.segments(job.id)):
         merge(job, lease, settings=settings, store=store, files=files, on_gone=on_gone)
         return
     for idx in store.requeue_unfinished(job.id, lease):
@@ -139,11 +126,11 @@ def _annotate_segment(job: Job, seg, *, settings, files: JobFiles, beat: Beat) -
     from lane.annotate import Cancelled, FrameSpan, annotate_video
     from lane.io.video import VideoError
 
-    video, telemetry = segment_names(seg.idx)
+    video, telemetry = JobFolder.segment_names(seg.idx)
     frames = None if seg.end_frame is None else seg.end_frame - seg.start_frame
     with files.workspace(job.id) as work:
         kwargs = annotate_options(job, settings, files, work)
-        src = files.fetch(job.id, INPUT_NAME, work)
+        src = files.fetch(job.id, JobFolder.INPUT, work)
         if src is None:
             raise VideoError("the uploaded video is gone")
         try:
@@ -185,16 +172,17 @@ def merge(job: Job, lease: str, *, settings, store: JobStore, files: JobFiles, o
     try:
         with Beat(store, write, settings["PROGRESS_INTERVAL_S"], f"{job.id[:8]}-join"), \
                 files.workspace(job.id) as work:
-            names = [segment_names(s.idx) for s in segs]
+            names = [JobFolder.segment_names(s.idx) for s in segs]
             videos = [_need(files.fetch(job.id, v, work), v) for v, _ in names]
             tele = [_need(files.fetch(job.id, t, work), t) for _, t in names]
             has_audio = bool(job.input.get("has_audio"))
-            audio = files.fetch(job.id, INPUT_NAME, work) if has_audio else None
-            join_videos(videos, work / VIDEO_NAME, audio_src=audio, audio_copy=job.input.get("audio_codec") == "aac")
+            audio = files.fetch(job.id, JobFolder.INPUT, work) if has_audio else None
+            out = JobFolder(work)
+            join_videos(videos, out.video, audio_src=audio, audio_copy=job.input.get("audio_codec") == "aac")
             extra = joined_extra([s.summary for s in segs], has_audio=has_audio)
-            summary = join_telemetry(tele, fps=float(extra["output"]["fps"]), json_path=work / TELEMETRY_JSON,
-                                     csv_path=work / TELEMETRY_CSV, extra=extra)
-            for name in RESULTS:
+            summary = join_telemetry(tele, fps=float(extra["output"]["fps"]), json_path=out.telemetry_json,
+                                     csv_path=out.telemetry_csv, extra=extra)
+            for name in JobFolder.RESULTS:
                 files.publish(job.id, name, work)
     except KeyboardInterrupt:
         if store.release(job.id, lease):

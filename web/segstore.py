@@ -14,6 +14,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from .jobs import JobStatus
+
 # Like a job: the first run plus one retry, then the whole job fails.
 MAX_SEGMENT_ATTEMPTS = 2
 _JOB_RUNNING = "EXISTS (SELECT 1 FROM jobs WHERE jobs.id = segments.job_id AND jobs.status = 'running')"
@@ -25,7 +27,7 @@ class Segment:
 
     job_id: str
     idx: int
-    status: str
+    status: JobStatus
     start_frame: int
     end_frame: int | None
     frames_done: int
@@ -35,7 +37,7 @@ class Segment:
 
 
 def _segment(row) -> Segment:
-    return Segment(job_id=row["job_id"], idx=row["idx"], status=row["status"], start_frame=row["start_frame"],
+    return Segment(job_id=row["job_id"], idx=row["idx"], status=JobStatus(row["status"]), start_frame=row["start_frame"],
                    end_frame=row["end_frame"], frames_done=row["frames_done"], attempts=row["attempts"],
                    error=row["error"], summary=json.loads(row["summary_json"]) if row["summary_json"] else None)
 

@@ -27,15 +27,14 @@ from dataclasses import dataclass
 from typing import Any
 
 from .db import SCHEMA_VERSION, open_database
+from .jobs import ACTIVE, STATUSES, JobStatus
 from .segstore import SegmentStore
 
-STATUSES = ("queued", "running", "done", "failed")
-ACTIVE = ("queued", "running")
 # A job is run at most this many times: the first run plus one retry after a worker died.
 MAX_ATTEMPTS = 2
 GAVE_UP = "the worker processing this video stopped (twice); giving up"
 
-__all__ = ["ACTIVE", "GAVE_UP", "Job", "JobStore", "MAX_ATTEMPTS", "SCHEMA_VERSION", "STATUSES", "open_store"]
+__all__ = ["ACTIVE", "GAVE_UP", "Job", "JobStatus", "JobStore", "MAX_ATTEMPTS", "SCHEMA_VERSION", "STATUSES", "open_store"]
 
 
 @dataclass(frozen=True)
@@ -43,7 +42,7 @@ class Job:
     """One job record as stored (times are UNIX seconds)."""
 
     id: str
-    status: str
+    status: JobStatus
     created_at: float
     started_at: float | None
     finished_at: float | None
@@ -60,7 +59,7 @@ class Job:
     @property
     def progress(self) -> float:
         """Fraction done, 0..1 (1 only once the job is done)."""
-        if self.status == "done":
+        if self.status is JobStatus.DONE:
             return 1.0
         if not self.frames_total:
             return 0.0
@@ -70,7 +69,7 @@ class Job:
 
 def _job(row: Mapping[str, Any]) -> Job:
     return Job(
-        id=row["id"], status=row["status"], created_at=row["created_at"],
+        id=row["id"], status=JobStatus(row["status"]), created_at=row["created_at"],
         started_at=row["started_at"], finished_at=row["finished_at"],
         heartbeat_at=row["heartbeat_at"], frames_done=row["frames_done"],
         frames_total=row["frames_total"], attempts=row["attempts"], error=row["error"],
@@ -133,13 +132,14 @@ class JobStore(SegmentStore):
         total = self.db.execute("SELECT COUNT(*) AS n FROM jobs").fetchone()["n"]
         return [_job(r) for r in rows], total
 
-    def ids_with_status(self, status: str) -> list[str]:
-        return [r["id"] for r in self.db.execute("SELECT id FROM jobs WHERE status = ?", (status,)).fetchall()]
+    def ids_with_status(self, status: JobStatus) -> list[str]:
+        rows = self.db.execute("SELECT id FROM jobs WHERE status = ?", (str(JobStatus(status)),)).fetchall()
+        return [r["id"] for r in rows]
 
-    def count(self, *statuses: str) -> int:
+    def count(self, *statuses: JobStatus) -> int:
         marks = ",".join("?" * len(statuses))
         return self.db.execute(f"SELECT COUNT(*) AS n FROM jobs WHERE status IN ({marks})",
-                               statuses).fetchone()["n"]
+                               [str(JobStatus(s)) for s in statuses]).fetchone()["n"]
 
     def delete(self, job_id: str) -> bool:
         """Remove the record (and its segments); a worker still running it sees it gone and stops."""

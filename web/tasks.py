@@ -14,14 +14,14 @@ import signal
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 from huey import RedisHuey, SqliteHuey
 from huey.api import Huey, TaskWrapper
 from redis import ConnectionPool
 
-from .jobrun import CAMERA_NAME, INPUT_NAME, TELEMETRY_CSV, TELEMETRY_JSON, VIDEO_NAME, run_job
+from .jobrun import run_job
+from .jobs import JobFolder, JobStatus
 from .settings import data_paths
 from .store import JobStore, open_store
 from .transfer import job_files
@@ -30,9 +30,7 @@ log = logging.getLogger("lane.worker")
 # Redis client limits, s: connecting, and any one reply.
 REDIS_CONNECT_TIMEOUT_S, REDIS_SOCKET_TIMEOUT_S = 2.0, 5.0
 
-# the job folder's file names live in web.jobrun; the views import them from here
-__all__ = ["CAMERA_NAME", "INPUT_NAME", "TELEMETRY_CSV", "TELEMETRY_JSON", "VIDEO_NAME", "JobQueue",
-           "enqueue_orphans", "make_queue", "reclaim_stale_jobs", "remove_expired", "remove_job_files"]
+__all__ = ["JobQueue", "enqueue_orphans", "make_queue", "reclaim_stale_jobs", "remove_expired", "remove_job_files"]
 
 @dataclass(frozen=True)
 class JobQueue:
@@ -75,16 +73,9 @@ def make_huey(settings: Mapping[str, Any]) -> tuple[Huey, str]:
     raise ValueError(f"QUEUE must be empty (SQLite in the data dir) or a redis:// URL, not {url!r}")
 
 
-def job_dir(settings: Mapping[str, Any], job_id: str) -> Path:
-    return data_paths(settings)["jobs"] / job_id
-
-
 def remove_job_files(settings: Mapping[str, Any], job_id: str) -> None:
-    folder = job_dir(settings, job_id)
     # the id comes from our own store, but never let a path step out of the jobs folder
-    if folder.parent != data_paths(settings)["jobs"] or job_id in (".", ".."):
-        raise ValueError(f"bad job id {job_id!r}")
-    shutil.rmtree(folder, ignore_errors=True)
+    shutil.rmtree(JobFolder.of(data_paths(settings)["jobs"], job_id).root, ignore_errors=True)
 
 
 def make_queue(settings: Mapping[str, Any]) -> JobQueue:
@@ -158,7 +149,7 @@ def enqueue_orphans(store: JobStore, queue: JobQueue) -> int:
     """Enqueue queued jobs and segments that have no task in the queue (queue lost, crash mid-upload)."""
     pending = [tuple(t.args) for t in queue.huey.pending() if t.args]
     waiting = {args[0] for args in pending if len(args) == 1}
-    orphans = [i for i in store.ids_with_status("queued") if i not in waiting]
+    orphans = [i for i in store.ids_with_status(JobStatus.QUEUED) if i not in waiting]
     for job_id in orphans:
         queue.enqueue(job_id)  # a duplicate is harmless: the second claim finds it not queued
     segments = [s for s in store.queued_segments() if s not in {a for a in pending if len(a) == 2}]

@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Any, Protocol
 from urllib.parse import quote
 
+from .jobs import JobFolder
 from .settings import data_paths
 from .storage import BLOCK, sha256_file
 
@@ -71,7 +72,7 @@ class SharedDisk:
 
     @contextmanager
     def workspace(self, job_id: str) -> Iterator[Path]:
-        yield self.jobs_dir / job_id
+        yield JobFolder.of(self.jobs_dir, job_id).root
 
     def fetch(self, job_id: str, name: str, folder: Path) -> Path | None:
         path = folder / name
@@ -81,7 +82,7 @@ class SharedDisk:
         pass  # written in place
 
     def discard(self, job_id: str, name: str) -> None:
-        (self.jobs_dir / job_id / name).unlink(missing_ok=True)
+        (JobFolder.of(self.jobs_dir, job_id).root / name).unlink(missing_ok=True)
 
 
 class HttpFiles:

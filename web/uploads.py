@@ -35,9 +35,10 @@ from werkzeug.datastructures import FileStorage
 from werkzeug.utils import secure_filename
 
 from .errors import DISK_FULL_MESSAGE, ApiError, is_disk_full
+from .jobs import JobFolder, JobStatus
 from .services import Services
 from .store import Job
-from .tasks import CAMERA_NAME, INPUT_NAME, remove_job_files
+from .tasks import remove_job_files
 
 log = logging.getLogger("lane.web")
 
@@ -214,8 +215,8 @@ def _describe(path: Path, display_name: str, max_duration_s: float) -> dict[str,
     except VideoError as exc:
         message = str(exc)
         # lane.io.video names the file by its stored name; the user knows it by theirs
-        if message.startswith(INPUT_NAME):
-            message = display_name + message[len(INPUT_NAME):]
+        if message.startswith(JobFolder.INPUT):
+            message = display_name + message[len(JobFolder.INPUT):]
         raise ApiError(415, "unsupported_media_type", message) from exc
     if min(info.width, info.height) < MIN_SIDE_PX:
         raise ApiError(422, "too_small", f"{display_name} is {info.width}x{info.height} px; videos must be at "
@@ -246,15 +247,15 @@ def accept_upload(upload: FileStorage | None, options_text: str | None, *,
     if upload is None:
         raise ApiError(400, "no_file", "no file: send the video as the multipart/form-data field `video`")
     options = parse_options(options_text)
-    if services.store.count("queued") >= settings["MAX_QUEUED"]:
+    if services.store.count(JobStatus.QUEUED) >= settings["MAX_QUEUED"]:
         raise ApiError(503, "queue_full", "too many videos are waiting; try again in a minute",
                        {"Retry-After": "60"})
     names = clean_filename(upload.filename)
     job_id = secrets.token_urlsafe(16)
-    folder = services.jobs_dir / job_id
-    folder.mkdir(parents=False, exist_ok=False)
+    job_folder = JobFolder.of(services.jobs_dir, job_id)
+    job_folder.root.mkdir(parents=False, exist_ok=False)
     try:
-        size = _store_upload(upload, folder / INPUT_NAME)
+        size = _store_upload(upload, job_folder.input)
         if size == 0:
             raise ApiError(400, "empty_file", f"{names['filename']} is empty (0 bytes)")
         if size > settings["MAX_UPLOAD_BYTES"]:
@@ -262,10 +263,10 @@ def accept_upload(upload: FileStorage | None, options_text: str | None, *,
             raise ApiError(413, "too_large", f"{names['filename']} is {size} bytes; the limit is "
                                              f"{settings['MAX_UPLOAD_BYTES']} bytes")
         with gate.probe():
-            meta = _describe(folder / INPUT_NAME, names["filename"], settings["MAX_DURATION_S"])
+            meta = _describe(job_folder.input, names["filename"], settings["MAX_DURATION_S"])
         _check_camera_fits(options, meta)
         if "camera" in options:
-            (folder / CAMERA_NAME).write_text(json.dumps(options["camera"]), encoding="utf-8")
+            job_folder.camera.write_text(json.dumps(options["camera"]), encoding="utf-8")
         input_meta = {**names, "size": size, "content_type": upload.mimetype or None,
                       "duration": meta["duration_s"], "fps": meta["fps"], "width": meta["width"],
                       "height": meta["height"], "frame_count": meta["frame_count"], "codec": meta["codec"],
