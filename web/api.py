@@ -10,13 +10,15 @@ from typing import Any
 from urllib.parse import quote
 
 from flask import Blueprint, current_app, jsonify, request, send_from_directory, url_for
+from werkzeug.http import parse_range_header
 
 from .errors import ApiError
+from .jobs import JobFolder, JobStatus
 from .openapi import openapi_document
 from .services import get_job_or_404, services
 from .settings import WORKER_ALIVE_S
 from .store import Job
-from .tasks import TELEMETRY_CSV, TELEMETRY_JSON, VIDEO_NAME, remove_job_files
+from .tasks import remove_job_files
 from .uploads import accept_upload
 
 bp = Blueprint("api", __name__, url_prefix="/api")
@@ -35,7 +37,7 @@ def _iso(ts: float | None) -> str | None:
 
 def job_links(job: Job) -> dict[str, str]:
     links = {"self": url_for("api.get_job", job_id=job.id), "page": url_for("pages.job", job_id=job.id)}
-    if job.status == "done":
+    if job.status is JobStatus.DONE:
         links.update(
             video=url_for("api.job_video", job_id=job.id),
             download=url_for("api.job_video", job_id=job.id, download=1),
@@ -66,8 +68,28 @@ def job_json(job: Job) -> dict[str, Any]:
     }
 
 
+def _check_range(size: int) -> None:
+    """Answer 416 for a range outside the file; drop a malformed or multi-range header.
+
+    One satisfiable range gets 206 (werkzeug); a ``Range`` that does not parse, or asks for
+    several ranges (a multipart answer werkzeug cannot make), is ignored: the whole file,
+    200, as RFC 9110 allows.
+    """
+    header = request.environ.get("HTTP_RANGE")
+    if not header:
+        return
+    parsed = parse_range_header(header)
+    if parsed is None or parsed.units != "bytes" or len(parsed.ranges) != 1:
+        request.environ.pop("HTTP_RANGE", None)
+        return
+    if size > 0 and parsed.range_for_length(size) is None:
+        raise ApiError(416, "range_not_satisfiable", f"the range {header!r} is outside the file's {size} bytes",
+                       {"Content-Range": f"bytes */{size}"})
+
+
 def _send_result(job: Job, folder: Path, name: str, mimetype: str, suffix: str):
     """Send one result file; with ?download=1 as an attachment named after the upload."""
+    _check_range((folder / name).stat().st_size)
     response = send_from_directory(folder, name, mimetype=mimetype, conditional=True, max_age=0)
     if request.args.get("download") not in (None, "", "0"):
         # both names: Flask's own ASCII fallback turns a non-ASCII name into "-lanes.mp4"
@@ -79,9 +101,9 @@ def _send_result(job: Job, folder: Path, name: str, mimetype: str, suffix: str):
 
 
 def _job_file(job: Job, name: str) -> Path:
-    if job.status != "done":
+    if job.status is not JobStatus.DONE:
         raise ApiError(409, "not_ready", f"job {job.id} is {job.status}; results exist once it is done")
-    folder = services().jobs_dir / job.id
+    folder = JobFolder.of(services().jobs_dir, job.id).root
     if not (folder / name).is_file():
         raise ApiError(404, "result_missing", f"the result file of job {job.id} is gone")
     return folder
@@ -104,8 +126,10 @@ def require_token() -> None:
 @bp.post("/jobs")
 def create_job():
     """Accept a video upload and queue a job for it."""
-    job = accept_upload(request.files.get("video"), request.form.get("options"),
-                        settings=current_app.config, services=services())
+    gate = current_app.extensions["lane.uploads"]
+    with gate.upload():  # taken before the body is read: over the limit costs nothing
+        job = accept_upload(request.files.get("video"), request.form.get("options"),
+                            settings=current_app.config, services=services(), gate=gate)
     body = job_json(job)
     return body, 202, {"Location": body["links"]["self"]}
 
@@ -147,8 +171,8 @@ def delete_job(job_id: str):
 def job_video(job_id: str):
     """Stream the annotated H.264 MP4 (range requests; ?download=1 for an attachment)."""
     job = get_job_or_404(job_id)
-    folder = _job_file(job, VIDEO_NAME)
-    return _send_result(job, folder, VIDEO_NAME, "video/mp4", "-lanes.mp4")
+    folder = _job_file(job, JobFolder.VIDEO)
+    return _send_result(job, folder, JobFolder.VIDEO, "video/mp4", "-lanes.mp4")
 
 
 @bp.get("/jobs/<job_id>/telemetry")
@@ -158,7 +182,7 @@ def job_telemetry(job_id: str):
     fmt = request.args.get("format", "json")
     if fmt not in ("json", "csv"):
         raise ApiError(400, "bad_request", "`format` must be json or csv")
-    name, mimetype = (TELEMETRY_JSON, "application/json") if fmt == "json" else (TELEMETRY_CSV, "text/csv")
+    name, mimetype = (JobFolder.TELEMETRY_JSON, "application/json") if fmt == "json" else (JobFolder.TELEMETRY_CSV, "text/csv")
     folder = _job_file(job, name)
     return _send_result(job, folder, name, mimetype, f"-telemetry.{fmt}")
 
@@ -176,7 +200,7 @@ def health():
         "status": "ok" if workers else "degraded",
         "time": _iso(time.time()),
         "queue": {"backend": svc.queue.backend, "name": current_app.config["QUEUE_NAME"], "depth": depth,
-                  "queued_jobs": svc.store.count("queued"), "running_jobs": svc.store.count("running")},
+                  "queued_jobs": svc.store.count(JobStatus.QUEUED), "running_jobs": svc.store.count(JobStatus.RUNNING)},
         "workers": {"alive": bool(workers), "count": len(workers),
                     "processes": sum(w["processes"] for w in workers),
                     "last_seen": _iso(max((w["seen_at"] for w in workers), default=None))},

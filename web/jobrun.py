@@ -9,12 +9,17 @@ instead: this run then only plans the segments, and the last segment to finish j
 from __future__ import annotations
 
 import logging
+import os
 import secrets
 import threading
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
+from .faults import JOB_DISK_FULL_MESSAGE, internal_error_message, is_disk_full, record_failure
+from .jobs import JobFolder
+from .lifetime import lease_owner
+from .settings import data_paths
 from .store import Job, JobStore
 from .transfer import JobFiles, TransferError
 
@@ -23,13 +28,6 @@ log = logging.getLogger("lane.worker")
 # Longest user-facing error message; the traceback goes to the log.
 MAX_ERROR_CHARS = 300
 
-# File names inside a job's folder (the folder is named by the job id, never by the client).
-INPUT_NAME = "input"
-VIDEO_NAME = "output.mp4"
-TELEMETRY_JSON = "telemetry.json"
-TELEMETRY_CSV = "telemetry.csv"
-CAMERA_NAME = "camera.json"
-RESULTS = (VIDEO_NAME, TELEMETRY_JSON, TELEMETRY_CSV)
 
 
 class Beat:
@@ -83,6 +81,25 @@ def short(exc: BaseException) -> str:
     return text[:MAX_ERROR_CHARS]
 
 
+def check_camera(camera: Path | None, input_meta: Mapping[str, Any]) -> None:
+    """Raise ``ValueError`` (a message for the user) when the calibration cannot fit the video."""
+    if camera is None or not input_meta.get("width") or not input_meta.get("height"):
+        return
+    from lane.geometry.calibration import CameraModel
+
+    CameraModel.load(camera).matrix_for(int(input_meta["width"]), int(input_meta["height"]))
+
+
+def failure_message(exc: Exception, job_id: str, settings: Mapping[str, Any]) -> str:
+    """What the user reads for an unexpected failure: "disk full", or a reference to the log."""
+    if is_disk_full(exc):
+        log.error("job %s: failed, disk full: %s", job_id, exc)
+        JobFolder.of(data_paths(settings)["jobs"], job_id).clear_attempt()  # frees space for the failure record
+        return JOB_DISK_FULL_MESSAGE
+    # the traceback goes to the log under the reference, never a numpy message to the user
+    return internal_error_message(exc, f"job {job_id}", log)
+
+
 def annotate_options(job: Job, settings: Mapping[str, Any], files: JobFiles, work: Path) -> dict[str, Any]:
     """The keyword arguments of ``annotate_video`` for this job (the camera fetched first).
 
@@ -91,7 +108,7 @@ def annotate_options(job: Job, settings: Mapping[str, Any], files: JobFiles, wor
     from lane.config import LaneConfig
 
     options = job.options
-    camera = files.fetch(job.id, CAMERA_NAME, work) if options.get("camera") is not None else None
+    camera = files.fetch(job.id, JobFolder.CAMERA, work) if options.get("camera") is not None else None
     return {"config": LaneConfig.from_dict(options.get("config")), "camera": camera,
             "preset": options.get("preset") or settings["PRESET"], "inset": options.get("inset"),
             "display_name": job.input.get("filename"),   # theirs, not our stored name
@@ -110,7 +127,8 @@ def run_job(job_id: str, *, settings: Mapping[str, Any], store: JobStore, files:
     """
     from . import segments
 
-    lease = secrets.token_hex(8)
+    # the lease names this consumer and job process, so either dying hands the job back at once
+    lease = f"{lease_owner()}{os.getpid()}:{secrets.token_hex(8)}"
     job = store.claim(job_id, lease)
     if job is None:
         log.info("job %s: not queued any more (deleted, or already taken); skipped", job_id)
@@ -133,10 +151,9 @@ def run_job(job_id: str, *, settings: Mapping[str, Any], store: JobStore, files:
     except TransferError as exc:
         log.error("job %s: failed: %s", job_id, exc)
         store.fail(job_id, lease, f"could not move the files between the web app and the worker: {short(exc)}")
-    except Exception as exc:  # a bug, a broken encoder, a calibration that does not fit: this job
-        # fails with a short reason, the traceback goes to the log, the worker lives on
-        log.exception("job %s: failed", job_id)
-        store.fail(job_id, lease, f"processing failed: {short(exc)}")
+    except Exception as exc:  # a bug, a broken encoder, a full disk: this job fails, the worker lives on
+        record_failure(store, job_id, lease, failure_message(exc, job_id, settings),
+                       data_dir=data_paths(settings)["root"])
 
 
 def _annotate_whole(job: Job, lease: str, *, settings, store: JobStore, files: JobFiles, beat: Beat,
@@ -145,17 +162,20 @@ def _annotate_whole(job: Job, lease: str, *, settings, store: JobStore, files: J
     from lane.io.video import VideoError
 
     with files.workspace(job.id) as work:
-        try:
+        folder = JobFolder(work)
+        folder.clear_attempt()  # a retry starts clean: no .part files of a killed attempt
+        try:  # checked at upload; the schema may have changed since, or the file been replaced
             kwargs = annotate_options(job, settings, files, work)
-        except ValueError as exc:  # checked at upload; the config schema may have changed since
-            store.fail(job.id, lease, f"bad options: {short(exc)}")
+            check_camera(kwargs["camera"], job.input)
+        except ValueError as exc:
+            record_failure(store, job.id, lease, f"bad options: {short(exc)}")
             return
-        src = files.fetch(job.id, INPUT_NAME, work)
+        src = files.fetch(job.id, JobFolder.INPUT, work)
         if src is None:
             raise VideoError("the uploaded video is gone")
         try:
-            summary = annotate_video(src, work / VIDEO_NAME, telemetry_json=work / TELEMETRY_JSON,
-                                     telemetry_csv=work / TELEMETRY_CSV, progress=beat.update,
+            summary = annotate_video(src, folder.video, telemetry_json=folder.telemetry_json,
+                                     telemetry_csv=folder.telemetry_csv, progress=beat.update,
                                      should_cancel=beat.lost.is_set, max_duration_s=settings["MAX_DURATION_S"],
                                      **kwargs)
         except Cancelled:
@@ -166,9 +186,9 @@ def _annotate_whole(job: Job, lease: str, *, settings, store: JobStore, files: J
         except VideoError as exc:
             # the user's file: say what is wrong with it, no traceback needed
             log.warning("job %s: failed: %s", job.id, exc)
-            store.fail(job.id, lease, short(exc))
+            record_failure(store, job.id, lease, short(exc))
             return
-        for name in RESULTS:
+        for name in JobFolder.RESULTS:
             files.publish(job.id, name, work)
     done, _ = beat.latest()
     if not store.finish(job.id, lease, summary=summary, frames_done=done):

@@ -9,7 +9,9 @@ Status codes (the API's error table)
     415 ``unsupported_media_type``: ffmpeg cannot open it as a video: random bytes, a
         still image, an audio-only file, an MP4 truncated before its index (``moov``)
     422 ``no_decodable_frames``: it opens as a video but not one frame decodes (e.g. an
-        MP4 whose header survived and whose frame data did not); ``too_long``
+        MP4 whose header survived and whose frame data did not); ``too_long``; ``too_small``
+        (a side under ``MIN_SIDE_PX``)
+    507 ``insufficient_storage``: the data dir's disk is full (nothing is kept)
     503 ``queue_full`` / ``queue_unavailable``
 """
 
@@ -21,8 +23,10 @@ import os
 import secrets
 import subprocess
 import tempfile
+import threading
 import unicodedata
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -30,10 +34,11 @@ from flask import Request, current_app
 from werkzeug.datastructures import FileStorage
 from werkzeug.utils import secure_filename
 
-from .errors import ApiError
+from .errors import DISK_FULL_MESSAGE, ApiError, is_disk_full
+from .jobs import JobFolder, JobStatus
 from .services import Services
 from .store import Job
-from .tasks import CAMERA_NAME, INPUT_NAME, remove_job_files
+from .tasks import remove_job_files
 
 log = logging.getLogger("lane.web")
 
@@ -42,6 +47,42 @@ MAX_NAME_CHARS = 120
 # Opening a file and decoding one frame takes well under a second; a file that needs
 # longer is treated as undecodable rather than holding a request thread.
 DECODE_CHECK_TIMEOUT_S = 20.0
+# Smallest accepted frame side, px: below it there is no road to measure in a dash-cam
+# picture (the pipeline itself runs on any size from 1x1; this keeps users from waiting
+# for a result that cannot mean anything). 422 ``too_small`` names it.
+MIN_SIDE_PX = 64
+# ffmpeg probes and decode checks run at once, at most (2 cores: more only queue for CPU);
+# an upload waits this long for its turn before it is answered 503 busy, s.
+PROBE_CONCURRENCY = 2
+PROBE_WAIT_S = 60.0
+
+
+class UploadGate:
+    """Bounds on uploads in progress (each holds a server thread) and on probes at once."""
+
+    def __init__(self, settings: Mapping[str, Any]):
+        self.slots = threading.BoundedSemaphore(min(settings["MAX_UPLOADS"], max(1, settings["THREADS"] // 2)))
+        self.probes = threading.BoundedSemaphore(PROBE_CONCURRENCY)
+
+    @contextmanager
+    def upload(self) -> Iterator[None]:
+        """Hold an upload slot; 503 ``busy`` at once (before the body is read) when none is free."""
+        if not self.slots.acquire(blocking=False):
+            raise ApiError(503, "busy", "too many uploads at once; try again in a few seconds", {"Retry-After": "5"})
+        try:
+            yield
+        finally:
+            self.slots.release()
+
+    @contextmanager
+    def probe(self) -> Iterator[None]:
+        if not self.probes.acquire(timeout=PROBE_WAIT_S):
+            raise ApiError(503, "busy", "too many uploads are being checked; try again in a minute",
+                           {"Retry-After": "30"})
+        try:
+            yield
+        finally:
+            self.probes.release()
 
 
 class UploadRequest(Request):
@@ -54,7 +95,19 @@ class UploadRequest(Request):
 
     def _get_file_stream(self, total_content_length, content_type, filename=None, content_length=None):
         tmp_dir = current_app.extensions["lane"].tmp_dir
-        return tempfile.NamedTemporaryFile("wb+", dir=tmp_dir, prefix="upload-", suffix=".part")
+        spool = tempfile.NamedTemporaryFile("wb+", dir=tmp_dir, prefix="upload-", suffix=".part")
+        self.__dict__.setdefault("_spools", []).append(spool)
+        return spool
+
+    def close(self) -> None:
+        """Also remove the spooled files of a body whose parsing failed (a full disk, a cut
+        connection): Flask calls this at the end of every request."""
+        super().close()
+        for spool in self.__dict__.pop("_spools", []):
+            try:
+                spool.close()
+            except OSError:
+                pass  # already gone
 
 
 def clean_filename(raw: str | None) -> dict[str, str]:
@@ -139,10 +192,11 @@ def _store_upload(upload: FileStorage, dst: Path) -> int:
     return dst.stat().st_size
 
 
-def _first_frame_decodes(path: Path) -> bool:
-    from lane.io.video import ffmpeg_exe
+def _first_frame_decodes(path: Path, container: str) -> bool:
+    from lane.io.probe import ffmpeg_exe, input_options
 
-    cmd = [ffmpeg_exe(), "-hide_banner", "-nostdin", "-v", "error", "-i", str(path),
+    # the container the probe found, pinned: the check reads the file as the job will
+    cmd = [ffmpeg_exe(), "-hide_banner", "-nostdin", "-v", "error", *input_options(container), "-i", str(path),
            "-map", "0:v:0", "-frames:v", "1", "-f", "framecrc", "-"]
     try:
         proc = subprocess.run(cmd, capture_output=True, timeout=DECODE_CHECK_TIMEOUT_S)
@@ -154,17 +208,20 @@ def _first_frame_decodes(path: Path) -> bool:
 
 def _describe(path: Path, display_name: str, max_duration_s: float) -> dict[str, Any]:
     """Open the stored file; return its metadata or raise the matching ApiError."""
-    from lane.io.video import VideoError, probe_video
+    from lane.io.probe import VideoError, probe_video
 
     try:
         info = probe_video(path)
     except VideoError as exc:
         message = str(exc)
         # lane.io.video names the file by its stored name; the user knows it by theirs
-        if message.startswith(INPUT_NAME):
-            message = display_name + message[len(INPUT_NAME):]
+        if message.startswith(JobFolder.INPUT):
+            message = display_name + message[len(JobFolder.INPUT):]
         raise ApiError(415, "unsupported_media_type", message) from exc
-    if not _first_frame_decodes(path):
+    if min(info.width, info.height) < MIN_SIDE_PX:
+        raise ApiError(422, "too_small", f"{display_name} is {info.width}x{info.height} px; videos must be at "
+                                         f"least {MIN_SIDE_PX} px on each side")
+    if not _first_frame_decodes(path, info.container):
         raise ApiError(422, "no_decodable_frames",
                        f"{display_name} looks like a video ({info.codec}) but not one frame of it decodes")
     if info.duration_s is not None and info.duration_s > max_duration_s:
@@ -173,30 +230,43 @@ def _describe(path: Path, display_name: str, max_duration_s: float) -> dict[str,
     return info.to_dict()
 
 
+def _check_camera_fits(options: Mapping[str, Any], meta: Mapping[str, Any]) -> None:
+    if options.get("camera") is None:
+        return
+    from lane.geometry.calibration import CameraModel
+
+    try:
+        CameraModel.from_dict(options["camera"]).matrix_for(meta["width"], meta["height"])
+    except ValueError as exc:
+        raise ApiError(400, "bad_options", f"`options.camera` does not fit this video: {exc}") from exc
+
+
 def accept_upload(upload: FileStorage | None, options_text: str | None, *,
-                  settings: Mapping[str, Any], services: Services) -> Job:
+                  settings: Mapping[str, Any], services: Services, gate: UploadGate) -> Job:
     """Check an upload, store it under a new job id and enqueue the job."""
     if upload is None:
         raise ApiError(400, "no_file", "no file: send the video as the multipart/form-data field `video`")
     options = parse_options(options_text)
-    if services.store.count("queued") >= settings["MAX_QUEUED"]:
+    if services.store.count(JobStatus.QUEUED) >= settings["MAX_QUEUED"]:
         raise ApiError(503, "queue_full", "too many videos are waiting; try again in a minute",
                        {"Retry-After": "60"})
     names = clean_filename(upload.filename)
     job_id = secrets.token_urlsafe(16)
-    folder = services.jobs_dir / job_id
-    folder.mkdir(parents=False, exist_ok=False)
+    job_folder = JobFolder.of(services.jobs_dir, job_id)
+    job_folder.root.mkdir(parents=False, exist_ok=False)
     try:
-        size = _store_upload(upload, folder / INPUT_NAME)
+        size = _store_upload(upload, job_folder.input)
         if size == 0:
             raise ApiError(400, "empty_file", f"{names['filename']} is empty (0 bytes)")
         if size > settings["MAX_UPLOAD_BYTES"]:
             # the request limit allows for the multipart envelope; the file itself may not
             raise ApiError(413, "too_large", f"{names['filename']} is {size} bytes; the limit is "
                                              f"{settings['MAX_UPLOAD_BYTES']} bytes")
-        meta = _describe(folder / INPUT_NAME, names["filename"], settings["MAX_DURATION_S"])
+        with gate.probe():
+            meta = _describe(job_folder.input, names["filename"], settings["MAX_DURATION_S"])
+        _check_camera_fits(options, meta)
         if "camera" in options:
-            (folder / CAMERA_NAME).write_text(json.dumps(options["camera"]), encoding="utf-8")
+            job_folder.camera.write_text(json.dumps(options["camera"]), encoding="utf-8")
         input_meta = {**names, "size": size, "content_type": upload.mimetype or None,
                       "duration": meta["duration_s"], "fps": meta["fps"], "width": meta["width"],
                       "height": meta["height"], "frame_count": meta["frame_count"], "codec": meta["codec"],
@@ -213,8 +283,10 @@ def accept_upload(upload: FileStorage | None, options_text: str | None, *,
         services.queue.enqueue(job_id)
     except Exception as exc:  # Redis down or the queue file unwritable: the upload cannot be kept
         log.exception("could not enqueue job %s", job_id)
+        remove_job_files(settings, job_id)  # first: frees the space a full disk needs for the delete
         services.store.delete(job_id)
-        remove_job_files(settings, job_id)
+        if is_disk_full(exc):
+            raise ApiError(507, "insufficient_storage", DISK_FULL_MESSAGE) from exc
         raise ApiError(503, "queue_unavailable", "the job queue is not reachable; try again later",
                        {"Retry-After": "30"}) from exc
     return job

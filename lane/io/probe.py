@@ -35,6 +35,17 @@ from pathlib import Path
 _NTSC_RATES = (24000, 30000, 48000, 60000, 120000)
 # Containers ffmpeg opens for still images: an upload of one is not a video.
 _IMAGE_FORMATS = {"image2", "png_pipe", "jpeg_pipe", "bmp_pipe", "webp_pipe", "tiff_pipe", "gif"}
+# The only demuxers ffmpeg may use on an input: self-contained media containers and raw
+# camera streams. Playlists and manifests (dash, hls, concat), image sequences and the like
+# open further files or URLs named inside the upload, so they are never allowed; neither is
+# any protocol but ``file``. Names as ``ffmpeg -demuxers`` lists them (mov covers
+# mp4/m4v/3gp/mj2, matroska covers webm, mpeg is MPEG-PS: .mpg/.vob/.mod camcorders).
+VIDEO_DEMUXERS = ("mov", "matroska", "avi", "mpegts", "mpeg", "flv", "asf", "ogg", "dv", "nut",
+                  "ivf", "h264", "hevc", "m4v", "mpegvideo", "obu", "yuv4mpegpipe")
+# Still-image demuxers that read only their own input: the probe may identify them, so a
+# photo is refused as "a still image", but nothing decodes from them.
+_STILL_PIPES = ("png_pipe", "jpeg_pipe", "bmp_pipe", "webp_pipe", "tiff_pipe", "gif")
+_NOT_ALLOWED = "Format not on whitelist"
 # Variable-rate input is resampled to its base rate only up to this (frames/s).
 MAX_VFR_RATE = 60.0
 
@@ -100,6 +111,19 @@ class VideoInfo:
         }
 
 
+def input_options(container: str | None = None, *, demuxers: tuple[str, ...] = VIDEO_DEMUXERS) -> list[str]:
+    """Return the ffmpeg options that go before ``-i`` for an uploaded file.
+
+    Only the ``file`` protocol and the ``VIDEO_DEMUXERS`` may be used; ``container`` (a
+    ``VideoInfo.container`` from ``probe_video``) pins the demuxer with ``-f`` so decoding
+    reads the file exactly as the probe did.
+    """
+    opts = ["-protocol_whitelist", "file", "-format_whitelist", ",".join(demuxers)]
+    if container:
+        opts += ["-f", container.split(",")[0]]
+    return opts
+
+
 def ffmpeg_exe() -> str:
     """Return the ffmpeg binary bundled with imageio-ffmpeg (or ``IMAGEIO_FFMPEG_EXE``)."""
     import imageio_ffmpeg
@@ -115,7 +139,7 @@ _RE_VIDEO = re.compile(r"Stream #0:\d+[^:]*: Video: (?P<codec>\w+)(?P<rest>.*)$"
 _RE_AUDIO = re.compile(r"Stream #0:\d+[^:]*: Audio: (?P<codec>\w+)", re.M)
 
 
-_RE_SIZE = re.compile(r"(?<![\w.])(\d{2,5})x(\d{2,5})(?![\w.])")
+_RE_SIZE = re.compile(r"(?<![\w.])([1-9]\d{0,4})x([1-9]\d{0,4})(?![\w.])")  # 1x1 up; never a 0x.. tag
 _RE_RATE = re.compile(r"(\d+(?:\.\d+)?)(k?) (fps|tbr)")
 
 
@@ -128,6 +152,15 @@ _RE_ROT_TAG = re.compile(r"^\s*rotate\s*:\s*(-?\d+)", re.M)
 
 def _rate(value: str, kilo: str) -> float:
     return float(value) * (1000.0 if kilo else 1.0)
+
+
+def _unreadable(stderr: str, name: str) -> VideoError:
+    """The error for a file ffmpeg did not open: refused by the allow-list, or unreadable."""
+    if _NOT_ALLOWED in stderr:
+        return VideoError(f"{name} is not a video container this service reads (MP4/MOV, Matroska/WebM, "
+                          "AVI, MPEG-TS/PS, FLV, ...); playlists, manifests and image sequences are refused")
+    last = _last_error_line(stderr)
+    return VideoError(f"{name} is not a readable video ({last})" if last else f"{name} is not a readable video")
 
 
 def parse_ffmpeg_info(stderr: str, *, name: str = "input") -> VideoInfo:
@@ -148,9 +181,7 @@ def parse_ffmpeg_info(stderr: str, *, name: str = "input") -> VideoInfo:
     """
     m_in = _RE_INPUT.search(stderr)
     if m_in is None:
-        last = _last_error_line(stderr)
-        raise VideoError(f"{name} is not a readable video ({last})" if last else
-                         f"{name} is not a readable video")
+        raise _unreadable(stderr, name)
     container = m_in.group("fmt")
     m_v = _RE_VIDEO.search(stderr)
     if m_v is None:
@@ -287,7 +318,8 @@ def probe_video(path: str | os.PathLike, *, timeout_s: float = 30.0) -> VideoInf
         raise VideoError(f"{p.name} is empty")
     try:
         proc = subprocess.run(
-            [ffmpeg_exe(), "-hide_banner", "-nostdin", "-i", str(p)],
+            [ffmpeg_exe(), "-hide_banner", "-nostdin", *input_options(demuxers=VIDEO_DEMUXERS + _STILL_PIPES),
+             "-i", str(p)],
             capture_output=True, timeout=timeout_s,
         )
     except subprocess.TimeoutExpired as exc:
@@ -307,7 +339,7 @@ def count_frames(path: str | os.PathLike, *, decode: bool = False, timeout_s: fl
         False: count packets by demuxing only (fast, exact for intact files).
         True: decode every frame (slow; what a player would show).
     """
-    cmd = [ffmpeg_exe(), "-hide_banner", "-nostdin", "-i", str(path), "-map", "0:v:0"]
+    cmd = [ffmpeg_exe(), "-hide_banner", "-nostdin", *input_options(), "-i", str(path), "-map", "0:v:0"]
     cmd += ["-f", "null", "-"] if decode else ["-c", "copy", "-f", "null", "-"]
     try:
         proc = subprocess.run(cmd, capture_output=True, timeout=timeout_s)
