@@ -45,7 +45,7 @@ import numpy as np
 
 from ..config import TrackingConfig
 from ..geometry.road import RoadGeometry
-from ..result import Departure, Direction, FrameStatus, LineMeasurement, LineType
+from ..result import Departure, Direction, FrameStatus, LaneMeasurement, LineMeasurement, LineType
 
 Fit = tuple[float, float, float]
 
@@ -391,3 +391,16 @@ __all__ = [
     "state_in_view",
     "transition",
 ]
+
+
+def check_update(meas: LaneMeasurement, geometry: RoadGeometry, dt_s: float) -> None:
+    """Raise for what ``LaneTracker.update`` cannot take (the messages name the argument)."""
+    if not isinstance(meas, LaneMeasurement):
+        raise TypeError(f"`meas` must be a LaneMeasurement, got {type(meas).__name__}")
+    if not (isinstance(dt_s, (int, float)) and math.isfinite(dt_s) and dt_s >= 0):
+        raise ValueError(f"`dt_s` must be a finite number >= 0 s, got {dt_s!r}")
+    if not (math.isfinite(geometry.m_per_px) and geometry.m_per_px > 0 and geometry.bev_size[1] >= 2):
+        raise ValueError(
+            f"`geometry` needs m_per_px > 0 and a bird's-eye view at least 2 rows high, "
+            f"got m_per_px={geometry.m_per_px!r}, bev_size={tuple(geometry.bev_size)!r}"
+        )

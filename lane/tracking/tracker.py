@@ -52,6 +52,7 @@ from .model import (
     WIDTH,
     Fit,
     TrackedLane,
+    check_update,
     fits_from_state,
     kalman_correct,
     lane_cost,
@@ -64,21 +65,7 @@ from .model import (
     state_in_view,
     transition,
 )
-from .votes import DepartureMonitor, DirectionVote, LineTypeVote
-
-
-def _check_update(meas: LaneMeasurement, geometry: RoadGeometry, dt_s: float) -> None:
-    """Raise for what ``LaneTracker.update`` cannot take (the messages name the argument)."""
-    if not isinstance(meas, LaneMeasurement):
-        raise TypeError(f"`meas` must be a LaneMeasurement, got {type(meas).__name__}")
-    if not (isinstance(dt_s, (int, float)) and math.isfinite(dt_s) and dt_s >= 0):
-        raise ValueError(f"`dt_s` must be a finite number >= 0 s, got {dt_s!r}")
-    if not (math.isfinite(geometry.m_per_px) and geometry.m_per_px > 0 and geometry.bev_size[1] >= 2):
-        raise ValueError(
-            f"`geometry` needs m_per_px > 0 and a bird's-eye view at least 2 rows high, "
-            f"got m_per_px={geometry.m_per_px!r}, bev_size={tuple(geometry.bev_size)!r}"
-        )
-
+from .votes import DepartureMonitor, DirectionVote, LineTypeVote, voting_curvature
 
 
 class LaneTracker:
@@ -180,7 +167,7 @@ class LaneTracker:
         -------
         TrackedLane
         """
-        _check_update(meas, geometry, dt_s)
+        check_update(meas, geometry, dt_s)
         self._ahead_k = ahead_curvature_per_m
         if self._geometry is not None and geometry is not self._geometry and self._x is not None:
             self._rebase(self._geometry, geometry)
@@ -499,10 +486,7 @@ class LaneTracker:
             offset_m=float(x[OFF]), offset_rate_mps=float(x[RATE]), heading_rad=math.atan(slope),
             curvature_per_m=curvature, radius_m=radius, lane_width_m=float(x[WIDTH]),
             time_to_crossing_s=ttc,
-            # the road ahead votes when it bends more than the road at the car (a curve coming);
-            # leaving a curve is still voted by the near field (fewer class changes on real roads)
-            direction=self._direction.update(
-                self._ahead_k if self._ahead_k is not None and abs(self._ahead_k) > abs(curvature) else curvature),
+            direction=self._direction.update(voting_curvature(curvature, self._ahead_k)),
             departure=departure, confidence=float(min(max(conf, 0.0), 1.0)),
             rejected=tuple(rejected), events=tuple(events), m_per_px=s, frames_predicted=self._n_predicted,
         )

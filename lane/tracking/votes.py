@@ -167,3 +167,15 @@ class LineTypeVote:
             self.kind = LineType.DASHED
         elif self.kind is LineType.DASHED and self.avg > cfg.solid_above:
             self.kind = LineType.SOLID
+
+
+def voting_curvature(near_per_m: float, ahead_per_m: float | None) -> float:
+    """Return the curvature the direction class is voted with, 1/m.
+
+    The road ahead (``ahead_per_m``, from the far field) votes when it bends more than the
+    road at the car (a curve coming); leaving a curve is voted by the near field, which
+    changes the class less often on real roads.
+    """
+    if ahead_per_m is not None and abs(ahead_per_m) > abs(near_per_m):
+        return ahead_per_m
+    return near_per_m
