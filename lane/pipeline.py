@@ -28,6 +28,7 @@ from .io.frames import as_frame
 from .lines.detect import measure_lane
 from .markings.width import marking_lane_width
 from .result import FrameResult, FrameStatus, Line, LineMeasurement
+from .tracking.ahead import AheadTracker
 from .tracking.model import TrackedLane
 from .tracking.tracker import LaneTracker
 
@@ -52,6 +53,7 @@ class LanePipeline:
             measure=functools.partial(measure_lane, config=self.config),
             measure_width=functools.partial(marking_lane_width, cfg=self.config.geometry, tcfg=self.config.threshold),
         )
+        self._ahead = AheadTracker(self.config)   # issue 12: vehicle ahead, ego speed, far field
         self.reset()
 
     @classmethod
@@ -68,6 +70,7 @@ class LanePipeline:
         self._index = 0
         self._view.reset()
         self._tracker.reset()
+        self._ahead.reset()
 
     def process(self, frame: np.ndarray, *, dt_s: float | None = None) -> FrameResult:
         """Measure and track the lane in the next frame.
@@ -94,6 +97,7 @@ class LanePipeline:
         self._index += 1
         if self._view.camera_changed(size):
             self._tracker.reset()
+            self._ahead.reset()
         # 1. road geometry
         geometry = self._view.update(frame, index=index, tracking=self._tracker.is_tracking)
         # 2.-3. marking mask and line search (around the prediction, mapped into this view)
@@ -102,10 +106,16 @@ class LanePipeline:
         if prior[0] is None and prior[1] is None:
             geometry, meas = self._view.fresh_start(frame, geometry, meas)
         # 4.-5. tracking and the decisions (direction, departure, line types)
-        lane = self._tracker.update(meas, geometry=geometry, dt_s=(1.0 / self.fps) if dt_s is None else float(dt_s))
+        dt = (1.0 / self.fps) if dt_s is None else float(dt_s)
+        far = self._ahead.far_curvature(frame, geometry, prior)   # issue 12: the road beyond the view
+        lane = self._tracker.update(meas, geometry=geometry, dt_s=dt,
+                                    ahead_curvature_per_m=None if far is None else far.curvature_per_m)
         self._view.follow(lane, geometry)   # the tracked lines aim the next frame's view
+        result = self._result(index, size, geometry, meas.left, meas.right, lane, meas.debug)
+        # issue 12: the vehicle ahead, the car's own speed, the headway
+        scale = lane.m_per_px / geometry.m_per_px if lane.m_per_px else 1.0
         # (6., drawing, is the caller's: lane.render.hud)
-        return self._result(index, size, geometry, meas.left, meas.right, lane, meas.debug)
+        return self._ahead.update(frame, geometry, result, dt_s=dt, far=far, scale=scale)
 
     def _result(
         self, index, size, geometry, meas_left: LineMeasurement | None, meas_right, lane: TrackedLane, debug

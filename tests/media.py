@@ -160,6 +160,16 @@ def encode_frames(path, frames, *, fps: float) -> Path:
     return path
 
 
+def make_drive_clip(path, *, size: tuple[int, int] = (480, 270), frames: int = 150, fps: float = 25,
+                    speed_mps=25.0, lead_distance_m=None, **road) -> Path:
+    """Encode ``tests.synthetic.drive`` (a lead vehicle at known distances) as H.264 MP4."""
+    from tests.synthetic import SyntheticRoad, drive
+
+    spec = SyntheticRoad(width_px=size[0], height_px=size[1], supersample=1, **road)
+    pictures = [f for f, _ in drive(spec, frames, speed_mps=speed_mps, fps=fps, lead_distance_m=lead_distance_m)]
+    return encode_frames(path, pictures, fps=fps)
+
+
 def truncate_file(src, dst, keep: float) -> Path:
     """Copy the first ``keep`` fraction (0..1) of the bytes of ``src`` to ``dst``."""
     data = Path(src).read_bytes()

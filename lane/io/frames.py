@@ -110,4 +110,15 @@ def drawable(frame: object) -> Frame:
     return frame if isinstance(frame, (BgrFrame, I420Frame)) else BgrFrame(frame)
 
 
-__all__ = ["BgrFrame", "Frame", "I420Frame", "as_frame", "drawable"]
+def gray_plane(frame) -> np.ndarray:
+    """The whole frame's lightness as one (H, W) uint8 plane, cheaply: an I420 frame's Y
+    plane as it is (limited range: use relative steps on it), a BGR frame converted to
+    gray, a 2-D array as it is."""
+    if isinstance(frame, I420Frame):
+        return frame.y
+    if isinstance(frame, BgrFrame):
+        return frame.gray(0)
+    return cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY) if frame.ndim == 3 else frame
+
+
+__all__ = ["BgrFrame", "Frame", "I420Frame", "as_frame", "drawable", "gray_plane"]

@@ -183,9 +183,13 @@ def _panel_layout(text: HudText, sc: _Scale, w: int, h: int):
     status_thick = max(1, round(2.2 * sc.font / 0.62))
     rows = [(text.title, title_font, title_thick, WHITE)]
     rows += [(b, sc.font, sc.thick, WHITE) for b in (text.radius, text.offset, text.lines)]
+    if text.ahead:
+        rows.append((text.ahead, sc.font, sc.thick, WHITE))
     rows.append((text.status, sc.font * 1.1, status_thick, LEVEL_COLOURS[text.level]))
     if text.note:
         rows.append((text.note, sc.font * 0.9, sc.thick, AMBER))
+    if text.alert:
+        rows.append((text.alert, sc.font * 1.1, status_thick, RED if text.alert.isupper() else AMBER))
     sizes = [cv2.getTextSize(r[0], FONT, r[1], r[2])[0] for r in rows]
     arrow = round(2.6 * sc.line_px)
     pitch = [round(sz[1] * 1.75) for sz in sizes]
@@ -335,6 +339,25 @@ def _draw_inset(frame, result: FrameResult, sc: _Scale, frac: float) -> None:
     _paste(frame, x0, y0, canvas)
 
 
+def _draw_vehicles(frame, result: FrameResult, sc: _Scale) -> None:
+    """Box the vehicles ahead; label the ego-lane one with its distance."""
+    cars = ([result.vehicle_ahead] if result.vehicle_ahead is not None else []) + list(result.vehicles_beside)
+    for i, car in enumerate(cars):
+        ego = i == 0 and result.vehicle_ahead is not None
+        colour = RED if (ego and result.forward_collision_warning) else (AMBER if ego else GREY)
+        x0, y0, x1, y1 = (int(round(v)) for v in car.box)
+        thick = max(1, round((3 if ego else 1) * sc.s))
+        for plane, shift, ch in frame.planes:
+            cv2.rectangle(plane, (x0 >> shift, y0 >> shift), (x1 >> shift, y1 >> shift), _plane_colour(colour, ch),
+                          max(1, thick >> shift))
+        if ego:
+            label = f"Vehicle ahead {car.distance_m:.0f} m"
+            org = (max(0, x0), max(int(sc.line_px), y0 - sc.pad // 2))
+            plane, _shift, ch = frame.planes[0]
+            ink = WHITE if ch is None else 235   # white on the BGR frame, bright luma on I420
+            cv2.putText(plane, label, org, FONT, sc.font * 0.9, ink, sc.thick, cv2.LINE_8)
+
+
 def draw_hud(frame, result: FrameResult, *, cfg: HudConfig | None = None, text: HudText | None = None):
     """Draw the lane, lines, panel and inset onto ``frame`` in place.
 
@@ -374,6 +397,7 @@ def draw_hud(frame, result: FrameResult, *, cfg: HudConfig | None = None, text: 
     for ln, colour in ((result.left, (60, 60, 255)), (result.right, (255, 120, 40))):
         if ln is not None and result.detected:
             _draw_line(frame, ln, colour, thick)
+    _draw_vehicles(frame, result, sc)
     if cfg.inset:
         _draw_inset(frame, result, sc, cfg.inset_width_frac)
     _draw_panel(frame, text, sc, cfg.panel_keep)

@@ -49,6 +49,8 @@ class HudText:
     level: str
     note: str
     direction: Direction
+    ahead: str = ""        # "Speed: 90 km/h  Headway: 1.4 s" (held like the numbers)
+    alert: str = ""        # "FORWARD COLLISION WARNING" / "Following too closely" (never held)
 
 
 def radius_text(radius_m: float | None) -> str:
@@ -84,6 +86,13 @@ def lines_text(left: Line | None, right: Line | None) -> str:
     return f"Lines: {one(left)} | {one(right)}"
 
 
+def ahead_text(speed_mps: float | None, headway_s: float | None) -> str:
+    """Format speed and headway: ``"Speed: 90 km/h  Headway: 1.4 s"`` (dashes when unmeasured)."""
+    speed = "--" if speed_mps is None else f"{speed_mps * 3.6:.0f} km/h"
+    head = "" if headway_s is None else f"  Headway: {headway_s:.1f} s"
+    return f"Speed: {speed}{head}"
+
+
 def hud_text(result: FrameResult) -> HudText:
     """Choose every word of the panel for one frame (pure)."""
     status = result.status
@@ -108,7 +117,14 @@ def hud_text(result: FrameResult) -> HudText:
         note = ""
     detected = result.detected
     direction = result.direction if detected else Direction.UNKNOWN
+    if result.forward_collision_warning:
+        alert = "FORWARD COLLISION WARNING"
+    elif result.following_too_closely:
+        alert = "Following too closely"
+    else:
+        alert = ""
     return HudText(
+        ahead=ahead_text(result.speed_mps, result.headway_s), alert=alert,
         title=TITLES[direction],
         # numbers without a lane would be stale: show dashes
         radius=radius_text(result.radius_m if detected else None),
@@ -134,8 +150,8 @@ class NumberHold:
     def __call__(self, text: HudText) -> HudText:
         shown = self._shown
         if (shown is not None and self._age + 1 < self.frames
-                and (text.title, text.lines, text.status, text.level, text.note, text.direction)
-                == (shown.title, shown.lines, shown.status, shown.level, shown.note, shown.direction)):
+                and (text.title, text.lines, text.status, text.level, text.note, text.direction, text.alert)
+                == (shown.title, shown.lines, shown.status, shown.level, shown.note, shown.direction, shown.alert)):
             self._age += 1
             return shown
         self._shown, self._age = text, 0

@@ -52,6 +52,7 @@ from .model import (
     WIDTH,
     Fit,
     TrackedLane,
+    check_update,
     fits_from_state,
     kalman_correct,
     lane_cost,
@@ -64,21 +65,7 @@ from .model import (
     state_in_view,
     transition,
 )
-from .votes import DepartureMonitor, DirectionVote, LineTypeVote
-
-
-def _check_update(meas: LaneMeasurement, geometry: RoadGeometry, dt_s: float) -> None:
-    """Raise for what ``LaneTracker.update`` cannot take (the messages name the argument)."""
-    if not isinstance(meas, LaneMeasurement):
-        raise TypeError(f"`meas` must be a LaneMeasurement, got {type(meas).__name__}")
-    if not (isinstance(dt_s, (int, float)) and math.isfinite(dt_s) and dt_s >= 0):
-        raise ValueError(f"`dt_s` must be a finite number >= 0 s, got {dt_s!r}")
-    if not (math.isfinite(geometry.m_per_px) and geometry.m_per_px > 0 and geometry.bev_size[1] >= 2):
-        raise ValueError(
-            f"`geometry` needs m_per_px > 0 and a bird's-eye view at least 2 rows high, "
-            f"got m_per_px={geometry.m_per_px!r}, bev_size={tuple(geometry.bev_size)!r}"
-        )
-
+from .votes import DepartureMonitor, DirectionVote, LineTypeVote, voting_curvature
 
 
 class LaneTracker:
@@ -108,6 +95,7 @@ class LaneTracker:
         self._missed = [0, 0]              # consecutive frames each side was not accepted
         self._reject_streak = 0            # consecutive frames a self-consistent pair was refused
         self._direction = DirectionVote(self.cfg)
+        self._ahead_k: float | None = None
         self._departure = DepartureMonitor(self.cfg)
         self._types = [LineTypeVote(), LineTypeVote()]
         self._fq_dt = -1.0  # cache key of (F, Q, F.T)
@@ -159,7 +147,8 @@ class LaneTracker:
         drop = self.cfg.prior_drop_frames
         return (None if self._missed[0] >= drop else left), (None if self._missed[1] >= drop else right)
 
-    def update(self, meas: LaneMeasurement, *, geometry: RoadGeometry, dt_s: float) -> TrackedLane:
+    def update(self, meas: LaneMeasurement, *, geometry: RoadGeometry, dt_s: float,
+               ahead_curvature_per_m: float | None = None) -> TrackedLane:
         """Fold one frame's measurement into the track.
 
         Parameters
@@ -170,12 +159,16 @@ class LaneTracker:
             The bird's-eye geometry the fits are expressed in.
         dt_s : float
             Time since the previous frame, s (>= 0; 0 for a repeated still).
+        ahead_curvature_per_m : float, optional
+            Curvature of the road beyond the near field (``lines.farfield``); when given and
+            stronger than the curvature at the car, the direction is voted with it (a curve ahead).
 
         Returns
         -------
         TrackedLane
         """
-        _check_update(meas, geometry, dt_s)
+        check_update(meas, geometry, dt_s)
+        self._ahead_k = ahead_curvature_per_m
         if self._geometry is not None and geometry is not self._geometry and self._x is not None:
             self._rebase(self._geometry, geometry)
         self._geometry = geometry
@@ -492,7 +485,8 @@ class LaneTracker:
             left_type=types[0], right_type=types[1],
             offset_m=float(x[OFF]), offset_rate_mps=float(x[RATE]), heading_rad=math.atan(slope),
             curvature_per_m=curvature, radius_m=radius, lane_width_m=float(x[WIDTH]),
-            time_to_crossing_s=ttc, direction=self._direction.update(curvature),
+            time_to_crossing_s=ttc,
+            direction=self._direction.update(voting_curvature(curvature, self._ahead_k)),
             departure=departure, confidence=float(min(max(conf, 0.0), 1.0)),
             rejected=tuple(rejected), events=tuple(events), m_per_px=s, frames_predicted=self._n_predicted,
         )

@@ -1,0 +1,220 @@
+"""Ego speed from the road's motion in the bird's-eye view (phase correlation).
+
+The bird's-eye view is metric (``RoadGeometry.m_per_px`` across and along the road), so
+when the car drives ``v * dt`` metres the road in it slides ``v * dt / m_per_px`` px
+towards the bottom row. The shift between two frames is measured by phase correlation
+on a strip of the nearest road (``MotionConfig.strip_length_m`` long, across the ego lane
+and its two lines): dashes, road texture and patches all move with the road; each column's
+and each row's mean are removed first, so solid lines, the lateral road profile and the
+light falling off with distance (which do not move along) do not pull the peak to zero.
+
+Nothing to measure (no texture, a weak peak, a sideways or too large shift, a changed
+view) gives ``None``: never a speed from a prior.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections import deque
+
+import cv2
+import numpy as np
+
+from ..config import MotionConfig
+from ..geometry.road import RoadGeometry, bev_y_at_distance
+from ..io.frames import gray_plane
+
+
+@functools.lru_cache(maxsize=8)
+def _strip_maps(geometry: RoadGeometry, half_width_m: float, length_m: float, across_m: float):
+    """Remap tables (fixed point) of the road strip and its Hanning window.
+
+    Rows are the bird's-eye rows (``m_per_px`` along the road: the shift is measured in
+    them); columns are ``across_m`` apart (the motion is along the road, so coarser
+    columns lose nothing and halve the cost).
+    """
+    _bw, bh = geometry.bev_size
+    k = max(across_m, geometry.m_per_px) / geometry.m_per_px      # bird's-eye px per strip column
+    cols = cv2.getOptimalDFTSize(max(8, round(2 * half_width_m / (k * geometry.m_per_px))))
+    rows = cv2.getOptimalDFTSize(max(8, min(bh, round(length_m / geometry.m_per_px))))
+    u = geometry.camera_x_px + k * (np.arange(cols, dtype=np.float64)[None, :] - cols / 2.0)
+    v = (bh - 1.0) - np.arange(rows, dtype=np.float64)[::-1, None]
+    hm = geometry.image_from_bev
+    den = hm[2, 0] * u + hm[2, 1] * v + hm[2, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mx = ((hm[0, 0] * u + hm[0, 1] * v + hm[0, 2]) / den).astype(np.float32)
+        my = ((hm[1, 0] * u + hm[1, 1] * v + hm[1, 2]) / den).astype(np.float32)
+    bad = ~np.isfinite(mx) | ~np.isfinite(my)
+    mx[bad] = -1.0
+    my[bad] = -1.0
+    m1, m2 = cv2.convertMaps(mx, my, cv2.CV_16SC2)
+    window = cv2.createHanningWindow((cols, rows), cv2.CV_32F)
+    window.setflags(write=False)
+    return m1, m2, window, rows, k * geometry.m_per_px
+
+
+def road_strip_bev(frame, geometry: RoadGeometry, *, cfg: MotionConfig) -> np.ndarray:
+    """The nearest road as a bird's-eye strip: (rows, cols) float32 luma, bottom row nearest.
+
+    Parameters
+    ----------
+    frame : BgrFrame or I420Frame (or an (H, W, 3) uint8 BGR / (H, W) gray array)
+    geometry : RoadGeometry
+    cfg : MotionConfig
+    """
+    m1, m2, *_ = _strip_maps(geometry, cfg.strip_half_width_m, cfg.strip_length_m, cfg.strip_m_per_px)
+    plane = gray_plane(frame)
+    strip = cv2.remap(plane, m1, m2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return strip.astype(np.float32)
+
+
+def prepare_strip(strip: np.ndarray, *, cfg: MotionConfig, rows: int | None = None) -> np.ndarray | None:
+    """The nearest ``rows`` of a strip ready to correlate, or None without texture.
+
+    Smoothed first: per-frame sensor noise (and noise a video encoder copies from frame to
+    frame, which does not move with the road) must not count as texture. Then column
+    means (solid lines, the lateral profile) and row means (light falling off with
+    distance, haze), which do not move with the road, are removed. Fewer rows when a
+    vehicle stands in the strip: only road is compared.
+    """
+    part = strip if rows is None or rows >= strip.shape[0] else strip[strip.shape[0] - rows:]
+    a = cv2.GaussianBlur(part, (0, 0), cfg.smooth_px)
+    a -= a.mean(axis=0, keepdims=True)
+    a -= a.mean(axis=1, keepdims=True)
+    if float(a.std()) < cfg.min_texture:
+        return None
+    return a
+
+
+def strip_spectrum(prepared: np.ndarray) -> np.ndarray:
+    """Hanning-windowed spectrum (complex, 2 channels) of a prepared strip."""
+    return cv2.dft(prepared * _window(*prepared.shape), flags=cv2.DFT_COMPLEX_OUTPUT)
+
+
+@functools.lru_cache(maxsize=64)
+def _window(rows: int, cols: int) -> np.ndarray:
+    w = cv2.createHanningWindow((cols, rows), cv2.CV_32F)
+    w.setflags(write=False)
+    return w
+
+
+def _peak_offset(c_m: float, c_0: float, c_p: float) -> float:
+    """Sub-px peak position from three samples (parabola through them)."""
+    den = c_m - 2.0 * c_0 + c_p
+    return 0.0 if abs(den) < 1e-12 else float(np.clip(0.5 * (c_m - c_p) / den, -0.5, 0.5))
+
+
+def road_motion(previous, current, geometry: RoadGeometry, *, cfg: MotionConfig) -> tuple[float, float, float]:
+    """Shift of the road between two strip spectra: (along_m, across_m, peak response).
+
+    ``along_m`` > 0: the road moved towards the car (the car drove forward). The peak of
+    the phase correlation is refined to a fraction of a px by a parabola through its
+    neighbours along each axis; the response is the normalised correlation at the peak (0..1).
+    """
+    # Plain (unwhitened) cross-correlation: whitening lifts the per-frame sensor noise as
+    # much as the road's own pattern, and measured worse on dashed roads (max error 15 %
+    # vs 9 % a frame pair).
+    cross = cv2.mulSpectrums(current, previous, 0, conjB=True)
+    surf = cv2.idft(cross, flags=cv2.DFT_REAL_OUTPUT | cv2.DFT_SCALE)
+    rows, cols = surf.shape
+    iy, ix = np.unravel_index(int(np.argmax(surf)), surf.shape)
+    c0 = float(surf[iy, ix])
+    # normalised by the strips' energies (Parseval: sum |F|^2 = n sum x^2)
+    n = rows * cols
+    energy = math.sqrt(float((cv2.magnitude(current[..., 0], current[..., 1]) ** 2).sum())
+                       * float((cv2.magnitude(previous[..., 0], previous[..., 1]) ** 2).sum())) / n
+    response = c0 / energy if energy > 0 else 0.0
+    dy = iy + _peak_offset(float(surf[(iy - 1) % rows, ix]), c0, float(surf[(iy + 1) % rows, ix]))
+    dx = ix + _peak_offset(float(surf[iy, (ix - 1) % cols]), c0, float(surf[iy, (ix + 1) % cols]))
+    dy = dy - rows if dy > rows / 2 else dy
+    dx = dx - cols if dx > cols / 2 else dx
+    *_, across_m = _strip_maps(geometry, cfg.strip_half_width_m, cfg.strip_length_m, cfg.strip_m_per_px)
+    return dy * geometry.m_per_px, dx * across_m, float(response)
+
+
+def refine_shift(pa: np.ndarray, pb: np.ndarray, along_px: float, geometry: RoadGeometry, *,
+                 cfg: MotionConfig) -> float | None:
+    """Refine a shift (rows) on the rows both prepared strips see, or None.
+
+    A feature near the window's edge is weighted differently in the two windowed strips,
+    which biases the first estimate (measured: up to 15 % as a dash enters or leaves). The
+    strips are aligned by its whole-px part and the rest is measured between the rows both
+    see, each windowed alike (measured on rendered drives: p95 error 4.5 % against 6.1 %
+    for a parabola through the aligned correlation at three whole shifts).
+    """
+    k = int(round(along_px))
+    n = pa.shape[0]
+    if k == 0 or n - abs(k) < 16:
+        return None
+    x, y = (pa[:n - k], pb[k:]) if k > 0 else (pa[-k:], pb[:n + k])
+    rest, _, _ = road_motion(strip_spectrum(np.ascontiguousarray(x)), strip_spectrum(np.ascontiguousarray(y)),
+                             geometry, cfg=cfg)
+    if abs(rest) > 2 * geometry.m_per_px:
+        return None               # the refinement disagrees: keep the first answer
+    return k + rest / geometry.m_per_px
+
+
+class SpeedEstimator:
+    """Per-frame speed from consecutive strips, median over ``smooth_frames``.
+
+    The one state of the motion stage: the previous strip (with its geometry: a re-aimed
+    view breaks the pair, that frame has no speed) and the last speeds.
+    """
+
+    def __init__(self, cfg: MotionConfig):
+        self.cfg = cfg
+        self.reset()
+
+    def reset(self) -> None:
+        self._prev: np.ndarray | None = None
+        self._prev_geometry: RoadGeometry | None = None
+        self._recent: deque[tuple[int, float, float]] = deque(maxlen=max(1, self.cfg.smooth_frames))
+        self._frame = 0
+
+    def update(self, frame, geometry: RoadGeometry, *, dt_s: float, clear_m: float | None = None):
+        """Return ``(speed_mps or None, confidence 0..1)`` for this frame.
+
+        ``clear_m``: road distance of the nearest vehicle in the ego lane (its rows are left
+        out of the strip).
+        """
+        cfg = self.cfg
+        self._frame += 1
+        strip = road_strip_bev(frame, geometry, cfg=cfg)
+        rows = strip.shape[0]
+        if clear_m is not None:
+            rows = int((geometry.bev_size[1] - 1) - bev_y_at_distance(clear_m - 1.0, geometry))
+        if rows * geometry.m_per_px < cfg.min_strip_m:
+            rows = 0              # a vehicle close ahead hides the road: nothing to measure
+        rows = min(rows, strip.shape[0])
+        prev, same = self._prev, self._prev_geometry is geometry
+        cur = prepare_strip(strip, cfg=cfg, rows=rows) if rows > 0 else None
+        cur_spec = None if cur is None else strip_spectrum(cur)
+        self._prev, self._prev_geometry = (strip, rows, cur, cur_spec), geometry
+        raw = None
+        if prev is not None and same and dt_s > 0 and cur is not None:
+            p_strip, p_rows, p_a, p_spec = prev
+            if p_rows != rows or p_a is None:   # a vehicle moved the cut: the same rows of both
+                p_a = prepare_strip(p_strip, cfg=cfg, rows=rows)
+                p_spec = None if p_a is None else strip_spectrum(p_a)
+            if p_a is not None:
+                along, across, response = road_motion(p_spec, cur_spec, geometry, cfg=cfg)
+                fine = refine_shift(p_a, cur, along / geometry.m_per_px, geometry, cfg=cfg)
+                if fine is not None:
+                    along = fine * geometry.m_per_px
+                v = along / dt_s
+                if response >= cfg.min_response and abs(across) <= cfg.max_lateral_m and 0.0 <= v <= cfg.max_speed_mps:
+                    raw = (v, response)
+        if raw is not None:
+            self._recent.append((self._frame, raw[0], raw[1]))
+        fresh = [(v, r) for f, v, r in self._recent if self._frame - f < 2 * cfg.smooth_frames]
+        if raw is None or not fresh:
+            return None, 0.0
+        speeds = sorted(v for v, _ in fresh)
+        speed = speeds[len(speeds) // 2] if len(speeds) % 2 else 0.5 * (speeds[len(speeds) // 2 - 1] + speeds[len(speeds) // 2])
+        spread = (speeds[-1] - speeds[0]) / max(speed, 1.0) if len(speeds) > 1 else 0.5
+        conf = min(1.0, raw[1] / (4 * cfg.min_response)) * math.exp(-spread)
+        return float(speed), float(np.clip(conf, 0.0, 1.0))
+
+
+__all__ = ["SpeedEstimator", "prepare_strip", "refine_shift", "road_motion", "road_strip_bev", "strip_spectrum"]
