@@ -120,6 +120,9 @@ def road_strip(frame, geometry: RoadGeometry, fits, *, cfg: VehicleConfig):
     """
     ys, dist, bev_y = _rows(geometry, cfg.min_distance_m, cfg.max_distance_m)
     n = max(2, cfg.samples_per_lane)
+    if len(ys) == 0:   # a frame too small to hold one road row in range: nothing to sample
+        empty = np.zeros((0, 3 * n), np.float32)
+        return empty, ys, dist, empty, 0.0
     k = (np.arange(3 * n, dtype=np.float64) + 0.5) / n - 1.5      # lane widths from the ego centre
     centre, width = _lane_frame(geometry, bev_y, fits, cfg.default_lane_width_m)
     bx = centre[:, None] + k[None, :] * width[:, None]
