@@ -87,9 +87,19 @@ def prepare_strip(strip: np.ndarray, *, cfg: MotionConfig, rows: int | None = No
     return a
 
 
-def strip_spectrum(prepared: np.ndarray) -> np.ndarray:
-    """Hanning-windowed spectrum (complex, 2 channels) of a prepared strip."""
-    return cv2.dft(prepared * _window(*prepared.shape), flags=cv2.DFT_COMPLEX_OUTPUT)
+def strip_spectrum(prepared: np.ndarray, *, padded: bool = False) -> np.ndarray:
+    """Hanning-windowed spectrum (complex, 2 channels) of a prepared strip.
+
+    ``padded``: zeros are added below the windowed rows up to a length OpenCV's DFT handles
+    fast (an overlap of a prime number of rows costs 10x); the windowed strip ends in zeros,
+    so the padding adds no edge and only room against wrap-around.
+    """
+    windowed = prepared * _window(*prepared.shape)
+    if padded:
+        extra = cv2.getOptimalDFTSize(windowed.shape[0]) - windowed.shape[0]
+        if extra:
+            windowed = cv2.copyMakeBorder(windowed, 0, extra, 0, 0, cv2.BORDER_CONSTANT, value=0.0)
+    return cv2.dft(windowed, flags=cv2.DFT_COMPLEX_OUTPUT)
 
 
 @functools.lru_cache(maxsize=64)
@@ -97,6 +107,15 @@ def _window(rows: int, cols: int) -> np.ndarray:
     w = cv2.createHanningWindow((cols, rows), cv2.CV_32F)
     w.setflags(write=False)
     return w
+
+
+@functools.lru_cache(maxsize=256)
+def _fast_dft_rows(n: int) -> int:
+    """The largest length <= ``n`` that OpenCV's DFT handles fast (a product of 2, 3, 5)."""
+    m = n
+    while m > 1 and cv2.getOptimalDFTSize(m) != m:
+        m -= 1
+    return m
 
 
 def _peak_offset(c_m: float, c_0: float, c_p: float) -> float:
@@ -148,8 +167,8 @@ def refine_shift(pa: np.ndarray, pb: np.ndarray, along_px: float, geometry: Road
     if k == 0 or n - abs(k) < 16:
         return None
     x, y = (pa[:n - k], pb[k:]) if k > 0 else (pa[-k:], pb[:n + k])
-    rest, _, _ = road_motion(strip_spectrum(np.ascontiguousarray(x)), strip_spectrum(np.ascontiguousarray(y)),
-                             geometry, cfg=cfg)
+    rest, _, _ = road_motion(strip_spectrum(np.ascontiguousarray(x), padded=True),
+                             strip_spectrum(np.ascontiguousarray(y), padded=True), geometry, cfg=cfg)
     if abs(rest) > 2 * geometry.m_per_px:
         return None               # the refinement disagrees: keep the first answer
     return k + rest / geometry.m_per_px
@@ -186,7 +205,7 @@ class SpeedEstimator:
             rows = int((geometry.bev_size[1] - 1) - bev_y_at_distance(clear_m - 1.0, geometry))
         if rows * geometry.m_per_px < cfg.min_strip_m:
             rows = 0              # a vehicle close ahead hides the road: nothing to measure
-        rows = min(rows, strip.shape[0])
+        rows = _fast_dft_rows(min(rows, strip.shape[0])) if rows > 0 else 0
         prev, same = self._prev, self._prev_geometry is geometry
         cur = prepare_strip(strip, cfg=cfg, rows=rows) if rows > 0 else None
         cur_spec = None if cur is None else strip_spectrum(cur)
