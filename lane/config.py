@@ -248,6 +248,16 @@ class VehicleConfig:
     edge_contrast: float = 0.08          # a side edge steps by this fraction of the road level
     min_edge_frac: float = 0.4           # both sides need an edge on this share of the rows (vertical sides)
     max_candidates: int = 4              # contact rows tried per lane, nearest first: bounds the cost
+    min_symmetry: float = 0.15           # side-edge gradients mirrored about the body's axis correlate this much (trees, barriers do not)
+    lights_enabled: bool = True          # night: a pair of lit red tail lights at one height (lane/vehicles/lights.py)
+    light_min_cr: int = 28               # red: chroma Cr this far above neutral (128)...
+    light_hue_ratio: float = 1.4         # ...and (Cr - 128) over |Cb - 128| above this (sodium orange is ~0.7)
+    light_lit_ratio: float = 1.8         # lit: the lamp's peak gray over its surround's median (unlit day lamps ~1.2)
+    light_min_gray: float = 70.0         # and at least this gray level
+    light_spacing_m: tuple = (1.0, 1.9)  # lamp centres of a 1.4-2.0 m wide car
+    light_nominal_spacing_m: float = 1.45   # distance from the spacing when no contact row is seen (+-25 %: low confidence)
+    light_height_m: tuple = (0.35, 1.5)  # lamp height above the road
+    light_max_blobs: int = 24            # red blobs paired at most (the biggest): bounds the cost
     confirm_hits: int = 3                # detections before a track is reported (one dark frame is not a car)
     max_coast_frames: int = 3            # a confirmed track bridges this many misses (0.12 s), as predicted
     gate_m: float = 2.5                  # a detection joins a track within this distance of its prediction...

@@ -59,6 +59,26 @@ class Vehicle:
     clearance_m: float = 0.3          # height of the dark band (tyres, shadow) under the body
     body_bgr: tuple = (70, 60, 55)
     lights_on: bool = False           # tail lights lit (night)
+    shadow_m: float = 0.0             # its cast shadow on the road beside it, this wide (> 0 right, < 0 left)
+
+
+@dataclass(frozen=True)
+class Lamp:
+    """A light source seen at night (not dimmed by ``scene_gain``): a bright disc with a glow.
+
+    At (X, Z) metres on the road plane, ``up_m`` above it; ``radius_m`` of the disc (its
+    image size follows the distance). ``up_m`` = 0 with ``flat`` draws a streak lying on the
+    road (a reflection on a wet road), ``stretch`` times as long (in the image rows) as wide.
+    """
+
+    x_m: float
+    z_m: float
+    up_m: float = 0.6
+    radius_m: float = 0.09
+    bgr: tuple = (255, 255, 255)
+    glow: float = 2.5                 # halo radius in disc radii (0: none)
+    flat: bool = False
+    stretch: float = 4.0
 
 
 @dataclass(frozen=True)
@@ -96,6 +116,8 @@ class SyntheticRoad:
     bend_at_m: float | None = None     # straight up to here, then ``curvature_per_m`` (None: curved from the car)
     vehicles: tuple = ()               # ``Vehicle``s standing on the road
     scene_gain: float = 1.0            # < 1 darkens the whole scene (night), lit tail lights excepted
+    headlight_reach_m: float = 0.0     # > 0 (night): our headlights light the road and cars, full up to here, ~1/Z^2 beyond
+    lamps: tuple = ()                  # ``Lamp``s: street lights, oncoming headlights, reflections (night)
 
     def with_(self, **changes) -> SyntheticRoad:
         """Return a copy with some fields changed."""
@@ -199,6 +221,42 @@ def _marking_mask(spec: SyntheticRoad, x_m, z_m, valid) -> tuple[np.ndarray, np.
     return white, yellow
 
 
+def light_level(spec: SyntheticRoad, z_m):
+    """Brightness factor of a surface at road distance ``z_m``: ``scene_gain``, plus our own
+    headlights when ``headlight_reach_m`` > 0 (full up to the reach, falling as 1/Z^2 beyond)."""
+    z = np.asarray(z_m, dtype=np.float64)
+    g = spec.scene_gain
+    if spec.headlight_reach_m <= 0:
+        return np.full_like(z, g)
+    lit = np.clip((spec.headlight_reach_m / np.maximum(z, 1e-3)) ** 2, 0.0, 1.0)
+    return g + (1.0 - g) * lit
+
+
+def _draw_lamp(img: np.ndarray, spec: SyntheticRoad, lamp: Lamp, ss: int) -> None:
+    """Add one lamp (disc plus glow) to the supersampled float image (in place)."""
+    if lamp.z_m <= 1.0:
+        return
+    u, v = spec.image_from_ground(np.array([lamp.x_m]), np.array([lamp.z_m]), lamp.up_m)
+    r = lamp.radius_m * spec.focal_px / lamp.z_m * ss
+    c = (int(round(u[0] * ss)), int(round(v[0] * ss)))
+    axes = (max(1, round(r)), max(1, round(r * (lamp.stretch if lamp.flat else 1.0))))
+    h, w = img.shape[:2]
+    if not (0 <= c[0] < w and 0 <= c[1] < h):
+        return                        # out of view (a street light passing overhead)
+    if lamp.glow > 0:   # the halo on a patch around the lamp only (a full-frame blur per lamp is slow)
+        ga = (max(1, round(axes[0] * lamp.glow)), max(1, round(axes[1] * lamp.glow)))
+        k = 2 * ga[0] + 1
+        pad = ga[1] + k
+        x0, y0 = max(0, c[0] - pad), max(0, c[1] - pad)
+        x1, y1 = min(w, c[0] + pad + 1), min(h, c[1] + pad + 1)
+        if x1 > x0 and y1 > y0:
+            halo = np.zeros((y1 - y0, x1 - x0), np.float32)
+            cv2.ellipse(halo, (c[0] - x0, c[1] - y0), ga, 0, 0, 360, 1.0, -1)
+            halo = cv2.GaussianBlur(halo, (k, k), 0) * 0.6
+            img[y0:y1, x0:x1] += halo[..., None] * np.asarray(lamp.bgr, np.float32)[None, None, :]
+    cv2.ellipse(img, c, axes, 0, 0, 360, tuple(float(x) for x in lamp.bgr), -1)   # supersampled: no AA needed
+
+
 def vehicle_box(spec: SyntheticRoad, car: Vehicle) -> tuple[float, float, float, float]:
     """Image box (x0, y0, x1, y1) px of a vehicle's rear face; y1 is its road contact row."""
     xc = float(spec.centre_x_m(car.distance_m)) + car.lane * spec.lane_width_m + car.shift_m
@@ -222,8 +280,9 @@ def _draw_vehicle(img: np.ndarray, spec: SyntheticRoad, car: Vehicle, ss: int) -
 
     half = car.width_m / 2
     g = spec.scene_gain
-    dim = lambda bgr, k=g: tuple(float(c) * k for c in bgr)  # noqa: E731
-    rect(xc - half, xc + half, 0.0, car.clearance_m, dim((18, 18, 20)))
+    lit = float(light_level(spec, z))                         # its rear face in our headlights (night)
+    dim = lambda bgr, k=lit: tuple(float(c) * k for c in bgr)  # noqa: E731
+    rect(xc - half, xc + half, 0.0, car.clearance_m, tuple(float(c) * g for c in (18, 18, 20)))   # under the car: unlit
     rect(xc - half, xc + half, car.clearance_m, car.height_m, dim(car.body_bgr))
     rect(xc - 0.8 * half, xc + 0.8 * half, 0.65 * car.height_m, 0.92 * car.height_m, dim((35, 35, 40)))
     lamp = (70, 70, 255) if car.lights_on else dim((30, 30, 170))
@@ -231,6 +290,19 @@ def _draw_vehicle(img: np.ndarray, spec: SyntheticRoad, car: Vehicle, ss: int) -
         x_out = xc + side * 0.95 * half
         x_in = xc + side * 0.7 * half
         rect(min(x_out, x_in), max(x_out, x_in), 0.5 * car.height_m, 0.6 * car.height_m, lamp)
+
+
+def _draw_cast_shadow(img: np.ndarray, spec: SyntheticRoad, car: Vehicle, ss: int) -> None:
+    """Darken the road beside a car where its body shadows it (``shadow_m`` wide, 4 m long)."""
+    xc = float(spec.centre_x_m(car.distance_m)) + car.lane * spec.lane_width_m + car.shift_m
+    edge = xc + math.copysign(car.width_m / 2, car.shadow_m)
+    xs = np.array([edge, edge + car.shadow_m, edge + car.shadow_m, edge])
+    zs = car.distance_m + np.array([0.0, 0.0, 4.0, 4.0])
+    u, v = spec.image_from_ground(xs, zs)
+    pts = np.round(np.column_stack([u, v]) * ss * 16).astype(np.int32)
+    mask = np.zeros(img.shape[:2], np.uint8)
+    cv2.fillConvexPoly(mask, pts, 255, cv2.LINE_AA, shift=4)
+    img *= (1.0 - 0.6 * mask.astype(np.float32) / 255.0)[..., None]
 
 
 def draw_road(spec: SyntheticRoad) -> np.ndarray:
@@ -263,11 +335,22 @@ def draw_road(spec: SyntheticRoad) -> np.ndarray:
     low[white] = WHITE_BGR
     low[yellow] = YELLOW_BGR
     img[first:] = low
-    if spec.scene_gain != 1.0:
+    if spec.headlight_reach_m > 0:
+        rows = np.where(valid, light_level(spec, np.where(valid, z_m, 1e3)), spec.scene_gain).astype(np.float32)
+        img[first:] *= rows[..., None]
+        img[:first] *= spec.scene_gain
+    elif spec.scene_gain != 1.0:
         img *= spec.scene_gain
+    for car in spec.vehicles:
+        if car.shadow_m and car.distance_m > 1.0:
+            _draw_cast_shadow(img, spec, car, ss)
     for car in sorted(spec.vehicles, key=lambda c: -c.distance_m):   # far first: near ones occlude
         if car.distance_m > 1.0:
             _draw_vehicle(img, spec, car, ss)
+    for lamp in spec.lamps:
+        _draw_lamp(img, spec, lamp, ss)
+    if spec.lamps:
+        np.minimum(img, 255.0, out=img)   # a lamp saturates the sensor
     out = cv2.resize(img, (spec.width_px, spec.height_px), interpolation=cv2.INTER_AREA)
     rng = np.random.default_rng(spec.seed)
     out += rng.normal(0.0, spec.noise_sigma, size=out.shape[:2])[..., None].astype(np.float32)
@@ -282,7 +365,8 @@ def road_sequence(spec: SyntheticRoad, n_frames: int, *, speed_mps: float = 25.0
         yield draw_road(spec.with_(travelled_m=spec.travelled_m + i * speed_mps / fps, seed=spec.seed + i))
 
 
-def drive(spec: SyntheticRoad, n_frames: int, *, speed_mps, fps: float = 25.0, lead_distance_m=None, lead: Vehicle | None = None):
+def drive(spec: SyntheticRoad, n_frames: int, *, speed_mps, fps: float = 25.0, lead_distance_m=None, lead: Vehicle | None = None,
+          lamps=None):
     """Yield ``(frame, truth)`` for a drive at changing speed behind a lead at changing distance.
 
     ``speed_mps`` and ``lead_distance_m`` are callables of time (s) or constants (None: no
@@ -300,10 +384,11 @@ def drive(spec: SyntheticRoad, n_frames: int, *, speed_mps, fps: float = 25.0, l
         d = None if dist is None else dist(t)
         bend = None if spec.bend_at_m is None else spec.bend_at_m - (travelled - spec.travelled_m)
         cars = () if d is None else (replace(lead or Vehicle(distance_m=d), distance_m=d),)
+        extra = () if lamps is None else tuple(lamps(t, travelled - spec.travelled_m))
         frame = draw_road(spec.with_(travelled_m=travelled, seed=spec.seed + i, vehicles=cars + tuple(spec.vehicles),
-                                     bend_at_m=bend))
+                                     bend_at_m=bend, lamps=tuple(spec.lamps) + extra))
         yield frame, {"time_s": t, "speed_mps": spd(t), "travelled_m": travelled, "lead_distance_m": d,
                       "bend_distance_m": bend}
 
 
-__all__ = ["SyntheticRoad", "Vehicle", "draw_road", "drive", "road_sequence", "vehicle_box"]
+__all__ = ["Lamp", "SyntheticRoad", "Vehicle", "light_level", "draw_road", "drive", "road_sequence", "vehicle_box"]

@@ -35,8 +35,12 @@ from ..config import VehicleConfig
 from ..geometry.road import RoadGeometry, bev_from_image_points, bev_y_at_distance
 from ..io.frames import gray_plane
 from ..io.yuv import I420Frame, gray_from_luma
+from .lights import LightVehicle, light_vehicles
+from .symmetry import body_symmetry
 
 LANES = ("left", "ego", "right")
+_TRIM_SYMMETRY = 0.3   # a face this symmetric puts the box on its symmetric sides...
+_SIDE_SLACK_M = 0.3    # ...when they lie within this of the dark run's ends (the run's rows see the road further out)
 Fit = tuple[float, float, float]
 
 
@@ -57,7 +61,11 @@ class VehicleCandidate:
     box : (float, float, float, float)
         (x0, y0, x1, y1) image px; y1 is the contact row, y0 the top of its side edges.
     score : float
-        0..1, how dark the band and how complete the side edges are.
+        0..1, how dark the band, how complete and how symmetric the side edges are (from
+        tail lights: how lit, halved when the distance rests on a nominal lamp spacing).
+    cue : str
+        "band" (the dark contact band), "lights+contact" (tail lights, contact row seen
+        under them) or "lights" (tail lights, distance from a nominal lamp spacing).
     """
 
     lane: str
@@ -66,6 +74,7 @@ class VehicleCandidate:
     width_m: float
     box: tuple[float, float, float, float]
     score: float
+    cue: str = "band"
 
 
 @functools.lru_cache(maxsize=16)
@@ -187,6 +196,33 @@ def find_vehicles(frame, geometry: RoadGeometry, *, fits=None, lanes: tuple[str,
     strip, ys, dist, map_x, sample_m = road_strip(frame, geometry, fits, cfg=cfg)
     if len(ys) < 4:
         return ()
+    px_per_m, band_rows, road, ratio, contact = _bands(strip, ys, dist, map_x, sample_m, cfg)
+    plane = None
+    found: list[VehicleCandidate] = []
+    for j in range(len(LANES)):
+        if LANES[j] not in lanes:
+            continue
+        rows = np.nonzero(contact[:, j])[0]
+        # darkest first: under a car the band is near black; a lit road's own fall-off (our
+        # headlights at night) makes marginal contacts just in front of it, which must not
+        # use up the candidates (a nearer car hides the road behind it: no two real ones)
+        rows = rows[np.argsort(ratio[rows, j], kind="stable")][: cfg.max_candidates]
+        for i in rows:
+            if plane is None:
+                plane = gray_plane(frame)   # luma for I420: edges are relative steps
+            cand = _check(strip, i, j, ys, dist, map_x, sample_m, px_per_m[i], band_rows[i], road[i, j], ratio[i, j],
+                          plane, cfg=cfg)
+            if cand is not None:
+                found.append(cand)
+                break
+    free = [j for j in range(len(LANES)) if LANES[j] in lanes and not any(c.lane == LANES[j] for c in found)]
+    lit = light_vehicles(frame, ys, dist, px_per_m, map_x, contact, ratio, free, cfg=cfg, image_size=geometry.image_size)
+    found += [_from_lights(v, ys, dist, px_per_m, map_x, sample_m, cfg) for v in lit]
+    return _dedupe(found)
+
+
+def _bands(strip, ys, dist, map_x, sample_m, cfg: VehicleConfig):
+    """Per row and lane: px per metre, band rows, road level, band/road ratio, contact flags."""
     n = max(2, cfg.samples_per_lane)
     core = max(1, round(cfg.core_half_width_m / max(sample_m, 1e-6)))
     cols = [slice(j * n + n // 2 - core, j * n + n // 2 + core) for j in range(3)]
@@ -208,21 +244,23 @@ def find_vehicles(frame, geometry: RoadGeometry, *, fits=None, lanes: tuple[str,
     # The contact row: the band above it is dark, the row itself darker than half-way, the
     # row just nearer is road.
     contact = (ratio < cfg.dark_ratio) & (here < mid) & (below > mid) & np.isfinite(road)
-    plane = None
-    found: list[VehicleCandidate] = []
-    for j in range(len(LANES)):
-        if LANES[j] not in lanes:
-            continue
-        rows = np.nonzero(contact[:, j])[0][::-1][: cfg.max_candidates]   # nearest first
-        for i in rows:
-            if plane is None:
-                plane = gray_plane(frame)   # luma for I420: edges are relative steps
-            cand = _check(strip, i, j, ys, dist, map_x, sample_m, px_per_m[i], band_rows[i], road[i, j], ratio[i, j],
-                          plane, cfg=cfg)
-            if cand is not None:
-                found.append(cand)
-                break
-    return _dedupe(found)
+    return px_per_m, band_rows, road, ratio, contact
+
+
+def _from_lights(v: LightVehicle, ys, dist, px_per_m, map_x, sample_m, cfg: VehicleConfig) -> VehicleCandidate:
+    """A VehicleCandidate from a tail-light pair (lane/vehicles/lights.py)."""
+    idx = np.arange(len(ys), dtype=np.float64)
+    y1 = float(np.interp(v.row, idx, ys))
+    ppm = float(np.interp(v.row, idx, px_per_m))
+    n3 = map_x.shape[1]
+    k = (np.arange(n3) + 0.5) * 3.0 / n3 - 1.5
+    row_x = map_x[int(round(v.row))]
+    kc = float(np.interp(0.5 * (v.x0 + v.x1), row_x, k))
+    lane_m = n3 * sample_m / 3.0
+    return VehicleCandidate(lane=LANES[v.lane_index], distance_m=float(np.interp(v.row, idx, dist)),
+                            lateral_m=kc * lane_m, width_m=float((v.x1 - v.x0) / max(ppm, 1e-6)),
+                            box=(v.x0, v.top, v.x1, y1), score=v.score, cue="lights" if not v.from_contact
+                            else "lights+contact")
 
 
 def _check(strip, i, j, ys, dist, map_x, sample_m, px_per_m, nb, road_level, ratio, plane, *, cfg: VehicleConfig):
@@ -231,7 +269,11 @@ def _check(strip, i, j, ys, dist, map_x, sample_m, px_per_m, nb, road_level, rat
     if i < nb:
         return None               # the band above runs off the searched rows (beyond max_distance_m)
     row = strip[i - nb + 1:i + 1].mean(axis=0)
-    dark = row < 0.5 * (1.0 + cfg.dark_ratio) * road_level
+    # dark: below half-way between the band's own level (its core) and the road, and at
+    # most the day's fixed share of the road (at night the road beside the band falls off
+    # with our headlights' reach: a fixed share of the nearer road would take it in)
+    core = float(np.median(row[j * n + n // 2 - 2:j * n + n // 2 + 2]))
+    dark = row < min(0.5 * (1.0 + cfg.dark_ratio) * road_level, 0.5 * (core + road_level))
     seed = j * n + n // 2
     if not dark[seed]:
         seed = j * n + n // 2 - 1 + int(np.argmin(row[j * n + n // 2 - 1:j * n + n // 2 + 2]))
@@ -261,13 +303,21 @@ def _check(strip, i, j, ys, dist, map_x, sample_m, px_per_m, nb, road_level, rat
     fr, top_r = _edge_extent(plane, xr, y_band, px_per_m, cfg=cfg, ref=road_level)
     if min(fl, fr) < cfg.min_edge_frac:
         return None
-    centre_k = 0.5 * (lo + hi + 1) / n - 1.5           # lane widths from the ego centre
+    face_top = y_band - cfg.edge_height_m * px_per_m
+    sym, (sl, sr) = body_symmetry(plane, (xl, face_top, xr, y_band), cfg.min_width_m * px_per_m)
+    if sym < cfg.min_symmetry:
+        return None            # edges that do not mirror: a tree's or a bridge's shadow, a barrier
+    slack = _SIDE_SLACK_M * px_per_m
+    if sym >= _TRIM_SYMMETRY and sl > xl - slack and sr < xr + slack:
+        xl, xr = sl, sr        # the body's sides: without its cast shadow beside it
+    k = (np.arange(map_x.shape[1]) + 0.5) / n - 1.5
+    centre_k = float(np.interp(0.5 * (xl + xr), map_x[i], k))     # lane widths from the ego centre
     lane = LANES[int(np.clip(np.floor(centre_k + 1.5), 0, 2))]
     darkness = float(np.clip((cfg.dark_ratio - ratio) / cfg.dark_ratio + 0.5, 0.0, 1.0))
-    score = float(np.clip(0.5 * darkness + 0.5 * min(fl, fr), 0.0, 1.0))
+    score = float(np.clip(0.4 * darkness + 0.3 * min(fl, fr) + 0.3 * sym, 0.0, 1.0))
     return VehicleCandidate(
         lane=lane, distance_m=distance, lateral_m=float(centre_k * n * sample_m),
-        width_m=float(width_m), box=(xl, min(top_l, top_r), xr, y1), score=score,
+        width_m=float((xr - xl) / px_per_m), box=(xl, min(top_l, top_r), xr, y1), score=score,
     )
 
 

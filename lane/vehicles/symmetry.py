@@ -1,0 +1,102 @@
+"""Left-right symmetry of a vehicle candidate's rear face, and the body's sides (pure).
+
+A car's rear seen from behind is mirror-symmetric about a vertical axis: its side edges,
+lamps, window and bumper. On the horizontal gradient a mirror flips the sign, so about the
+true axis ``gx(a - k) = -gx(a + k)``; the normalised correlation of the gradient left of
+an axis with the mirrored right side is ~1 on a car and ~0 on a tree's shadow, a barrier
+edge or a bridge's shadow. The axis with the best correlation is the body's centre, and the
+strongest pair of vertical edges placed symmetrically about it are its sides: the dark run
+at the contact row can be wider (the car's cast shadow on the road beside it), the body is
+not.
+
+Cost: the face region above the contact band is resized to at most ``_COLS`` x ``_ROWS``
+px first; then ~15 axes are tried on that.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+_COLS = 48       # the face region is resized to at most this many columns...
+_ROWS = 16       # ...and rows before the gradients (a car's symmetry is coarse)
+_SIDE_SHARE = 0.6   # a side pair this strong against the strongest pair counts
+_AXIS_SHIFT = 0.5   # the axis is searched this fraction of the box's half width either side of its centre
+
+
+def _face(plane: np.ndarray, x0: float, x1: float, y0: float, y1: float):
+    """The region (float32, resized) and its column scale (image px per region column)."""
+    h, w = plane.shape[:2]
+    margin = 0.25 * (x1 - x0)
+    c0, c1 = int(max(0, np.floor(x0 - margin))), int(min(w, np.ceil(x1 + margin)))
+    r0, r1 = int(max(0, np.floor(y0))), int(min(h, np.ceil(y1)))
+    if c1 - c0 < 8 or r1 - r0 < 3:
+        return None, 1.0, c0
+    patch = plane[r0:r1, c0:c1]
+    cols, rows = min(_COLS, c1 - c0), min(_ROWS, r1 - r0)
+    small = cv2.resize(patch, (cols, rows), interpolation=cv2.INTER_AREA).astype(np.float32)
+    return small, (c1 - c0) / cols, c0
+
+
+def _mirror_corr(gx: np.ndarray, a: int, half: int) -> float:
+    """Correlation of gx left of column a with the negated mirror of its right (``half`` columns)."""
+    left = gx[:, a - half:a][:, ::-1]
+    right = gx[:, a + 1:a + 1 + half]
+    den = float(np.sqrt((left * left).sum() * (right * right).sum()))
+    return 0.0 if den <= 1e-6 else float(-(left * right).sum() / den)
+
+
+def body_symmetry(plane: np.ndarray, box: tuple[float, float, float, float], min_width_px: float):
+    """Symmetry score of the face above a contact candidate and the body's sides.
+
+    Parameters
+    ----------
+    plane : (H, W) uint8 gray or luma
+    box : (x0, y0, x1, y1) image px: the dark run's ends, the face's top and bottom rows
+    min_width_px : float
+        the narrowest car at this distance, px (the sides are not put closer)
+
+    Returns
+    -------
+    score : float
+        -1..1, the mirror correlation of the horizontal gradient about the best axis
+    sides : (float, float)
+        image x of the body's left and right sides (symmetric about the axis)
+    """
+    x0, y0, x1, y1 = box
+    face, scale, c0 = _face(plane, x0, x1, y0, y1)
+    if face is None:
+        return 0.0, (x0, x1)
+    gx = np.zeros_like(face)
+    gx[:, 1:-1] = face[:, 2:] - face[:, :-2]
+    ncol = face.shape[1]
+    centre = ((x0 + x1) / 2 - c0) / scale - 0.5
+    half_box = (x1 - x0) / 2 / scale
+    shift = max(1, int(round(_AXIS_SHIFT * half_box)))
+    best = (-2.0, int(round(centre)))
+    for a in range(int(round(centre)) - shift, int(round(centre)) + shift + 1):
+        half = min(a, ncol - 1 - a, int(round(half_box)) + 1)
+        if half < 3:
+            continue
+        s = _mirror_corr(gx, a, half)
+        if s > best[0]:
+            best = (s, a)
+    score, a = best
+    if score <= -2.0:
+        return 0.0, (x0, x1)
+    energy = np.abs(gx).sum(axis=0)
+    energy = np.convolve(energy, [0.25, 0.5, 0.25], mode="same")
+    lo = max(1, int(np.ceil(0.5 * min_width_px / scale)))
+    hi = min(a, ncol - 1 - a)
+    if hi < lo:
+        return score, (x0, x1)
+    halves = np.arange(lo, hi + 1)
+    both = np.minimum(energy[a - halves], energy[a + halves])
+    # the outermost strong pair: a car's sides are its strongest vertical edges, but a
+    # lamp's or the window's may come close (the body is not narrower than them)
+    hw = float(halves[np.nonzero(both >= _SIDE_SHARE * both.max())[0][-1]])
+    ax = c0 + (a + 0.5) * scale
+    return score, (ax - (hw + 0.5) * scale, ax + (hw + 0.5) * scale)
+
+
+__all__ = ["body_symmetry"]
