@@ -8,7 +8,9 @@ Night scenes (tests/nightscenes.py): a dark road lit by our own headlights (full
 2. the same lead receding 9 -> 60 m;
 3. no vehicle: street lights, oncoming headlights, reflections of our own headlights on a
    wet road, red lights that are not a car (single, at different heights, on a gantry);
-4. a lit car in the right lane at 25 m: reported "right", never as the vehicle ahead.
+4. a lit car in the left lane at 25 m: reported "left", never as the vehicle ahead;
+5. deep night (scene 0.02, headlights reaching 8 m): the lead closing 58 -> 10 m, seen
+   mostly by its tail lights alone (distance from the nominal lamp spacing).
 Prints found rate on in-view frames (8-60 m), distance error, frames without a false
 vehicle ahead.
 """
@@ -55,6 +57,14 @@ def lead_figures(name, runs):
     print(s)
 
 
+def cues(runs):
+    """Which cue the single-frame detector used on the lead, per frame (from the tracker's box: not kept;
+    counted here by re-running the detector would double the cost, so the confidence stands for it)."""
+    conf = [r.vehicle_ahead.confidence for r, _ in runs if r.vehicle_ahead is not None]
+    low = sum(c < 0.5 for c in conf)
+    print(f"  confidence under 0.5 (distance from the nominal lamp spacing) on {low}/{len(conf)} reported frames")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--size", default="1280x720")
@@ -71,13 +81,17 @@ def main() -> None:
     receding = run(base.with_(seed=4), n, speed_mps=24.0, lead_distance_m=lambda t: 9.0 + 10.0 * t / (n / 150.0),
                    lead=lead, lamps=lights)
     lead_figures("night receding lead", receding)
+    deep = run(base.with_(seed=7, scene_gain=0.02, headlight_reach_m=8.0), n, speed_mps=lambda t: 26.0 - t,
+               lead_distance_m=lambda t: 58.0 - 8.0 * t, lead=lead, lamps=lights)
+    lead_figures("deep night (headlights reach 8 m) closing lead", deep)
+    cues(deep)
     decoys = red_decoys() + wet_reflections()
     empty = run(base.with_(seed=5, lamps=decoys), n, speed_mps=27.0, lamps=lights)
     print(f"night, no vehicle: none reported ahead on {sum(r.vehicle_ahead is None for r, _ in empty)}/{len(empty)} "
           f"frames, none beside on {sum(not r.vehicles_beside for r, _ in empty)}/{len(empty)}")
-    side = run(base.with_(seed=6, vehicles=(night_lead(distance_m=25.0, lane=1),)), 60, speed_mps=25.0, lamps=lights)
-    print(f"night, lit car in the right lane at 25 m: ahead on {sum(r.vehicle_ahead is not None for r, _ in side)}/60, "
-          f"right on {sum(any(v.lane == 'right' for v in r.vehicles_beside) for r, _ in side)}/60")
+    side = run(base.with_(seed=6, vehicles=(night_lead(distance_m=25.0, lane=-1),)), 60, speed_mps=25.0, lamps=lights)
+    print(f"night, lit car in the left lane at 25 m: ahead on {sum(r.vehicle_ahead is not None for r, _ in side)}/60, "
+          f"left on {sum(any(v.lane == 'left' for v in r.vehicles_beside) for r, _ in side)}/60")
 
 
 if __name__ == "__main__":

@@ -241,6 +241,7 @@ class VehicleConfig:
     core_half_width_m: float = 0.45      # lane-centre strip searched for the band: clear of the lane lines
     band_height_m: float = 0.2           # dark band looked at above the contact row (tyres, shadow under the car)
     road_window_m: tuple = (0.8, 5.0)    # road in front of the band, m nearer than it: the band's reference level
+    min_road_gray: float = 12.0          # road darker than this (unlit, at night): no darkness ratio is measurable there
     dark_ratio: float = 0.62             # band / road below this is a contact band (under-car shadow ~0.2-0.5)
     min_width_m: float = 1.3             # narrower dark runs are tar seams, oil spots, motorbikes (not handled)
     max_width_m: float = 2.9             # wider runs are shadows across the road (bridges, trees), not one car
@@ -257,6 +258,8 @@ class VehicleConfig:
     light_spacing_m: tuple = (1.0, 1.9)  # lamp centres of a 1.4-2.0 m wide car
     light_nominal_spacing_m: float = 1.45   # distance from the spacing when no contact row is seen (+-25 %: low confidence)
     light_height_m: tuple = (0.35, 1.5)  # lamp height above the road
+    light_lamp_width_m: tuple = (0.04, 0.7)  # a lamp's width with its glow (tiny specks far off are not a near car's)
+    light_max_scene_gray: float = 70.0   # the region above the road brighter than this (median): daylight, no light cue
     light_max_blobs: int = 24            # red blobs paired at most (the biggest): bounds the cost
     confirm_hits: int = 3                # detections before a track is reported (one dark frame is not a car)
     max_coast_frames: int = 3            # a confirmed track bridges this many misses (0.12 s), as predicted

@@ -40,7 +40,7 @@ from .symmetry import body_symmetry
 
 LANES = ("left", "ego", "right")
 _TRIM_SYMMETRY = 0.3   # a face this symmetric puts the box on its symmetric sides...
-_SIDE_SLACK_M = 0.3    # ...when they lie within this of the dark run's ends (the run's rows see the road further out)
+_SIDE_SLACK_M = 0.5    # ...when they lie within this of the dark run's ends (its rows see a car beside shifted outwards)
 Fit = tuple[float, float, float]
 
 
@@ -243,7 +243,7 @@ def _bands(strip, ys, dist, map_x, sample_m, cfg: VehicleConfig):
     mid = 0.5 * (1.0 + cfg.dark_ratio)
     # The contact row: the band above it is dark, the row itself darker than half-way, the
     # row just nearer is road.
-    contact = (ratio < cfg.dark_ratio) & (here < mid) & (below > mid) & np.isfinite(road)
+    contact = (ratio < cfg.dark_ratio) & (here < mid) & (below > mid) & (road > cfg.min_road_gray)
     return px_per_m, band_rows, road, ratio, contact
 
 

@@ -71,6 +71,9 @@ def red_blobs(frame, roi: tuple[int, int, int, int], *, cfg: VehicleConfig) -> l
     if planes is None:
         return []
     gray, cb, cr = planes
+    top = gray[: max(1, gray.shape[0] // 3)]      # where far cars' lamps are: sky, trees, far road
+    if float(np.median(top[::2, ::2])) > cfg.light_max_scene_gray:
+        return []              # daylight: the contact band is seen, lit lamps do not stand out
     _, mask = cv2.threshold(cr, 128 + cfg.light_min_cr, 255, cv2.THRESH_BINARY)
     if cv2.countNonZero(mask) == 0:
         return []              # the common case (day): one threshold, nothing more
@@ -163,6 +166,8 @@ def _place(left: Blob, right: Blob, ys, px_per_m, map_x, contact, ratio, k, cfg:
     height = (ys - yc) / px_per_m
     ok = ((spacing >= cfg.light_spacing_m[0]) & (spacing <= cfg.light_spacing_m[1])
           & (height >= cfg.light_height_m[0]) & (height <= cfg.light_height_m[1]))
+    lamp = max(left.w, right.w) / px_per_m            # lamp width in metres if the car stood at each row
+    ok &= (lamp >= cfg.light_lamp_width_m[0]) & (lamp <= cfg.light_lamp_width_m[1])
     rows = np.nonzero(ok)[0]
     if len(rows) == 0:
         return None            # too wide or narrow for a car at any plausible lamp height

@@ -20,14 +20,15 @@ import numpy as np
 
 _COLS = 48       # the face region is resized to at most this many columns...
 _ROWS = 16       # ...and rows before the gradients (a car's symmetry is coarse)
-_SIDE_SHARE = 0.6   # a side pair this strong against the strongest pair counts
-_AXIS_SHIFT = 0.5   # the axis is searched this fraction of the box's half width either side of its centre
+_MAX_HALF = 1.15    # the body's half width is at most this share of the run's (which holds its shadow)
+_MARGIN = 0.4       # the face region reaches this share of the run's width beyond each end
+_AXIS_SHIFT = 0.6   # the axis is searched this fraction of the box's half width either side of its centre
 
 
 def _face(plane: np.ndarray, x0: float, x1: float, y0: float, y1: float):
     """The region (float32, resized) and its column scale (image px per region column)."""
     h, w = plane.shape[:2]
-    margin = 0.25 * (x1 - x0)
+    margin = _MARGIN * (x1 - x0)
     c0, c1 = int(max(0, np.floor(x0 - margin))), int(min(w, np.ceil(x1 + margin)))
     r0, r1 = int(max(0, np.floor(y0))), int(min(h, np.ceil(y1)))
     if c1 - c0 < 8 or r1 - r0 < 3:
@@ -69,6 +70,7 @@ def body_symmetry(plane: np.ndarray, box: tuple[float, float, float, float], min
         return 0.0, (x0, x1)
     gx = np.zeros_like(face)
     gx[:, 1:-1] = face[:, 2:] - face[:, :-2]
+    gx = cv2.GaussianBlur(gx, (5, 1), 0)     # a column of tolerance: real cars are not mirror-exact
     ncol = face.shape[1]
     centre = ((x0 + x1) / 2 - c0) / scale - 0.5
     half_box = (x1 - x0) / 2 / scale
@@ -87,14 +89,12 @@ def body_symmetry(plane: np.ndarray, box: tuple[float, float, float, float], min
     energy = np.abs(gx).sum(axis=0)
     energy = np.convolve(energy, [0.25, 0.5, 0.25], mode="same")
     lo = max(1, int(np.ceil(0.5 * min_width_px / scale)))
-    hi = min(a, ncol - 1 - a)
+    hi = min(a - 1, ncol - 2 - a, int(_MAX_HALF * half_box))   # not the region's own ends
     if hi < lo:
         return score, (x0, x1)
     halves = np.arange(lo, hi + 1)
     both = np.minimum(energy[a - halves], energy[a + halves])
-    # the outermost strong pair: a car's sides are its strongest vertical edges, but a
-    # lamp's or the window's may come close (the body is not narrower than them)
-    hw = float(halves[np.nonzero(both >= _SIDE_SHARE * both.max())[0][-1]])
+    hw = float(halves[int(np.argmax(both))])    # the strongest pair of edges mirrored about the axis
     ax = c0 + (a + 0.5) * scale
     return score, (ax - (hw + 0.5) * scale, ax + (hw + 0.5) * scale)
 
