@@ -249,7 +249,7 @@ class VehicleConfig:
     edge_contrast: float = 0.08          # a side edge steps by this fraction of the road level
     min_edge_frac: float = 0.4           # both sides need an edge on this share of the rows (vertical sides)
     max_candidates: int = 4              # contact rows tried per lane, nearest first: bounds the cost
-    min_symmetry: float = 0.15           # side-edge gradients mirrored about the body's axis correlate this much (trees, barriers do not)
+    min_symmetry: float = 0.25           # face mirrored about its axis correlates this much (real cars 0.3-0.6, synthetic 0.7+)
     lights_enabled: bool = True          # night: a pair of lit red tail lights at one height (lane/vehicles/lights.py)
     light_min_cr: int = 28               # red: chroma Cr this far above neutral (128)...
     light_hue_ratio: float = 1.4         # ...and (Cr - 128) over |Cb - 128| above this (sodium orange is ~0.7)

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
+
+import cv2
 import numpy as np
 import pytest
 
@@ -12,6 +15,9 @@ from lane.io.yuv import I420Frame
 from lane.render.text import hud_text
 from lane.result import FrameResult, Line, VehicleAhead
 from lane.vehicles import find_vehicles
+from lane.vehicles.lights import red_blobs
+from lane.vehicles.symmetry import body_symmetry
+from tests.nightscenes import NIGHT, night_lead, night_road, oncoming, red_decoys, street_lights, wet_reflections
 from tests.synthetic import SyntheticRoad, Vehicle, draw_road, vehicle_box
 
 CFG = LaneConfig()
@@ -82,3 +88,81 @@ def test_flag_runs_become_events():
     assert s["collision_warning_events"] == [{"start_frame": 10, "start_s": 0.4, "end_frame": 19, "end_s": 0.76,
                                               "duration_s": 0.4}]
     assert s["following_events"][0]["start_frame"] == 30 and s["following_events"][0]["end_frame"] == 39
+
+
+# --- night: tail lights; symmetry; the body's sides -------------------------------------------
+
+DEEP_NIGHT = dict(scene_gain=0.02, headlight_reach_m=8.0)   # the band under a far car is as black as the road
+
+
+@pytest.mark.parametrize("distance", [15.0, 40.0, 58.0])
+def test_tail_light_pair_gives_the_vehicle_when_the_band_is_not_seen(distance):
+    spec = night_road(seed=11, **DEEP_NIGHT).with_(vehicles=(night_lead(distance_m=distance),))
+    found = find_vehicles(I420Frame.from_bgr(draw_road(spec)), _geometry(spec), cfg=CFG.vehicles)
+    assert [c.lane for c in found] == ["ego"]
+    c = found[0]
+    # the synthetic lamps are 1.49 m apart, the nominal spacing 1.45 m: a few per cent
+    assert c.distance_m == pytest.approx(distance, rel=0.10)
+    if c.cue == "lights":     # the distance rests on a nominal car: said so in the score
+        assert c.score <= 0.5
+    x0, _, x1, _ = vehicle_box(spec, spec.vehicles[0])
+    assert x0 - 0.3 * (x1 - x0) < 0.5 * (c.box[0] + c.box[2]) < x1 - 0.3 * (x1 - x0) + (x1 - x0) * 0.6
+
+
+@pytest.mark.parametrize("gain", [NIGHT["scene_gain"], DEEP_NIGHT["scene_gain"]])
+def test_night_lights_that_are_not_a_car_are_no_vehicle(gain):
+    lamps = tuple(street_lights()(0.0, 7.0)) + oncoming(30.0) + oncoming(60.0, x_m=-4.0) + wet_reflections() + red_decoys()
+    spec = night_road(seed=12, scene_gain=gain, lamps=lamps)
+    assert find_vehicles(I420Frame.from_bgr(draw_road(spec)), _geometry(spec), cfg=CFG.vehicles) == ()
+
+
+def test_red_lamps_by_day_are_not_the_light_cue():
+    spec = SyntheticRoad(seed=13, vehicles=(Vehicle(distance_m=30.0), Vehicle(distance_m=22.0, lane=-1, lights_on=True)))
+    frame = I420Frame.from_bgr(draw_road(spec))
+    assert red_blobs(frame, (0, spec.height_px, 0, spec.width_px), cfg=CFG.vehicles) == []
+    night = night_road(seed=13, vehicles=(night_lead(distance_m=30.0),))
+    blobs = red_blobs(I420Frame.from_bgr(draw_road(night)), (0, night.height_px, 0, night.width_px), cfg=CFG.vehicles)
+    assert len(blobs) == 2 and abs(blobs[0].y - blobs[1].y) < 2.0
+
+
+def test_symmetry_scores_a_car_high_and_one_sided_edges_low():
+    spec = SyntheticRoad(seed=14, vehicles=(Vehicle(distance_m=20.0),))
+    plane = I420Frame.from_bgr(draw_road(spec)).y
+    x0, _, x1, y1 = vehicle_box(spec, spec.vehicles[0])
+    ppm = (x1 - x0) / 1.8
+    face = (x0, y1 - 1.2 * ppm, x1, y1 - 0.2 * ppm)
+    score, (sl, sr) = body_symmetry(plane, face, 1.3 * ppm)
+    assert score > 0.5
+    assert sl == pytest.approx(x0, abs=0.15 * ppm) and sr == pytest.approx(x1, abs=0.15 * ppm)
+    # a tree's shadow across the lane, car-wide, with its trunk at the left end and a shrub
+    # at the right: vertical edges at both ends (the edge test passes), nothing mirrors
+    road = draw_road(SyntheticRoad(seed=14)).copy()
+    u, v = spec.image_from_ground(np.array([-0.9, 0.9, 0.9, -0.9]), np.array([20.0, 20.0, 23.0, 23.0]))
+    cv2.fillConvexPoly(road, np.round(np.column_stack([u, v])).astype(np.int32), (25, 25, 25))
+    r0 = int(y1 - 1.5 * ppm)
+    road[r0:int(y1), int(x0):int(x0 + 0.25 * ppm)] = 30
+    shrub = road[r0:int(y1), int(x1 - 0.2 * ppm):int(x1 + 0.2 * ppm)]
+    shrub[:] = np.random.default_rng(1).integers(30, 200, size=shrub.shape[:2])[..., None]
+    score, _ = body_symmetry(cv2.cvtColor(road, cv2.COLOR_BGR2GRAY), face, 1.3 * ppm)
+    assert score < CFG.vehicles.min_symmetry
+    assert find_vehicles(road, _geometry(spec), cfg=CFG.vehicles) == ()
+    # without the symmetry check it would be a car
+    loose = dataclasses.replace(CFG.vehicles, min_symmetry=-1.0)
+    assert [c.lane for c in find_vehicles(road, _geometry(spec), cfg=loose)] == ["ego"]
+
+
+@pytest.mark.parametrize(("lane", "shadow"), [(0, 0.6), (0, -0.6), (1, 0.6), (-1, -0.6)])
+@pytest.mark.parametrize("distance", [12.0, 25.0])
+def test_box_is_the_body_not_its_cast_shadow(lane, shadow, distance):
+    spec = SyntheticRoad(seed=15, right_style="dashed")
+    car = Vehicle(distance_m=distance, lane=lane, shadow_m=shadow)
+    spec = spec.with_(vehicles=(car,))
+    found = find_vehicles(I420Frame.from_bgr(draw_road(spec)), _geometry(spec), cfg=CFG.vehicles)
+    assert len(found) == 1
+    x0, _, x1, _ = vehicle_box(spec, car)
+    ppm = (x1 - x0) / car.width_m
+    # the dark run holds the shadow (0.6 m; before the symmetry trim the box was 0.7 m too
+    # wide on that side); the body's sides are within 0.2 m
+    assert found[0].box[0] == pytest.approx(x0, abs=0.2 * ppm)
+    assert found[0].box[2] == pytest.approx(x1, abs=0.2 * ppm)
+    assert found[0].width_m == pytest.approx(car.width_m, abs=0.3)

@@ -39,8 +39,8 @@ from .lights import LightVehicle, light_vehicles
 from .symmetry import body_symmetry
 
 LANES = ("left", "ego", "right")
-_TRIM_SYMMETRY = 0.3   # a face this symmetric puts the box on its symmetric sides...
-_SIDE_SLACK_M = 0.5    # ...when they lie within this of the dark run's ends (its rows see a car beside shifted outwards)
+_SIDE_SLACK_M = 0.5    # the face's symmetric sides make the box when within this of the dark run's ends
+                       # (the run holds a cast shadow; its rows see a car beside shifted outwards)
 Fit = tuple[float, float, float]
 
 
@@ -308,7 +308,7 @@ def _check(strip, i, j, ys, dist, map_x, sample_m, px_per_m, nb, road_level, rat
     if sym < cfg.min_symmetry:
         return None            # edges that do not mirror: a tree's or a bridge's shadow, a barrier
     slack = _SIDE_SLACK_M * px_per_m
-    if sym >= _TRIM_SYMMETRY and sl > xl - slack and sr < xr + slack:
+    if sl > xl - slack and sr < xr + slack:
         xl, xr = sl, sr        # the body's sides: without its cast shadow beside it
     k = (np.arange(map_x.shape[1]) + 0.5) / n - 1.5
     centre_k = float(np.interp(0.5 * (xl + xr), map_x[i], k))     # lane widths from the ego centre

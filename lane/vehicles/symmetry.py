@@ -47,6 +47,17 @@ def _mirror_corr(gx: np.ndarray, a: int, half: int) -> float:
     return 0.0 if den <= 1e-6 else float(-(left * right).sum() / den)
 
 
+def _intensity_corr(face: np.ndarray, a: int, half: int) -> float:
+    """Zero-mean correlation of the face left of column a with its mirror (``half`` columns)."""
+    left = face[:, a - half:a][:, ::-1]
+    right = face[:, a + 1:a + 1 + half]
+    row = 0.5 * (left.mean(axis=1, keepdims=True) + right.mean(axis=1, keepdims=True))
+    left = left - row          # each row about its own mean: the road's fall-off with distance
+    right = right - row        # (row to row) is mirror-symmetric about any axis
+    den = float(np.sqrt((left * left).sum() * (right * right).sum()))
+    return 0.0 if den <= 1e-6 else float((left * right).sum() / den)
+
+
 def body_symmetry(plane: np.ndarray, box: tuple[float, float, float, float], min_width_px: float):
     """Symmetry score of the face above a contact candidate and the body's sides.
 
@@ -80,7 +91,9 @@ def body_symmetry(plane: np.ndarray, box: tuple[float, float, float, float], min
         half = min(a, ncol - 1 - a, int(round(half_box)) + 1)
         if half < 3:
             continue
-        s = _mirror_corr(gx, a, half)
+        # edges that mirror, over a face whose light and dark parts mirror too (a dark trunk
+        # at one end and a bright post at the other have mirrored edges, not a mirrored face)
+        s = 0.5 * (_mirror_corr(gx, a, half) + _intensity_corr(face, a, half))
         if s > best[0]:
             best = (s, a)
     score, a = best
