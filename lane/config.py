@@ -259,7 +259,7 @@ class VehicleConfig:
     light_nominal_spacing_m: float = 1.45   # distance from the spacing when no contact row is seen (+-25 %: low confidence)
     light_height_m: tuple = (0.35, 1.5)  # lamp height above the road
     light_lamp_width_m: tuple = (0.04, 0.7)  # a lamp's width with its glow (tiny specks far off are not a near car's)
-    light_max_scene_gray: float = 70.0   # the region above the road brighter than this (median): daylight, no light cue
+    light_max_scene_gray: float = 40.0   # frame's median gray above this: daylight, no light cue (night 10-30, day 55+)
     light_max_blobs: int = 24            # red blobs paired at most (the biggest): bounds the cost
     confirm_hits: int = 3                # detections before a track is reported (one dark frame is not a car)
     max_coast_frames: int = 3            # a confirmed track bridges this many misses (0.12 s), as predicted

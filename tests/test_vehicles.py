@@ -15,7 +15,7 @@ from lane.io.yuv import I420Frame
 from lane.render.text import hud_text
 from lane.result import FrameResult, Line, VehicleAhead
 from lane.vehicles import find_vehicles
-from lane.vehicles.lights import red_blobs
+from lane.vehicles.lights import red_blobs, scene_gray
 from lane.vehicles.symmetry import body_symmetry
 from tests.nightscenes import NIGHT, night_lead, night_road, oncoming, red_decoys, street_lights, wet_reflections
 from tests.synthetic import SyntheticRoad, Vehicle, draw_road, vehicle_box
@@ -117,11 +117,15 @@ def test_night_lights_that_are_not_a_car_are_no_vehicle(gain):
 
 
 def test_red_lamps_by_day_are_not_the_light_cue():
-    spec = SyntheticRoad(seed=13, vehicles=(Vehicle(distance_m=30.0), Vehicle(distance_m=22.0, lane=-1, lights_on=True)))
-    frame = I420Frame.from_bgr(draw_road(spec))
-    assert red_blobs(frame, (0, spec.height_px, 0, spec.width_px), cfg=CFG.vehicles) == []
+    day = SyntheticRoad(seed=13, vehicles=(Vehicle(distance_m=30.0), Vehicle(distance_m=22.0, lane=-1, lights_on=True)))
+    frame = I420Frame.from_bgr(draw_road(day))
+    assert scene_gray(frame) > CFG.vehicles.light_max_scene_gray        # daylight: the cue is off
+    unlit = I420Frame.from_bgr(draw_road(day.with_(vehicles=day.vehicles[:1])))
+    assert red_blobs(unlit, (0, day.height_px, 0, day.width_px), cfg=CFG.vehicles) == []   # red, but not lit
     night = night_road(seed=13, vehicles=(night_lead(distance_m=30.0),))
-    blobs = red_blobs(I420Frame.from_bgr(draw_road(night)), (0, night.height_px, 0, night.width_px), cfg=CFG.vehicles)
+    frame = I420Frame.from_bgr(draw_road(night))
+    assert scene_gray(frame) < CFG.vehicles.light_max_scene_gray
+    blobs = red_blobs(frame, (0, night.height_px, 0, night.width_px), cfg=CFG.vehicles)
     assert len(blobs) == 2 and abs(blobs[0].y - blobs[1].y) < 2.0
 
 

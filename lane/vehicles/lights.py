@@ -62,6 +62,15 @@ def _chroma_roi(frame, r0: int, r1: int, c0: int, c1: int):
 _GRAY_LUT = np.clip(np.round((np.arange(256) - 16) * 255.0 / 219.0), 0, 255).astype(np.uint8)
 
 
+def scene_gray(frame) -> float:
+    """Median gray of the frame on a coarse grid (every 8th px): ~10-30 at night, 55+ by day."""
+    if isinstance(frame, I420Frame):
+        return float(np.median(cv2.LUT(np.ascontiguousarray(frame.y[::8, ::8]), _GRAY_LUT)))
+    data = frame.data if isinstance(frame, BgrFrame) else frame
+    sub = np.ascontiguousarray(data[::8, ::8])
+    return float(np.median(cv2.cvtColor(sub, cv2.COLOR_BGR2GRAY) if sub.ndim == 3 else sub))
+
+
 def red_blobs(frame, roi: tuple[int, int, int, int], *, cfg: VehicleConfig) -> list[Blob]:
     """Lit red lamps in the full-size region ``roi`` = (r0, r1, c0, c1), biggest first."""
     r0, r1, c0, c1 = roi
@@ -71,9 +80,6 @@ def red_blobs(frame, roi: tuple[int, int, int, int], *, cfg: VehicleConfig) -> l
     if planes is None:
         return []
     gray, cb, cr = planes
-    top = gray[: max(1, gray.shape[0] // 3)]      # where far cars' lamps are: sky, trees, far road
-    if float(np.median(top[::2, ::2])) > cfg.light_max_scene_gray:
-        return []              # daylight: the contact band is seen, lit lamps do not stand out
     _, mask = cv2.threshold(cr, 128 + cfg.light_min_cr, 255, cv2.THRESH_BINARY)
     if cv2.countNonZero(mask) == 0:
         return []              # the common case (day): one threshold, nothing more
@@ -143,6 +149,8 @@ def light_vehicles(frame, ys, dist, px_per_m, map_x, contact, ratio, lanes_free,
     """Vehicles from tail-light pairs, the nearest per lane in ``lanes_free`` (indices 0..2)."""
     if not cfg.lights_enabled or not lanes_free or len(ys) < 4:
         return []
+    if scene_gray(frame) > cfg.light_max_scene_gray:
+        return []              # daylight (or a lit tunnel): the contact band is seen, lamps do not stand out
     blobs = red_blobs(frame, light_roi(ys, px_per_m, map_x, cfg, image_size), cfg=cfg)
     if len(blobs) < 2:
         return []
@@ -190,4 +198,4 @@ def _place(left: Blob, right: Blob, ys, px_per_m, map_x, contact, ratio, k, cfg:
                         top=yc - 0.8 * ppm, from_contact=from_contact, score=score)
 
 
-__all__ = ["Blob", "LightVehicle", "light_roi", "light_vehicles", "red_blobs"]
+__all__ = ["Blob", "LightVehicle", "light_roi", "light_vehicles", "red_blobs", "scene_gray"]

@@ -39,23 +39,26 @@ def _face(plane: np.ndarray, x0: float, x1: float, y0: float, y1: float):
     return small, (c1 - c0) / cols, c0
 
 
-def _mirror_corr(gx: np.ndarray, a: int, half: int) -> float:
-    """Correlation of gx left of column a with the negated mirror of its right (``half`` columns)."""
-    left = gx[:, a - half:a][:, ::-1]
-    right = gx[:, a + 1:a + 1 + half]
-    den = float(np.sqrt((left * left).sum() * (right * right).sum()))
-    return 0.0 if den <= 1e-6 else float(-(left * right).sum() / den)
+def _mirror_scores(gx: np.ndarray, face: np.ndarray, axes: np.ndarray, half: int) -> np.ndarray:
+    """Per axis: the mean of two mirror correlations over ``half`` columns either side.
 
-
-def _intensity_corr(face: np.ndarray, a: int, half: int) -> float:
-    """Zero-mean correlation of the face left of column a with its mirror (``half`` columns)."""
-    left = face[:, a - half:a][:, ::-1]
-    right = face[:, a + 1:a + 1 + half]
-    row = 0.5 * (left.mean(axis=1, keepdims=True) + right.mean(axis=1, keepdims=True))
-    left = left - row          # each row about its own mean: the road's fall-off with distance
-    right = right - row        # (row to row) is mirror-symmetric about any axis
-    den = float(np.sqrt((left * left).sum() * (right * right).sum()))
-    return 0.0 if den <= 1e-6 else float((left * right).sum() / den)
+    - the horizontal gradient left of the axis against the negated mirror of its right;
+    - the face itself, each row about its own mean (the road's fall-off from row to row is
+      mirror-symmetric about any axis), left against right: a dark trunk at one end and a
+      bright post at the other have mirrored edges, not a mirrored face.
+    """
+    k = np.arange(1, half + 1)
+    li, ri = axes[:, None] - k[None, :], axes[:, None] + k[None, :]       # (A, half)
+    out = np.zeros(len(axes))
+    for plane, sign in ((gx, -1.0), (face, 1.0)):
+        left, right = plane[:, li], plane[:, ri]                          # (rows, A, half)
+        if sign > 0:
+            row = 0.5 * (left.mean(axis=2, keepdims=True) + right.mean(axis=2, keepdims=True))
+            left, right = left - row, right - row
+        num = sign * (left * right).sum(axis=(0, 2))
+        den = np.sqrt((left * left).sum(axis=(0, 2)) * (right * right).sum(axis=(0, 2)))
+        out += 0.5 * np.where(den > 1e-6, num / np.maximum(den, 1e-6), 0.0)
+    return out
 
 
 def body_symmetry(plane: np.ndarray, box: tuple[float, float, float, float], min_width_px: float):
@@ -71,7 +74,7 @@ def body_symmetry(plane: np.ndarray, box: tuple[float, float, float, float], min
     Returns
     -------
     score : float
-        -1..1, the mirror correlation of the horizontal gradient about the best axis
+        -1..1, the mirror correlation (gradient and face, see ``_mirror_scores``) about the best axis
     sides : (float, float)
         image x of the body's left and right sides (symmetric about the axis)
     """
@@ -86,19 +89,16 @@ def body_symmetry(plane: np.ndarray, box: tuple[float, float, float, float], min
     centre = ((x0 + x1) / 2 - c0) / scale - 0.5
     half_box = (x1 - x0) / 2 / scale
     shift = max(1, int(round(_AXIS_SHIFT * half_box)))
-    best = (-2.0, int(round(centre)))
-    for a in range(int(round(centre)) - shift, int(round(centre)) + shift + 1):
-        half = min(a, ncol - 1 - a, int(round(half_box)) + 1)
-        if half < 3:
-            continue
-        # edges that mirror, over a face whose light and dark parts mirror too (a dark trunk
-        # at one end and a bright post at the other have mirrored edges, not a mirrored face)
-        s = 0.5 * (_mirror_corr(gx, a, half) + _intensity_corr(face, a, half))
-        if s > best[0]:
-            best = (s, a)
-    score, a = best
-    if score <= -2.0:
+    c = int(round(centre))
+    axes = np.arange(max(3, c - shift), min(ncol - 4, c + shift) + 1)
+    if len(axes) == 0:
         return 0.0, (x0, x1)
+    half = int(min(axes[0], ncol - 1 - axes[-1], int(round(half_box)) + 1))
+    if half < 3:
+        return 0.0, (x0, x1)
+    scores = _mirror_scores(gx, face, axes, half)
+    best = int(np.argmax(scores))
+    score, a = float(scores[best]), int(axes[best])
     energy = np.abs(gx).sum(axis=0)
     energy = np.convolve(energy, [0.25, 0.5, 0.25], mode="same")
     lo = max(1, int(np.ceil(0.5 * min_width_px / scale)))
