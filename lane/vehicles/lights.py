@@ -63,11 +63,11 @@ _GRAY_LUT = np.clip(np.round((np.arange(256) - 16) * 255.0 / 219.0), 0, 255).ast
 
 
 def scene_gray(frame) -> float:
-    """Median gray of the frame on a coarse grid (every 8th px): ~10-30 at night, 55+ by day."""
+    """Median gray of the frame on a coarse grid (every 16th px): ~10-30 at night, 55+ by day."""
     if isinstance(frame, I420Frame):
-        return float(np.median(cv2.LUT(np.ascontiguousarray(frame.y[::8, ::8]), _GRAY_LUT)))
+        return float(np.median(cv2.LUT(np.ascontiguousarray(frame.y[::16, ::16]), _GRAY_LUT)))
     data = frame.data if isinstance(frame, BgrFrame) else frame
-    sub = np.ascontiguousarray(data[::8, ::8])
+    sub = np.ascontiguousarray(data[::16, ::16])
     return float(np.median(cv2.cvtColor(sub, cv2.COLOR_BGR2GRAY) if sub.ndim == 3 else sub))
 
 
