@@ -58,11 +58,10 @@ def lead_figures(name, runs):
 
 
 def cues(runs):
-    """Which cue the single-frame detector used on the lead, per frame (from the tracker's box: not kept;
-    counted here by re-running the detector would double the cost, so the confidence stands for it)."""
+    """Reported frames whose confidence is at most 0.5: the tail-light cue alone (nominal lamp spacing)."""
     conf = [r.vehicle_ahead.confidence for r, _ in runs if r.vehicle_ahead is not None]
-    low = sum(c < 0.5 for c in conf)
-    print(f"  confidence under 0.5 (distance from the nominal lamp spacing) on {low}/{len(conf)} reported frames")
+    low = sum(c <= 0.5 + 1e-9 for c in conf)
+    print(f"  confidence <= 0.5 (distance from the nominal lamp spacing) on {low}/{len(conf)} reported frames")
 
 
 def main() -> None:

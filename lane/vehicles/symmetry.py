@@ -18,8 +18,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-_COLS = 32       # the face region is resized to at most this many columns...
-_ROWS = 12       # ...and rows before the gradients (a car's symmetry is coarse)
+_COLS = 48       # the face region is resized to at most this many columns...
+_ROWS = 16       # ...and rows before the gradients (a car's symmetry is coarse)
 _MAX_HALF = 1.15    # the body's half width is at most this share of the run's (which holds its shadow)
 _MARGIN = 0.4       # the face region reaches this share of the run's width beyond each end
 _AXIS_SHIFT = 0.6   # the axis is searched this fraction of the box's half width either side of its centre
