@@ -219,6 +219,9 @@ def detect_hood_top(gray: np.ndarray, *, cfg: GeometryConfig) -> float | None:
     median row edge, and every row below it (nearly: 90 %) darker than the road above it
     (``cfg.hood_dark_ratio``) - true of a hood in daylight and at night alike, when its top
     edge is the end of the headlight cone, but not of a shadow band across the road.
+    A glossy hood at night mirrors the lit road and street lamps, so its edge may not
+    stand out from its own reflections: then the topmost edge row below which the image
+    stays dark (90 %) and is mostly unlit (``_unlit_hood_row``) is the hood.
     """
     h = gray.shape[0]
     band = max(8, int(cfg.hood_search_frac * h))
@@ -230,20 +233,41 @@ def detect_hood_top(gray: np.ndarray, *, cfg: GeometryConfig) -> float | None:
     if deep <= band:
         return None
     sub, row_edge = _row_edges(gray, deep)
+    m = max(3, int(0.03 * h))
     r = int(np.argmax(row_edge))
     typical = float(np.median(row_edge[3:-3]))
-    if row_edge[r] < cfg.hood_deep_min_edge or row_edge[r] < cfg.hood_deep_rel * typical:
-        return None
-    m = max(3, int(0.03 * h))
+    if row_edge[r] >= cfg.hood_deep_min_edge and row_edge[r] >= cfg.hood_deep_rel * typical:
+        shares = _below_shares(sub, r, m)
+        if shares is not None and shares[0] <= cfg.hood_dark_ratio:
+            return float(h - deep + r)
+    r = _unlit_hood_row(sub, row_edge, m, cfg=cfg)
+    return None if r is None else float(h - deep + r)
+
+
+def _below_shares(sub: np.ndarray, r: int, m: int) -> tuple[float, float] | None:
+    """(90th percentile, median) of the row means below row ``r`` of ``sub``, as shares of
+    the mean of the ``m`` rows just above it; None when either side is empty."""
     above, below = sub[max(0, r - m):max(1, r - 2)], sub[r + 3:]
     if above.size == 0 or below.size == 0:
         return None
-    # A hood stays dark down to the frame's bottom; a shadow band across the road (a
-    # bridge, a truck) ends in road as bright as before it.
     rows_below = below.mean(axis=1)
-    if float(np.percentile(rows_below, 90)) > cfg.hood_dark_ratio * max(float(above.mean()), 1.0):
-        return None
-    return float(h - deep + r)
+    level = max(float(above.mean()), 1.0)
+    return float(np.percentile(rows_below, 90)) / level, float(np.median(rows_below)) / level
+
+
+def _unlit_hood_row(sub: np.ndarray, row_edge: np.ndarray, m: int, *, cfg: GeometryConfig) -> int | None:
+    """The topmost local maximum of the row edge (at least ``cfg.hood_deep_min_edge``) below
+    which the rows stay darker than ``cfg.hood_dark_ratio`` (90 %) and are mostly (median)
+    darker than ``cfg.hood_unlit_ratio`` of the road just above: an unlit hood. A shadow
+    band ends in lit road (the 90 % test), a darker stretch of road is not this dark."""
+    for r in range(m + 2, len(row_edge) - 4):
+        e = row_edge[r]
+        if e < cfg.hood_deep_min_edge or e < row_edge[r - 1] or e < row_edge[r + 1]:
+            continue
+        shares = _below_shares(sub, r, m)
+        if shares is not None and shares[0] <= cfg.hood_dark_ratio and shares[1] <= cfg.hood_unlit_ratio:
+            return r
+    return None
 
 
 def _estimate_auto(frame_bgr: np.ndarray, *, cfg: GeometryConfig):
