@@ -83,15 +83,58 @@ def _below_road(line: Line, ys: np.ndarray, xs: np.ndarray) -> np.ndarray:
     return out
 
 
-def line_to_row(line: Line | None, h_samples: Sequence[float], *, image_width: int) -> list[int]:
+# Rows nearer the horizon than this share of the road's image height (horizon to the lowest
+# road row) get no continuation: there the lines of a lane are a few px apart and labels stop.
+_FAR_STOP_FRAC = 0.05
+
+
+def horizon_row(image_from_bev: np.ndarray | None) -> float | None:
+    """The image row of the bird's-eye view's vanishing point (its far end at infinity), or
+    None without a view or when the far direction does not map in front of the camera."""
+    if image_from_bev is None:
+        return None
+    far = np.asarray(image_from_bev, dtype=np.float64) @ np.array([0.0, -1.0, 0.0])   # bev y -> -inf
+    if abs(far[2]) < 1e-12:
+        return None
+    return float(far[1] / far[2])
+
+
+def _beyond_far_end(line: Line, ys: np.ndarray, xs: np.ndarray, horizon_y: float | None) -> np.ndarray:
+    """Continue a line straight up past its farthest drawn point, towards the horizon.
+
+    A line is drawn ``draw_ahead_m`` ahead; the benchmarks label the lanes up to a few px
+    below the vanishing point. The far stretch's image is nearly straight, so its own
+    direction is extended, stopping ``_FAR_STOP_FRAC`` of the road's image height below the
+    horizon. Never drawn there either.
+    """
+    pts = line.image_xy
+    if horizon_y is None or pts is None or len(pts) < 4:
+        return xs
+    order = np.argsort(pts[:, 1])
+    top = pts[order[: max(4, len(pts) // 8)]].astype(np.float64)
+    lowest = float(pts[:, 1].max())
+    if np.ptp(top[:, 1]) <= 0 or not horizon_y < top[0, 1] < lowest:
+        return xs
+    k, c = np.polyfit(top[:, 1], top[:, 0], 1)
+    stop = horizon_y + _FAR_STOP_FRAC * (lowest - horizon_y)
+    beyond = (ys < top[0, 1]) & (ys > stop)
+    out = xs.copy()
+    out[beyond] = k * ys[beyond] + c
+    return out
+
+
+def line_to_row(line: Line | None, h_samples: Sequence[float], *, image_width: int,
+                horizon_y: float | None = None) -> list[int]:
     """Return a line's x (rounded int px) at each h_sample; -2 where absent or off-image.
 
-    Rows below the line's lowest point (a hood) get its straight continuation.
+    Rows below the line's lowest point (a hood) get its straight continuation; with
+    ``horizon_y`` (image row of the vanishing point) so do rows beyond its far end, up to
+    just below the horizon.
     """
     if line is None:
         return [ABSENT] * len(h_samples)
     ys = np.asarray(h_samples, dtype=np.float64)
-    xs = _below_road(line, ys, line.x_at_image_y(ys))
+    xs = _beyond_far_end(line, ys, _below_road(line, ys, line.x_at_image_y(ys)), horizon_y)
     # x outside the frame is not a visible lane point; the labels use -2 there too
     ok = np.isfinite(xs) & (xs >= 0) & (xs <= image_width - 1)
     return [round(float(x)) if k else ABSENT for x, k in zip(xs, ok)]
@@ -104,10 +147,11 @@ def lanes_from_result(result: FrameResult, h_samples: Sequence[float],
     Rows 0 and 1 are always present (all -2 when that boundary is not reported) so that a
     reader can rely on their meaning; ``neighbours`` (``lane.lines.neighbours``) follow.
     """
-    rows = [line_to_row(result.left, h_samples, image_width=image_width),
-            line_to_row(result.right, h_samples, image_width=image_width)]
+    horizon_y = horizon_row(result.image_from_bev)
+    rows = [line_to_row(result.left, h_samples, image_width=image_width, horizon_y=horizon_y),
+            line_to_row(result.right, h_samples, image_width=image_width, horizon_y=horizon_y)]
     for extra in neighbours:
-        row = line_to_row(extra, h_samples, image_width=image_width)
+        row = line_to_row(extra, h_samples, image_width=image_width, horizon_y=horizon_y)
         if any(x != ABSENT for x in row):
             rows.append(row)
     return rows
