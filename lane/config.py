@@ -190,7 +190,7 @@ class GeometryConfig:
     hood_search_frac: float = 0.15       # the hood edge is searched in this bottom fraction (CarND: 8 %)
     hood_min_edge: float = 40.0          # median |d gray/dy| along the hood edge row (CarND ~120; shadows less)
     hood_deep_frac: float = 0.35         # a deeper hood is looked for this far up (CULane's covers 31 % of the frame)
-    hood_deep_min_edge: float = 25.0     # ...its edge at least this strong (CULane night 35-70)
+    hood_deep_min_edge: float = 0.25     # ...its edge at least this share of the road level above it: follows exposure (CULane night 0.36-0.7)
     hood_deep_rel: float = 4.0           # ...and this many times the band's median row edge: it stands out, road texture does not
     hood_dark_ratio: float = 0.7         # ...with the hood below darker than this share of the road just above it
     hood_unlit_ratio: float = 0.4        # or, not standing out (a glossy hood mirrors the lit road), most of it below this share (CULane night 0.08-0.28; daylight road >= 0.54)

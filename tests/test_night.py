@@ -36,11 +36,13 @@ def _soft_dark_band(frame: np.ndarray, *, top: int, floor: float, reflections: i
 
 
 @pytest.mark.parametrize("w,h", SIZES)
-def test_a_glossy_hood_mirroring_the_lit_road_is_found(w, h):
+@pytest.mark.parametrize("gain", [1.0, 0.3])   # as exposed, and ~1.7 stops darker: edges 0.3x as steep
+def test_a_glossy_hood_mirroring_the_lit_road_is_found(w, h, gain):
     s = SyntheticRoad(width_px=w, height_px=h, supersample=1, road_bgr=(90, 95, 95), noise_sigma=2.0,
                       pitch_rad=CULANE_PITCH_RAD)
     top = round(h * (1.0 - HOOD_FRAC))
     frame = _soft_dark_band(draw_road(s), top=top, floor=0.15, reflections=4)
+    frame = (frame * gain).astype(np.uint8)
     g = estimate_geometry(frame, cfg=CFG)
     assert g.bottom_y == pytest.approx(top, abs=TOL_FRAC * h)
 
@@ -69,3 +71,15 @@ def test_no_line_is_drawn_on_a_glossy_hood(w, h):
     assert res.detected
     for line in (res.left, res.right):
         assert line.image_xy[:, 1].max() <= top + TOL_FRAC * h     # down to the hood edge, not over it
+
+
+@pytest.mark.parametrize("w,h", SIZES)
+def test_a_dark_hood_is_found_before_a_lit_edge_on_the_dashboard(w, h):
+    s = SyntheticRoad(width_px=w, height_px=h, supersample=1, road_bgr=(90, 95, 95), noise_sigma=2.0,
+                      pitch_rad=CULANE_PITCH_RAD)
+    top = round(h * (1.0 - HOOD_FRAC))
+    frame = draw_road(s).astype(np.float32)
+    frame[top:] *= 0.2                                   # an unlit hood with a sharp top edge
+    frame[round(h * 0.95):] += 35.0                      # a lit dashboard edge in the bottom band
+    g = estimate_geometry(np.clip(frame, 0, 255).astype(np.uint8), cfg=CFG)
+    assert g.bottom_y == pytest.approx(top, abs=TOL_FRAC * h)

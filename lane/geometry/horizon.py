@@ -225,47 +225,61 @@ def detect_hood_top(gray: np.ndarray, *, cfg: GeometryConfig) -> float | None:
     """
     h = gray.shape[0]
     band = max(8, int(cfg.hood_search_frac * h))
+    deep = max(8, int(cfg.hood_deep_frac * h))
+    # A dark deep hood first: its own lower rows (dashboard, reflections) may hold an edge as
+    # strong as a shallow hood's. A bright (daylight CarND) hood never passes its dark tests.
+    top = _deep_hood_row(gray, deep, cfg=cfg) if deep > band else None
+    if top is not None:
+        return top
     _, row_edge = _row_edges(gray, band)
     r = int(np.argmax(row_edge))
     if row_edge[r] >= cfg.hood_min_edge and r < band - 3:
         return float(h - band + r)
-    deep = max(8, int(cfg.hood_deep_frac * h))
-    if deep <= band:
-        return None
+    return None
+
+
+def _deep_hood_row(gray: np.ndarray, deep: int, *, cfg: GeometryConfig) -> float | None:
+    """The top row (work px) of a dark hood in the bottom ``deep`` rows, or None (see
+    ``detect_hood_top``)."""
+    h = gray.shape[0]
     sub, row_edge = _row_edges(gray, deep)
+    # Edges against the road's level, darkness as shares of it: the tests follow exposure.
     m = max(3, int(0.03 * h))
     r = int(np.argmax(row_edge))
     typical = float(np.median(row_edge[3:-3]))
-    if row_edge[r] >= cfg.hood_deep_min_edge and row_edge[r] >= cfg.hood_deep_rel * typical:
-        shares = _below_shares(sub, r, m)
-        if shares is not None and shares[0] <= cfg.hood_dark_ratio:
-            return float(h - deep + r)
+    shares = _below_shares(sub, r, m)
+    if shares is not None and row_edge[r] >= cfg.hood_deep_min_edge * shares[2] \
+            and row_edge[r] >= cfg.hood_deep_rel * typical and shares[0] <= cfg.hood_dark_ratio:
+        return float(h - deep + r)
     r = _unlit_hood_row(sub, row_edge, m, cfg=cfg)
     return None if r is None else float(h - deep + r)
 
 
-def _below_shares(sub: np.ndarray, r: int, m: int) -> tuple[float, float] | None:
+def _below_shares(sub: np.ndarray, r: int, m: int) -> tuple[float, float, float] | None:
     """(90th percentile, median) of the row means below row ``r`` of ``sub``, as shares of
-    the mean of the ``m`` rows just above it; None when either side is empty."""
+    the mean of the ``m`` rows just above it, and that mean (>= 1); None when either side
+    is empty."""
     above, below = sub[max(0, r - m):max(1, r - 2)], sub[r + 3:]
     if above.size == 0 or below.size == 0:
         return None
     rows_below = below.mean(axis=1)
     level = max(float(above.mean()), 1.0)
-    return float(np.percentile(rows_below, 90)) / level, float(np.median(rows_below)) / level
+    return float(np.percentile(rows_below, 90)) / level, float(np.median(rows_below)) / level, level
 
 
 def _unlit_hood_row(sub: np.ndarray, row_edge: np.ndarray, m: int, *, cfg: GeometryConfig) -> int | None:
-    """The topmost local maximum of the row edge (at least ``cfg.hood_deep_min_edge``) below
-    which the rows stay darker than ``cfg.hood_dark_ratio`` (90 %) and are mostly (median)
-    darker than ``cfg.hood_unlit_ratio`` of the road just above: an unlit hood. A shadow
-    band ends in lit road (the 90 % test), a darker stretch of road is not this dark."""
+    """The topmost local maximum of the row edge (at least ``cfg.hood_deep_min_edge`` of the
+    road level above it) below which the rows stay darker than ``cfg.hood_dark_ratio`` (90 %)
+    and are mostly (median) darker than ``cfg.hood_unlit_ratio`` of the road just above: an
+    unlit hood. A shadow band ends in lit road (the 90 % test), a darker stretch of road is
+    not this dark."""
     for r in range(m + 2, len(row_edge) - 4):
         e = row_edge[r]
-        if e < cfg.hood_deep_min_edge or e < row_edge[r - 1] or e < row_edge[r + 1]:
+        if e < row_edge[r - 1] or e < row_edge[r + 1]:
             continue
         shares = _below_shares(sub, r, m)
-        if shares is not None and shares[0] <= cfg.hood_dark_ratio and shares[1] <= cfg.hood_unlit_ratio:
+        if shares is not None and e >= cfg.hood_deep_min_edge * shares[2] \
+                and shares[0] <= cfg.hood_dark_ratio and shares[1] <= cfg.hood_unlit_ratio:
             return r
     return None
 
