@@ -120,6 +120,7 @@ def build_geometry(
     bottom_y: float,
     lane_width_px: float | None = None,
     source: str = "auto",
+    phase_px: float = 0.0,
 ) -> RoadGeometry:
     """Build the metric bird's-eye geometry for a camera.
 
@@ -137,6 +138,9 @@ def build_geometry(
         the width a lane has for a camera ``cfg.default_camera_height_m`` high.
     source : str
         Stored in the result.
+    phase_px : float
+        Shift of the bird's-eye grid, px to the right (a road point's bird's-eye x grows by
+        it): the same view sampled at another sub-pixel phase (``measure_dithered``).
 
     Returns
     -------
@@ -171,7 +175,7 @@ def build_geometry(
     bev_w = max(8, round(2 * half_w_m / s))
     bev_h = max(8, round(cfg.bev_length_m / s))
     ground_from_bev = np.array(
-        [[s, 0.0, -bev_w / 2.0 * s], [0.0, -s, near_z_m + (bev_h - 1) * s], [0.0, 0.0, 1.0]]
+        [[s, 0.0, -(bev_w / 2.0 + phase_px) * s], [0.0, -s, near_z_m + (bev_h - 1) * s], [0.0, 0.0, 1.0]]
     )
     image_from_bev = image_from_ground @ ground_from_bev
     image_from_bev /= image_from_bev[2, 2]

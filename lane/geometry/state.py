@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -120,18 +121,55 @@ class RoadView:
         their own VP (``_aim_at_measured_lines``). A no-op once the tracked lines aimed
         the view, and for a configured geometry.
         """
-        if self._aimed_by_lines or geometry.source == "config":
+        if self._aimed_by_lines:
             return geometry, meas
-        if not meas.found_both and self.just_estimated and geometry.source == "auto":
-            searched = self._pitch_from_lines(frame, geometry)
-            if searched is not geometry:
-                geometry = searched
-                meas = self._measure(frame, geometry, prior=None, debug=self.config.search.debug)
-        if meas.found_both:
-            geometry, meas = self._aim_at_measured_lines(frame, geometry, meas)
-        if meas.found_both and self.config.geometry.override_lane_width_frac <= 0:
-            geometry, meas = self._scale_to_measured_pair(frame, geometry, meas)
-        return geometry, meas
+        if geometry.source != "config":
+            if not meas.found_both and self.just_estimated and geometry.source == "auto":
+                searched = self._pitch_from_lines(frame, geometry)
+                if searched is not geometry:
+                    geometry = searched
+                    meas = self._measure(frame, geometry, prior=None, debug=self.config.search.debug)
+            if meas.found_both and self.config.geometry.override_lane_width_frac <= 0:
+                geometry, meas = self._scale_to_measured_pair(frame, geometry, meas)
+            if meas.found_both:
+                geometry, meas = self._aim_at_measured_lines(frame, geometry, meas)
+        return geometry, self._dithered(frame, geometry, meas) if self.just_estimated else meas
+
+    def _dithered(self, frame, geometry: RoadGeometry, meas):
+        """The pair measured again on bird's-eye grids shifted by sub-pixel phases
+        (``still_dither_phases``), the fits averaged in this view.
+
+        The bird's-eye px is 5 cm, a dozen image px near the car: which px a marking's edge
+        falls in decides its fit to half a px, so the same road in a view a few px off (a
+        VP that moved by a pixel) gave lines 5-10 image px apart at the bottom row. The mean
+        over evenly spread phases is a smooth function of the view. A phase whose pair is
+        not the same two lines (``dither_same_line_m``) is left out.
+        """
+        gcfg = self.config.geometry
+        if not meas.found_both or not gcfg.still_dither_phases:
+            return meas
+        fits = [[meas.left.bev_fit], [meas.right.bev_fit]]
+        tol = gcfg.dither_same_line_m / geometry.m_per_px
+        rows = np.array([0.0, 0.5, 1.0]) * (geometry.bev_size[1] - 1)
+        base = (meas.left.bev_fit, meas.right.bev_fit)
+        for ph in gcfg.still_dither_phases:
+            try:
+                g = build_geometry(geometry.image_size, geometry.vanishing_point, cfg=gcfg,
+                                   bottom_y=geometry.bottom_y, lane_width_px=geometry.lane_width_px,
+                                   source=geometry.source, phase_px=ph)
+            except ValueError:
+                continue
+            m = self._measure(frame, g, prior=None, debug=False)
+            if not m.found_both:
+                continue
+            back = [(a, b, c - ph) for a, b, c in (m.left.bev_fit, m.right.bev_fit)]   # into this view
+            if all(np.abs(np.polyval(f, rows) - np.polyval(f0, rows)).max() < tol for f, f0 in zip(back, base)):
+                fits[0].append(back[0])
+                fits[1].append(back[1])
+        if len(fits[0]) == 1:
+            return meas
+        avg = [tuple(float(v) for v in np.mean(np.asarray(f), axis=0)) for f in fits]
+        return replace(meas, left=replace(meas.left, bev_fit=avg[0]), right=replace(meas.right, bev_fit=avg[1]))
 
     def _scale_to_measured_pair(self, frame, geometry: RoadGeometry, meas):
         """On a fresh start, let two parallel measured lines set the metre scale when the
@@ -207,12 +245,12 @@ class RoadView:
         tcfg = self.config.tracking
         # An estimated VP keeps its column (the road's direction); a default one is centred.
         vx = geometry.vanishing_point[0] if geometry.source == "auto" else 0.5 * w
-        tried: dict[float, tuple[float, RoadGeometry | None]] = {}
+        tried: dict[float, tuple[float, RoadGeometry | None, float]] = {}
 
         def spread(vy_frac: float) -> float:
             if vy_frac in tried:
                 return tried[vy_frac][0]
-            tried[vy_frac] = (np.inf, None)
+            tried[vy_frac] = (np.inf, None, np.nan)
             try:
                 g = build_geometry((w, h), (vx, vy_frac * h), cfg=gcfg, bottom_y=geometry.bottom_y,
                                    lane_width_px=gcfg.override_lane_width_frac * w or None, source="auto")
@@ -227,18 +265,58 @@ class RoadView:
             width_m = (xs[1] - xs[0]) * g.m_per_px
             if not tcfg.width_min_m <= width_m <= tcfg.width_max_m:
                 return np.inf
-            tried[vy_frac] = (abs(slopes[1] - slopes[0]), g)
+            tried[vy_frac] = (abs(slopes[1] - slopes[0]), g, slopes[1] - slopes[0])
             return tried[vy_frac][0]
 
+        def signed(vy_frac: float) -> tuple[float, RoadGeometry | None]:
+            spread(vy_frac)
+            return tried[vy_frac][2], tried[vy_frac][1]
+
+        best = self._horizon_by_sign(signed, gcfg)
+        if best is not None:
+            self._geometry = best
+            return best
         coarse = min(gcfg.fallback_horizon_fracs, key=spread)
         if np.isfinite(spread(coarse)):
             step = gcfg.fallback_horizon_step
             min((coarse - step, coarse, coarse + step), key=spread)
-        score, best = min(tried.values(), key=lambda t: t[0])
+        score, best, _ = min(tried.values(), key=lambda t: t[0])
         if best is None or score > gcfg.fallback_max_spread:
             return geometry
         self._geometry = best
         return best
+
+    def _horizon_by_sign(self, signed, gcfg) -> RoadGeometry | None:
+        """The horizon row where the pair's signed spread crosses zero, interpolated between
+        the two coarse rows that bracket it (a continuous estimate, not a pick among rows).
+
+        The spread changes monotonically with the horizon row, so the walk starts at the
+        middle rows and steps towards the smaller spread: two to four measurements on a
+        typical frame instead of all rows.
+        """
+        fracs = sorted(gcfg.fallback_horizon_fracs)
+        if len(fracs) < 2:
+            return None
+        i = (len(fracs) - 1) // 2
+        visited = set()
+        while 0 <= i < len(fracs) - 1 and i not in visited:
+            visited.add(i)
+            (f0, s0), (f1, s1) = [(f, signed(f)[0]) for f in fracs[i:i + 2]]
+            if np.isfinite(s0) != np.isfinite(s1):
+                # no pair at one end (out of view, or no lane): halve the step once towards it
+                fm = round(0.5 * (f0 + f1), 6)
+                if np.isfinite(s0):
+                    f1, s1 = fm, signed(fm)[0]
+                else:
+                    f0, s0 = fm, signed(fm)[0]
+            if not (np.isfinite(s0) and np.isfinite(s1)):
+                break
+            if s0 * s1 <= 0:
+                f = f0 if s0 == s1 else f0 + (f1 - f0) * s0 / (s0 - s1)
+                spread_f, g = signed(round(f, 6))
+                return g if g is not None and abs(spread_f) <= gcfg.fallback_max_spread else None
+            i += -1 if abs(s0) < abs(s1) else 1
+        return None
 
     def _aim_at_measured_lines(self, frame, geometry: RoadGeometry, meas):
         """On a fresh start, re-aim the view at the VP of the two lines just measured.
@@ -247,6 +325,10 @@ class RoadView:
         evidence (segment votes are easily pulled by clutter). The frame is measured once
         more in the re-aimed view, which is kept when both lines are found again.
         """
+        tcfg = self.config.tracking
+        width_m, spread = pair_width_m(meas, geometry)
+        if not tcfg.width_min_m <= width_m <= tcfg.width_max_m or abs(spread) > tcfg.parallel_max_rad:
+            return geometry, meas   # no lane: its lines say nothing about the road's direction
         vp = vanishing_point_from_lines(meas.left.bev_fit, meas.right.bev_fit, geometry)
         if vp is None:
             return geometry, meas
