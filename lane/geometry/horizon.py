@@ -284,7 +284,7 @@ def _estimate_auto(frame_bgr: np.ndarray, *, cfg: GeometryConfig):
     return (vp[0] * sx, vp[1] * sy), bottom * sy, (width * sx if width is not None else None)
 
 
-def _refined_width(frame_bgr, vp, bottom: float, width: float | None, size, *, cfg: GeometryConfig,
+def refined_width(frame_bgr, vp, bottom: float, width: float | None, size, *, cfg: GeometryConfig,
                    measure: WidthMeasure | None) -> float | None:
     """The lane width (image px at ``bottom``) after two ``measure`` passes (the view
     changes with the scale); ``width`` is the segment-based first guess, None if none."""
@@ -358,7 +358,7 @@ def estimate_geometry(
     if cfg.override_lane_width_frac > 0:
         width = cfg.override_lane_width_frac * size[0]   # the scale is given: nothing to measure
     else:
-        width = _refined_width(frame_bgr, vp, bottom, width, size, cfg=cfg, measure=measure_width)
+        width = refined_width(frame_bgr, vp, bottom, width, size, cfg=cfg, measure=measure_width)
     if previous is not None and previous.source == "auto":
         a = cfg.vp_blend
         pvx, pvy = previous.vanishing_point
@@ -406,5 +406,5 @@ def vanishing_point_from_lines(left_fit, right_fit, geometry: RoadGeometry) -> t
 
 
 
-__all__ = ["WidthMeasure", "detect_hood_top", "estimate_geometry", "plausible_width", "support_unit_px",
+__all__ = ["WidthMeasure", "detect_hood_top", "estimate_geometry", "plausible_width", "refined_width", "support_unit_px",
            "vanishing_point_from_lines"]

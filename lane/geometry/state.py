@@ -28,7 +28,7 @@ import numpy as np
 
 from ..config import LaneConfig
 from ..result import FrameStatus
-from .horizon import WidthMeasure, estimate_geometry, plausible_width, vanishing_point_from_lines
+from .horizon import WidthMeasure, estimate_geometry, plausible_width, refined_width, vanishing_point_from_lines
 from .road import RoadGeometry, build_geometry
 
 Measure = Callable[..., Any]
@@ -124,16 +124,24 @@ class RoadView:
         if self._aimed_by_lines:
             return geometry, meas
         if geometry.source != "config":
-            if not meas.found_both and self.just_estimated and geometry.source == "auto":
+            if meas.found_both and self.config.geometry.override_lane_width_frac <= 0:
+                geometry, meas = self._scale_to_measured_pair(frame, geometry, meas)
+            if not self._is_lane(meas, geometry) and self.just_estimated and geometry.source == "auto":
                 searched = self._pitch_from_lines(frame, geometry)
                 if searched is not geometry:
                     geometry = searched
                     meas = self._measure(frame, geometry, prior=None, debug=self.config.search.debug)
-            if meas.found_both and self.config.geometry.override_lane_width_frac <= 0:
-                geometry, meas = self._scale_to_measured_pair(frame, geometry, meas)
             if meas.found_both:
                 geometry, meas = self._aim_at_measured_lines(frame, geometry, meas)
         return geometry, self._dithered(frame, geometry, meas) if self.just_estimated else meas
+
+    def _is_lane(self, meas, geometry: RoadGeometry) -> bool:
+        """Both lines measured, a plausible lane width apart and near-parallel."""
+        if not meas.found_both:
+            return False
+        tcfg = self.config.tracking
+        width_m, spread = pair_width_m(meas, geometry)
+        return tcfg.width_min_m <= width_m <= tcfg.width_max_m and abs(spread) <= tcfg.parallel_max_rad
 
     def _dithered(self, frame, geometry: RoadGeometry, meas):
         """The pair measured again on bird's-eye grids shifted by sub-pixel phases
@@ -274,6 +282,7 @@ class RoadView:
 
         best = self._horizon_by_sign(signed, gcfg)
         if best is not None:
+            best = self._with_measured_width(frame, best)
             self._geometry = best
             return best
         coarse = min(gcfg.fallback_horizon_fracs, key=spread)
@@ -283,8 +292,25 @@ class RoadView:
         score, best, _ = min(tried.values(), key=lambda t: t[0])
         if best is None or score > gcfg.fallback_max_spread:
             return geometry
+        best = self._with_measured_width(frame, best)
         self._geometry = best
         return best
+
+    def _with_measured_width(self, frame, geometry: RoadGeometry) -> RoadGeometry:
+        """The view with its scale from the lane width measured on marking pixels (as a
+        segment-vote estimate gets it), when the config does not fix the scale."""
+        gcfg = self.config.geometry
+        if gcfg.override_lane_width_frac > 0 or self._measure_width is None:
+            return geometry
+        width = refined_width(frame.to_bgr(), geometry.vanishing_point, geometry.bottom_y, None,
+                              geometry.image_size, cfg=gcfg, measure=self._measure_width)
+        if width is None:
+            return geometry
+        try:
+            return build_geometry(geometry.image_size, geometry.vanishing_point, cfg=gcfg,
+                                  bottom_y=geometry.bottom_y, lane_width_px=width, source=geometry.source)
+        except ValueError:
+            return geometry
 
     def _horizon_by_sign(self, signed, gcfg) -> RoadGeometry | None:
         """The horizon row where the pair's signed spread crosses zero, interpolated between
@@ -325,9 +351,7 @@ class RoadView:
         evidence (segment votes are easily pulled by clutter). The frame is measured once
         more in the re-aimed view, which is kept when both lines are found again.
         """
-        tcfg = self.config.tracking
-        width_m, spread = pair_width_m(meas, geometry)
-        if not tcfg.width_min_m <= width_m <= tcfg.width_max_m or abs(spread) > tcfg.parallel_max_rad:
+        if not self._is_lane(meas, geometry):
             return geometry, meas   # no lane: its lines say nothing about the road's direction
         vp = vanishing_point_from_lines(meas.left.bev_fit, meas.right.bev_fit, geometry)
         if vp is None:
