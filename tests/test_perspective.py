@@ -171,3 +171,15 @@ def test_a_fresh_start_takes_the_scale_from_a_pair_that_is_no_lane_at_the_curren
     right = build_geometry((w, h), s.vanishing_point(), cfg=CFG, bottom_y=h - 0.5, lane_width_px=true_px)
     ok = measure(frame, right)
     assert view._scale_to_measured_pair(frame, right, ok)[0] is right
+
+
+@pytest.mark.parametrize("w,h", SIZES)
+def test_a_phase_shifted_view_is_the_same_view_moved_by_the_phase(w, h):
+    s = spec(w, h)
+    plain = build_geometry((w, h), s.vanishing_point(), cfg=CFG, bottom_y=h - 0.5)
+    shifted = build_geometry((w, h), s.vanishing_point(), cfg=CFG, bottom_y=h - 0.5, phase_px=1 / 3)
+    pts = np.array([[0.3 * w, 0.9 * h], [0.6 * w, 0.75 * h], [0.5 * w, 0.62 * h]])
+    a, b = bev_from_image_points(pts, plain), bev_from_image_points(pts, shifted)
+    assert np.allclose(b[:, 0] - a[:, 0], 1 / 3, atol=1e-6) and np.allclose(b[:, 1], a[:, 1], atol=1e-6)
+    assert shifted.bev_size == plain.bev_size and shifted.m_per_px == plain.m_per_px
+    assert shifted.camera_x_px == pytest.approx(plain.camera_x_px + 1 / 3)

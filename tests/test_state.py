@@ -3,6 +3,7 @@
 import functools
 
 import numpy as np
+import pytest
 
 from lane.config import LaneConfig
 from lane.io.frames import BgrFrame
@@ -58,3 +59,84 @@ def test_only_measured_frames_re_aim_the_view():
         v.follow(lane, v.geometry)
     moved = v.geometry
     assert moved is not g and not np.allclose(moved.vanishing_point, g.vanishing_point)
+
+
+def _still_view(config=CFG):
+    from lane.geometry.state import RoadView
+
+    return RoadView(config, measure=functools.partial(measure_lane, config=config))
+
+
+def test_a_fresh_start_averages_the_pair_over_sub_pixel_phases():
+    from lane.geometry.road import build_geometry
+
+    for w, h in ((640, 360), (1280, 720)):
+        spec = SyntheticRoad(width_px=w, height_px=h, supersample=1, seed=3)
+        f = BgrFrame(draw_road(spec))
+        g = build_geometry((w, h), spec.vanishing_point(), cfg=CFG.geometry, bottom_y=h - 0.5,
+                           lane_width_px=spec.bottom_lane_width_px())
+        meas = measure_lane(f, g, config=CFG)
+        v = _still_view()
+        dithered = v._dithered(f, g, meas)
+        phases = []
+        for ph in (0.0, *CFG.geometry.still_dither_phases):
+            gp = build_geometry((w, h), spec.vanishing_point(), cfg=CFG.geometry, bottom_y=h - 0.5,
+                                lane_width_px=spec.bottom_lane_width_px(), phase_px=ph)
+            m = measure_lane(f, gp, config=CFG)
+            phases.append([np.subtract(m.left.bev_fit, (0, 0, ph)), np.subtract(m.right.bev_fit, (0, 0, ph))])
+        mean = np.mean(np.asarray(phases), axis=0)
+        assert np.allclose(dithered.left.bev_fit, mean[0]) and np.allclose(dithered.right.bev_fit, mean[1])
+        # the same lines: the mean stays within a bird's-eye px of the first measurement at the car
+        y0 = g.bev_size[1] - 1
+        for lm, d in ((meas.left, dithered.left), (meas.right, dithered.right)):
+            assert abs(np.polyval(lm.bev_fit, y0) - np.polyval(d.bev_fit, y0)) < 1.0
+        no_dither = LaneConfig.from_dict({"geometry": {"still_dither_phases": []}})
+        assert _still_view(no_dither)._dithered(f, g, meas) is meas
+
+
+def test_dither_phases_must_be_fractions_of_a_pixel():
+    for bad in ([0.0], [1.0], [0.5, 1.5]):
+        with pytest.raises(ValueError, match="still_dither_phases"):
+            LaneConfig.from_dict({"geometry": {"still_dither_phases": bad}})
+
+
+def test_the_horizon_is_where_the_signed_spread_crosses_zero_between_rows():
+    v = _still_view()
+    gcfg = CFG.geometry
+    calls = []
+
+    def signed(zero, missing=()):
+        def at(f):
+            calls.append(f)
+            if any(abs(f - m) < 1e-9 for m in missing):
+                return np.nan, None
+            return 0.5 * (f - zero), f                  # the "geometry" is its row: checkable
+        return at
+
+    for zero in (0.33, 0.45, 0.57):                      # below, between and above the middle rows
+        calls.clear()
+        f = v._horizon_by_sign(signed(zero), gcfg)
+        assert f == pytest.approx(zero, abs=1e-6)       # interpolated, not one of the rows
+        assert len(set(calls)) <= 5                      # a walk from the middle, not every row
+    # no pair one row up: the step is halved towards it once
+    f = v._horizon_by_sign(signed(0.45, missing=(0.48,)), gcfg)
+    assert f == pytest.approx(0.45, abs=1e-6)
+    # no sign change anywhere: no horizon (the caller keeps its fallback)
+    assert v._horizon_by_sign(lambda f: (0.1 + f, f), gcfg) is None
+
+
+def test_a_pair_one_lane_too_wide_is_no_lane():
+    from lane.geometry.road import build_geometry
+    from lane.result import LaneMeasurement, LineMeasurement
+
+    w, h = 1280, 720
+    g = build_geometry((w, h), (0.5 * w, 0.45 * h), cfg=CFG.geometry, bottom_y=h - 0.5)
+    cx, px = g.camera_x_px, 1.0 / g.m_per_px
+
+    def pair(width_m):
+        line = lambda x: LineMeasurement(bev_fit=(0.0, 0.0, x), n_pixels=500, y_range=(0.0, g.bev_size[1] - 1.0), coverage=1.0)
+        return LaneMeasurement(left=line(cx - 0.5 * width_m * px), right=line(cx + 0.5 * width_m * px))
+
+    v = _still_view()
+    assert v._is_lane(pair(3.7), g) and not v._is_lane(pair(7.4), g)
+    assert v._aim_at_measured_lines(None, g, pair(7.4))[0] is g   # no lane: it aims nothing
