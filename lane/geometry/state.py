@@ -126,7 +126,7 @@ class RoadView:
         if geometry.source != "config":
             if meas.found_both and self.config.geometry.override_lane_width_frac <= 0:
                 geometry, meas = self._scale_to_measured_pair(frame, geometry, meas)
-            if not self._is_lane(meas, geometry) and self.just_estimated and geometry.source == "auto":
+            if not meas.found_both and self.just_estimated and geometry.source == "auto":
                 searched = self._pitch_from_lines(frame, geometry)
                 if searched is not geometry:
                     geometry = searched
