@@ -134,6 +134,8 @@ class ThresholdConfig:
     joint_noise_share: float = 1.0       # ...and than this share of the texture floor (0.7: more joints, less stable)
     joint_min_level: float = 110.0       # ...only on bright road (concrete), out of a 255 bright end; asphalt seams are darker
     bright_ref_quantile: float = 0.995   # the frame's "bright end" (paint, lit cars) that exposure is judged by
+    black_ref_quantile: float = 0.005    # ...and its black level (tyres, shadows): relative contrast counts from it (haze)
+    haze_black_ratio: tuple = (0.25, 0.35)  # ...when it is lifted to this share of the bright end (clear <= 0.21, haze >= 0.35), ramped
     paint_max_fill: float = 0.10         # paint lights <= 6 % of a road view (measured on all videos); noise 15 %+
     sparse_max_fill: float = 0.02        # dots+joints fallback only when they light < 2 % of the view (roads ~0.5 %, noise 10 %+)
     dot_max_length_m: float = 1.5        # raised dots are 10-15 cm long (stretched far away): longer bright runs are paint

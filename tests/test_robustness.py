@@ -64,11 +64,13 @@ def test_conditions_that_hold_on_tusimple(shared_data: Path):
     root = shared_data / "tusimple"
     truth = read_ground_truth(root / "labels.json", root)
     conds = [parse_condition(s) for s in ("darker=exposure:stops=-1.5", "heavy JPEG=jpeg:quality=20",
-                                          "JPEG 95=jpeg:quality=95")]
+                                          "JPEG 95=jpeg:quality=95", "haze=haze:amount=0.45,airlight=0.85",
+                                          "fog=haze:amount=0.45,airlight=0.6")]
     rows = evaluate_conditions(truth, root, conds, seed=0, time_limit=False)
     for r in rows:
-        # goal >= 0.90 on every condition; these three reach it (noise 0.85, low-res 0.82, blur,
-        # motion blur, haze and over-exposure do not yet: see the closing note of issue 10)
+        # goal >= 0.90 on every condition; these reach it (haze 0.95, fog 0.96 since the dots and
+        # joints count contrast from the lifted black; noise 0.85, low-res 0.83, blur 0.79,
+        # motion blur 0.61 and over-exposure 0.57 do not yet: see the closing note of issue 10)
         assert r["ego"]["accuracy"] >= 0.90, r
 
 

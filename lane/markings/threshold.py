@@ -69,19 +69,31 @@ def _noise_floor(contrast: np.ndarray, valid: np.ndarray | None, *, cfg: Thresho
     return max(float(cfg.ridge_min_contrast), cfg.ridge_noise_factor * texture)
 
 
-def _relative_need(level: np.ndarray, rel: float, *, cfg: ThresholdConfig) -> np.ndarray:
-    """``rel`` times the local road level, but never more than ``cfg.ridge_headroom`` of the
-    levels left above it: on a bright (over-exposed) road paint saturates at 255, so its
-    contrast cannot exceed ``255 - level``."""
-    need = cv2.convertScaleAbs(level, alpha=rel)
+def _relative_need(level: np.ndarray, rel: float, *, cfg: ThresholdConfig, black: float = 0.0) -> np.ndarray:
+    """``rel`` times the local road level above the frame's black level ``black`` (haze and
+    veiling glare lift every level but shrink every contrast: the level that counts is the
+    one above the lifted black), but never more than ``cfg.ridge_headroom`` of the levels
+    left above it: on a bright (over-exposed) road paint saturates at 255, so its contrast
+    cannot exceed ``255 - level``."""
+    need = cv2.convertScaleAbs(cv2.subtract(level, black) if black >= 1 else level, alpha=rel)
     # the cap binds only above level 255 * headroom / (rel + headroom) (205 by default)
     if cv2.minMaxLoc(level)[1] * (rel + cfg.ridge_headroom) <= 255.0 * cfg.ridge_headroom:
         return need
     return cv2.min(need, cv2.convertScaleAbs(cv2.bitwise_not(level), alpha=cfg.ridge_headroom))
 
 
+def haze_black(black: float, bright: float, *, cfg: ThresholdConfig) -> float:
+    """The black level relative contrast is counted from: the frame's dark end ``black``
+    where it is lifted against its bright end ``bright`` as haze lifts it (haze: black /
+    bright 0.35-0.6), 0 on clear frames (TuSimple 0.02-0.21, CULane 0, over-exposed ~0.28),
+    ramped in between so that no frame sits on an edge."""
+    lo, hi = cfg.haze_black_ratio
+    ramp = min(1.0, max(0.0, (black / max(bright, 1.0) - lo) / max(hi - lo, 1e-6)))
+    return ramp * black
+
+
 def _bright_ridges(light: np.ndarray, level: np.ndarray, d_px: int, *, cfg: ThresholdConfig,
-                   valid: np.ndarray | None = None, rel: float | None = None) -> np.ndarray:
+                   valid: np.ndarray | None = None, rel: float | None = None, black: float = 0.0) -> np.ndarray:
     """Pixels brighter than the road ``d_px`` to their left and right (paint, raised dots).
 
     The contrast needed is relative to the road measured in this frame: a share of the
@@ -91,20 +103,20 @@ def _bright_ridges(light: np.ndarray, level: np.ndarray, d_px: int, *, cfg: Thre
     """
     contrast = _side_contrast(light, d_px)
     floor = _noise_floor(contrast, valid, cfg=cfg)
-    need = cv2.max(_relative_need(level, cfg.ridge_rel_contrast if rel is None else rel, cfg=cfg), floor)
+    need = cv2.max(_relative_need(level, cfg.ridge_rel_contrast if rel is None else rel, cfg=cfg, black=black), floor)
     road = percentile_u8(light, 0.5, None if valid is None else as_mask(valid), step=_STAT_STEP)
     dark = min(float(cfg.dark_floor_l), cfg.dark_floor_rel * road)
     return cv2.bitwise_and(cv2.compare(contrast, need, cv2.CMP_GT), cv2.compare(light, dark, cv2.CMP_GT))
 
 
 def _dark_ridges(light: np.ndarray, level: np.ndarray, d_px: int, *, cfg: ThresholdConfig,
-                 bright_ref: float, keep: float = 1.0) -> np.ndarray:
+                 bright_ref: float, keep: float = 1.0, black: float = 0.0) -> np.ndarray:
     """Thin lines darker than the road on both sides, on bright (concrete) road only: slab
     joints. "Bright" is relative to ``bright_ref`` (the frame's bright end: paint, sky), so
     that it does not depend on exposure."""
     contrast = _side_contrast(cv2.bitwise_not(light), d_px)
     floor = max(float(cfg.joint_min_contrast), cfg.joint_noise_share * _noise_floor(contrast, None, cfg=cfg))
-    need = cv2.max(_relative_need(level, 0.5 * cfg.ridge_rel_contrast * keep, cfg=cfg), floor)
+    need = cv2.max(_relative_need(level, 0.5 * cfg.ridge_rel_contrast * keep, cfg=cfg, black=black), floor)
     return cv2.bitwise_and(
         cv2.compare(contrast, need, cv2.CMP_GT),
         cv2.compare(level, float(cfg.joint_min_level) * _exposure(bright_ref), cv2.CMP_GT),
@@ -132,7 +144,8 @@ def _spread_px(blur_px: float, sharp_px: float) -> int:
 
 
 def thin_cues(light: np.ndarray, *, cfg: ThresholdConfig, px_per_m: float,
-              bright_ref: float = 255.0, blur_px: float = 0.0, sharp_px: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+              bright_ref: float = 255.0, black_ref: float = 0.0, blur_px: float = 0.0,
+              sharp_px: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Return (dots, joints) masks of a gray image strip seen at one scale.
 
     Raised dots and slab joints are a few cm wide: in the metric bird's-eye view they
@@ -147,6 +160,9 @@ def thin_cues(light: np.ndarray, *, cfg: ThresholdConfig, px_per_m: float,
     bright_ref : float
         The frame's bright end (a high percentile of the road region's gray): joints are
         looked for on road at least ``joint_min_level / 255`` of it (concrete, not asphalt).
+    black_ref : float
+        The frame's black level (a low percentile of the same region): the relative
+        contrast needed is a share of the level above it, so haze does not raise it.
     blur_px, sharp_px : float
         The frame's measured edge blur and a sharp frame's (Gaussian sigma, px). A blurred
         dot or joint is spread and flattened: its sides are sampled beyond the spread and
@@ -166,8 +182,8 @@ def thin_cues(light: np.ndarray, *, cfg: ThresholdConfig, px_per_m: float,
     d_joint = max(2, math.ceil(0.5 * cfg.joint_max_width_m * px_per_m) + 1) + spread
     dot_keep = _blur_loss(cfg.dot_size_m * px_per_m, blur_px, sharp_px)
     joint_keep = _blur_loss(cfg.joint_max_width_m * px_per_m, blur_px, sharp_px)
-    return (_bright_ridges(light, level, d, cfg=cfg, rel=cfg.ridge_rel_contrast * dot_keep),
-            _dark_ridges(light, level, d_joint, cfg=cfg, bright_ref=bright_ref, keep=joint_keep))
+    return (_bright_ridges(light, level, d, cfg=cfg, rel=cfg.ridge_rel_contrast * dot_keep, black=black_ref),
+            _dark_ridges(light, level, d_joint, cfg=cfg, bright_ref=bright_ref, keep=joint_keep, black=black_ref))
 
 
 def as_mask(valid: np.ndarray) -> np.ndarray:
@@ -238,4 +254,4 @@ def marking_mask(
     return mask
 
 
-__all__ = ["as_mask", "lane_mask", "marking_half_width_px", "marking_mask", "percentile_u8", "thin_cues"]
+__all__ = ["as_mask", "haze_black", "lane_mask", "marking_half_width_px", "marking_mask", "percentile_u8", "thin_cues"]
