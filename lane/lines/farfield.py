@@ -18,6 +18,7 @@ off a straight continuation; a far field that fits without a bend is reported st
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -57,95 +58,126 @@ def _far_rows(geometry: RoadGeometry, far_m: float) -> tuple[np.ndarray, np.ndar
 _BLOCK_ROWS = 6   # rows searched together: the window follows the line block by block
 
 
-def _follow(plane, geometry: RoadGeometry, fit: Fit, ys, dist, bev_y, *, cfg: FarFieldConfig, stop_m: float | None):
-    """Paint centres of one line in the far rows: (distance_m, deviation_m) arrays.
-
-    Rows are searched in blocks of ``_BLOCK_ROWS`` (one vectorised gather each); each block's
-    windows are centred on the deviation extrapolated from the paint found so far.
-    """
-    h, w = plane.shape[:2]
-    s = geometry.m_per_px
-    _a, b, c = fit
+def _window_halves(geometry: RoadGeometry, x_tan: np.ndarray, bev_y: np.ndarray, cfg: FarFieldConfig):
+    """Image px per bird's-eye px across the road at each (line, row), and the search half-widths."""
     hm = geometry.image_from_bev
-    if stop_m is not None:
-        keep = dist < stop_m - 1.0
-        ys, dist, bev_y = ys[keep], dist[keep], bev_y[keep]
-    x_tan = c + b * bev_y
-    # image px per bird's-eye px across the road at each row (for the window width)
     den0 = hm[2, 0] * x_tan + hm[2, 1] * bev_y + hm[2, 2]
     u_tan = (hm[0, 0] * x_tan + hm[0, 1] * bev_y + hm[0, 2]) / den0
     u_next = (hm[0, 0] * (x_tan + 1) + hm[0, 1] * bev_y + hm[0, 2]) / (den0 + hm[2, 0])
     du_dx = np.abs(u_next - u_tan)
-    half = np.maximum(3, np.round(cfg.search_m / s * du_dx)).astype(int)
-    found_z: list[float] = []
-    found_e: list[float] = []
+    return du_dx, np.maximum(3, np.round(cfg.search_m / geometry.m_per_px * du_dx)).astype(int)
+
+
+def _predict(last: list[list[tuple[float, float]]], z: np.ndarray) -> np.ndarray:
+    """Deviation (lines, rows) expected at distances ``z``: the last two paint centres of each
+    line extrapolated (one: held; none: the tangent)."""
+    base = np.array([[p[-1][1] if p else 0.0] for p in last])
+    slope = np.array([[(p[-1][1] - p[-2][1]) / max(p[-1][0] - p[-2][0], 1e-3) if len(p) >= 2 else 0.0]
+                      for p in last])
+    z_last = np.array([[p[-1][0] if p else 0.0] for p in last])
+    return base + slope * (z[None, :] - z_last)
+
+
+_TAPS = np.arange(-1, 2)
+
+
+def _block_centres(plane, rows, u, width: int, min_contrast: float):
+    """Paint in windows of ``width`` px centred on ``u`` (lines, m) in image ``rows`` (m):
+    (ok mask, sub-px column of the paint centre) per (line, row)."""
+    w = plane.shape[1]
+    half = width // 2
+    cols = np.rint(u).astype(np.intp) - half           # each window's first column
+    inside = (cols >= 0) & (cols <= w - width)
+    # a window off the frame is never ok: its start is clipped, whatever it then holds
+    # (np.minimum / np.maximum: np.clip costs ~10 us a call on arrays this small)
+    start = np.minimum(np.maximum(cols, 0), max(0, w - width)) + rows[None, :] * w
+    seg = np.ascontiguousarray(plane).reshape(-1)[start[..., None] + np.arange(min(width, w))].astype(np.float32)
+    flat = seg.reshape(-1, seg.shape[-1])
+    road = np.partition(flat, half, axis=1)[:, half, None]     # the median, cheaply
+    k = np.argmax(flat, axis=1)
+    # centroid of 3 px around the peak, above the road level
+    taps = np.minimum(np.maximum(k[:, None] + _TAPS, 0), flat.shape[1] - 1)
+    wts = flat[np.arange(len(flat))[:, None], taps] - road
+    np.maximum(wts, 0.0, out=wts)
+    ok = inside.reshape(-1) & (wts[:, 1] >= min_contrast)
+    centre = cols.reshape(-1) + (taps * wts).sum(axis=1) / np.maximum(wts.sum(axis=1), 1e-6)
+    return ok.reshape(u.shape), centre.reshape(u.shape)
+
+
+def _follow(plane, geometry: RoadGeometry, fits: list[Fit], ys, dist, bev_y, *, cfg: FarFieldConfig,
+            stop_m: float | None):
+    """Paint centres of each line in the far rows: a (distance_m, deviation_m) pair of arrays a line.
+
+    Rows are searched in blocks of ``_BLOCK_ROWS``, all lines at once (one vectorised
+    gather a block); each block's windows are centred on the deviation extrapolated from
+    the last two paint centres found on that line.
+    """
+    s = geometry.m_per_px
+    hm = geometry.image_from_bev
+    if stop_m is not None:
+        keep = dist < stop_m - 1.0
+        ys, dist, bev_y = ys[keep], dist[keep], bev_y[keep]
+    x_tan = np.array([[c] for _a, _b, c in fits]) + np.array([[b] for _a, b, _c in fits]) * bev_y[None, :]
+    du_dx, half = _window_halves(geometry, x_tan, bev_y[None, :], cfg)
+    rows = np.clip(ys.astype(np.intp), 0, plane.shape[0] - 1)
+    last: list[list[tuple[float, float]]] = [[] for _ in fits]     # the last two paint centres a line
+    oks, devs = [], []
     for start in range(0, len(ys), _BLOCK_ROWS):
         sl = slice(start, start + _BLOCK_ROWS)
-        z = dist[sl]
-        if len(found_z) >= 2:
-            slope = (found_e[-1] - found_e[-2]) / max(found_z[-1] - found_z[-2], 1e-3)
-            e_pred = found_e[-1] + slope * (z - found_z[-1])
-        else:
-            e_pred = np.full(len(z), found_e[-1] if found_e else 0.0)
-        xb = x_tan[sl] + e_pred / s
-        yb = bev_y[sl]
+        z, yb = dist[sl], bev_y[sl]
+        xb = x_tan[:, sl] + _predict(last, z) / s
         u = (hm[0, 0] * xb + hm[0, 1] * yb + hm[0, 2]) / (hm[2, 0] * xb + hm[2, 1] * yb + hm[2, 2])
-        width = 2 * int(half[sl].max()) + 1      # one scale per block: its rows are close
-        offs = np.arange(width) - width // 2
-        cols = np.round(u).astype(int)[:, None] + offs[None, :]
-        inside = (cols[:, 0] >= 0) & (cols[:, -1] < w)
-        rows = ys[sl].astype(int)
-        seg = plane[np.clip(rows, 0, h - 1)[:, None], np.clip(cols, 0, w - 1)].astype(np.float32)
-        road = np.partition(seg, width // 2, axis=1)[:, width // 2]     # the median, cheaply
-        k = np.argmax(seg, axis=1)
-        peak = seg[np.arange(len(k)), k]
-        ok = inside & (peak - road >= cfg.min_contrast)
-        if not ok.any():
-            continue
-        i = np.nonzero(ok)[0]
-        taps = np.clip(k[i, None] + np.arange(-1, 2)[None, :], 0, width - 1)      # centroid of 3 px
-        wts = np.maximum(seg[i[:, None], taps] - road[i, None], 0.0)
-        uc = cols[i, 0] + (taps * wts).sum(axis=1) / np.maximum(wts.sum(axis=1), 1e-6)
-        x_bev = xb[i] + (uc - u[i]) / np.maximum(du_dx[sl][i], 1e-6)
-        found_z.extend(z[i].tolist())
-        found_e.extend(((x_bev - x_tan[sl][i]) * s).tolist())
-    return np.asarray(found_z), np.asarray(found_e)
-
-
-def _solve(lines, z_edge: float, zb: float | None) -> tuple[float, float]:
-    """Least squares of the model for one bend start (None: no bend): (k, rms)."""
-    blocks, rhs = [], []
-    for j, (z, e) in enumerate(lines):
-        block = np.zeros((len(z), 2 * len(lines) + 1))
-        block[:, 2 * j] = 1.0
-        block[:, 2 * j + 1] = z - z_edge
-        if zb is not None:
-            block[:, -1] = 0.5 * np.maximum(z - zb, 0.0) ** 2
-        blocks.append(block)
-        rhs.append(e)
-    amat, y = np.vstack(blocks), np.concatenate(rhs)
-    if zb is None:
-        amat = amat[:, :-1]
-    # normal equations: a handful of unknowns, well conditioned by construction
-    ata = amat.T @ amat + 1e-9 * np.eye(amat.shape[1])
-    sol = np.linalg.solve(ata, amat.T @ y)
-    return (0.0 if zb is None else float(sol[-1])), float(np.sqrt(np.mean((amat @ sol - y) ** 2)))
+        width = 2 * int(half[:, sl].max()) + 1      # one scale per block: its rows are close
+        ok, uc = _block_centres(plane, rows[sl], u, width, cfg.min_contrast)
+        e = (xb - x_tan[:, sl] + (uc - u) / np.maximum(du_dx[:, sl], 1e-6)) * s
+        oks.append(ok)
+        devs.append(e)
+        for j in range(len(fits)):
+            new = np.flatnonzero(ok[j])[-2:]
+            last[j] = (last[j] + [(float(z[i]), float(e[j, i])) for i in new])[-2:]
+    if not oks:
+        return [(np.empty(0), np.empty(0)) for _ in fits]
+    ok, e = np.concatenate(oks, axis=1), np.concatenate(devs, axis=1)
+    return [(dist[ok[j]], e[j][ok[j]]) for j in range(len(fits))]
 
 
 def _fit(lines, z_edge: float, *, cfg: FarFieldConfig) -> tuple[float, float | None, float]:
     """Best shared bend (k, z_bend or None, rms) over a grid of bend starts.
 
-    A bend must earn its two extra numbers: it is kept only when it leaves 20 % less
-    residual than a straight far field.
+    Least squares of the model, for every bend start at once: the straight part (``e0``,
+    ``e1`` per line) is solved first and each candidate bend column is fitted to what it
+    leaves (the same answer as the joint fit, by the Schur complement). A bend must earn
+    its two extra numbers: it is kept only when it leaves 20 % less residual than a
+    straight far field.
     """
-    _, rms0 = _solve(lines, z_edge, None)
-    z_far = max(float(z.max()) for z, _ in lines)
-    best = (0.0, None, rms0)
-    for zb in np.arange(z_edge - 2 * cfg.bend_step_m, z_far - cfg.bend_step_m, cfg.bend_step_m):
-        k, rms = _solve(lines, z_edge, float(zb))
-        if rms < 0.8 * rms0 and rms < best[2]:
-            best = (k, float(zb), rms)
-    return best
+    z = np.concatenate([zl for zl, _ in lines])
+    y = np.concatenate([el for _, el in lines])
+    line = np.repeat(np.arange(len(lines)), [len(zl) for zl, _ in lines])
+    a0 = np.zeros((len(z), 2 * len(lines)))
+    a0[np.arange(len(z)), 2 * line] = 1.0
+    a0[np.arange(len(z)), 2 * line + 1] = z - z_edge
+    z_far = max(float(zl.max()) for zl, _ in lines)
+    starts = np.arange(z_edge - 2 * cfg.bend_step_m, z_far - cfg.bend_step_m, cfg.bend_step_m)
+    # the data and one bend column a start, each with what the straight part explains removed
+    cols = np.column_stack([y, 0.5 * np.maximum(z[:, None] - starts[None, :], 0.0) ** 2])
+    gram = a0.T @ a0
+    gram.flat[::gram.shape[0] + 1] += 1e-9
+    rest = cols - a0 @ np.linalg.solve(gram, a0.T @ cols)
+    r0, q_rest = rest[:, 0], rest[:, 1:]
+    rss0 = float(r0 @ r0)
+    qq = np.einsum("ij,ij->j", q_rest, q_rest)
+    qr = q_rest.T @ r0
+    k = np.where(qq > 1e-12, qr / np.maximum(qq, 1e-12), 0.0)
+    rms = np.sqrt(np.maximum(rss0 - k * qr, 0.0) / len(z))
+    rms0 = math.sqrt(rss0 / len(z))
+    if len(starts) == 0:
+        return 0.0, None, rms0
+    # starts before every point give the same model (the difference is linear in z): the
+    # latest of such ties, the bend as near to the paint as the data allow
+    best = int(np.flatnonzero(rms <= rms.min() * (1 + 1e-9) + 1e-12)[-1])
+    if rms[best] < 0.8 * rms0:
+        return float(k[best]), float(starts[best]), float(rms[best])
+    return 0.0, None, rms0
 
 
 def far_field(frame, geometry: RoadGeometry, fits: tuple[Fit | None, Fit | None], *, cfg: FarFieldConfig,
@@ -171,7 +203,7 @@ def far_field(frame, geometry: RoadGeometry, fits: tuple[Fit | None, Fit | None]
     if len(ys) < 3:
         return None
     plane = gray_plane(frame)
-    lines = [_follow(plane, geometry, f, ys, dist, bev_y, cfg=cfg, stop_m=stop_m) for f in fits if f is not None]
+    lines = _follow(plane, geometry, [f for f in fits if f is not None], ys, dist, bev_y, cfg=cfg, stop_m=stop_m)
     lines = [(z, e) for z, e in lines if len(z) >= 3]
     n = sum(len(z) for z, _ in lines)
     if n < cfg.min_points:

@@ -92,12 +92,14 @@ def _fill_lane(frame, poly: np.ndarray, colour, alpha: float) -> None:
         rows, cols, mask = masks[shift]
         roi = plane[rows, cols]
         c, g = _plane_colour(colour, ch), _plane_colour(grey, ch)
-        delta = [alpha * (a - b) for a, b in zip(c, g)] if ch is None else [alpha * (c - g)]
-        up, down = [max(0.0, d) for d in delta], [max(0.0, -d) for d in delta]
+        # whole grey levels: round(x + d) of an integer x is x + round(d), and OpenCV adds
+        # an integer scalar ~3.5x faster than a fractional one (which it adds in float)
+        delta = [round(alpha * (a - b)) for a, b in zip(c, g)] if ch is None else [round(alpha * (c - g))]
+        up, down = [max(0, d) for d in delta], [max(0, -d) for d in delta]
         if any(up):
-            cv2.add(roi, (*up, 0.0), dst=roi, mask=mask)
+            cv2.add(roi, (*up, 0), dst=roi, mask=mask)
         if any(down):
-            cv2.subtract(roi, (*down, 0.0), dst=roi, mask=mask)
+            cv2.subtract(roi, (*down, 0), dst=roi, mask=mask)
 
 
 def _draw_line(frame, line: Line, colour, thick: int) -> None:
@@ -285,58 +287,96 @@ def _draw_panel(frame, text: HudText, sc: _Scale, keep: float = 0.35) -> None:
         cv2.add(roi, ink, dst=roi)
 
 
-def _paste(frame, x0: int, y0: int, patch_bgr: np.ndarray) -> None:
-    """Copy a BGR patch into the frame at (x0, y0) (even corner and size for I420)."""
-    ph, pw = patch_bgr.shape[:2]
-    patch = frame.with_bgr(patch_bgr)
-    for (plane, shift, _ch), (part, _, _) in zip(frame.planes, patch.planes):
-        x, y = x0 >> shift, y0 >> shift
-        plane[y:y + part.shape[0], x:x + part.shape[1]] = part
-
-
-def _draw_inset(frame, result: FrameResult, sc: _Scale, frac: float) -> None:
-    """Draw the bird's-eye mask, search windows and fits at the top-right."""
-    dbg = result.debug
-    mask = None if dbg is None else dbg.bev_mask
-    if mask is None or mask.ndim != 2 or mask.size == 0:
-        return
-    w, h = frame.size
-    mh, mw = mask.shape
+def _inset_box(size: tuple[int, int], mask_shape: tuple[int, int], sc: _Scale, frac: float, even: bool):
+    """The inset's (x0, y0, width, height) at the top-right, or None without room."""
+    w, h = size
+    mh, mw = mask_shape
     # A schematic, not a measurement: a bird's-eye view is usually tall and narrow, so it
     # is stretched sideways (up to the box below) to keep lines and windows readable.
     ih = max(16, round(0.40 * h))
     iw = int(np.clip(round(ih * mw / mh), round(0.6 * frac * w), round(frac * w)))
     iw = min(max(16, iw), w - 2 * sc.pad)  # never wider than the frame leaves room for
     ih = min(ih, h - 2 * sc.pad)
-    if iw <= 0 or ih <= 0:
-        return
-    if frame.chroma_shift:   # whole chroma samples: even corner and size
+    if even:   # whole chroma samples: even corner and size
         iw, ih = iw // 2 * 2, ih // 2 * 2
-        if iw <= 0 or ih <= 0:
-            return
-    x0, y0 = (w - iw - sc.pad) // 2 * 2, sc.pad // 2 * 2
+    if iw <= 0 or ih <= 0:
+        return None
+    return (w - iw - sc.pad) // 2 * 2, sc.pad // 2 * 2, iw, ih
+
+
+_WINDOW = (0, 200, 255)   # search windows in the inset
+_SUB = 4     # fractional bits of the inset's line coordinates (sub-px, anti-aliased)
+
+
+def _inset_ink(result: FrameResult, mask_shape, iw: int, ih: int):
+    """The inset's vector ink in its own px (``_SUB`` fractional bits): the window outlines,
+    and (colour, points) of each fitted line."""
+    mh, mw = mask_shape
+    fx, fy = iw / mw, ih / mh
+    one = 1 << _SUB
+    windows = []
+    if result.debug.windows:   # all search windows in one call (~20 a frame)
+        box = np.round(np.asarray(result.debug.windows, np.float64) * (fx, fy, fx, fy)).astype(np.int32)
+        windows = list(box[:, [0, 1, 2, 1, 2, 3, 0, 3]].reshape(-1, 4, 2) * one)
+    ys = np.linspace(0, mh - 1, 24)
+    fits = []
+    for ln, colour in ((result.left, (80, 80, 255)), (result.right, (255, 140, 60))):
+        if ln is not None:
+            a, b, c = ln.bev_fit
+            pts = np.stack([(a * ys ** 2 + b * ys + c) * fx, ys * fy], axis=1)
+            fits.append((colour, np.round(pts * one).astype(np.int32)))
+    return windows, fits
+
+
+@functools.lru_cache(maxsize=4)
+def _mask_levels(ch: int | None) -> np.ndarray:
+    """Plane values of the inset's gray levels 0..255 (a lookup table)."""
+    if ch is None:
+        return np.arange(256, dtype=np.uint8)
+    levels = [yuv_colour((v, v, v))[ch] for v in range(256)]
+    return np.clip(np.round(levels), 0, 255).astype(np.uint8)
+
+
+def _draw_inset(frame, result: FrameResult, sc: _Scale, frac: float) -> None:
+    """Draw the bird's-eye mask, search windows and fits at the top-right.
+
+    Drawn straight onto the frame's planes, clipped to the inset (no canvas to convert).
+    """
+    dbg = result.debug
+    mask = None if dbg is None else dbg.bev_mask
+    if mask is None or mask.ndim != 2 or mask.size == 0:
+        return
+    box = _inset_box(frame.size, mask.shape, sc, frac, even=bool(frame.chroma_shift))
+    if box is None:
+        return
+    x0, y0, iw, ih = box
+    windows, fits = _inset_ink(result, mask.shape, iw, ih)
     # Shrinking rows by nearest neighbour would drop thin specks (dots): max-pool pairs of
     # rows first while the mask is over twice the inset's height (INTER_AREA costs ~10x).
     while mask.shape[0] >= 2 * ih:
         rows = mask.shape[0] // 2 * 2
         mask = cv2.max(mask[0:rows:2], mask[1:rows:2])
-    small = cv2.resize(mask, (iw, ih), interpolation=cv2.INTER_NEAREST)
-    canvas = cv2.cvtColor(small, cv2.COLOR_GRAY2BGR)  # mask pixels white on black
-    fx, fy = iw / mw, ih / mh
-    if dbg.windows:   # all search windows in one call (~20 a frame)
-        box = np.round(np.asarray(dbg.windows, np.float64) * (fx, fy, fx, fy)).astype(np.int32)
-        corners = box[:, [0, 1, 2, 1, 2, 3, 0, 3]].reshape(-1, 4, 2)
-        cv2.polylines(canvas, list(corners), True, (0, 200, 255), 1)
-    ys = np.linspace(0, mh - 1, 24)
-    for ln, colour in ((result.left, (80, 80, 255)), (result.right, (255, 140, 60))):
-        if ln is None:
-            continue
-        a, b, c = ln.bev_fit
-        xs = a * ys ** 2 + b * ys + c
-        pts = np.stack([xs * fx, ys * fy], axis=1)
-        cv2.polylines(canvas, [np.round(pts).astype(np.int32)], False, colour, max(1, sc.thick), cv2.LINE_AA)
-    cv2.rectangle(canvas, (0, 0), (iw - 1, ih - 1), GREY, 1)
-    _paste(frame, x0, y0, canvas)
+    small = cv2.resize(mask, (iw, ih), interpolation=cv2.INTER_NEAREST)   # mask pixels white on black
+    for plane, shift, ch in frame.planes:
+        roi = plane[y0 >> shift:(y0 + ih) >> shift, x0 >> shift:(x0 + iw) >> shift]
+        if ch is None:
+            roi[...] = small[..., None]
+        elif shift:
+            roi[...] = _mask_levels(ch)[0]      # gray has no chroma: the neutral value
+        else:
+            roi[...] = cv2.LUT(small, _mask_levels(ch))
+        bits = _SUB + shift
+        if windows:
+            # a 1-px outline covers half of each 2x2 chroma sample it crosses: half its chroma
+            c = _plane_colour(_WINDOW, ch)
+            c = (c + 128) / 2 if shift else c
+            cv2.polylines(roi, windows, True, c, 1, cv2.LINE_8, bits)
+        for colour, pts in fits:
+            # anti-aliased where it shows (a thick anti-aliased stroke costs ~3x): not on chroma
+            # (a thick anti-aliased stroke spreads ~1 px beyond its thickness: so wide in chroma)
+            cv2.polylines(roi, [pts], False, _plane_colour(colour, ch), max(1, (sc.thick + 2) >> shift)
+                          if shift else max(1, sc.thick), cv2.LINE_8 if shift else cv2.LINE_AA, bits)
+        cv2.rectangle(roi, (0, 0), ((iw - 1) << _SUB, (ih - 1) << _SUB), _plane_colour(GREY, ch), 1, cv2.LINE_8, bits)
 
 
 def _draw_vehicles(frame, result: FrameResult, sc: _Scale) -> None:
