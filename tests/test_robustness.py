@@ -55,9 +55,9 @@ def test_imperceptible_changes_keep_the_lanes(shared_data: Path, subset: str):
                 total += 1
                 same += _same(rows[side], got[name][side], dx)
     # Goal (issue 10 item 2): every lane the same within 5 px. Reached: TuSimple 66/80, CULane
-    # 31/40 (was 61/80, 24/40). With the view fixed, 74/80 and 33/40 stay: the rest is the
+    # 33/40 (was 61/80, 24/40). With the view fixed, 74/80 and 33/40 stayed: the rest is the
     # lines themselves (sparse Botts' dots, night) and views chosen apart (segment VP found or not)
-    floor = {"tusimple": 0.825, "culane": 0.775}[subset]
+    floor = {"tusimple": 0.825, "culane": 0.825}[subset]
     assert same / total >= floor, f"{same}/{total} lanes the same"
 
 

@@ -5,10 +5,13 @@
 - it is estimated from segment votes on the first ``warmup_frames`` frames (each blended
   into the previous estimate), and again every ``reestimate_every`` frames unless the
   tracked lines keep the view aimed;
-- when a fresh estimate gives no lane pair, a short search over horizon rows picks the
-  one that makes the two measured lines parallel (``_pitch_from_lines``);
-- on a fresh start that measures both lines, the view is re-aimed at the VP of those two
-  lines (``fresh_start``): a single still needs no earlier frames;
+- when a fresh estimate gives no lane pair, a short search over horizon rows finds the
+  one that makes the two measured lines parallel (``_pitch_from_lines``: the zero of their
+  signed spread, interpolated between rows), its scale from the marking width;
+- on a fresh start that measures a lane, the view is re-aimed at the VP of those two
+  lines (``fresh_start``): a single still needs no earlier frames; the pair is then
+  measured on sub-pixel shifted grids and averaged (``_dithered``), so a view a pixel
+  off gives the same lines;
 - while tracking, the median VP of the tracked lines over ``line_vp_samples`` measured
   frames re-aims it (``follow``).
 
@@ -117,9 +120,11 @@ class RoadView:
         """Settle the view on a frame measured without a prior; return ``(geometry, meas)``.
 
         When the segment VP gave no lane pair, the lines choose the horizon
-        (``_pitch_from_lines``); when both lines are measured, the view is re-aimed at
-        their own VP (``_aim_at_measured_lines``). A no-op once the tracked lines aimed
-        the view, and for a configured geometry.
+        (``_pitch_from_lines``); a pair that is no lane at this scale may set it
+        (``_scale_to_measured_pair``); a pair that is a lane re-aims the view at its own VP
+        (``_aim_at_measured_lines``). On a frame whose view was just estimated (a still,
+        the warm-up) the final pair is the mean over sub-pixel phases (``_dithered``; a
+        configured geometry too). A no-op once the tracked lines aimed the view.
         """
         if self._aimed_by_lines:
             return geometry, meas
@@ -243,10 +248,11 @@ class RoadView:
         two measured lines parallel at a plausible lane width.
 
         Only the true horizon makes road-parallel lines parallel in the bird's-eye view,
-        so this needs no segment votes, just the two lines. Coarse rows first, then the
-        neighbours of the best one (``fallback_horizon_step``); a row wins only when its
-        lines are parallel within ``fallback_max_spread``. Runs only on frames where a
-        fresh estimate gave no lane pair (a few measurements, a few ms each).
+        so this needs no segment votes, just the two lines. The row is where their signed
+        spread crosses zero between two coarse rows (``_horizon_by_sign``); failing that,
+        the best coarse row and its neighbours (``fallback_horizon_step``). A row wins only
+        when its lines are parallel within ``fallback_max_spread``. Runs only on frames
+        where a fresh estimate gave no lane pair (a few measurements, a few ms each).
         """
         w, h = geometry.image_size
         gcfg = self.config.geometry
