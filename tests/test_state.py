@@ -140,3 +140,25 @@ def test_a_pair_one_lane_too_wide_is_no_lane():
     v = _still_view()
     assert v._is_lane(pair(3.7), g) and not v._is_lane(pair(7.4), g)
     assert v._aim_at_measured_lines(None, g, pair(7.4))[0] is g   # no lane: it aims nothing
+
+
+def test_a_horizon_view_takes_the_marking_scale_only_when_it_makes_the_pair_a_likelier_lane():
+    from lane.geometry.road import build_geometry
+    from lane.geometry.state import RoadView
+
+    for w, h in ((640, 360), (1280, 720)):
+        spec = SyntheticRoad(width_px=w, height_px=h, supersample=1, seed=5)
+        f = BgrFrame(draw_road(spec))
+        g = build_geometry((w, h), spec.vanishing_point(), cfg=CFG.geometry, bottom_y=h - 0.5)   # default scale
+        pair_m = 3.2                                     # the pair the search found, at this scale
+
+        def scale_view(marking_px):
+            return RoadView(CFG, measure=functools.partial(measure_lane, config=CFG),
+                            measure_width=lambda frame, geometry: marking_px)
+
+        nominal_px = g.lane_width_px * pair_m / 3.7       # the pair as a 3.7 m lane
+        better = scale_view(nominal_px)._with_measured_width(f, g, pair_m)
+        assert better.lane_width_px == pytest.approx(nominal_px, rel=0.01)
+        # a marking width taken across the neighbour lane would make the pair 2.4 m: kept as is
+        wide = scale_view(g.lane_width_px * pair_m / 2.4)
+        assert wide._with_measured_width(f, g, pair_m) is g

@@ -259,12 +259,12 @@ class RoadView:
         tcfg = self.config.tracking
         # An estimated VP keeps its column (the road's direction); a default one is centred.
         vx = geometry.vanishing_point[0] if geometry.source == "auto" else 0.5 * w
-        tried: dict[float, tuple[float, RoadGeometry | None, float]] = {}
+        tried: dict[float, tuple[float, RoadGeometry | None, float, float]] = {}
 
         def spread(vy_frac: float) -> float:
             if vy_frac in tried:
                 return tried[vy_frac][0]
-            tried[vy_frac] = (np.inf, None, np.nan)
+            tried[vy_frac] = (np.inf, None, np.nan, np.nan)
             try:
                 g = build_geometry((w, h), (vx, vy_frac * h), cfg=gcfg, bottom_y=geometry.bottom_y,
                                    lane_width_px=gcfg.override_lane_width_frac * w or None, source="auto")
@@ -279,8 +279,11 @@ class RoadView:
             width_m = (xs[1] - xs[0]) * g.m_per_px
             if not tcfg.width_min_m <= width_m <= tcfg.width_max_m:
                 return np.inf
-            tried[vy_frac] = (abs(slopes[1] - slopes[0]), g, slopes[1] - slopes[0])
+            tried[vy_frac] = (abs(slopes[1] - slopes[0]), g, slopes[1] - slopes[0], width_m)
             return tried[vy_frac][0]
+
+        def pair_width_of(g: RoadGeometry) -> float:
+            return next(t[3] for t in tried.values() if t[1] is g)
 
         def signed(vy_frac: float) -> tuple[float, RoadGeometry | None]:
             spread(vy_frac)
@@ -288,29 +291,33 @@ class RoadView:
 
         best = self._horizon_by_sign(signed, gcfg)
         if best is not None:
-            best = self._with_measured_width(frame, best)
+            best = self._with_measured_width(frame, best, pair_width_of(best))
             self._geometry = best
             return best
         coarse = min(gcfg.fallback_horizon_fracs, key=spread)
         if np.isfinite(spread(coarse)):
             step = gcfg.fallback_horizon_step
             min((coarse - step, coarse, coarse + step), key=spread)
-        score, best, _ = min(tried.values(), key=lambda t: t[0])
+        score, best, _, width_m = min(tried.values(), key=lambda t: t[0])
         if best is None or score > gcfg.fallback_max_spread:
             return geometry
-        best = self._with_measured_width(frame, best)
+        best = self._with_measured_width(frame, best, width_m)
         self._geometry = best
         return best
 
-    def _with_measured_width(self, frame, geometry: RoadGeometry) -> RoadGeometry:
+    def _with_measured_width(self, frame, geometry: RoadGeometry, pair_m: float) -> RoadGeometry:
         """The view with its scale from the lane width measured on marking pixels (as a
-        segment-vote estimate gets it), when the config does not fix the scale."""
+        segment-vote view gets it), when the config does not fix the scale and that scale
+        makes the pair found in this view (``pair_m`` wide here) more like a nominal lane:
+        of two scale hypotheses the more plausible one (a marking width taken across the
+        neighbour lane, as under haze, makes the pair too narrow and is not used)."""
         gcfg = self.config.geometry
         if gcfg.override_lane_width_frac > 0 or self._measure_width is None:
             return geometry
         width = refined_width(frame.to_bgr(), geometry.vanishing_point, geometry.bottom_y, None,
                               geometry.image_size, cfg=gcfg, measure=self._measure_width)
-        if width is None:
+        nominal = self.config.tracking.nominal_width_m
+        if width is None or not abs(pair_m * geometry.lane_width_px / width - nominal) < abs(pair_m - nominal):
             return geometry
         try:
             return build_geometry(geometry.image_size, geometry.vanishing_point, cfg=gcfg,
