@@ -320,10 +320,12 @@ class RoadView:
         if width is None or not abs(pair_m * geometry.lane_width_px / width - nominal) < abs(pair_m - nominal):
             return geometry
         try:
-            return build_geometry(geometry.image_size, geometry.vanishing_point, cfg=gcfg,
-                                  bottom_y=geometry.bottom_y, lane_width_px=width, source=geometry.source)
+            scaled = build_geometry(geometry.image_size, geometry.vanishing_point, cfg=gcfg,
+                                    bottom_y=geometry.bottom_y, lane_width_px=width, source=geometry.source)
         except ValueError:
             return geometry
+        # the pair must still be found, and be a lane, in the rescaled view
+        return scaled if self._is_lane(self._measure(frame, scaled, debug=False), scaled) else geometry
 
     def _horizon_by_sign(self, signed, gcfg) -> RoadGeometry | None:
         """The horizon row where the pair's signed spread crosses zero, interpolated between
