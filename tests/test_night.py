@@ -35,27 +35,37 @@ def _soft_dark_band(frame: np.ndarray, *, top: int, floor: float, reflections: i
     return np.clip(out, 0, 255).astype(np.uint8)
 
 
+def _night(frame: np.ndarray, spec: SyntheticRoad, *, sky_level: int = 12) -> np.ndarray:
+    """The frame at night in the headlights: the road stays lit, everything above the
+    horizon (sky, far field) is dark."""
+    out = frame.copy()
+    out[: round(spec.vanishing_point()[1]) + 2] = sky_level
+    return out
+
+
 @pytest.mark.parametrize("w,h", SIZES)
 @pytest.mark.parametrize("gain", [1.0, 0.3])   # as exposed, and ~1.7 stops darker: edges 0.3x as steep
 def test_a_glossy_hood_mirroring_the_lit_road_is_found(w, h, gain):
     s = SyntheticRoad(width_px=w, height_px=h, supersample=1, road_bgr=(90, 95, 95), noise_sigma=2.0,
                       pitch_rad=CULANE_PITCH_RAD)
     top = round(h * (1.0 - HOOD_FRAC))
-    frame = _soft_dark_band(draw_road(s), top=top, floor=0.15, reflections=4)
+    frame = _soft_dark_band(_night(draw_road(s), s), top=top, floor=0.15, reflections=4)
     frame = (frame * gain).astype(np.uint8)
     g = estimate_geometry(frame, cfg=CFG)
     assert g.bottom_y == pytest.approx(top, abs=TOL_FRAC * h)
 
 
 @pytest.mark.parametrize("w,h", SIZES)
+@pytest.mark.parametrize("night", [False, True])
 @pytest.mark.parametrize("share", [0.55, 0.8])
-def test_a_darker_stretch_of_road_to_the_bottom_is_not_a_hood(w, h, share):
+def test_a_darker_stretch_of_road_to_the_bottom_is_not_a_hood(w, h, share, night):
     # darker asphalt (or dimmer headlight reach) from 70 % of the height down, fading in
     # softly: still road, lit to more than the unlit share of the road above it
     s = SyntheticRoad(width_px=w, height_px=h, supersample=1, road_bgr=(90, 95, 95), noise_sigma=2.0,
                       pitch_rad=CULANE_PITCH_RAD)
     top = round(h * (1.0 - HOOD_FRAC))
-    frame = _soft_dark_band(draw_road(s), top=top, floor=share, reflections=4)
+    frame = draw_road(s)
+    frame = _soft_dark_band(_night(frame, s) if night else frame, top=top, floor=share, reflections=4)
     g = estimate_geometry(frame, cfg=CFG)
     assert g.bottom_y > 0.95 * h
 
@@ -67,7 +77,7 @@ def test_no_line_is_drawn_on_a_glossy_hood(w, h):
     s = SyntheticRoad(width_px=w, height_px=h, supersample=1, road_bgr=(90, 95, 95), noise_sigma=2.0,
                       pitch_rad=CULANE_PITCH_RAD)
     top = round(h * (1.0 - HOOD_FRAC))
-    res = LanePipeline().process(_soft_dark_band(draw_road(s), top=top, floor=0.15, reflections=4))
+    res = LanePipeline().process(_soft_dark_band(_night(draw_road(s), s), top=top, floor=0.15, reflections=4))
     assert res.detected
     for line in (res.left, res.right):
         assert line.image_xy[:, 1].max() <= top + TOL_FRAC * h     # down to the hood edge, not over it
@@ -83,3 +93,14 @@ def test_a_dark_hood_is_found_before_a_lit_edge_on_the_dashboard(w, h):
     frame[round(h * 0.95):] += 35.0                      # a lit dashboard edge in the bottom band
     g = estimate_geometry(np.clip(frame, 0, 255).astype(np.uint8), cfg=CFG)
     assert g.bottom_y == pytest.approx(top, abs=TOL_FRAC * h)
+
+
+@pytest.mark.parametrize("w,h", SIZES)
+def test_in_daylight_a_shadow_reaching_a_dark_hood_is_not_taken_for_a_glossy_hood(w, h):
+    # the same soft, unlit-looking band as the glossy hood, under a daylight sky: a tree's
+    # shadow across the road down to the frame's bottom, not a hood mirroring a lit road
+    s = SyntheticRoad(width_px=w, height_px=h, supersample=1, road_bgr=(90, 95, 95), noise_sigma=2.0,
+                      pitch_rad=CULANE_PITCH_RAD)
+    top = round(h * (1.0 - HOOD_FRAC))
+    g = estimate_geometry(_soft_dark_band(draw_road(s), top=top, floor=0.15, reflections=4), cfg=CFG)
+    assert g.bottom_y > 0.95 * h

@@ -251,7 +251,9 @@ def _deep_hood_row(gray: np.ndarray, deep: int, *, cfg: GeometryConfig) -> float
     if shares is not None and row_edge[r] >= cfg.hood_deep_min_edge * shares[2] \
             and row_edge[r] >= cfg.hood_deep_rel * typical and shares[0] <= cfg.hood_dark_ratio:
         return float(h - deep + r)
-    r = _unlit_hood_row(sub, row_edge, m, cfg=cfg)
+    # The top band's level: the night sky is darker than the lit road, a daylight sky is not.
+    sky = float(np.median(gray[: max(1, int(cfg.hood_sky_frac * h))]))
+    r = _unlit_hood_row(sub, row_edge, m, sky_level=sky, cfg=cfg)
     return None if r is None else float(h - deep + r)
 
 
@@ -267,18 +269,21 @@ def _below_shares(sub: np.ndarray, r: int, m: int) -> tuple[float, float, float]
     return float(np.percentile(rows_below, 90)) / level, float(np.median(rows_below)) / level, level
 
 
-def _unlit_hood_row(sub: np.ndarray, row_edge: np.ndarray, m: int, *, cfg: GeometryConfig) -> int | None:
+def _unlit_hood_row(sub: np.ndarray, row_edge: np.ndarray, m: int, *, sky_level: float,
+                    cfg: GeometryConfig) -> int | None:
     """The topmost local maximum of the row edge (at least ``cfg.hood_deep_min_edge`` of the
     road level above it) below which the rows stay darker than ``cfg.hood_dark_ratio`` (90 %)
     and are mostly (median) darker than ``cfg.hood_unlit_ratio`` of the road just above: an
     unlit hood. A shadow band ends in lit road (the 90 % test), a darker stretch of road is
-    not this dark."""
+    not this dark. Only at night (the road above lit brighter than ``sky_level``, the frame's
+    top band): a glossy hood mirrors a lit road in the dark; in daylight a tree's shadow
+    reaching a dark hood would pass the darkness tests too."""
     for r in range(m + 2, len(row_edge) - 4):
         e = row_edge[r]
         if e < row_edge[r - 1] or e < row_edge[r + 1]:
             continue
         shares = _below_shares(sub, r, m)
-        if shares is not None and e >= cfg.hood_deep_min_edge * shares[2] \
+        if shares is not None and e >= cfg.hood_deep_min_edge * shares[2] and shares[2] > sky_level \
                 and shares[0] <= cfg.hood_dark_ratio and shares[1] <= cfg.hood_unlit_ratio:
             return r
     return None
