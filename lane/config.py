@@ -134,6 +134,8 @@ class ThresholdConfig:
     joint_noise_share: float = 1.0       # ...and than this share of the texture floor (0.7: more joints, less stable)
     joint_min_level: float = 110.0       # ...only on bright road (concrete), out of a 255 bright end; asphalt seams are darker
     bright_ref_quantile: float = 0.995   # the frame's "bright end" (paint, lit cars) that exposure is judged by
+    black_ref_quantile: float = 0.005    # ...and its black level (tyres, shadows): relative contrast counts from it (haze)
+    haze_black_ratio: tuple = (0.25, 0.35)  # ...when it is lifted to this share of the bright end (clear <= 0.21, haze >= 0.35), ramped
     paint_max_fill: float = 0.10         # paint lights <= 6 % of a road view (measured on all videos); noise 15 %+
     sparse_max_fill: float = 0.02        # dots+joints fallback only when they light < 2 % of the view (roads ~0.5 %, noise 10 %+)
     dot_max_length_m: float = 1.5        # raised dots are 10-15 cm long (stretched far away): longer bright runs are paint
@@ -181,6 +183,8 @@ class GeometryConfig:
     fallback_horizon_fracs: tuple = (0.3, 0.36, 0.42, 0.48, 0.54, 0.6)
     fallback_horizon_step: float = 0.03  # ...then the best row's neighbours this far up and down
     fallback_max_spread: float = 0.04    # ...one wins only if its two lines are this parallel (slope difference)
+    still_dither_phases: tuple = (1 / 3, 2 / 3)  # a fresh start's pair is measured again on grids shifted by these bev px, fits averaged
+    dither_same_line_m: float = 0.3      # ...a phase's line further than this from the first is another line: not averaged
     vp_min_side_frac: float = 0.02       # depth-weighted segment length each side of the VP must reach (support units)
     vp_min_inlier_frac: float = 0.15     # share of all segment length through the VP: noise has ~none
     vp_blend: float = 0.3                # weight of a new estimate against the previous one (stable video)
@@ -206,6 +210,8 @@ class GeometryConfig:
             raise ValueError("`geometry.override_bottom_frac` must lie in 0..1 (0: detect the hood)")
         if not 0 <= self.override_lane_width_frac <= 2:
             raise ValueError("`geometry.override_lane_width_frac` must lie in 0..2 (0: measure the lane)")
+        if not all(0 < p < 1 for p in self.still_dither_phases):
+            raise ValueError("`geometry.still_dither_phases` must be fractions of a bird's-eye px in (0, 1)")
 
 
 @dataclass(frozen=True)

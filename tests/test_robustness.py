@@ -54,9 +54,10 @@ def test_imperceptible_changes_keep_the_lanes(shared_data: Path, subset: str):
             for side in (0, 1):
                 total += 1
                 same += _same(rows[side], got[name][side], dx)
-    # Goal (issue 10 item 2): every lane the same within 5 px. Reached: TuSimple 61/80, CULane
-    # 24/40 (a still's geometry, re-estimated from segment votes, moves the far rows by 6-30 px)
-    floor = {"tusimple": 0.75, "culane": 0.55}[subset]
+    # Goal (issue 10 item 2): every lane the same within 5 px. Reached: TuSimple 66/80, CULane
+    # 31/40 (was 61/80, 24/40). With the view fixed, 74/80 and 33/40 stay: the rest is the
+    # lines themselves (sparse Botts' dots, night) and views chosen apart (segment VP found or not)
+    floor = {"tusimple": 0.825, "culane": 0.775}[subset]
     assert same / total >= floor, f"{same}/{total} lanes the same"
 
 
@@ -64,11 +65,13 @@ def test_conditions_that_hold_on_tusimple(shared_data: Path):
     root = shared_data / "tusimple"
     truth = read_ground_truth(root / "labels.json", root)
     conds = [parse_condition(s) for s in ("darker=exposure:stops=-1.5", "heavy JPEG=jpeg:quality=20",
-                                          "JPEG 95=jpeg:quality=95")]
+                                          "JPEG 95=jpeg:quality=95", "haze=haze:amount=0.45,airlight=0.85",
+                                          "fog=haze:amount=0.45,airlight=0.6")]
     rows = evaluate_conditions(truth, root, conds, seed=0, time_limit=False)
     for r in rows:
-        # goal >= 0.90 on every condition; these three reach it (noise 0.85, low-res 0.82, blur,
-        # motion blur, haze and over-exposure do not yet: see the closing note of issue 10)
+        # goal >= 0.90 on every condition; these reach it (haze 0.95, fog 0.96 since the dots and
+        # joints count contrast from the lifted black; noise 0.85, low-res 0.83, blur 0.79,
+        # motion blur 0.61 and over-exposure 0.57 do not yet: see the closing note of issue 10)
         assert r["ego"]["accuracy"] >= 0.90, r
 
 
