@@ -92,8 +92,20 @@ def haze_black(black: float, bright: float, *, cfg: ThresholdConfig) -> float:
     return ramp * black
 
 
+def _saturating_floor(level: np.ndarray, floor: float, *, cfg: ThresholdConfig) -> np.ndarray | float:
+    """The texture floor, capped like the relative need at ``cfg.ridge_headroom`` of the
+    levels left above the road (never below ``cfg.ridge_min_contrast``): near saturation
+    (over-exposed concrete, low sun) paint clips at 255 and cannot stand out by more than
+    ``255 - level``, while the floor was measured on the frame's typical road."""
+    if cv2.minMaxLoc(level)[1] * cfg.ridge_headroom <= 255.0 * cfg.ridge_headroom - floor:
+        return floor                     # no road bright enough for the cap to bind
+    cap = cv2.max(cv2.convertScaleAbs(cv2.bitwise_not(level), alpha=cfg.ridge_headroom), float(cfg.ridge_min_contrast))
+    return cv2.min(cap, floor)
+
+
 def _bright_ridges(light: np.ndarray, level: np.ndarray, d_px: int, *, cfg: ThresholdConfig,
-                   valid: np.ndarray | None = None, rel: float | None = None, black: float = 0.0) -> np.ndarray:
+                   valid: np.ndarray | None = None, rel: float | None = None, black: float = 0.0,
+                   saturating: bool = False) -> np.ndarray:
     """Pixels brighter than the road ``d_px`` to their left and right (paint, raised dots).
 
     The contrast needed is relative to the road measured in this frame: a share of the
@@ -103,6 +115,8 @@ def _bright_ridges(light: np.ndarray, level: np.ndarray, d_px: int, *, cfg: Thre
     """
     contrast = _side_contrast(light, d_px)
     floor = _noise_floor(contrast, valid, cfg=cfg)
+    if saturating:
+        floor = _saturating_floor(level, floor, cfg=cfg)
     need = cv2.max(_relative_need(level, cfg.ridge_rel_contrast if rel is None else rel, cfg=cfg, black=black), floor)
     road = percentile_u8(light, 0.5, None if valid is None else as_mask(valid), step=_STAT_STEP)
     dark = min(float(cfg.dark_floor_l), cfg.dark_floor_rel * road)
@@ -238,7 +252,7 @@ def marking_mask(
     if m_per_px is None:
         m_per_px = cfg.marking_max_width_m / max(0.01 * w, 1.0)
     d = marking_half_width_px(m_per_px, cfg=cfg)
-    white = _bright_ridges(light, _road_level(light, d), d, cfg=cfg, valid=valid)
+    white = _bright_ridges(light, _road_level(light, d), d, cfg=cfg, valid=valid, saturating=True)
     yellow = cv2.bitwise_and(
         cv2.compare(_side_contrast(yel, d), float(cfg.yellow_min_b), cv2.CMP_GT),
         cv2.compare(yel, float(cfg.yellow_abs_b), cv2.CMP_GT),

@@ -1,4 +1,5 @@
-"""Marking evidence under haze: relative contrast is counted from the frame's lifted black level."""
+"""Marking evidence that follows the exposure: haze (contrast counted from the lifted black level)
+and over-exposure (the texture floor capped by the headroom left to saturation)."""
 
 from __future__ import annotations
 
@@ -6,7 +7,7 @@ import numpy as np
 import pytest
 
 from lane.config import ThresholdConfig
-from lane.markings.threshold import haze_black, thin_cues
+from lane.markings.threshold import haze_black, marking_mask, thin_cues
 
 
 def _dotted_strip(px_per_m: float, *, haze: float, seed: int = 0) -> tuple[np.ndarray, list[int]]:
@@ -56,3 +57,42 @@ def test_clear_frames_keep_no_black_level():
     lo, hi = cfg.haze_black_ratio
     vals = [haze_black(r * 200.0, 200.0, cfg=cfg) for r in np.linspace(lo - 0.05, hi + 0.05, 41)]
     assert max(np.abs(np.diff(vals))) <= 5.0
+
+
+def _clipped_view(m_per_px: float, seed: int = 0) -> tuple[np.ndarray, int, int]:
+    """A bird's-eye view 8 m wide: rough asphalt (level 120, texture sd 6) on the left half,
+    over-exposed concrete (level 240, sd 2) on the right, where a 15 cm line is clipped
+    at 255 (15 levels above the road)."""
+    rng = np.random.default_rng(seed)
+    h, w = round(20.0 / m_per_px), round(8.0 / m_per_px)
+    view = np.empty((h, w), np.float64)
+    view[:, : w // 2] = 120.0 + 6.0 * rng.standard_normal((h, w // 2))
+    view[:, w // 2:] = 240.0 + 2.0 * rng.standard_normal((h, w - w // 2))
+    x0, width = round(0.75 * w), max(1, round(0.15 / m_per_px))
+    view[:, x0:x0 + width] = 255.0
+    return np.clip(np.round(view), 0, 255).astype(np.uint8), x0, width
+
+
+@pytest.mark.parametrize("m_per_px", [0.05, 0.025])             # two view resolutions
+def test_clipped_paint_on_bright_concrete_is_a_marking(m_per_px: float):
+    cfg = ThresholdConfig()
+    light, x0, width = _clipped_view(m_per_px)
+    yel = np.zeros_like(light)
+    mask = marking_mask(light, yel, cfg=cfg, m_per_px=m_per_px)
+    rows = (mask[:, x0 - 1:x0 + width + 1] > 0).any(axis=1)
+    assert rows.mean() >= 0.9, rows.mean()                      # the line, on (nearly) every row
+    off = mask.copy()
+    off[:, x0 - round(0.3 / m_per_px):x0 + width + round(0.3 / m_per_px)] = 0
+    assert np.count_nonzero(off) <= 0.002 * off.size            # the textures: (almost) nothing
+
+
+def test_the_cap_spares_the_texture_of_normal_roads():
+    """On a road far from saturation the floor is the texture's, as before: a line 15 levels
+    above rough asphalt (texture sd 6) is not told from its texture."""
+    cfg = ThresholdConfig()
+    light, x0, width = _clipped_view(0.05)
+    light = light.copy()
+    light[:, light.shape[1] // 2:] = light[:, : light.shape[1] - light.shape[1] // 2]   # asphalt everywhere
+    light[:, x0:x0 + width] = np.clip(light[:, x0:x0 + width].astype(int) + 15, 0, 255).astype(np.uint8)
+    mask = marking_mask(light, np.zeros_like(light), cfg=cfg, m_per_px=0.05)
+    assert (mask[:, x0:x0 + width] > 0).any(axis=1).mean() < 0.3
