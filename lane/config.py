@@ -183,6 +183,8 @@ class GeometryConfig:
     fallback_horizon_fracs: tuple = (0.3, 0.36, 0.42, 0.48, 0.54, 0.6)
     fallback_horizon_step: float = 0.03  # ...then the best row's neighbours this far up and down
     fallback_max_spread: float = 0.04    # ...one wins only if its two lines are this parallel (slope difference)
+    still_dither_phases: tuple = (1 / 3, 2 / 3)  # a fresh start's pair is measured again on grids shifted by these bev px, fits averaged
+    dither_same_line_m: float = 0.3      # ...a phase's line further than this from the first is another line: not averaged
     vp_min_side_frac: float = 0.02       # depth-weighted segment length each side of the VP must reach (support units)
     vp_min_inlier_frac: float = 0.15     # share of all segment length through the VP: noise has ~none
     vp_blend: float = 0.3                # weight of a new estimate against the previous one (stable video)
@@ -192,9 +194,10 @@ class GeometryConfig:
     hood_search_frac: float = 0.15       # the hood edge is searched in this bottom fraction (CarND: 8 %)
     hood_min_edge: float = 40.0          # median |d gray/dy| along the hood edge row (CarND ~120; shadows less)
     hood_deep_frac: float = 0.35         # a deeper hood is looked for this far up (CULane's covers 31 % of the frame)
-    hood_deep_min_edge: float = 25.0     # ...its edge at least this strong (CULane night 35-70)
+    hood_deep_min_edge: float = 0.25     # ...its edge at least this share of the road level above it: follows exposure (CULane night 0.36-0.7)
     hood_deep_rel: float = 4.0           # ...and this many times the band's median row edge: it stands out, road texture does not
     hood_dark_ratio: float = 0.7         # ...with the hood below darker than this share of the road just above it
+    hood_unlit_ratio: float = 0.4        # or, not standing out (a glossy hood mirrors the lit road), most of it below this share (CULane night 0.08-0.28; daylight road >= 0.54)
     reestimate_every: int = 50           # frames between geometry re-estimates (2 s at 25 fps)
     warmup_frames: int = 5               # first frames each re-estimate geometry (then blend settles)
 
@@ -206,6 +209,8 @@ class GeometryConfig:
             raise ValueError("`geometry.override_bottom_frac` must lie in 0..1 (0: detect the hood)")
         if not 0 <= self.override_lane_width_frac <= 2:
             raise ValueError("`geometry.override_lane_width_frac` must lie in 0..2 (0: measure the lane)")
+        if not all(0 < p < 1 for p in self.still_dither_phases):
+            raise ValueError("`geometry.still_dither_phases` must be fractions of a bird's-eye px in (0, 1)")
 
 
 @dataclass(frozen=True)
