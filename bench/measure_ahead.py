@@ -6,7 +6,8 @@ Drives (25 fps, I420 frames as from the decoder):
 1. lead closing 58 -> 10 m at 8 m/s while the car slows 26 -> 20 m/s (150 frames);
 2. lead receding 9 -> 60 m (car 24 m/s, lead 34 m/s), 160 frames;
 3. no vehicle, 27 m/s, 150 frames;
-4. bends at 90 m ahead, R 400 m right and R 500 m left, 25 m/s; a straight at 30 m/s.
+4. a speed ramp: 20 m/s, +8 m/s over 3 s, then 28 m/s (150 frames), no vehicle;
+5. bends at 90 m ahead, R 400 m right and R 500 m left, 25 m/s; a straight at 30 m/s.
 Prints distance error (% of the true distance, 8-60 m), found rate, frames without a
 false vehicle, speed error per frame, and the direction's lead time before each bend.
 """
@@ -57,9 +58,14 @@ def main() -> None:
     speed_figures("closing lead", closing)
     receding = run(base.with_(seed=4), 160, speed_mps=24.0, lead_distance_m=lambda t: 9.0 + 10.0 * t)
     lead_figures("receding lead", receding)
+    speed_figures("receding lead", receding)
     empty = run(base.with_(seed=5), 150, speed_mps=27.0)
     print(f"no vehicle: none reported on {sum(r.vehicle_ahead is None for r, _ in empty)}/{len(empty)} frames")
     speed_figures("no vehicle", empty)
+    ramp = run(base.with_(seed=6), 150, speed_mps=lambda t: 20.0 + 8.0 * min(max(t - 1.0, 0.0) / 3.0, 1.0))
+    speed_figures("ramp 20->28 m/s", ramp)
+    lag = [r.speed_mps / t["speed_mps"] - 1.0 for r, t in ramp if r.speed_mps is not None and 1.5 <= t["time_s"] <= 4.0]
+    print(f"ramp 20->28 m/s: median error while accelerating {np.median(lag):+.1%} (the median of 9 frames lags)")
     for k in (1 / 400, -1 / 500):
         bend = run(base.with_(seed=7, bend_at_m=90.0, curvature_per_m=k), 100, speed_mps=25.0)
         first = next((t for r, t in bend if r.direction not in (Direction.STRAIGHT, Direction.UNKNOWN)), None)

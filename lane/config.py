@@ -277,6 +277,7 @@ class MotionConfig:
     max_speed_mps: float = 70.0          # 250 km/h: faster shifts are aliasing of the dash period
     smooth_px: float = 1.5               # strip smoothed (sigma, px) before the texture test and the correlation: noise out
     min_texture: float = 1.6             # std of the smoothed strip (grey levels) below this: blank road, no speed
+    window_taper: float = 0.4            # Tukey window along the strip: this fraction of its length tapered (half each end)
     smooth_frames: int = 9               # median of 9 (0.36 s at 25 fps): a dash crossing an off view (~5 frames) is outvoted
 
 

@@ -47,10 +47,10 @@ def test_lead_vehicle_distance_closing_and_speed(size):
     speeds = [(r.speed_mps, t["speed_mps"]) for r, t in runs if r.speed_mps is not None]
     assert len(speeds) >= 0.5 * len(runs)
     rel = np.array([abs(v - tv) / tv for v, tv in speeds])
-    # with a lead closer than ~20 m only a few metres of road are left to correlate: single
-    # frames then reach ~15 % (measured 14.6 %); 90 % of the frames stay within the goal
-    assert float(np.percentile(rel, 90)) <= 0.05
-    assert float(np.median(rel)) <= 0.02
+    # every frame within the goal, also behind a lead at ~16 m where only ~10 m of road are
+    # left to correlate (measured max 4.0 % at 1280x720, 3.5 % at 960x540; median 0.6-0.7 %)
+    assert float(rel.max()) <= 0.05, float(rel.max())
+    assert float(np.median(rel)) <= 0.015
 
 
 @pytest.mark.slow
@@ -61,13 +61,31 @@ def test_no_vehicle_no_report_and_neighbour_lane():
     speeds = [r.speed_mps for r, _ in runs if r.speed_mps is not None]
     assert len(speeds) >= 0.8 * len(runs)
     rel = np.array([abs(v - 27.0) / 27.0 for v in speeds])
-    # the view is aimed by the pipeline itself (not given): a dash crossing it while it is a
-    # little off reads a few per cent low for a few frames (measured max 6.4 %)
-    assert float(np.percentile(rel, 95)) <= 0.05 and float(np.median(rel)) <= 0.02 and rel.max() <= 0.08
+    # the view is aimed by the pipeline itself (not given) and a little off (camera height
+    # 1.54 m for 1.5 m): measured max 2.4 %, p95 1.6 %, median 0.6 % (150 frames)
+    assert rel.max() <= 0.05 and float(np.percentile(rel, 95)) <= 0.03 and float(np.median(rel)) <= 0.01, rel.max()
     # a car in the left lane is not the vehicle ahead
     side = _run(spec.with_(vehicles=(Vehicle(distance_m=25.0, lane=-1),)), 30, speed_mps=27.0)
     assert all(r.vehicle_ahead is None for r, _ in side)
     assert sum(any(v.lane == "left" for v in r.vehicles_beside) for r, _ in side[5:]) >= 0.9 * 25
+
+
+@pytest.mark.slow
+def test_speed_follows_a_ramp():
+    """20 m/s, then +8 m/s over 3 s (2.7 m/s2), then 28 m/s: the speed must follow, not be smoothed flat."""
+    runs = _run(SyntheticRoad(seed=6), 150, speed_mps=lambda t: 20.0 + 8.0 * min(max(t - 1.0, 0.0) / 3.0, 1.0))
+    got = [(t["time_s"], r.speed_mps, t["speed_mps"]) for r, t in runs if r.speed_mps is not None]
+    assert len(got) >= 0.9 * len(runs)
+    rel = np.array([v / tv - 1.0 for _, v, tv in got])
+    assert float(np.abs(rel).max()) <= 0.05, float(np.abs(rel).max())          # measured 4.0 %
+    ramp = [e for (t, _, _), e in zip(got, rel) if 1.5 <= t <= 4.0]
+    # a median of 9 frames lags ~0.16 s: ~2 % low while accelerating (measured median -1.4 %);
+    # a speed held at 20 m/s would read 17 % low here
+    assert -0.03 <= float(np.median(ramp)) <= 0.01
+    before = [v for t, v, _ in got if t < 0.96]
+    after = [v for t, v, _ in got if t >= 4.5]
+    assert abs(float(np.median(after)) / 28.0 - 1.0) <= 0.015                  # measured +0.1 %
+    assert float(np.mean(after)) - float(np.mean(before)) >= 7.0               # true: 8 m/s
 
 
 @pytest.mark.slow

@@ -119,17 +119,22 @@ def _follow(plane, geometry: RoadGeometry, fits: list[Fit], ys, dist, bev_y, *, 
         ys, dist, bev_y = ys[keep], dist[keep], bev_y[keep]
     x_tan = np.array([[c] for _a, _b, c in fits]) + np.array([[b] for _a, b, _c in fits]) * bev_y[None, :]
     du_dx, half = _window_halves(geometry, x_tan, bev_y[None, :], cfg)
+    m_per_u = s / np.maximum(du_dx, 1e-6)                 # metres across per image px
     rows = np.clip(ys.astype(np.intp), 0, plane.shape[0] - 1)
+    # u = (h00 x + h01 y + h02) / (h20 x + h21 y + h22): the parts fixed by the row, once
+    num_y, den_y = hm[0, 1] * bev_y + hm[0, 2], hm[2, 1] * bev_y + hm[2, 2]
+    h00, h20 = float(hm[0, 0]), float(hm[2, 0])
     last: list[list[tuple[float, float]]] = [[] for _ in fits]     # the last two paint centres a line
     oks, devs = [], []
     for start in range(0, len(ys), _BLOCK_ROWS):
         sl = slice(start, start + _BLOCK_ROWS)
-        z, yb = dist[sl], bev_y[sl]
-        xb = x_tan[:, sl] + _predict(last, z) / s
-        u = (hm[0, 0] * xb + hm[0, 1] * yb + hm[0, 2]) / (hm[2, 0] * xb + hm[2, 1] * yb + hm[2, 2])
+        z = dist[sl]
+        e_pred = _predict(last, z)
+        xb = x_tan[:, sl] + e_pred / s
+        u = (h00 * xb + num_y[sl]) / (h20 * xb + den_y[sl])
         width = 2 * int(half[:, sl].max()) + 1      # one scale per block: its rows are close
         ok, uc = _block_centres(plane, rows[sl], u, width, cfg.min_contrast)
-        e = (xb - x_tan[:, sl] + (uc - u) / np.maximum(du_dx[:, sl], 1e-6)) * s
+        e = e_pred + (uc - u) * m_per_u[:, sl]
         oks.append(ok)
         devs.append(e)
         for j in range(len(fits)):

@@ -28,7 +28,7 @@ from ..io.frames import gray_plane
 
 @functools.lru_cache(maxsize=8)
 def _strip_maps(geometry: RoadGeometry, half_width_m: float, length_m: float, across_m: float):
-    """Remap tables (fixed point) of the road strip and its Hanning window.
+    """Remap tables (fixed point) of the road strip, its rows and metres per column.
 
     Rows are the bird's-eye rows (``m_per_px`` along the road: the shift is measured in
     them); columns are ``across_m`` apart (the motion is along the road, so coarser
@@ -49,9 +49,7 @@ def _strip_maps(geometry: RoadGeometry, half_width_m: float, length_m: float, ac
     mx[bad] = -1.0
     my[bad] = -1.0
     m1, m2 = cv2.convertMaps(mx, my, cv2.CV_16SC2)
-    window = cv2.createHanningWindow((cols, rows), cv2.CV_32F)
-    window.setflags(write=False)
-    return m1, m2, window, rows, k * geometry.m_per_px
+    return m1, m2, rows, k * geometry.m_per_px
 
 
 def road_strip_bev(frame, geometry: RoadGeometry, *, cfg: MotionConfig) -> np.ndarray:
@@ -80,31 +78,37 @@ def prepare_strip(strip: np.ndarray, *, cfg: MotionConfig, rows: int | None = No
     """
     part = strip if rows is None or rows >= strip.shape[0] else strip[strip.shape[0] - rows:]
     a = cv2.GaussianBlur(part, (0, 0), cfg.smooth_px)
-    a -= a.mean(axis=0, keepdims=True)
-    a -= a.mean(axis=1, keepdims=True)
-    if float(a.std()) < cfg.min_texture:
+    a -= cv2.reduce(a, 0, cv2.REDUCE_AVG)
+    a -= cv2.reduce(a, 1, cv2.REDUCE_AVG)
+    if float(cv2.meanStdDev(a)[1][0, 0]) < cfg.min_texture:
         return None
     return a
 
 
-def strip_spectrum(prepared: np.ndarray, *, padded: bool = False) -> np.ndarray:
-    """Hanning-windowed spectrum (complex, 2 channels) of a prepared strip.
-
-    ``padded``: zeros are added below the windowed rows up to a length OpenCV's DFT handles
-    fast (an overlap of a prime number of rows costs 10x); the windowed strip ends in zeros,
-    so the padding adds no edge and only room against wrap-around.
-    """
-    windowed = prepared * _window(*prepared.shape)
-    if padded:
-        extra = cv2.getOptimalDFTSize(windowed.shape[0]) - windowed.shape[0]
-        if extra:
-            windowed = cv2.copyMakeBorder(windowed, 0, extra, 0, 0, cv2.BORDER_CONSTANT, value=0.0)
-    return cv2.dft(windowed, flags=cv2.DFT_COMPLEX_OUTPUT)
+def strip_spectrum(prepared: np.ndarray, taper: float) -> tuple[np.ndarray, float]:
+    """Windowed (``_window``) spectrum of a prepared strip (OpenCV's packed real layout) and the
+    windowed strip's energy (sum of squares, for the normalised peak)."""
+    windowed = prepared * _window(*prepared.shape, taper)
+    return cv2.dft(windowed), float(cv2.norm(windowed, cv2.NORM_L2SQR))
 
 
 @functools.lru_cache(maxsize=64)
-def _window(rows: int, cols: int) -> np.ndarray:
-    w = cv2.createHanningWindow((cols, rows), cv2.CV_32F)
+def _window(rows: int, cols: int, taper: float) -> np.ndarray:
+    """Weights of a strip's px: a Tukey window along the road, flat across.
+
+    Along: flat over the middle and a cosine taper over ``taper`` of the length (half at
+    each end), so the strip ends add no edge. A Hanning window (all taper) gave the
+    middle ~quarter of the strip most of the weight: with a dash every 12 m, the dash
+    edges often sat where the weight was small and the shift was measured on noise
+    (measured on rendered drives: per-frame max error 6.6 % against 2.3 % for a taper of
+    half the length). Across: flat, the motion is along the road and the dashed line
+    often runs near the strip's side, where a 2-D Hanning window nearly zeroed it.
+    """
+    x = (np.arange(rows) + 0.5) / rows
+    edge = np.minimum(x, 1.0 - x)                       # 0 at the ends, 0.5 in the middle
+    half = max(taper / 2.0, 1e-6)
+    along = np.where(edge < half, 0.5 * (1.0 - np.cos(np.pi * edge / half)), 1.0).astype(np.float32)
+    w = np.ascontiguousarray(np.broadcast_to(along[:, None], (rows, cols)))
     w.setflags(write=False)
     return w
 
@@ -121,28 +125,28 @@ def _fast_dft_rows(n: int) -> int:
 def _peak_offset(c_m: float, c_0: float, c_p: float) -> float:
     """Sub-px peak position from three samples (parabola through them)."""
     den = c_m - 2.0 * c_0 + c_p
-    return 0.0 if abs(den) < 1e-12 else float(np.clip(0.5 * (c_m - c_p) / den, -0.5, 0.5))
+    return 0.0 if abs(den) < 1e-12 else min(0.5, max(-0.5, 0.5 * (c_m - c_p) / den))
 
 
-def road_motion(previous, current, geometry: RoadGeometry, *, cfg: MotionConfig) -> tuple[float, float, float]:
-    """Shift of the road between two strip spectra: (along_m, across_m, peak response).
+def road_motion(previous: tuple[np.ndarray, float], current: tuple[np.ndarray, float], geometry: RoadGeometry, *,
+                cfg: MotionConfig) -> tuple[float, float, float]:
+    """Shift of the road between two strip spectra (``strip_spectrum``): (along_m, across_m,
+    peak response).
 
     ``along_m`` > 0: the road moved towards the car (the car drove forward). The peak of
-    the phase correlation is refined to a fraction of a px by a parabola through its
-    neighbours along each axis; the response is the normalised correlation at the peak (0..1).
+    the correlation is refined to a fraction of a px by a parabola through its neighbours
+    along each axis; the response is the normalised correlation at the peak (0..1).
     """
     # Plain (unwhitened) cross-correlation: whitening lifts the per-frame sensor noise as
     # much as the road's own pattern, and measured worse on dashed roads (max error 15 %
     # vs 9 % a frame pair).
-    cross = cv2.mulSpectrums(current, previous, 0, conjB=True)
+    (spec_p, energy_p), (spec_c, energy_c) = previous, current
+    cross = cv2.mulSpectrums(spec_c, spec_p, 0, conjB=True)
     surf = cv2.idft(cross, flags=cv2.DFT_REAL_OUTPUT | cv2.DFT_SCALE)
     rows, cols = surf.shape
     iy, ix = np.unravel_index(int(np.argmax(surf)), surf.shape)
     c0 = float(surf[iy, ix])
-    # normalised by the strips' energies (Parseval: sum |F|^2 = n sum x^2)
-    n = rows * cols
-    energy = math.sqrt(float((cv2.magnitude(current[..., 0], current[..., 1]) ** 2).sum())
-                       * float((cv2.magnitude(previous[..., 0], previous[..., 1]) ** 2).sum())) / n
+    energy = math.sqrt(energy_p * energy_c)
     response = c0 / energy if energy > 0 else 0.0
     dy = iy + _peak_offset(float(surf[(iy - 1) % rows, ix]), c0, float(surf[(iy + 1) % rows, ix]))
     dx = ix + _peak_offset(float(surf[iy, (ix - 1) % cols]), c0, float(surf[iy, (ix + 1) % cols]))
@@ -152,26 +156,52 @@ def road_motion(previous, current, geometry: RoadGeometry, *, cfg: MotionConfig)
     return dy * geometry.m_per_px, dx * across_m, float(response)
 
 
-def refine_shift(pa: np.ndarray, pb: np.ndarray, along_px: float, geometry: RoadGeometry, *,
-                 cfg: MotionConfig) -> float | None:
+_REFINE_REACH = 3    # whole rows searched either side of the aligned shift
+_REFINE_PASSES = 3   # alignments at most: each one starts from the last answer
+
+
+def _aligned_rest(pa: np.ndarray, pb: np.ndarray, k: int, taper: float) -> float | None:
+    """Residual shift (rows) of two prepared strips aligned by ``k`` whole rows, or None."""
+    n, c = pa.shape
+    m = n - abs(k)
+    if k == 0 or m < 16 + 2 * _REFINE_REACH:
+        return None
+    x, y = (pa[:m], pb[k:]) if k > 0 else (pa[-k:], pb[:m])
+    win = _window(m, c, taper)
+    xw, yw = (x * win).ravel(), (y * win).ravel()
+    # corr[d] = sum_i X[i] Y[i + d] (rows): the aligned strips' residual shift peaks it
+    corr = [float(xw[:len(xw) - d * c] @ yw[d * c:]) if d >= 0 else float(xw[-d * c:] @ yw[:len(yw) + d * c])
+            for d in range(-_REFINE_REACH, _REFINE_REACH + 1)]
+    i = int(np.argmax(corr))
+    if i in (0, len(corr) - 1):
+        return None
+    return i - _REFINE_REACH + _peak_offset(corr[i - 1], corr[i], corr[i + 1])
+
+
+def refine_shift(pa: np.ndarray, pb: np.ndarray, along_px: float, taper: float) -> float | None:
     """Refine a shift (rows) on the rows both prepared strips see, or None.
 
     A feature near the window's edge is weighted differently in the two windowed strips,
     which biases the first estimate (measured: up to 15 % as a dash enters or leaves). The
     strips are aligned by its whole-px part and the rest is measured between the rows both
-    see, each windowed alike (measured on rendered drives: p95 error 4.5 % against 6.1 %
-    for a parabola through the aligned correlation at three whole shifts).
+    see, each windowed alike: their correlation along the road at a few whole shifts (dot
+    products, no transform) and a parabola through the peak. That rest is biased towards
+    the alignment in turn (a feature in a taper weighs less once shifted), so the strips
+    are aligned again at the answer until it moves by under a quarter px (at most
+    ``_REFINE_PASSES`` alignments; measured on rendered drives, per-frame max error: one
+    pass 4.7 % closing on a lead, 4.4 % on a 20 -> 28 m/s ramp; three 4.0 % and 4.0 %).
     """
-    k = int(round(along_px))
-    n = pa.shape[0]
-    if k == 0 or n - abs(k) < 16:
-        return None
-    x, y = (pa[:n - k], pb[k:]) if k > 0 else (pa[-k:], pb[:n + k])
-    rest, _, _ = road_motion(strip_spectrum(np.ascontiguousarray(x), padded=True),
-                             strip_spectrum(np.ascontiguousarray(y), padded=True), geometry, cfg=cfg)
-    if abs(rest) > 2 * geometry.m_per_px:
-        return None               # the refinement disagrees: keep the first answer
-    return k + rest / geometry.m_per_px
+    est = along_px
+    for i in range(_REFINE_PASSES):
+        k = int(round(est))
+        rest = _aligned_rest(pa, pb, k, taper)
+        if rest is None:
+            return None if i == 0 else est     # no peak in reach: the first answer stands
+        new = k + rest
+        if abs(new - est) < 0.25:
+            return new
+        est = new
+    return est
 
 
 class SpeedEstimator:
@@ -208,17 +238,17 @@ class SpeedEstimator:
         rows = _fast_dft_rows(min(rows, strip.shape[0])) if rows > 0 else 0
         prev, same = self._prev, self._prev_geometry is geometry
         cur = prepare_strip(strip, cfg=cfg, rows=rows) if rows > 0 else None
-        cur_spec = None if cur is None else strip_spectrum(cur)
+        cur_spec = None if cur is None else strip_spectrum(cur, cfg.window_taper)
         self._prev, self._prev_geometry = (strip, rows, cur, cur_spec), geometry
         raw = None
         if prev is not None and same and dt_s > 0 and cur is not None:
             p_strip, p_rows, p_a, p_spec = prev
             if p_rows != rows or p_a is None:   # a vehicle moved the cut: the same rows of both
                 p_a = prepare_strip(p_strip, cfg=cfg, rows=rows)
-                p_spec = None if p_a is None else strip_spectrum(p_a)
+                p_spec = None if p_a is None else strip_spectrum(p_a, cfg.window_taper)
             if p_a is not None:
                 along, across, response = road_motion(p_spec, cur_spec, geometry, cfg=cfg)
-                fine = refine_shift(p_a, cur, along / geometry.m_per_px, geometry, cfg=cfg)
+                fine = refine_shift(p_a, cur, along / geometry.m_per_px, cfg.window_taper)
                 if fine is not None:
                     along = fine * geometry.m_per_px
                 v = along / dt_s

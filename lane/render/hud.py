@@ -318,14 +318,25 @@ def _inset_ink(result: FrameResult, mask_shape, iw: int, ih: int):
     if result.debug.windows:   # all search windows in one call (~20 a frame)
         box = np.round(np.asarray(result.debug.windows, np.float64) * (fx, fy, fx, fy)).astype(np.int32)
         windows = list(box[:, [0, 1, 2, 1, 2, 3, 0, 3]].reshape(-1, 4, 2) * one)
-    ys = np.linspace(0, mh - 1, 24)
+    ys = _inset_rows(mh)
     fits = []
     for ln, colour in ((result.left, (80, 80, 255)), (result.right, (255, 140, 60))):
         if ln is not None:
             a, b, c = ln.bev_fit
-            pts = np.stack([(a * ys ** 2 + b * ys + c) * fx, ys * fy], axis=1)
-            fits.append((colour, np.round(pts * one).astype(np.int32)))
+            pts = np.empty((len(ys), 2))
+            pts[:, 0] = (a * ys + b) * ys + c
+            pts[:, 0] *= fx * one
+            pts[:, 1] = ys * (fy * one)
+            fits.append((colour, np.rint(pts).astype(np.int32)))
     return windows, fits
+
+
+@functools.lru_cache(maxsize=8)
+def _inset_rows(mh: int) -> np.ndarray:
+    """Bird's-eye rows a fitted line is drawn through in the inset (24, top to bottom)."""
+    ys = np.linspace(0, mh - 1, 24)
+    ys.setflags(write=False)
+    return ys
 
 
 @functools.lru_cache(maxsize=4)
