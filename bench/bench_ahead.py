@@ -4,22 +4,23 @@ Usage: .venv/bin/python bench/bench_ahead.py CLIP [--frames 120] [--rounds 3]
 
 Decodes the first frames into memory as I420 at 1280x720 (as the video path has them),
 then times per frame, with all features off, each one alone, and all on (interleaved over
-several rounds: the machine is shared, only ratios measured in one run mean something):
+several rounds; each frame's minimum over the rounds, averaged over the frames: the
+pipeline is deterministic, so the minimum drops what other processes on a shared machine
+took):
 
 - ``process``: ``LanePipeline.process`` alone;
 - ``+HUD``: process plus ``draw_hud`` as ``lane video`` draws it (panel words through a
   ``NumberHold``), on a scratch copy of the frame (the copy is not timed).
 
-Then, with all three on, the median cost of each stage per frame (the stage functions are
-wrapped with timers for that pass only): far field, vehicle search, vehicle tracker, speed,
-HUD, and the rest of ``process`` (the lane itself). Prints median ms a frame and fps.
+Then, with all three on, the cost of each stage per frame (the stage functions are wrapped
+with timers for those passes only): far field, vehicle search, vehicle tracker, speed, HUD,
+and the rest of ``process`` (the lane itself). Prints ms a frame and fps.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import statistics
 import sys
 import time
 from pathlib import Path
@@ -43,12 +44,12 @@ def variant(veh: bool, mot: bool, far: bool) -> LaneConfig:
                                far_field=dataclasses.replace(c.far_field, enabled=far))
 
 
-def time_variant(cfg: LaneConfig, frames: list[np.ndarray], warm: int) -> tuple[float, float]:
-    """Seconds a frame of (process, process + HUD) over ``frames[warm:]``."""
+def time_variant(cfg: LaneConfig, frames: list[np.ndarray], warm: int) -> tuple[np.ndarray, np.ndarray]:
+    """Seconds of (process, process + HUD) for each of ``frames[warm:]``."""
     pipe = LanePipeline(cfg)
     hold = NumberHold(cfg.hud.numbers_hold_s, 25.0)
     scratch = np.empty_like(frames[0])
-    proc = hud = 0.0
+    proc, both = [], []
     for i, data in enumerate(frames):
         np.copyto(scratch, data)
         image = I420Frame(scratch)
@@ -58,29 +59,30 @@ def time_variant(cfg: LaneConfig, frames: list[np.ndarray], warm: int) -> tuple[
         draw_hud(image, res, cfg=cfg.hud, text=hold(hud_text(res)))
         t2 = time.perf_counter()
         if i >= warm:    # warm-up: geometry estimation is not the per-frame cost
-            proc += t1 - t0
-            hud += t2 - t1
-    n = max(1, len(frames) - warm)
-    return proc / n, (proc + hud) / n
+            proc.append(t1 - t0)
+            both.append(t2 - t0)
+    return np.asarray(proc), np.asarray(both)
 
 
 class _Timers:
-    """Wrap named callables (module attribute or class method) with per-call timers."""
+    """Wrap named callables (module attribute or class method) with timers: seconds per
+    (stage, frame) of the frame ``self.frame`` is set to."""
 
     def __init__(self):
-        self.calls: dict[str, list[float]] = {}
+        self.frame = 0
+        self.cost: dict[str, dict[int, float]] = {}
         self._undo: list[tuple[object, str, object]] = []
 
     def wrap(self, name: str, owner: object, attr: str) -> None:
         fn = getattr(owner, attr)
-        out = self.calls.setdefault(name, [])
+        out = self.cost.setdefault(name, {})
 
         def timed(*a, **kw):
             t0 = time.perf_counter()
             try:
                 return fn(*a, **kw)
             finally:
-                out.append(time.perf_counter() - t0)
+                out[self.frame] = out.get(self.frame, 0.0) + time.perf_counter() - t0
 
         self._undo.append((owner, attr, fn))
         setattr(owner, attr, timed)
@@ -91,8 +93,8 @@ class _Timers:
         self._undo.clear()
 
 
-def stage_table(frames: list[np.ndarray], warm: int) -> dict[str, float]:
-    """Median ms a frame of each stage with all three features on."""
+def _stage_round(frames: list[np.ndarray], warm: int) -> dict[str, np.ndarray]:
+    """Seconds per frame of each stage (all three features on), frames ``warm:``."""
     import lane.tracking.ahead as ahead
     from lane.motion.speed import SpeedEstimator
     from lane.vehicles.track import VehicleTracker
@@ -111,28 +113,30 @@ def stage_table(frames: list[np.ndarray], warm: int) -> dict[str, float]:
         for i, data in enumerate(frames):
             np.copyto(scratch, data)
             image = I420Frame(scratch)
-            if i == warm:
-                for xs in timers.calls.values():
-                    xs.clear()
+            timers.frame = i
             t0 = time.perf_counter()
             res = pipe.process(image)
             t1 = time.perf_counter()
             draw_hud(image, res, cfg=cfg.hud, text=hold(hud_text(res)))
             t2 = time.perf_counter()
-            if i >= warm:
-                total.append(t1 - t0)
-                hud.append(t2 - t1)
+            total.append(t1 - t0)
+            hud.append(t2 - t1)
     finally:
         timers.restore()
-    n = len(total)
-    # a stage not called on a frame costs 0 there: pad so the median is per frame
-    per = {k: np.median(np.pad(np.asarray(v), (0, max(0, n - len(v))))) * 1e3 for k, v in timers.calls.items()}
-    rows = dict(per)
-    rows["lane (rest of process)"] = float(np.median(np.asarray(total) * 1e3)) - sum(per.values())
-    rows["process"] = float(np.median(total) * 1e3)
-    rows["HUD"] = float(np.median(hud) * 1e3)
-    rows["process + HUD"] = float(np.median(np.asarray(total) + np.asarray(hud)) * 1e3)
+    idx = range(warm, len(frames))
+    rows = {k: np.array([v.get(i, 0.0) for i in idx]) for k, v in timers.cost.items()}
+    rows["process"] = np.asarray(total[warm:])
+    rows["lane (rest of process)"] = rows["process"] - sum(rows[k] for k in timers.cost)
+    rows["HUD"] = np.asarray(hud[warm:])
+    rows["process + HUD"] = rows["process"] + rows["HUD"]
     return rows
+
+
+def stage_table(frames: list[np.ndarray], warm: int, rounds: int) -> dict[str, float]:
+    """ms a frame of each stage with all three features on (per-frame minimum over rounds,
+    mean over frames)."""
+    runs = [_stage_round(frames, warm) for _ in range(rounds)]
+    return {k: float(np.min(np.stack([r[k] for r in runs]), axis=0).mean() * 1e3) for k in runs[0]}
 
 
 def main() -> None:
@@ -153,21 +157,25 @@ def main() -> None:
     variants = {"none": variant(False, False, False), "vehicles": variant(True, False, False),
                 "speed": variant(False, True, False), "far field": variant(False, False, True),
                 "all": variant(True, True, True)}
-    times: dict[str, list[tuple[float, float]]] = {k: [] for k in variants}
+    times: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {k: [] for k in variants}
     for _ in range(args.rounds):
         for name, cfg in variants.items():
             times[name].append(time_variant(cfg, frames, warm))
-    base = statistics.median(p for p, _ in times["none"])
-    print(f"{len(frames) - warm} frames at 1280x720, median of {args.rounds} rounds")
+    # The pipeline is deterministic: every round does the same work on each frame, so the
+    # per-frame minimum over rounds drops what other processes took from it (a shared
+    # machine); its mean over the frames counts the rare costly frames (a new HUD panel).
+    def per_frame(ts, j):
+        return np.min(np.stack([t[j] for t in ts]), axis=0).mean() * 1e3
+
+    base = per_frame(times["none"], 0)
+    print(f"{len(frames) - warm} frames at 1280x720; per-frame minimum over {args.rounds} rounds, mean over frames")
     print(f"{'variant':10s} {'process':>22s}   {'process + HUD':>22s}")
     for name, ts in times.items():
-        p = statistics.median(t for t, _ in ts) * 1e3
-        ph = statistics.median(t for _, t in ts) * 1e3
-        print(f"{name:10s} {p:6.2f} ms {1e3 / p:5.0f} fps x{p / base / 1e3:.2f}   "
-              f"{ph:6.2f} ms {1e3 / ph:5.0f} fps")
+        p, ph = per_frame(ts, 0), per_frame(ts, 1)
+        print(f"{name:10s} {p:6.2f} ms {1e3 / p:5.0f} fps x{p / base:.2f}   {ph:6.2f} ms {1e3 / ph:5.0f} fps")
     if not args.no_stages:
-        print("\nper stage, all three on (median ms a frame):")
-        for name, ms in stage_table(frames, warm).items():
+        print("\nper stage, all three on (ms a frame, per-frame minimum over the rounds, mean over frames):")
+        for name, ms in stage_table(frames, warm, args.rounds).items():
             print(f"  {name:24s} {ms:6.2f}")
 
 
