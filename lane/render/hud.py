@@ -108,10 +108,13 @@ def _draw_line(frame, line: Line, colour, thick: int) -> None:
         return
     # anti-aliasing a 4+ px line costs 4x and hardly shows: only thin lines get it
     kind = cv2.LINE_AA if thick < 4 else cv2.LINE_8
+    # a thick polyline costs per vertex (a filled quad and a round joint each): every other
+    # one of a smooth line's ~50 points is drawn (the chords stay within a px of the curve)
+    solid = np.vstack([pts[:-1:2], pts[-1:]]) if len(pts) > 16 else pts
     for plane, shift, ch in frame.planes:
         c, t = _plane_colour(colour, ch), max(1, round(thick / (1 << shift)))
         if line.measured:
-            cv2.polylines(plane, [pts], False, c, t, kind, shift)
+            cv2.polylines(plane, [solid], False, c, t, kind, shift)
             continue
         # a predicted line is drawn dashed so it is never mistaken for a measured one
         for i in range(0, len(pts) - 1, 2):
