@@ -144,8 +144,7 @@ def road_motion(previous: tuple[np.ndarray, float], current: tuple[np.ndarray, f
     cross = cv2.mulSpectrums(spec_c, spec_p, 0, conjB=True)
     surf = cv2.idft(cross, flags=cv2.DFT_REAL_OUTPUT | cv2.DFT_SCALE)
     rows, cols = surf.shape
-    iy, ix = np.unravel_index(int(np.argmax(surf)), surf.shape)
-    c0 = float(surf[iy, ix])
+    _, c0, _, (ix, iy) = cv2.minMaxLoc(surf)
     energy = math.sqrt(energy_p * energy_c)
     response = c0 / energy if energy > 0 else 0.0
     dy = iy + _peak_offset(float(surf[(iy - 1) % rows, ix]), c0, float(surf[(iy + 1) % rows, ix]))
