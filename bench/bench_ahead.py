@@ -37,6 +37,9 @@ from lane.render.hud import draw_hud  # noqa: E402
 from lane.render.text import NumberHold, hud_text  # noqa: E402
 
 
+_clock = time.perf_counter     # --cpu: time.process_time (CPU seconds of this process, all its threads)
+
+
 def variant(veh: bool, mot: bool, far: bool) -> LaneConfig:
     c = LaneConfig()
     return dataclasses.replace(c, vehicles=dataclasses.replace(c.vehicles, enabled=veh),
@@ -53,11 +56,11 @@ def time_variant(cfg: LaneConfig, frames: list[np.ndarray], warm: int) -> tuple[
     for i, data in enumerate(frames):
         np.copyto(scratch, data)
         image = I420Frame(scratch)
-        t0 = time.perf_counter()
+        t0 = _clock()
         res = pipe.process(image)
-        t1 = time.perf_counter()
+        t1 = _clock()
         draw_hud(image, res, cfg=cfg.hud, text=hold(hud_text(res)))
-        t2 = time.perf_counter()
+        t2 = _clock()
         if i >= warm:    # warm-up: geometry estimation is not the per-frame cost
             proc.append(t1 - t0)
             both.append(t2 - t0)
@@ -78,11 +81,11 @@ class _Timers:
         out = self.cost.setdefault(name, {})
 
         def timed(*a, **kw):
-            t0 = time.perf_counter()
+            t0 = _clock()
             try:
                 return fn(*a, **kw)
             finally:
-                out[self.frame] = out.get(self.frame, 0.0) + time.perf_counter() - t0
+                out[self.frame] = out.get(self.frame, 0.0) + _clock() - t0
 
         self._undo.append((owner, attr, fn))
         setattr(owner, attr, timed)
@@ -114,11 +117,11 @@ def _stage_round(frames: list[np.ndarray], warm: int) -> dict[str, np.ndarray]:
             np.copyto(scratch, data)
             image = I420Frame(scratch)
             timers.frame = i
-            t0 = time.perf_counter()
+            t0 = _clock()
             res = pipe.process(image)
-            t1 = time.perf_counter()
+            t1 = _clock()
             draw_hud(image, res, cfg=cfg.hud, text=hold(hud_text(res)))
-            t2 = time.perf_counter()
+            t2 = _clock()
             total.append(t1 - t0)
             hud.append(t2 - t1)
     finally:
@@ -145,7 +148,12 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=120)
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--no-stages", action="store_true", help="skip the per-stage table")
+    ap.add_argument("--cpu", action="store_true",
+                    help="CPU time of this process instead of wall time: steadier when other work shares the machine")
     args = ap.parse_args()
+    global _clock
+    if args.cpu:
+        _clock = time.process_time
     cap = cv2.VideoCapture(args.clip)
     frames = []
     while len(frames) < args.frames:
