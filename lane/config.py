@@ -127,6 +127,7 @@ class ThresholdConfig:
     noise_quantile: float = 0.95         # the texture statistic: paint lights < 6 % of road px, so this is road
     ridge_rel_contrast: float = 0.12     # ...and this fraction of the local road level (bright concrete)
     ridge_headroom: float = 0.5          # ...capped at this share of 255 - level: saturated paint on bright road
+    ridge_clip_level: int = 250          # ...and that cap only on pixels this bright (the paint itself clipped)
     yellow_min_b: float = 14.0           # yellowness (R+G)/2-B above both sides: yellow paint on concrete
     yellow_abs_b: float = 30.0           # yellowness of clearly yellow paint (grey and white are ~0)
     use_joints: bool = True              # a side without paint may follow raised dots + concrete slab joints (Botts' dots roads)

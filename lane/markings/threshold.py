@@ -92,7 +92,7 @@ def haze_black(black: float, bright: float, *, cfg: ThresholdConfig) -> float:
     return ramp * black
 
 
-def _saturating_floor(level: np.ndarray, floor: float, *, cfg: ThresholdConfig) -> np.ndarray | float:
+def _saturating_floor(light: np.ndarray, level: np.ndarray, floor: float, *, cfg: ThresholdConfig) -> np.ndarray | float:
     """The texture floor, capped like the relative need at ``cfg.ridge_headroom`` of the
     levels left above the road (never below ``cfg.ridge_min_contrast``): near saturation
     (over-exposed concrete, low sun) paint clips at 255 and cannot stand out by more than
@@ -100,7 +100,11 @@ def _saturating_floor(level: np.ndarray, floor: float, *, cfg: ThresholdConfig) 
     if cv2.minMaxLoc(level)[1] * cfg.ridge_headroom <= 255.0 * cfg.ridge_headroom - floor:
         return floor                     # no road bright enough for the cap to bind
     cap = cv2.max(cv2.convertScaleAbs(cv2.bitwise_not(level), alpha=cfg.ridge_headroom), float(cfg.ridge_min_contrast))
-    return cv2.min(cap, floor)
+    capped = cv2.min(cap, floor)
+    # only where the pixel itself has clipped: elsewhere a bright noisy road keeps its floor
+    unclipped = cv2.compare(light, float(cfg.ridge_clip_level), cv2.CMP_LT)
+    capped[unclipped > 0] = floor
+    return capped
 
 
 def _bright_ridges(light: np.ndarray, level: np.ndarray, d_px: int, *, cfg: ThresholdConfig,
@@ -116,7 +120,7 @@ def _bright_ridges(light: np.ndarray, level: np.ndarray, d_px: int, *, cfg: Thre
     contrast = _side_contrast(light, d_px)
     floor = _noise_floor(contrast, valid, cfg=cfg)
     if saturating:
-        floor = _saturating_floor(level, floor, cfg=cfg)
+        floor = _saturating_floor(light, level, floor, cfg=cfg)
     need = cv2.max(_relative_need(level, cfg.ridge_rel_contrast if rel is None else rel, cfg=cfg, black=black), floor)
     road = percentile_u8(light, 0.5, None if valid is None else as_mask(valid), step=_STAT_STEP)
     dark = min(float(cfg.dark_floor_l), cfg.dark_floor_rel * road)
