@@ -127,6 +127,7 @@ class ThresholdConfig:
     noise_quantile: float = 0.95         # the texture statistic: paint lights < 6 % of road px, so this is road
     ridge_rel_contrast: float = 0.12     # ...and this fraction of the local road level (bright concrete)
     ridge_headroom: float = 0.5          # ...capped at this share of 255 - level: saturated paint on bright road
+    ridge_clip_level: int = 250          # ...and that cap only on pixels this bright (the paint itself clipped)
     yellow_min_b: float = 14.0           # yellowness (R+G)/2-B above both sides: yellow paint on concrete
     yellow_abs_b: float = 30.0           # yellowness of clearly yellow paint (grey and white are ~0)
     use_joints: bool = True              # a side without paint may follow raised dots + concrete slab joints (Botts' dots roads)
@@ -198,6 +199,7 @@ class GeometryConfig:
     hood_deep_rel: float = 4.0           # ...and this many times the band's median row edge: it stands out, road texture does not
     hood_dark_ratio: float = 0.7         # ...with the hood below darker than this share of the road just above it
     hood_unlit_ratio: float = 0.4        # or, not standing out (a glossy hood mirrors the lit road), most of it below this share (CULane night 0.08-0.28; daylight road >= 0.54)
+    hood_sky_frac: float = 0.2           # ...and only at night: the road above it brighter than this top band of the frame
     reestimate_every: int = 50           # frames between geometry re-estimates (2 s at 25 fps)
     warmup_frames: int = 5               # first frames each re-estimate geometry (then blend settles)
 
@@ -248,6 +250,7 @@ class VehicleConfig:
     core_half_width_m: float = 0.45      # lane-centre strip searched for the band: clear of the lane lines
     band_height_m: float = 0.2           # dark band looked at above the contact row (tyres, shadow under the car)
     road_window_m: tuple = (0.8, 5.0)    # road in front of the band, m nearer than it: the band's reference level
+    min_road_gray: float = 12.0          # road darker than this (unlit, at night): no darkness ratio is measurable there
     dark_ratio: float = 0.62             # band / road below this is a contact band (under-car shadow ~0.2-0.5)
     min_width_m: float = 1.3             # narrower dark runs are tar seams, oil spots, motorbikes (not handled)
     max_width_m: float = 2.9             # wider runs are shadows across the road (bridges, trees), not one car
@@ -255,6 +258,18 @@ class VehicleConfig:
     edge_contrast: float = 0.08          # a side edge steps by this fraction of the road level
     min_edge_frac: float = 0.4           # both sides need an edge on this share of the rows (vertical sides)
     max_candidates: int = 4              # contact rows tried per lane, nearest first: bounds the cost
+    min_symmetry: float = 0.15           # side-edge gradients mirrored about the body's axis correlate this much (trees, barriers do not)
+    lights_enabled: bool = True          # night: a pair of lit red tail lights at one height (lane/vehicles/lights.py)
+    light_min_cr: int = 28               # red: chroma Cr this far above neutral (128)...
+    light_hue_ratio: float = 1.4         # ...and (Cr - 128) over |Cb - 128| above this (sodium orange is ~0.7)
+    light_lit_ratio: float = 1.8         # lit: the lamp's peak gray over its surround's median (unlit day lamps ~1.2)
+    light_min_gray: float = 70.0         # and at least this gray level
+    light_spacing_m: tuple = (1.0, 1.9)  # lamp centres of a 1.4-2.0 m wide car
+    light_nominal_spacing_m: float = 1.45   # distance from the spacing when no contact row is seen (+-25 %: low confidence)
+    light_height_m: tuple = (0.35, 1.5)  # lamp height above the road
+    light_lamp_width_m: tuple = (0.04, 0.7)  # a lamp's width with its glow (tiny specks far off are not a near car's)
+    light_max_scene_gray: float = 70.0   # the region above the road brighter than this (median): daylight, no light cue
+    light_max_blobs: int = 24            # red blobs paired at most (the biggest): bounds the cost
     confirm_hits: int = 3                # detections before a track is reported (one dark frame is not a car)
     max_coast_frames: int = 3            # a confirmed track bridges this many misses (0.12 s), as predicted
     gate_m: float = 2.5                  # a detection joins a track within this distance of its prediction...
@@ -284,6 +299,7 @@ class MotionConfig:
     max_speed_mps: float = 70.0          # 250 km/h: faster shifts are aliasing of the dash period
     smooth_px: float = 1.5               # strip smoothed (sigma, px) before the texture test and the correlation: noise out
     min_texture: float = 1.6             # std of the smoothed strip (grey levels) below this: blank road, no speed
+    window_taper: float = 0.4            # Tukey window along the strip: this fraction of its length tapered (half each end)
     smooth_frames: int = 9               # median of 9 (0.36 s at 25 fps): a dash crossing an off view (~5 frames) is outvoted
 
 

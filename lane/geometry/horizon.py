@@ -17,8 +17,9 @@ from collections.abc import Callable
 import cv2
 import numpy as np
 
-from ..config import GeometryConfig
+from ..config import GeometryConfig, ThresholdConfig
 from ..io.frames import as_frame
+from ..markings.threshold import haze_black
 from .road import RoadGeometry, apply_homography, build_geometry, config_geometry, default_geometry, lane_width_px_for_height
 
 # VP estimation and hood detection run on a copy of this width: the Hough and edge
@@ -47,8 +48,10 @@ def _segments(gray: np.ndarray, *, cfg: GeometryConfig, bottom_y: float, edge_sc
     if bottom - top < 8:
         return np.zeros((0, 4))
     roi = cv2.GaussianBlur(gray[top:bottom], (5, 5), 0)
-    med = float(np.median(roi))
-    # Canny thresholds follow the frame's own level (dark and bright footage alike).
+    # Canny thresholds follow the frame's own level (dark and bright footage alike), counted
+    # from the black level haze lifts (issue 10, c10: ``markings.threshold.haze_black``).
+    lo, hi = np.percentile(roi[::4, ::4], (0.5, 99.5))
+    med = float(np.median(roi)) - haze_black(float(lo), float(hi), cfg=ThresholdConfig())
     edges = cv2.Canny(roi, max(10.0, edge_scale * cfg.vp_canny_low * med), max(20.0, edge_scale * cfg.vp_canny_high * med))
     min_len = max(4, int(cfg.vp_min_segment_frac * w))
     found = cv2.HoughLinesP(edges, 1, np.pi / 180, threshold=max(8, min_len // 2), minLineLength=min_len,
@@ -251,7 +254,9 @@ def _deep_hood_row(gray: np.ndarray, deep: int, *, cfg: GeometryConfig) -> float
     if shares is not None and row_edge[r] >= cfg.hood_deep_min_edge * shares[2] \
             and row_edge[r] >= cfg.hood_deep_rel * typical and shares[0] <= cfg.hood_dark_ratio:
         return float(h - deep + r)
-    r = _unlit_hood_row(sub, row_edge, m, cfg=cfg)
+    # The top band's level: the night sky is darker than the lit road, a daylight sky is not.
+    sky = float(np.median(gray[: max(1, int(cfg.hood_sky_frac * h))]))
+    r = _unlit_hood_row(sub, row_edge, m, sky_level=sky, cfg=cfg)
     return None if r is None else float(h - deep + r)
 
 
@@ -267,18 +272,21 @@ def _below_shares(sub: np.ndarray, r: int, m: int) -> tuple[float, float, float]
     return float(np.percentile(rows_below, 90)) / level, float(np.median(rows_below)) / level, level
 
 
-def _unlit_hood_row(sub: np.ndarray, row_edge: np.ndarray, m: int, *, cfg: GeometryConfig) -> int | None:
+def _unlit_hood_row(sub: np.ndarray, row_edge: np.ndarray, m: int, *, sky_level: float,
+                    cfg: GeometryConfig) -> int | None:
     """The topmost local maximum of the row edge (at least ``cfg.hood_deep_min_edge`` of the
     road level above it) below which the rows stay darker than ``cfg.hood_dark_ratio`` (90 %)
     and are mostly (median) darker than ``cfg.hood_unlit_ratio`` of the road just above: an
     unlit hood. A shadow band ends in lit road (the 90 % test), a darker stretch of road is
-    not this dark."""
+    not this dark. Only at night (the road above lit brighter than ``sky_level``, the frame's
+    top band): a glossy hood mirrors a lit road in the dark; in daylight a tree's shadow
+    reaching a dark hood would pass the darkness tests too."""
     for r in range(m + 2, len(row_edge) - 4):
         e = row_edge[r]
         if e < row_edge[r - 1] or e < row_edge[r + 1]:
             continue
         shares = _below_shares(sub, r, m)
-        if shares is not None and e >= cfg.hood_deep_min_edge * shares[2] \
+        if shares is not None and e >= cfg.hood_deep_min_edge * shares[2] and shares[2] > sky_level \
                 and shares[0] <= cfg.hood_dark_ratio and shares[1] <= cfg.hood_unlit_ratio:
             return r
     return None
