@@ -133,8 +133,10 @@ def test_a_pair_one_lane_too_wide_is_no_lane():
     g = build_geometry((w, h), (0.5 * w, 0.45 * h), cfg=CFG.geometry, bottom_y=h - 0.5)
     cx, px = g.camera_x_px, 1.0 / g.m_per_px
 
+    def line(x):
+        return LineMeasurement(bev_fit=(0.0, 0.0, x), n_pixels=500, y_range=(0.0, g.bev_size[1] - 1.0), coverage=1.0)
+
     def pair(width_m):
-        line = lambda x: LineMeasurement(bev_fit=(0.0, 0.0, x), n_pixels=500, y_range=(0.0, g.bev_size[1] - 1.0), coverage=1.0)
         return LaneMeasurement(left=line(cx - 0.5 * width_m * px), right=line(cx + 0.5 * width_m * px))
 
     v = _still_view()
