@@ -17,9 +17,8 @@ from collections.abc import Callable
 import cv2
 import numpy as np
 
-from ..config import GeometryConfig, ThresholdConfig
+from ..config import GeometryConfig
 from ..io.frames import as_frame
-from ..markings.threshold import haze_black
 from .road import RoadGeometry, apply_homography, build_geometry, config_geometry, default_geometry, lane_width_px_for_height
 
 # VP estimation and hood detection run on a copy of this width: the Hough and edge
@@ -48,10 +47,8 @@ def _segments(gray: np.ndarray, *, cfg: GeometryConfig, bottom_y: float, edge_sc
     if bottom - top < 8:
         return np.zeros((0, 4))
     roi = cv2.GaussianBlur(gray[top:bottom], (5, 5), 0)
-    # Canny thresholds follow the frame's own level (dark and bright footage alike), counted
-    # from the black level haze lifts (issue 10, c10: ``markings.threshold.haze_black``).
-    lo, hi = np.percentile(roi[::4, ::4], (0.5, 99.5))
-    med = float(np.median(roi)) - haze_black(float(lo), float(hi), cfg=ThresholdConfig())
+    med = float(np.median(roi))
+    # Canny thresholds follow the frame's own level (dark and bright footage alike).
     edges = cv2.Canny(roi, max(10.0, edge_scale * cfg.vp_canny_low * med), max(20.0, edge_scale * cfg.vp_canny_high * med))
     min_len = max(4, int(cfg.vp_min_segment_frac * w))
     found = cv2.HoughLinesP(edges, 1, np.pi / 180, threshold=max(8, min_len // 2), minLineLength=min_len,
