@@ -258,7 +258,7 @@ class VehicleConfig:
     edge_contrast: float = 0.08          # a side edge steps by this fraction of the road level
     min_edge_frac: float = 0.4           # both sides need an edge on this share of the rows (vertical sides)
     max_candidates: int = 4              # contact rows tried per lane, nearest first: bounds the cost
-    min_symmetry: float = 0.15           # side-edge gradients mirrored about the body's axis correlate this much (trees, barriers do not)
+    min_symmetry: float = 0.25           # face mirrored about its axis correlates this much (real cars 0.3-0.6, synthetic 0.7+)
     lights_enabled: bool = True          # night: a pair of lit red tail lights at one height (lane/vehicles/lights.py)
     light_min_cr: int = 28               # red: chroma Cr this far above neutral (128)...
     light_hue_ratio: float = 1.4         # ...and (Cr - 128) over |Cb - 128| above this (sodium orange is ~0.7)
@@ -268,7 +268,7 @@ class VehicleConfig:
     light_nominal_spacing_m: float = 1.45   # distance from the spacing when no contact row is seen (+-25 %: low confidence)
     light_height_m: tuple = (0.35, 1.5)  # lamp height above the road
     light_lamp_width_m: tuple = (0.04, 0.7)  # a lamp's width with its glow (tiny specks far off are not a near car's)
-    light_max_scene_gray: float = 70.0   # the region above the road brighter than this (median): daylight, no light cue
+    light_max_scene_gray: float = 40.0   # frame's median gray above this: daylight, no light cue (night 10-30, day 55+)
     light_max_blobs: int = 24            # red blobs paired at most (the biggest): bounds the cost
     confirm_hits: int = 3                # detections before a track is reported (one dark frame is not a car)
     max_coast_frames: int = 3            # a confirmed track bridges this many misses (0.12 s), as predicted
