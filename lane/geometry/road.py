@@ -67,6 +67,9 @@ class RoadGeometry:
     lane_width_px: float = 0.0      # ego lane width at image row bottom_y, image px
     near_distance_m: float = 0.0    # road distance of the bev bottom row from the camera
     camera_height_m: float = 0.0    # implied camera height above the road (focal assumed)
+    # (lo, hi) camera heights when the scale is the default height's (no lane width was
+    # measured, so metres are only known up to height / camera_height_m); () when measured.
+    prior_height_range_m: tuple = ()
 
 
 # --------------------------------------------------------------------------------------
@@ -159,8 +162,10 @@ def build_geometry(
     # Camera height 1 (unit) first; the lane width at the bottom row then gives metres.
     g_unit = _image_from_ground(vp, image_size, focal_px, 1.0)
     cx = w / 2.0
+    prior_range: tuple = ()
     if lane_width_px is None or not lane_width_px > 0:
         camera_height_m = cfg.default_camera_height_m
+        prior_range = tuple(float(v) for v in cfg.camera_height_range_m)
         lane_width_px = lane_width_px_for_height(vp, image_size, bottom_y, camera_height_m, cfg=cfg)
     else:
         ends = apply_homography(np.linalg.inv(g_unit), [[cx - lane_width_px / 2, bottom_y], [cx + lane_width_px / 2, bottom_y]])
@@ -194,6 +199,7 @@ def build_geometry(
         lane_width_px=float(lane_width_px),
         near_distance_m=near_z_m,
         camera_height_m=float(camera_height_m),
+        prior_height_range_m=prior_range,
     )
 
 
