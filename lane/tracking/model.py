@@ -318,6 +318,30 @@ def scale_ratio(x: np.ndarray, scale_corr: float, zl: Fit, zr: Fit, cfg: Trackin
     return math.exp(new) / scale_corr
 
 
+def prior_scale_ratio(outward_m: float, bounds_m: tuple[float, float], geometry: RoadGeometry) -> float | None:
+    """The scale factor that makes a lone line a lane line: 1.0 when it already sits in
+    ``bounds_m`` (its distance out of the camera), else None, unless the view's scale is the
+    prior one (``geometry.prior_height_range_m``: no lane width measured, metres known only
+    up to the camera height). Then of the camera heights in that range, those placing the
+    line in bounds are the plausible ones and the middle of them is taken (None when none do).
+    """
+    lo_b, hi_b = bounds_m
+    if lo_b <= outward_m <= hi_b:
+        return 1.0
+    rng = geometry.prior_height_range_m
+    if len(rng) != 2 or outward_m <= 0 or not geometry.camera_height_m > 0:
+        return None
+    r_lo = max(rng[0] / geometry.camera_height_m, lo_b / outward_m)
+    r_hi = min(rng[1] / geometry.camera_height_m, hi_b / outward_m)
+    return 0.5 * (r_lo + r_hi) if r_lo <= r_hi else None
+
+
+def rescaled_candidate(c, r: float):
+    """A candidate ``((C, B, K), variances, coverage, extent)`` under a scale r times larger."""
+    (cc, b, k), (vc, vb, vk) = c[0], c[1]
+    return ((cc * r, b, k / r), (vc * r * r, vb, vk / (r * r)), c[2], c[3])
+
+
 def rescaled(x: np.ndarray, P: np.ndarray, r: float) -> tuple[np.ndarray, np.ndarray]:
     """``(x, P)`` under a scale ``r`` times larger: lateral lengths scale with r, K with 1/r."""
     d = np.array([r, r, 1.0, 1.0 / r, r, 1.0])
@@ -370,6 +394,8 @@ def kalman_correct(x: np.ndarray, P: np.ndarray, cand, accepted) -> tuple[np.nda
 
 
 __all__ = [
+    "prior_scale_ratio",
+    "rescaled_candidate",
     "CURV",
     "HEAD",
     "OFF",

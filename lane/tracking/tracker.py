@@ -59,8 +59,10 @@ from .model import (
     line_to_metres,
     measurement_noise,
     pair_problems,
+    prior_scale_ratio,
     process_noise,
     rescaled,
+    rescaled_candidate,
     scale_ratio,
     state_in_view,
     transition,
@@ -329,21 +331,26 @@ class LaneTracker:
             return [False, False]
         # A lone line (or the better line of an implausible pair) may start a track when it
         # looks like a real marking: long, well covered, a half-lane or so beside the camera.
-        best, best_cov = None, -1.0
+        # On a view with the prior scale a line out of bounds may be in them at another
+        # plausible camera height (prior_scale_ratio); the track then starts at that scale.
+        bounds = (0.5 * cfg.width_min_m - cfg.camera_outside_m, 0.5 * cfg.width_max_m + cfg.camera_outside_m)
+        best, best_cov, best_r = None, -1.0, 1.0
         for i, c in enumerate(cand):
             if c is None:
                 continue
             name = ("left", "right")[i]
             outward = -c[0][0] if i == 0 else c[0][0]  # > 0 when on its own side of the camera
+            r = prior_scale_ratio(outward, bounds, self._geometry)
             if c[2] < cfg.single_min_coverage or c[3] < cfg.single_min_extent:
                 rejected.append(f"{name}: too patchy to start a track alone (coverage {c[2]:.2f}, extent {c[3]:.2f})")
-            elif not (0.5 * cfg.width_min_m - cfg.camera_outside_m <= outward <= 0.5 * cfg.width_max_m + cfg.camera_outside_m):
+            elif r is None:
                 rejected.append(f"{name}: at {c[0][0]:+.2f} m, not where a lane line starts")
             elif c[2] > best_cov:
-                best, best_cov = i, c[2]
+                best, best_cov, best_r = i, c[2], r
         if best is None:
             return [False, False]
-        self._init_single(best, cand[best])
+        self._scale_corr *= best_r
+        self._init_single(best, rescaled_candidate(cand[best], best_r))
         events.append("acquired (one line)")
         return [best == 0, best == 1]
 
