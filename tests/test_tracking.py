@@ -17,7 +17,7 @@ import pytest
 from lane.config import LaneConfig, TrackingConfig
 from lane.geometry.road import RoadGeometry
 from lane.result import Departure, Direction, LaneMeasurement, LineMeasurement, LineType
-from lane.tracking.model import line_to_metres, line_to_px
+from lane.tracking.model import line_to_metres, line_to_px, prior_scale_ratio
 from lane.tracking.tracker import LaneTracker
 
 DT = 0.04  # 25 fps
@@ -395,6 +395,36 @@ def test_single_line_start_uses_nominal_width(geom):
     assert out.offset_m == pytest.approx(0.2, abs=0.01)
     no_single = LaneTracker(replace(TrackingConfig(), acquire_single_line=False))
     assert no_single.update(lane(geom, left=False), geometry=geom, dt_s=DT).status == "lost"
+
+
+def test_prior_scale_ratio_takes_the_middle_of_the_plausible_heights(geom):
+    prior = replace(geom, camera_height_m=1.4, prior_height_range_m=(1.0, 2.4))
+    bounds = (0.65, 3.1)
+    assert prior_scale_ratio(1.9, bounds, prior) == 1.0          # in bounds: the scale stays
+    assert prior_scale_ratio(3.38, bounds, geom) is None          # a measured scale: no way out
+    assert prior_scale_ratio(3.38, bounds, None) is None
+    # heights 1.0 .. 1.4 * 3.1 / 3.38 put it in bounds: their middle, as a ratio of 1.4 m
+    assert prior_scale_ratio(3.38, bounds, prior) == pytest.approx(0.5 * (1.0 / 1.4 + 3.1 / 3.38), rel=1e-9)
+    assert prior_scale_ratio(5.0, bounds, prior) is None          # needs a camera under 1.0 m
+    assert prior_scale_ratio(-3.38, bounds, prior) is None        # wrong side: no scale helps
+    assert prior_scale_ratio(0.5, bounds, prior) == pytest.approx(0.5 * (0.65 / 0.5 + 2.4 / 1.4), rel=1e-9)
+
+
+def test_single_line_out_of_bounds_starts_at_a_plausible_height_on_a_prior_scale(geom):
+    cfg = replace(TrackingConfig(), single_prior_scale=True)
+    prior = replace(geom, camera_height_m=1.4, prior_height_range_m=(1.0, 2.4))
+    meas = lane(prior, offset=1.53, right=False)               # left line at -3.38 m
+    out = LaneTracker(cfg).update(meas, geometry=prior, dt_s=DT)
+    r = 0.5 * (1.0 / 1.4 + 3.1 / 3.38)
+    assert out.status == "partial" and out.left_measured and not out.right_measured
+    assert out.m_per_px == pytest.approx(prior.m_per_px * r, rel=1e-6)
+    assert out.lane_width_m == pytest.approx(3.7, abs=0.01)
+    # the measured line is drawn where it was measured; the inferred one a 3.7 m lane away
+    assert x_bottom_m(prior, out.left_fit) == pytest.approx(-3.38, abs=0.01)
+    assert x_bottom_m(prior, out.right_fit) == pytest.approx(-3.38 + 3.7 / r, abs=0.02)
+    # a measured scale, or the option off: no lane line at -3.38 m
+    assert LaneTracker(cfg).update(lane(geom, offset=1.53, right=False), geometry=geom, dt_s=DT).status == "lost"
+    assert LaneTracker().update(meas, geometry=prior, dt_s=DT).status == "lost"
 
 
 # --- departure -------------------------------------------------------------------------------------

@@ -318,17 +318,18 @@ def scale_ratio(x: np.ndarray, scale_corr: float, zl: Fit, zr: Fit, cfg: Trackin
     return math.exp(new) / scale_corr
 
 
-def prior_scale_ratio(outward_m: float, bounds_m: tuple[float, float], geometry: RoadGeometry) -> float | None:
+def prior_scale_ratio(outward_m: float, bounds_m: tuple[float, float], geometry: RoadGeometry | None) -> float | None:
     """The scale factor that makes a lone line a lane line: 1.0 when it already sits in
     ``bounds_m`` (its distance out of the camera), else None, unless the view's scale is the
     prior one (``geometry.prior_height_range_m``: no lane width measured, metres known only
     up to the camera height). Then of the camera heights in that range, those placing the
     line in bounds are the plausible ones and the middle of them is taken (None when none do).
+    No ``geometry``: the bounds alone.
     """
     lo_b, hi_b = bounds_m
     if lo_b <= outward_m <= hi_b:
         return 1.0
-    rng = geometry.prior_height_range_m
+    rng = geometry.prior_height_range_m if geometry is not None else ()
     if len(rng) != 2 or outward_m <= 0 or not geometry.camera_height_m > 0:
         return None
     r_lo = max(rng[0] / geometry.camera_height_m, lo_b / outward_m)

@@ -340,7 +340,7 @@ class LaneTracker:
                 continue
             name = ("left", "right")[i]
             outward = -c[0][0] if i == 0 else c[0][0]  # > 0 when on its own side of the camera
-            r = prior_scale_ratio(outward, bounds, self._geometry)
+            r = prior_scale_ratio(outward, bounds, self._geometry if cfg.single_prior_scale else None)
             if c[2] < cfg.single_min_coverage or c[3] < cfg.single_min_extent:
                 rejected.append(f"{name}: too patchy to start a track alone (coverage {c[2]:.2f}, extent {c[3]:.2f})")
             elif r is None:
