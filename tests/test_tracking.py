@@ -398,11 +398,12 @@ def test_single_line_start_uses_nominal_width(geom):
 
 
 def test_prior_scale_ratio_takes_the_middle_of_the_plausible_heights(geom):
-    prior = replace(geom, camera_height_m=1.4, prior_height_range_m=(1.0, 2.4))
+    prior = replace(geom, camera_height_m=1.4, prior_height_range_m=(1.0, 2.4), source="auto")
     bounds = (0.65, 3.1)
     assert prior_scale_ratio(1.9, bounds, prior) == 1.0          # in bounds: the scale stays
     assert prior_scale_ratio(3.38, bounds, geom) is None          # a measured scale: no way out
     assert prior_scale_ratio(3.38, bounds, None) is None
+    assert prior_scale_ratio(3.38, bounds, replace(prior, source="default")) is None   # the VP a guess too
     # heights 1.0 .. 1.4 * 3.1 / 3.38 put it in bounds: their middle, as a ratio of 1.4 m
     assert prior_scale_ratio(3.38, bounds, prior) == pytest.approx(0.5 * (1.0 / 1.4 + 3.1 / 3.38), rel=1e-9)
     assert prior_scale_ratio(5.0, bounds, prior) is None          # needs a camera under 1.0 m
@@ -412,7 +413,7 @@ def test_prior_scale_ratio_takes_the_middle_of_the_plausible_heights(geom):
 
 def test_single_line_out_of_bounds_starts_at_a_plausible_height_on_a_prior_scale(geom):
     cfg = replace(TrackingConfig(), single_prior_scale=True)
-    prior = replace(geom, camera_height_m=1.4, prior_height_range_m=(1.0, 2.4))
+    prior = replace(geom, camera_height_m=1.4, prior_height_range_m=(1.0, 2.4), source="auto")
     meas = lane(prior, offset=1.53, right=False)               # left line at -3.38 m
     out = LaneTracker(cfg).update(meas, geometry=prior, dt_s=DT)
     r = 0.5 * (1.0 / 1.4 + 3.1 / 3.38)

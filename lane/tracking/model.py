@@ -322,14 +322,16 @@ def prior_scale_ratio(outward_m: float, bounds_m: tuple[float, float], geometry:
     """The scale factor that makes a lone line a lane line: 1.0 when it already sits in
     ``bounds_m`` (its distance out of the camera), else None, unless the view's scale is the
     prior one (``geometry.prior_height_range_m``: no lane width measured, metres known only
-    up to the camera height). Then of the camera heights in that range, those placing the
-    line in bounds are the plausible ones and the middle of them is taken (None when none do).
+    up to the camera height) and its VP was estimated (``source`` "auto"). Then of the
+    heights in that range, those placing the line in bounds are the plausible ones and the
+    middle of them is taken (None when none do).
     No ``geometry``: the bounds alone.
     """
     lo_b, hi_b = bounds_m
     if lo_b <= outward_m <= hi_b:
         return 1.0
-    rng = geometry.prior_height_range_m if geometry is not None else ()
+    # only the scale may be the prior: a default view's road direction is a guess too
+    rng = geometry.prior_height_range_m if geometry is not None and geometry.source == "auto" else ()
     if len(rng) != 2 or outward_m <= 0 or not geometry.camera_height_m > 0:
         return None
     r_lo = max(rng[0] / geometry.camera_height_m, lo_b / outward_m)
