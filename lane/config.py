@@ -55,6 +55,11 @@ class TrackingConfig:
     prior_drop_frames: int = 4           # a side unseen this long gets a fresh window search, not a band
     acquire_single_line: bool = True     # a lone line may start a track (stills), with nominal width
     nominal_width_m: float = 3.7         # US/EU highway lane; prior width for a single-line start
+    # A lone line out of the start bounds on a view whose scale is the default camera height's
+    # may start at the middle of the plausible heights that put it in bounds (tracking.model.
+    # prior_scale_ratio). Off: a still's segment VP moves ~10 px under JPEG 95, and the line
+    # inferred from the lone one with it (tests/test_robustness); CULane 0.67 -> 0.87 when on.
+    single_prior_scale: bool = False
     single_min_coverage: float = 0.6     # a lone starting line must be solid-like: chessboards, cracks are patchy
     single_min_extent: float = 0.35      # ...and span this fraction of the view height (~10 m; short bits are clutter)
     lane_change_offset_frac: float = 0.3 # lane-change re-labelling only when |offset| > this * width
@@ -127,6 +132,7 @@ class ThresholdConfig:
     noise_quantile: float = 0.95         # the texture statistic: paint lights < 6 % of road px, so this is road
     ridge_rel_contrast: float = 0.12     # ...and this fraction of the local road level (bright concrete)
     ridge_headroom: float = 0.5          # ...capped at this share of 255 - level: saturated paint on bright road
+    ridge_clip_level: int = 250          # ...and that cap only on pixels this bright (the paint itself clipped)
     yellow_min_b: float = 14.0           # yellowness (R+G)/2-B above both sides: yellow paint on concrete
     yellow_abs_b: float = 30.0           # yellowness of clearly yellow paint (grey and white are ~0)
     use_joints: bool = True              # a side without paint may follow raised dots + concrete slab joints (Botts' dots roads)
@@ -134,6 +140,8 @@ class ThresholdConfig:
     joint_noise_share: float = 1.0       # ...and than this share of the texture floor (0.7: more joints, less stable)
     joint_min_level: float = 110.0       # ...only on bright road (concrete), out of a 255 bright end; asphalt seams are darker
     bright_ref_quantile: float = 0.995   # the frame's "bright end" (paint, lit cars) that exposure is judged by
+    black_ref_quantile: float = 0.005    # ...and its black level (tyres, shadows): relative contrast counts from it (haze)
+    haze_black_ratio: tuple = (0.25, 0.35)  # ...when it is lifted to this share of the bright end (clear <= 0.21, haze >= 0.35), ramped
     paint_max_fill: float = 0.10         # paint lights <= 6 % of a road view (measured on all videos); noise 15 %+
     sparse_max_fill: float = 0.02        # dots+joints fallback only when they light < 2 % of the view (roads ~0.5 %, noise 10 %+)
     dot_max_length_m: float = 1.5        # raised dots are 10-15 cm long (stretched far away): longer bright runs are paint
@@ -181,6 +189,8 @@ class GeometryConfig:
     fallback_horizon_fracs: tuple = (0.3, 0.36, 0.42, 0.48, 0.54, 0.6)
     fallback_horizon_step: float = 0.03  # ...then the best row's neighbours this far up and down
     fallback_max_spread: float = 0.04    # ...one wins only if its two lines are this parallel (slope difference)
+    still_dither_phases: tuple = (1 / 3, 2 / 3)  # a fresh start's pair is measured again on grids shifted by these bev px
+    dither_same_line_m: float = 0.3      # ...a phase's line further than this from the first is another line: not averaged
     vp_min_side_frac: float = 0.02       # depth-weighted segment length each side of the VP must reach (support units)
     vp_min_inlier_frac: float = 0.15     # share of all segment length through the VP: noise has ~none
     vp_blend: float = 0.3                # weight of a new estimate against the previous one (stable video)
@@ -190,9 +200,11 @@ class GeometryConfig:
     hood_search_frac: float = 0.15       # the hood edge is searched in this bottom fraction (CarND: 8 %)
     hood_min_edge: float = 40.0          # median |d gray/dy| along the hood edge row (CarND ~120; shadows less)
     hood_deep_frac: float = 0.35         # a deeper hood is looked for this far up (CULane's covers 31 % of the frame)
-    hood_deep_min_edge: float = 25.0     # ...its edge at least this strong (CULane night 35-70)
+    hood_deep_min_edge: float = 0.25     # ...its edge at least this share of the road level above it: follows exposure (CULane night 0.36-0.7)
     hood_deep_rel: float = 4.0           # ...and this many times the band's median row edge: it stands out, road texture does not
     hood_dark_ratio: float = 0.7         # ...with the hood below darker than this share of the road just above it
+    hood_unlit_ratio: float = 0.4        # or, not standing out (a glossy hood mirrors the lit road), most of it below this share (CULane night 0.08-0.28; daylight road >= 0.54)
+    hood_sky_frac: float = 0.2           # ...and only at night: the road above it brighter than this top band of the frame
     reestimate_every: int = 50           # frames between geometry re-estimates (2 s at 25 fps)
     warmup_frames: int = 5               # first frames each re-estimate geometry (then blend settles)
 
@@ -204,6 +216,8 @@ class GeometryConfig:
             raise ValueError("`geometry.override_bottom_frac` must lie in 0..1 (0: detect the hood)")
         if not 0 <= self.override_lane_width_frac <= 2:
             raise ValueError("`geometry.override_lane_width_frac` must lie in 0..2 (0: measure the lane)")
+        if not all(0 < p < 1 for p in self.still_dither_phases):
+            raise ValueError("`geometry.still_dither_phases` must be fractions of a bird's-eye px in (0, 1)")
 
 
 @dataclass(frozen=True)
@@ -290,6 +304,7 @@ class MotionConfig:
     max_speed_mps: float = 70.0          # 250 km/h: faster shifts are aliasing of the dash period
     smooth_px: float = 1.5               # strip smoothed (sigma, px) before the texture test and the correlation: noise out
     min_texture: float = 1.6             # std of the smoothed strip (grey levels) below this: blank road, no speed
+    window_taper: float = 0.4            # Tukey window along the strip: this fraction of its length tapered (half each end)
     smooth_frames: int = 9               # median of 9 (0.36 s at 25 fps): a dash crossing an off view (~5 frames) is outvoted
 
 

@@ -54,9 +54,10 @@ def test_imperceptible_changes_keep_the_lanes(shared_data: Path, subset: str):
             for side in (0, 1):
                 total += 1
                 same += _same(rows[side], got[name][side], dx)
-    # Goal (issue 10 item 2): every lane the same within 5 px. Reached: TuSimple 61/80, CULane
-    # 24/40 (a still's geometry, re-estimated from segment votes, moves the far rows by 6-30 px)
-    floor = {"tusimple": 0.75, "culane": 0.55}[subset]
+    # Goal (issue 10 item 2): every lane the same within 5 px. Reached: TuSimple 66/80, CULane
+    # 33/40 (was 61/80, 24/40). With the view fixed, 74/80 and 33/40 stayed: the rest is the
+    # lines themselves (sparse Botts' dots, night) and views chosen apart (segment VP found or not)
+    floor = {"tusimple": 0.825, "culane": 0.825}[subset]
     assert same / total >= floor, f"{same}/{total} lanes the same"
 
 
@@ -64,11 +65,17 @@ def test_conditions_that_hold_on_tusimple(shared_data: Path):
     root = shared_data / "tusimple"
     truth = read_ground_truth(root / "labels.json", root)
     conds = [parse_condition(s) for s in ("darker=exposure:stops=-1.5", "heavy JPEG=jpeg:quality=20",
-                                          "JPEG 95=jpeg:quality=95")]
+                                          "JPEG 95=jpeg:quality=95", "haze=haze:amount=0.45,airlight=0.85",
+                                          # strengths and kinds outside the default suite
+                                          "fog=haze:amount=0.45,airlight=0.6",
+                                          "cool cast=cast:r=0.85,g=1,b=1.2", "jpeg:quality=40",
+                                          "lowres:scale=0.5", "blur:sigma=0.0015")]
     rows = evaluate_conditions(truth, root, conds, seed=0, time_limit=False)
     for r in rows:
-        # goal >= 0.90 on every condition; these three reach it (noise 0.85, low-res 0.82, blur,
-        # motion blur, haze and over-exposure do not yet: see the closing note of issue 10)
+        # goal >= 0.90 on every condition; these reach it (0.95-0.96; haze 0.66 before the dots
+        # and joints counted contrast from the black level haze lifts). Not yet: haze 0.3 0.89,
+        # haze 0.6 0.76, noise 0.86, low-res 0.84, blur 0.70, motion blur 0.62, over-exposure
+        # 0.64: see the closing note of issue 10
         assert r["ego"]["accuracy"] >= 0.90, r
 
 
@@ -77,6 +84,7 @@ def test_culane_night_frames(shared_data: Path):
     truth = read_ground_truth(root)
     preds = {r["raw_file"]: r for r in _predict_all([s for s, _ in truth], root, None)}
     ego = evaluate(truth, preds, root=root, time_limit=False)["ego"]
-    # goal: accuracy >= 0.85, FP and FN <= 0.15; reached 0.62 / 0.20 / 0.40 on the 5 shared frames
-    assert ego["accuracy"] >= 0.60, ego
+    # goal: accuracy >= 0.85, FP and FN <= 0.15; reached 0.66 / 0.20 / 0.40 on the 5 shared frames
+    # (issue 10, n10: the glossy hood of 04800 found; rows beyond the drawn far end continued)
+    assert ego["accuracy"] >= 0.65, ego
     assert ego["fp"] <= 0.20 and ego["fn"] <= 0.40, ego

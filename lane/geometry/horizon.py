@@ -219,31 +219,74 @@ def detect_hood_top(gray: np.ndarray, *, cfg: GeometryConfig) -> float | None:
     median row edge, and every row below it (nearly: 90 %) darker than the road above it
     (``cfg.hood_dark_ratio``) - true of a hood in daylight and at night alike, when its top
     edge is the end of the headlight cone, but not of a shadow band across the road.
+    A glossy hood at night mirrors the lit road and street lamps, so its edge may not
+    stand out from its own reflections: then the topmost edge row below which the image
+    stays dark (90 %) and is mostly unlit (``_unlit_hood_row``) is the hood.
     """
     h = gray.shape[0]
     band = max(8, int(cfg.hood_search_frac * h))
+    deep = max(8, int(cfg.hood_deep_frac * h))
+    # A dark deep hood first: its own lower rows (dashboard, reflections) may hold an edge as
+    # strong as a shallow hood's. A bright (daylight CarND) hood never passes its dark tests.
+    top = _deep_hood_row(gray, deep, cfg=cfg) if deep > band else None
+    if top is not None:
+        return top
     _, row_edge = _row_edges(gray, band)
     r = int(np.argmax(row_edge))
     if row_edge[r] >= cfg.hood_min_edge and r < band - 3:
         return float(h - band + r)
-    deep = max(8, int(cfg.hood_deep_frac * h))
-    if deep <= band:
-        return None
+    return None
+
+
+def _deep_hood_row(gray: np.ndarray, deep: int, *, cfg: GeometryConfig) -> float | None:
+    """The top row (work px) of a dark hood in the bottom ``deep`` rows, or None (see
+    ``detect_hood_top``)."""
+    h = gray.shape[0]
     sub, row_edge = _row_edges(gray, deep)
+    # Edges against the road's level, darkness as shares of it: the tests follow exposure.
+    m = max(3, int(0.03 * h))
     r = int(np.argmax(row_edge))
     typical = float(np.median(row_edge[3:-3]))
-    if row_edge[r] < cfg.hood_deep_min_edge or row_edge[r] < cfg.hood_deep_rel * typical:
-        return None
-    m = max(3, int(0.03 * h))
+    shares = _below_shares(sub, r, m)
+    if shares is not None and row_edge[r] >= cfg.hood_deep_min_edge * shares[2] \
+            and row_edge[r] >= cfg.hood_deep_rel * typical and shares[0] <= cfg.hood_dark_ratio:
+        return float(h - deep + r)
+    # The top band's level: the night sky is darker than the lit road, a daylight sky is not.
+    sky = float(np.median(gray[: max(1, int(cfg.hood_sky_frac * h))]))
+    r = _unlit_hood_row(sub, row_edge, m, sky_level=sky, cfg=cfg)
+    return None if r is None else float(h - deep + r)
+
+
+def _below_shares(sub: np.ndarray, r: int, m: int) -> tuple[float, float, float] | None:
+    """(90th percentile, median) of the row means below row ``r`` of ``sub``, as shares of
+    the mean of the ``m`` rows just above it, and that mean (>= 1); None when either side
+    is empty."""
     above, below = sub[max(0, r - m):max(1, r - 2)], sub[r + 3:]
     if above.size == 0 or below.size == 0:
         return None
-    # A hood stays dark down to the frame's bottom; a shadow band across the road (a
-    # bridge, a truck) ends in road as bright as before it.
     rows_below = below.mean(axis=1)
-    if float(np.percentile(rows_below, 90)) > cfg.hood_dark_ratio * max(float(above.mean()), 1.0):
-        return None
-    return float(h - deep + r)
+    level = max(float(above.mean()), 1.0)
+    return float(np.percentile(rows_below, 90)) / level, float(np.median(rows_below)) / level, level
+
+
+def _unlit_hood_row(sub: np.ndarray, row_edge: np.ndarray, m: int, *, sky_level: float,
+                    cfg: GeometryConfig) -> int | None:
+    """The topmost local maximum of the row edge (at least ``cfg.hood_deep_min_edge`` of the
+    road level above it) below which the rows stay darker than ``cfg.hood_dark_ratio`` (90 %)
+    and are mostly (median) darker than ``cfg.hood_unlit_ratio`` of the road just above: an
+    unlit hood. A shadow band ends in lit road (the 90 % test), a darker stretch of road is
+    not this dark. Only at night (the road above lit brighter than ``sky_level``, the frame's
+    top band): a glossy hood mirrors a lit road in the dark; in daylight a tree's shadow
+    reaching a dark hood would pass the darkness tests too."""
+    for r in range(m + 2, len(row_edge) - 4):
+        e = row_edge[r]
+        if e < row_edge[r - 1] or e < row_edge[r + 1]:
+            continue
+        shares = _below_shares(sub, r, m)
+        if shares is not None and e >= cfg.hood_deep_min_edge * shares[2] and shares[2] > sky_level \
+                and shares[0] <= cfg.hood_dark_ratio and shares[1] <= cfg.hood_unlit_ratio:
+            return r
+    return None
 
 
 def _estimate_auto(frame_bgr: np.ndarray, *, cfg: GeometryConfig):
@@ -284,7 +327,7 @@ def _estimate_auto(frame_bgr: np.ndarray, *, cfg: GeometryConfig):
     return (vp[0] * sx, vp[1] * sy), bottom * sy, (width * sx if width is not None else None)
 
 
-def _refined_width(frame_bgr, vp, bottom: float, width: float | None, size, *, cfg: GeometryConfig,
+def refined_width(frame_bgr, vp, bottom: float, width: float | None, size, *, cfg: GeometryConfig,
                    measure: WidthMeasure | None) -> float | None:
     """The lane width (image px at ``bottom``) after two ``measure`` passes (the view
     changes with the scale); ``width`` is the segment-based first guess, None if none."""
@@ -358,7 +401,7 @@ def estimate_geometry(
     if cfg.override_lane_width_frac > 0:
         width = cfg.override_lane_width_frac * size[0]   # the scale is given: nothing to measure
     else:
-        width = _refined_width(frame_bgr, vp, bottom, width, size, cfg=cfg, measure=measure_width)
+        width = refined_width(frame_bgr, vp, bottom, width, size, cfg=cfg, measure=measure_width)
     if previous is not None and previous.source == "auto":
         a = cfg.vp_blend
         pvx, pvy = previous.vanishing_point
@@ -406,5 +449,5 @@ def vanishing_point_from_lines(left_fit, right_fit, geometry: RoadGeometry) -> t
 
 
 
-__all__ = ["WidthMeasure", "detect_hood_top", "estimate_geometry", "plausible_width", "support_unit_px",
+__all__ = ["WidthMeasure", "detect_hood_top", "estimate_geometry", "plausible_width", "refined_width", "support_unit_px",
            "vanishing_point_from_lines"]

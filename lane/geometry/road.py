@@ -67,6 +67,9 @@ class RoadGeometry:
     lane_width_px: float = 0.0      # ego lane width at image row bottom_y, image px
     near_distance_m: float = 0.0    # road distance of the bev bottom row from the camera
     camera_height_m: float = 0.0    # implied camera height above the road (focal assumed)
+    # (lo, hi) camera heights when the scale is the default height's (no lane width was
+    # measured, so metres are only known up to height / camera_height_m); () when measured.
+    prior_height_range_m: tuple = ()
 
 
 # --------------------------------------------------------------------------------------
@@ -120,6 +123,7 @@ def build_geometry(
     bottom_y: float,
     lane_width_px: float | None = None,
     source: str = "auto",
+    phase_px: float = 0.0,
 ) -> RoadGeometry:
     """Build the metric bird's-eye geometry for a camera.
 
@@ -137,6 +141,9 @@ def build_geometry(
         the width a lane has for a camera ``cfg.default_camera_height_m`` high.
     source : str
         Stored in the result.
+    phase_px : float
+        Shift of the bird's-eye grid, px to the right (a road point's bird's-eye x grows by
+        it): the same view sampled at another sub-pixel phase (``measure_dithered``).
 
     Returns
     -------
@@ -155,8 +162,10 @@ def build_geometry(
     # Camera height 1 (unit) first; the lane width at the bottom row then gives metres.
     g_unit = _image_from_ground(vp, image_size, focal_px, 1.0)
     cx = w / 2.0
+    prior_range: tuple = ()
     if lane_width_px is None or not lane_width_px > 0:
         camera_height_m = cfg.default_camera_height_m
+        prior_range = tuple(float(v) for v in cfg.camera_height_range_m)
         lane_width_px = lane_width_px_for_height(vp, image_size, bottom_y, camera_height_m, cfg=cfg)
     else:
         ends = apply_homography(np.linalg.inv(g_unit), [[cx - lane_width_px / 2, bottom_y], [cx + lane_width_px / 2, bottom_y]])
@@ -171,7 +180,7 @@ def build_geometry(
     bev_w = max(8, round(2 * half_w_m / s))
     bev_h = max(8, round(cfg.bev_length_m / s))
     ground_from_bev = np.array(
-        [[s, 0.0, -bev_w / 2.0 * s], [0.0, -s, near_z_m + (bev_h - 1) * s], [0.0, 0.0, 1.0]]
+        [[s, 0.0, -(bev_w / 2.0 + phase_px) * s], [0.0, -s, near_z_m + (bev_h - 1) * s], [0.0, 0.0, 1.0]]
     )
     image_from_bev = image_from_ground @ ground_from_bev
     image_from_bev /= image_from_bev[2, 2]
@@ -190,6 +199,7 @@ def build_geometry(
         lane_width_px=float(lane_width_px),
         near_distance_m=near_z_m,
         camera_height_m=float(camera_height_m),
+        prior_height_range_m=prior_range,
     )
 
 

@@ -5,10 +5,13 @@
 - it is estimated from segment votes on the first ``warmup_frames`` frames (each blended
   into the previous estimate), and again every ``reestimate_every`` frames unless the
   tracked lines keep the view aimed;
-- when a fresh estimate gives no lane pair, a short search over horizon rows picks the
-  one that makes the two measured lines parallel (``_pitch_from_lines``);
-- on a fresh start that measures both lines, the view is re-aimed at the VP of those two
-  lines (``fresh_start``): a single still needs no earlier frames;
+- when a fresh estimate gives no lane pair, a short search over horizon rows finds the
+  one that makes the two measured lines parallel (``_pitch_from_lines``: the zero of their
+  signed spread, interpolated between rows), its scale from the marking width;
+- on a fresh start that measures a lane, the view is re-aimed at the VP of those two
+  lines (``fresh_start``): a single still needs no earlier frames; the pair is then
+  measured on sub-pixel shifted grids and averaged (``_dithered``), so a view a pixel
+  off gives the same lines;
 - while tracking, the median VP of the tracked lines over ``line_vp_samples`` measured
   frames re-aims it (``follow``).
 
@@ -21,13 +24,14 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
 from ..config import LaneConfig
 from ..result import FrameStatus
-from .horizon import WidthMeasure, estimate_geometry, plausible_width, vanishing_point_from_lines
+from .horizon import WidthMeasure, estimate_geometry, plausible_width, refined_width, vanishing_point_from_lines
 from .road import RoadGeometry, build_geometry
 
 Measure = Callable[..., Any]
@@ -116,22 +120,69 @@ class RoadView:
         """Settle the view on a frame measured without a prior; return ``(geometry, meas)``.
 
         When the segment VP gave no lane pair, the lines choose the horizon
-        (``_pitch_from_lines``); when both lines are measured, the view is re-aimed at
-        their own VP (``_aim_at_measured_lines``). A no-op once the tracked lines aimed
-        the view, and for a configured geometry.
+        (``_pitch_from_lines``); a pair that is no lane at this scale may set it
+        (``_scale_to_measured_pair``); a pair that is a lane re-aims the view at its own VP
+        (``_aim_at_measured_lines``). On a frame whose view was just estimated (a still,
+        the warm-up) the final pair is the mean over sub-pixel phases (``_dithered``; a
+        configured geometry too). A no-op once the tracked lines aimed the view.
         """
-        if self._aimed_by_lines or geometry.source == "config":
+        if self._aimed_by_lines:
             return geometry, meas
-        if not meas.found_both and self.just_estimated and geometry.source == "auto":
-            searched = self._pitch_from_lines(frame, geometry)
-            if searched is not geometry:
-                geometry = searched
-                meas = self._measure(frame, geometry, prior=None, debug=self.config.search.debug)
-        if meas.found_both:
-            geometry, meas = self._aim_at_measured_lines(frame, geometry, meas)
-        if meas.found_both and self.config.geometry.override_lane_width_frac <= 0:
-            geometry, meas = self._scale_to_measured_pair(frame, geometry, meas)
-        return geometry, meas
+        if geometry.source != "config":
+            if meas.found_both and self.config.geometry.override_lane_width_frac <= 0:
+                geometry, meas = self._scale_to_measured_pair(frame, geometry, meas)
+            if not meas.found_both and self.just_estimated and geometry.source == "auto":
+                searched = self._pitch_from_lines(frame, geometry)
+                if searched is not geometry:
+                    geometry = searched
+                    meas = self._measure(frame, geometry, prior=None, debug=self.config.search.debug)
+            if meas.found_both:
+                geometry, meas = self._aim_at_measured_lines(frame, geometry, meas)
+        return geometry, self._dithered(frame, geometry, meas) if self.just_estimated else meas
+
+    def _is_lane(self, meas, geometry: RoadGeometry) -> bool:
+        """Both lines measured, a plausible lane width apart and near-parallel."""
+        if not meas.found_both:
+            return False
+        tcfg = self.config.tracking
+        width_m, spread = pair_width_m(meas, geometry)
+        return tcfg.width_min_m <= width_m <= tcfg.width_max_m and abs(spread) <= tcfg.parallel_max_rad
+
+    def _dithered(self, frame, geometry: RoadGeometry, meas):
+        """The pair measured again on bird's-eye grids shifted by sub-pixel phases
+        (``still_dither_phases``), the fits averaged in this view.
+
+        The bird's-eye px is 5 cm, a dozen image px near the car: which px a marking's edge
+        falls in decides its fit to half a px, so the same road in a view a few px off (a
+        VP that moved by a pixel) gave lines 5-10 image px apart at the bottom row. The mean
+        over evenly spread phases is a smooth function of the view. A phase whose pair is
+        not the same two lines (``dither_same_line_m``) is left out.
+        """
+        gcfg = self.config.geometry
+        if not meas.found_both or not gcfg.still_dither_phases:
+            return meas
+        fits = [[meas.left.bev_fit], [meas.right.bev_fit]]
+        tol = gcfg.dither_same_line_m / geometry.m_per_px
+        rows = np.array([0.0, 0.5, 1.0]) * (geometry.bev_size[1] - 1)
+        base = (meas.left.bev_fit, meas.right.bev_fit)
+        for ph in gcfg.still_dither_phases:
+            try:
+                g = build_geometry(geometry.image_size, geometry.vanishing_point, cfg=gcfg,
+                                   bottom_y=geometry.bottom_y, lane_width_px=geometry.lane_width_px,
+                                   source=geometry.source, phase_px=ph)
+            except ValueError:
+                continue
+            m = self._measure(frame, g, prior=None, debug=False)
+            if not m.found_both:
+                continue
+            back = [(a, b, c - ph) for a, b, c in (m.left.bev_fit, m.right.bev_fit)]   # into this view
+            if all(np.abs(np.polyval(f, rows) - np.polyval(f0, rows)).max() < tol for f, f0 in zip(back, base)):
+                fits[0].append(back[0])
+                fits[1].append(back[1])
+        if len(fits[0]) == 1:
+            return meas
+        avg = [tuple(float(v) for v in np.mean(np.asarray(f), axis=0)) for f in fits]
+        return replace(meas, left=replace(meas.left, bev_fit=avg[0]), right=replace(meas.right, bev_fit=avg[1]))
 
     def _scale_to_measured_pair(self, frame, geometry: RoadGeometry, meas):
         """On a fresh start, let two parallel measured lines set the metre scale when the
@@ -197,22 +248,23 @@ class RoadView:
         two measured lines parallel at a plausible lane width.
 
         Only the true horizon makes road-parallel lines parallel in the bird's-eye view,
-        so this needs no segment votes, just the two lines. Coarse rows first, then the
-        neighbours of the best one (``fallback_horizon_step``); a row wins only when its
-        lines are parallel within ``fallback_max_spread``. Runs only on frames where a
-        fresh estimate gave no lane pair (a few measurements, a few ms each).
+        so this needs no segment votes, just the two lines. The row is where their signed
+        spread crosses zero between two coarse rows (``_horizon_by_sign``); failing that,
+        the best coarse row and its neighbours (``fallback_horizon_step``). A row wins only
+        when its lines are parallel within ``fallback_max_spread``. Runs only on frames
+        where a fresh estimate gave no lane pair (a few measurements, a few ms each).
         """
         w, h = geometry.image_size
         gcfg = self.config.geometry
         tcfg = self.config.tracking
         # An estimated VP keeps its column (the road's direction); a default one is centred.
         vx = geometry.vanishing_point[0] if geometry.source == "auto" else 0.5 * w
-        tried: dict[float, tuple[float, RoadGeometry | None]] = {}
+        tried: dict[float, tuple[float, RoadGeometry | None, float, float]] = {}
 
         def spread(vy_frac: float) -> float:
             if vy_frac in tried:
                 return tried[vy_frac][0]
-            tried[vy_frac] = (np.inf, None)
+            tried[vy_frac] = (np.inf, None, np.nan, np.nan)
             try:
                 g = build_geometry((w, h), (vx, vy_frac * h), cfg=gcfg, bottom_y=geometry.bottom_y,
                                    lane_width_px=gcfg.override_lane_width_frac * w or None, source="auto")
@@ -227,18 +279,85 @@ class RoadView:
             width_m = (xs[1] - xs[0]) * g.m_per_px
             if not tcfg.width_min_m <= width_m <= tcfg.width_max_m:
                 return np.inf
-            tried[vy_frac] = (abs(slopes[1] - slopes[0]), g)
+            tried[vy_frac] = (abs(slopes[1] - slopes[0]), g, slopes[1] - slopes[0], width_m)
             return tried[vy_frac][0]
 
+        def pair_width_of(g: RoadGeometry) -> float:
+            return next(t[3] for t in tried.values() if t[1] is g)
+
+        def signed(vy_frac: float) -> tuple[float, RoadGeometry | None]:
+            spread(vy_frac)
+            return tried[vy_frac][2], tried[vy_frac][1]
+
+        best = self._horizon_by_sign(signed, gcfg)
+        if best is not None:
+            best = self._with_measured_width(frame, best, pair_width_of(best))
+            self._geometry = best
+            return best
         coarse = min(gcfg.fallback_horizon_fracs, key=spread)
         if np.isfinite(spread(coarse)):
             step = gcfg.fallback_horizon_step
             min((coarse - step, coarse, coarse + step), key=spread)
-        score, best = min(tried.values(), key=lambda t: t[0])
+        score, best, _, width_m = min(tried.values(), key=lambda t: t[0])
         if best is None or score > gcfg.fallback_max_spread:
             return geometry
+        best = self._with_measured_width(frame, best, width_m)
         self._geometry = best
         return best
+
+    def _with_measured_width(self, frame, geometry: RoadGeometry, pair_m: float) -> RoadGeometry:
+        """The view with its scale from the lane width measured on marking pixels (as a
+        segment-vote view gets it), when the config does not fix the scale and that scale
+        makes the pair found in this view (``pair_m`` wide here) more like a nominal lane:
+        of two scale hypotheses the more plausible one (a marking width taken across the
+        neighbour lane, as under haze, makes the pair too narrow and is not used)."""
+        gcfg = self.config.geometry
+        if gcfg.override_lane_width_frac > 0 or self._measure_width is None:
+            return geometry
+        width = refined_width(frame.to_bgr(), geometry.vanishing_point, geometry.bottom_y, None,
+                              geometry.image_size, cfg=gcfg, measure=self._measure_width)
+        nominal = self.config.tracking.nominal_width_m
+        if width is None or not abs(pair_m * geometry.lane_width_px / width - nominal) < abs(pair_m - nominal):
+            return geometry
+        try:
+            scaled = build_geometry(geometry.image_size, geometry.vanishing_point, cfg=gcfg,
+                                    bottom_y=geometry.bottom_y, lane_width_px=width, source=geometry.source)
+        except ValueError:
+            return geometry
+        # the pair must still be found, and be a lane, in the rescaled view
+        return scaled if self._is_lane(self._measure(frame, scaled, debug=False), scaled) else geometry
+
+    def _horizon_by_sign(self, signed, gcfg) -> RoadGeometry | None:
+        """The horizon row where the pair's signed spread crosses zero, interpolated between
+        the two coarse rows that bracket it (a continuous estimate, not a pick among rows).
+
+        The spread changes monotonically with the horizon row, so the walk starts at the
+        middle rows and steps towards the smaller spread: two to four measurements on a
+        typical frame instead of all rows.
+        """
+        fracs = sorted(gcfg.fallback_horizon_fracs)
+        if len(fracs) < 2:
+            return None
+        i = (len(fracs) - 1) // 2
+        visited = set()
+        while 0 <= i < len(fracs) - 1 and i not in visited:
+            visited.add(i)
+            (f0, s0), (f1, s1) = [(f, signed(f)[0]) for f in fracs[i:i + 2]]
+            if np.isfinite(s0) != np.isfinite(s1):
+                # no pair at one end (out of view, or no lane): halve the step once towards it
+                fm = round(0.5 * (f0 + f1), 6)
+                if np.isfinite(s0):
+                    f1, s1 = fm, signed(fm)[0]
+                else:
+                    f0, s0 = fm, signed(fm)[0]
+            if not (np.isfinite(s0) and np.isfinite(s1)):
+                break
+            if s0 * s1 <= 0:
+                f = f0 if s0 == s1 else f0 + (f1 - f0) * s0 / (s0 - s1)
+                spread_f, g = signed(round(f, 6))
+                return g if g is not None and abs(spread_f) <= gcfg.fallback_max_spread else None
+            i += -1 if abs(s0) < abs(s1) else 1
+        return None
 
     def _aim_at_measured_lines(self, frame, geometry: RoadGeometry, meas):
         """On a fresh start, re-aim the view at the VP of the two lines just measured.
@@ -247,6 +366,8 @@ class RoadView:
         evidence (segment votes are easily pulled by clutter). The frame is measured once
         more in the re-aimed view, which is kept when both lines are found again.
         """
+        if not self._is_lane(meas, geometry):
+            return geometry, meas   # no lane: its lines say nothing about the road's direction
         vp = vanishing_point_from_lines(meas.left.bev_fit, meas.right.bev_fit, geometry)
         if vp is None:
             return geometry, meas
