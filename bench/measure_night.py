@@ -39,7 +39,10 @@ def run(spec, n, **kw):
 
 def with_oncoming(lights, start_m=90.0, closing_mps=50.0):
     """Street lights plus an oncoming car that passes (its gap closes at both speeds)."""
-    return lambda t, s: tuple(lights(t, s)) + (oncoming(start_m - closing_mps * (t % 2.0)) if start_m - closing_mps * (t % 2.0) > 5 else ())
+    def lamps(t, s):
+        z = start_m - closing_mps * (t % 2.0)
+        return tuple(lights(t, s)) + (oncoming(z) if z > 5 else ())
+    return lamps
 
 
 def lead_figures(name, runs):
