@@ -47,3 +47,18 @@ def test_the_measured_width_is_the_scale_when_it_is_plausible(road):
     g = estimate_geometry(frame, cfg=CFG, measure_width=lambda frame_bgr, geometry: 1.05 * base.lane_width_px)
     assert g.lane_width_px == pytest.approx(1.05 * base.lane_width_px)
     assert g.camera_height_m == pytest.approx(base.camera_height_m / 1.05, rel=0.02)   # width ~ 1 / height
+
+
+def test_a_width_its_own_view_does_not_confirm_is_not_the_scale(road):
+    # The first pass measures a plausible width (1.3 x); in the view built with it the same
+    # measurement spans a neighbour lane (3 x, no camera height gives it): not confirmed,
+    # so the segment estimate stays. A measurement its view confirms is taken (test above).
+    _, frame = road
+    base = estimate_geometry(frame, cfg=CFG)
+
+    def drifting(frame_bgr, geometry):
+        first_view = abs(geometry.lane_width_px - base.lane_width_px) < 1.0
+        return (1.3 if first_view else 3.0) * base.lane_width_px
+
+    g = estimate_geometry(frame, cfg=CFG, measure_width=drifting)
+    assert g.lane_width_px == pytest.approx(base.lane_width_px, rel=1e-6)

@@ -330,14 +330,22 @@ def _estimate_auto(frame_bgr: np.ndarray, *, cfg: GeometryConfig):
 def refined_width(frame_bgr, vp, bottom: float, width: float | None, size, *, cfg: GeometryConfig,
                    measure: WidthMeasure | None) -> float | None:
     """The lane width (image px at ``bottom``) after two ``measure`` passes (the view
-    changes with the scale); ``width`` is the segment-based first guess, None if none."""
+    changes with the scale); ``width`` is the segment-based first guess, None if none.
+
+    The second pass confirms the first: a width whose own view measures no plausible lane
+    (on 14900 under a colour cast the first pass spans a line and a neighbour's dots,
+    1706 px, and its view then measures 2697) is a knife-edge pick, not a scale, and the
+    first guess is kept."""
     try:
         if width is not None and not plausible_width(width, vp, size, bottom, cfg=cfg):
             width = None
-        for _ in range(2):
+        guess = width
+        for attempt in range(2):
             g = build_geometry(size, vp, cfg=cfg, bottom_y=bottom, lane_width_px=width, source="auto")
             better = measure(frame_bgr, g) if measure is not None and frame_bgr.ndim == 3 else None
             if better is None or not plausible_width(better, vp, size, bottom, cfg=cfg):
+                if attempt:
+                    width = guess   # the first measurement is not confirmed in its own view
                 break
             width = better
     except ValueError:
