@@ -57,9 +57,9 @@ class TrackingConfig:
     nominal_width_m: float = 3.7         # US/EU highway lane; prior width for a single-line start
     # A lone line out of the start bounds on a view whose scale is the default camera height's
     # may start at the middle of the plausible heights that put it in bounds (tracking.model.
-    # prior_scale_ratio). Off: a still's segment VP moves ~10 px under JPEG 95, and the line
-    # inferred from the lone one with it (tests/test_robustness); CULane 0.67 -> 0.87 when on.
-    single_prior_scale: bool = False
+    # prior_scale_ratio). CULane 0.67 -> 0.87 with it; the inferred line follows the still's
+    # segment VP, which moves ~10 px under JPEG 95 (tests/test_robustness, CULane 04800).
+    single_prior_scale: bool = True
     single_min_coverage: float = 0.6     # a lone starting line must be solid-like: chessboards, cracks are patchy
     single_min_extent: float = 0.35      # ...and span this fraction of the view height (~10 m; short bits are clutter)
     lane_change_offset_frac: float = 0.3 # lane-change re-labelling only when |offset| > this * width

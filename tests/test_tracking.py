@@ -412,7 +412,7 @@ def test_prior_scale_ratio_takes_the_middle_of_the_plausible_heights(geom):
 
 
 def test_single_line_out_of_bounds_starts_at_a_plausible_height_on_a_prior_scale(geom):
-    cfg = replace(TrackingConfig(), single_prior_scale=True)
+    cfg = TrackingConfig()
     prior = replace(geom, camera_height_m=1.4, prior_height_range_m=(1.0, 2.4), source="auto")
     meas = lane(prior, offset=1.53, right=False)               # left line at -3.38 m
     out = LaneTracker(cfg).update(meas, geometry=prior, dt_s=DT)
@@ -425,7 +425,9 @@ def test_single_line_out_of_bounds_starts_at_a_plausible_height_on_a_prior_scale
     assert x_bottom_m(prior, out.right_fit) == pytest.approx(-3.38 + 3.7 / r, abs=0.02)
     # a measured scale, or the option off: no lane line at -3.38 m
     assert LaneTracker(cfg).update(lane(geom, offset=1.53, right=False), geometry=geom, dt_s=DT).status == "lost"
-    assert LaneTracker().update(meas, geometry=prior, dt_s=DT).status == "lost"
+    off = replace(TrackingConfig(), single_prior_scale=False)
+    assert LaneTracker(off).update(meas, geometry=prior, dt_s=DT).status == "lost"
+    assert TrackingConfig().single_prior_scale      # on by default
 
 
 # --- departure -------------------------------------------------------------------------------------
