@@ -86,7 +86,8 @@ def test_culane_night_frames(shared_data: Path):
     truth = read_ground_truth(root)
     preds = {r["raw_file"]: r for r in _predict_all([s for s, _ in truth], root, None)}
     ego = evaluate(truth, preds, root=root, time_limit=False)["ego"]
-    # goal: accuracy >= 0.85, FP and FN <= 0.15; reached 0.66 / 0.20 / 0.40 on the 5 shared frames
-    # (issue 10, n10: the glossy hood of 04800 found; rows beyond the drawn far end continued)
-    assert ego["accuracy"] >= 0.65, ego
-    assert ego["fp"] <= 0.20 and ego["fn"] <= 0.40, ego
+    # goal: accuracy >= 0.85, FP and FN <= 0.15; reached 0.87 / 0.20 / 0.20 on the 5 shared frames
+    # (issue 10: the glossy hood of 04800 found, its lone line started on a prior scale; rows
+    # beyond the drawn far end continued). FP/FN: 00810's lane is still wrong on both sides.
+    assert ego["accuracy"] >= 0.85, ego
+    assert ego["fp"] <= 0.20 and ego["fn"] <= 0.20, ego
