@@ -209,3 +209,18 @@ def test_an_i420_frame_is_drawn_like_a_bgr_one(size, departure):
     assert np.percentile(diff, 95) <= 3
     if departure is Departure.RIGHT:
         assert np.all(np.abs(got[size[1] // 2, -2] - (40, 40, 240)) <= 8)
+
+
+def test_panel_blend_terms_match_the_float_conversion():
+    """The panel's I420 terms (uint8 transforms, chroma at half size) are within a grey level
+    of converting the whole panel in float (lane.io.yuv.blend_terms)."""
+    from lane.io.yuv import blend_terms
+    from lane.render.blend import blend_planes
+
+    rng = np.random.default_rng(3)
+    alpha = rng.integers(0, 256, (61, 97), dtype=np.uint8)
+    ink = (alpha[..., None].astype(np.uint16) * rng.integers(0, 256, 3) // 255).astype(np.uint8)   # premultiplied
+    keep = (0.35 * (255 - alpha)).astype(np.uint8)
+    for (k_ref, add_ref), (k, add) in zip(blend_terms(ink, keep, (49, 31)), blend_planes(ink, keep, (49, 31))):
+        assert k.shape == k_ref.shape and add.shape == add_ref.shape
+        assert np.abs(k.astype(int) - k_ref).max() <= 1 and np.abs(add.astype(int) - add_ref).max() <= 1
