@@ -55,6 +55,11 @@ class TrackingConfig:
     prior_drop_frames: int = 4           # a side unseen this long gets a fresh window search, not a band
     acquire_single_line: bool = True     # a lone line may start a track (stills), with nominal width
     nominal_width_m: float = 3.7         # US/EU highway lane; prior width for a single-line start
+    # A lone line out of the start bounds on a view whose scale is the default camera height's
+    # may start at the middle of the plausible heights that put it in bounds (tracking.model.
+    # prior_scale_ratio). CULane 0.67 -> 0.87 with it; the inferred line follows the still's
+    # segment VP, which moves ~10 px under JPEG 95 (tests/test_robustness, CULane 04800).
+    single_prior_scale: bool = True
     single_min_coverage: float = 0.6     # a lone starting line must be solid-like: chessboards, cracks are patchy
     single_min_extent: float = 0.35      # ...and span this fraction of the view height (~10 m; short bits are clutter)
     lane_change_offset_frac: float = 0.3 # lane-change re-labelling only when |offset| > this * width
@@ -127,6 +132,7 @@ class ThresholdConfig:
     noise_quantile: float = 0.95         # the texture statistic: paint lights < 6 % of road px, so this is road
     ridge_rel_contrast: float = 0.12     # ...and this fraction of the local road level (bright concrete)
     ridge_headroom: float = 0.5          # ...capped at this share of 255 - level: saturated paint on bright road
+    ridge_clip_level: int = 250          # ...and that cap only on pixels this bright (the paint itself clipped)
     yellow_min_b: float = 14.0           # yellowness (R+G)/2-B above both sides: yellow paint on concrete
     yellow_abs_b: float = 30.0           # yellowness of clearly yellow paint (grey and white are ~0)
     use_joints: bool = True              # a side without paint may follow raised dots + concrete slab joints (Botts' dots roads)
@@ -183,7 +189,7 @@ class GeometryConfig:
     fallback_horizon_fracs: tuple = (0.3, 0.36, 0.42, 0.48, 0.54, 0.6)
     fallback_horizon_step: float = 0.03  # ...then the best row's neighbours this far up and down
     fallback_max_spread: float = 0.04    # ...one wins only if its two lines are this parallel (slope difference)
-    still_dither_phases: tuple = (1 / 3, 2 / 3)  # a fresh start's pair is measured again on grids shifted by these bev px, fits averaged
+    still_dither_phases: tuple = (1 / 3, 2 / 3)  # a fresh start's pair is measured again on grids shifted by these bev px
     dither_same_line_m: float = 0.3      # ...a phase's line further than this from the first is another line: not averaged
     vp_min_side_frac: float = 0.02       # depth-weighted segment length each side of the VP must reach (support units)
     vp_min_inlier_frac: float = 0.15     # share of all segment length through the VP: noise has ~none
@@ -198,6 +204,7 @@ class GeometryConfig:
     hood_deep_rel: float = 4.0           # ...and this many times the band's median row edge: it stands out, road texture does not
     hood_dark_ratio: float = 0.7         # ...with the hood below darker than this share of the road just above it
     hood_unlit_ratio: float = 0.4        # or, not standing out (a glossy hood mirrors the lit road), most of it below this share (CULane night 0.08-0.28; daylight road >= 0.54)
+    hood_sky_frac: float = 0.2           # ...and only at night: the road above it brighter than this top band of the frame
     reestimate_every: int = 50           # frames between geometry re-estimates (2 s at 25 fps)
     warmup_frames: int = 5               # first frames each re-estimate geometry (then blend settles)
 
@@ -248,6 +255,7 @@ class VehicleConfig:
     core_half_width_m: float = 0.45      # lane-centre strip searched for the band: clear of the lane lines
     band_height_m: float = 0.2           # dark band looked at above the contact row (tyres, shadow under the car)
     road_window_m: tuple = (0.8, 5.0)    # road in front of the band, m nearer than it: the band's reference level
+    min_road_gray: float = 12.0          # road darker than this (unlit, at night): no darkness ratio is measurable there
     dark_ratio: float = 0.62             # band / road below this is a contact band (under-car shadow ~0.2-0.5)
     min_width_m: float = 1.3             # narrower dark runs are tar seams, oil spots, motorbikes (not handled)
     max_width_m: float = 2.9             # wider runs are shadows across the road (bridges, trees), not one car
@@ -255,6 +263,18 @@ class VehicleConfig:
     edge_contrast: float = 0.08          # a side edge steps by this fraction of the road level
     min_edge_frac: float = 0.4           # both sides need an edge on this share of the rows (vertical sides)
     max_candidates: int = 4              # contact rows tried per lane, nearest first: bounds the cost
+    min_symmetry: float = 0.25           # face mirrored about its axis correlates this much (real cars 0.3-0.6, synthetic 0.7+)
+    lights_enabled: bool = True          # night: a pair of lit red tail lights at one height (lane/vehicles/lights.py)
+    light_min_cr: int = 28               # red: chroma Cr this far above neutral (128)...
+    light_hue_ratio: float = 1.4         # ...and (Cr - 128) over |Cb - 128| above this (sodium orange is ~0.7)
+    light_lit_ratio: float = 1.8         # lit: the lamp's peak gray over its surround's median (unlit day lamps ~1.2)
+    light_min_gray: float = 70.0         # and at least this gray level
+    light_spacing_m: tuple = (1.0, 1.9)  # lamp centres of a 1.4-2.0 m wide car
+    light_nominal_spacing_m: float = 1.45   # distance from the spacing when no contact row is seen (+-25 %: low confidence)
+    light_height_m: tuple = (0.35, 1.5)  # lamp height above the road
+    light_lamp_width_m: tuple = (0.04, 0.7)  # a lamp's width with its glow (tiny specks far off are not a near car's)
+    light_max_scene_gray: float = 40.0   # frame's median gray above this: daylight, no light cue (night 10-30, day 55+)
+    light_max_blobs: int = 24            # red blobs paired at most (the biggest): bounds the cost
     confirm_hits: int = 3                # detections before a track is reported (one dark frame is not a car)
     max_coast_frames: int = 3            # a confirmed track bridges this many misses (0.12 s), as predicted
     gate_m: float = 2.5                  # a detection joins a track within this distance of its prediction...

@@ -5,10 +5,13 @@
 - it is estimated from segment votes on the first ``warmup_frames`` frames (each blended
   into the previous estimate), and again every ``reestimate_every`` frames unless the
   tracked lines keep the view aimed;
-- when a fresh estimate gives no lane pair, a short search over horizon rows picks the
-  one that makes the two measured lines parallel (``_pitch_from_lines``);
-- on a fresh start that measures both lines, the view is re-aimed at the VP of those two
-  lines (``fresh_start``): a single still needs no earlier frames;
+- when a fresh estimate gives no lane pair, a short search over horizon rows finds the
+  one that makes the two measured lines parallel (``_pitch_from_lines``: the zero of their
+  signed spread, interpolated between rows), its scale from the marking width;
+- on a fresh start that measures a lane, the view is re-aimed at the VP of those two
+  lines (``fresh_start``): a single still needs no earlier frames; the pair is then
+  measured on sub-pixel shifted grids and averaged (``_dithered``), so a view a pixel
+  off gives the same lines;
 - while tracking, the median VP of the tracked lines over ``line_vp_samples`` measured
   frames re-aims it (``follow``).
 
@@ -117,9 +120,11 @@ class RoadView:
         """Settle the view on a frame measured without a prior; return ``(geometry, meas)``.
 
         When the segment VP gave no lane pair, the lines choose the horizon
-        (``_pitch_from_lines``); when both lines are measured, the view is re-aimed at
-        their own VP (``_aim_at_measured_lines``). A no-op once the tracked lines aimed
-        the view, and for a configured geometry.
+        (``_pitch_from_lines``); a pair that is no lane at this scale may set it
+        (``_scale_to_measured_pair``); a pair that is a lane re-aims the view at its own VP
+        (``_aim_at_measured_lines``). On a frame whose view was just estimated (a still,
+        the warm-up) the final pair is the mean over sub-pixel phases (``_dithered``; a
+        configured geometry too). A no-op once the tracked lines aimed the view.
         """
         if self._aimed_by_lines:
             return geometry, meas
@@ -243,22 +248,23 @@ class RoadView:
         two measured lines parallel at a plausible lane width.
 
         Only the true horizon makes road-parallel lines parallel in the bird's-eye view,
-        so this needs no segment votes, just the two lines. Coarse rows first, then the
-        neighbours of the best one (``fallback_horizon_step``); a row wins only when its
-        lines are parallel within ``fallback_max_spread``. Runs only on frames where a
-        fresh estimate gave no lane pair (a few measurements, a few ms each).
+        so this needs no segment votes, just the two lines. The row is where their signed
+        spread crosses zero between two coarse rows (``_horizon_by_sign``); failing that,
+        the best coarse row and its neighbours (``fallback_horizon_step``). A row wins only
+        when its lines are parallel within ``fallback_max_spread``. Runs only on frames
+        where a fresh estimate gave no lane pair (a few measurements, a few ms each).
         """
         w, h = geometry.image_size
         gcfg = self.config.geometry
         tcfg = self.config.tracking
         # An estimated VP keeps its column (the road's direction); a default one is centred.
         vx = geometry.vanishing_point[0] if geometry.source == "auto" else 0.5 * w
-        tried: dict[float, tuple[float, RoadGeometry | None, float]] = {}
+        tried: dict[float, tuple[float, RoadGeometry | None, float, float]] = {}
 
         def spread(vy_frac: float) -> float:
             if vy_frac in tried:
                 return tried[vy_frac][0]
-            tried[vy_frac] = (np.inf, None, np.nan)
+            tried[vy_frac] = (np.inf, None, np.nan, np.nan)
             try:
                 g = build_geometry((w, h), (vx, vy_frac * h), cfg=gcfg, bottom_y=geometry.bottom_y,
                                    lane_width_px=gcfg.override_lane_width_frac * w or None, source="auto")
@@ -273,8 +279,11 @@ class RoadView:
             width_m = (xs[1] - xs[0]) * g.m_per_px
             if not tcfg.width_min_m <= width_m <= tcfg.width_max_m:
                 return np.inf
-            tried[vy_frac] = (abs(slopes[1] - slopes[0]), g, slopes[1] - slopes[0])
+            tried[vy_frac] = (abs(slopes[1] - slopes[0]), g, slopes[1] - slopes[0], width_m)
             return tried[vy_frac][0]
+
+        def pair_width_of(g: RoadGeometry) -> float:
+            return next(t[3] for t in tried.values() if t[1] is g)
 
         def signed(vy_frac: float) -> tuple[float, RoadGeometry | None]:
             spread(vy_frac)
@@ -282,35 +291,41 @@ class RoadView:
 
         best = self._horizon_by_sign(signed, gcfg)
         if best is not None:
-            best = self._with_measured_width(frame, best)
+            best = self._with_measured_width(frame, best, pair_width_of(best))
             self._geometry = best
             return best
         coarse = min(gcfg.fallback_horizon_fracs, key=spread)
         if np.isfinite(spread(coarse)):
             step = gcfg.fallback_horizon_step
             min((coarse - step, coarse, coarse + step), key=spread)
-        score, best, _ = min(tried.values(), key=lambda t: t[0])
+        score, best, _, width_m = min(tried.values(), key=lambda t: t[0])
         if best is None or score > gcfg.fallback_max_spread:
             return geometry
-        best = self._with_measured_width(frame, best)
+        best = self._with_measured_width(frame, best, width_m)
         self._geometry = best
         return best
 
-    def _with_measured_width(self, frame, geometry: RoadGeometry) -> RoadGeometry:
+    def _with_measured_width(self, frame, geometry: RoadGeometry, pair_m: float) -> RoadGeometry:
         """The view with its scale from the lane width measured on marking pixels (as a
-        segment-vote estimate gets it), when the config does not fix the scale."""
+        segment-vote view gets it), when the config does not fix the scale and that scale
+        makes the pair found in this view (``pair_m`` wide here) more like a nominal lane:
+        of two scale hypotheses the more plausible one (a marking width taken across the
+        neighbour lane, as under haze, makes the pair too narrow and is not used)."""
         gcfg = self.config.geometry
         if gcfg.override_lane_width_frac > 0 or self._measure_width is None:
             return geometry
         width = refined_width(frame.to_bgr(), geometry.vanishing_point, geometry.bottom_y, None,
                               geometry.image_size, cfg=gcfg, measure=self._measure_width)
-        if width is None:
+        nominal = self.config.tracking.nominal_width_m
+        if width is None or not abs(pair_m * geometry.lane_width_px / width - nominal) < abs(pair_m - nominal):
             return geometry
         try:
-            return build_geometry(geometry.image_size, geometry.vanishing_point, cfg=gcfg,
-                                  bottom_y=geometry.bottom_y, lane_width_px=width, source=geometry.source)
+            scaled = build_geometry(geometry.image_size, geometry.vanishing_point, cfg=gcfg,
+                                    bottom_y=geometry.bottom_y, lane_width_px=width, source=geometry.source)
         except ValueError:
             return geometry
+        # the pair must still be found, and be a lane, in the rescaled view
+        return scaled if self._is_lane(self._measure(frame, scaled, debug=False), scaled) else geometry
 
     def _horizon_by_sign(self, signed, gcfg) -> RoadGeometry | None:
         """The horizon row where the pair's signed spread crosses zero, interpolated between
