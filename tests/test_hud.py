@@ -5,10 +5,12 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import cv2
 import numpy as np
 import pytest
 
 from lane.config import HudConfig
+from lane.io.yuv import _RGB_TO_YUV, YUV_OFFSET
 from lane.render.hud import draw_hud
 from lane.render.text import hud_text, lines_text, offset_text, radius_text
 from lane.result import Departure, Direction, FrameResult, Line, LineType, SearchDebug
@@ -211,16 +213,38 @@ def test_an_i420_frame_is_drawn_like_a_bgr_one(size, departure):
         assert np.all(np.abs(got[size[1] // 2, -2] - (40, 40, 240)) <= 8)
 
 
+def _float_blend_terms(ink_bgr: np.ndarray, keep: np.ndarray,
+                half_size: tuple[int, int]) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The float reference of the panel's I420 terms: per-plane terms of a translucent overlay ``out = scene * keep / 255 + ink`` (BGR,
+    ``ink`` premultiplied): on a plane P with offset o the same blend is ``out_P = P *
+    keep / 255 + (1 - keep / 255) * o + linear_P(ink)``, two ops per plane.
+
+    Returns [(keep, add) for Y at full size, then U and V at ``half_size`` (w, h)], uint8
+    (chroma halved by bilinear sampling: the mean of each 2x2 block).
+    """
+    # (an affine 3x4 transform of 3 channels is SIMD in OpenCV; 4 channels are 7x slower)
+    bgr_to_yuv = np.ascontiguousarray(_RGB_TO_YUV[:, ::-1], dtype=np.float32)
+    affine = np.hstack([bgr_to_yuv, np.array(YUV_OFFSET, np.float32)[:, None]])
+    lin = cv2.transform(ink_bgr.astype(np.float32), affine)        # o + linear(ink)
+    k = keep.astype(np.float32)
+    half_lin = cv2.resize(lin, half_size, interpolation=cv2.INTER_LINEAR)
+    half_k = cv2.resize(k, half_size, interpolation=cv2.INTER_LINEAR)
+    out = []
+    for ch, (src, kk) in enumerate(((lin, k), (half_lin, half_k), (half_lin, half_k))):
+        add = cv2.scaleAdd(kk, -YUV_OFFSET[ch] / 255.0, cv2.extractChannel(src, ch))
+        out.append((cv2.convertScaleAbs(kk), np.clip(add + 0.5, 0, 255).astype(np.uint8)))
+    return out
+
+
 def test_panel_blend_terms_match_the_float_conversion():
     """The panel's I420 terms (uint8 transforms, chroma at half size) are within a grey level
-    of converting the whole panel in float (lane.io.yuv.blend_terms)."""
-    from lane.io.yuv import blend_terms
+    of converting the whole panel in float (_float_blend_terms)."""
     from lane.render.blend import blend_planes
 
     rng = np.random.default_rng(3)
     alpha = rng.integers(0, 256, (61, 97), dtype=np.uint8)
     ink = (alpha[..., None].astype(np.uint16) * rng.integers(0, 256, 3) // 255).astype(np.uint8)   # premultiplied
     keep = (0.35 * (255 - alpha)).astype(np.uint8)
-    for (k_ref, add_ref), (k, add) in zip(blend_terms(ink, keep, (49, 31)), blend_planes(ink, keep, (49, 31))):
+    for (k_ref, add_ref), (k, add) in zip(_float_blend_terms(ink, keep, (49, 31)), blend_planes(ink, keep, (49, 31))):
         assert k.shape == k_ref.shape and add.shape == add_ref.shape
         assert np.abs(k.astype(int) - k_ref).max() <= 1 and np.abs(add.astype(int) - add_ref).max() <= 1

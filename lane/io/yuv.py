@@ -21,7 +21,6 @@ import numpy as np
 _RGB_TO_YUV = np.array([[0.257, 0.504, 0.098],
                         [-0.148, -0.291, 0.439],
                         [0.439, -0.368, -0.071]])
-_BGR_TO_YUV_F32 = np.ascontiguousarray(_RGB_TO_YUV[:, ::-1], dtype=np.float32)   # for B, G, R input
 YUV_OFFSET = (16.0, 128.0, 128.0)
 _LUMA_GAIN = 255.0 / 219.0
 # (R + G) / 2 - B = 0.3915 (V - 128) - 2.2135 (U - 128), from the inverse of the matrix above
@@ -131,27 +130,5 @@ def yuv_colour(bgr) -> tuple[float, float, float]:
     return tuple(float(np.clip(o + m @ (r, g, b), 0.0, 255.0)) for o, m in zip(YUV_OFFSET, _RGB_TO_YUV))
 
 
-def blend_terms(ink_bgr: np.ndarray, keep: np.ndarray,
-                half_size: tuple[int, int]) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Per-plane terms of a translucent overlay ``out = scene * keep / 255 + ink`` (BGR,
-    ``ink`` premultiplied): on a plane P with offset o the same blend is ``out_P = P *
-    keep / 255 + (1 - keep / 255) * o + linear_P(ink)``, two ops per plane.
-
-    Returns [(keep, add) for Y at full size, then U and V at ``half_size`` (w, h)], uint8
-    (chroma halved by bilinear sampling: the mean of each 2x2 block).
-    """
-    # (an affine 3x4 transform of 3 channels is SIMD in OpenCV; 4 channels are 7x slower)
-    affine = np.hstack([_BGR_TO_YUV_F32, np.array(YUV_OFFSET, np.float32)[:, None]])
-    lin = cv2.transform(ink_bgr.astype(np.float32), affine)        # o + linear(ink)
-    k = keep.astype(np.float32)
-    half_lin = cv2.resize(lin, half_size, interpolation=cv2.INTER_LINEAR)
-    half_k = cv2.resize(k, half_size, interpolation=cv2.INTER_LINEAR)
-    out = []
-    for ch, (src, kk) in enumerate(((lin, k), (half_lin, half_k), (half_lin, half_k))):
-        add = cv2.scaleAdd(kk, -YUV_OFFSET[ch] / 255.0, cv2.extractChannel(src, ch))
-        out.append((cv2.convertScaleAbs(kk), np.clip(add + 0.5, 0, 255).astype(np.uint8)))
-    return out
-
-
-__all__ = ["I420Frame", "YUV_OFFSET", "blend_terms", "colour_features", "gray_from_luma", "yellowness", "yuv_colour",
+__all__ = ["I420Frame", "YUV_OFFSET", "colour_features", "gray_from_luma", "yellowness", "yuv_colour",
            "yuv_features"]
