@@ -215,7 +215,8 @@ def test_an_i420_frame_is_drawn_like_a_bgr_one(size, departure):
 
 def _float_blend_terms(ink_bgr: np.ndarray, keep: np.ndarray,
                 half_size: tuple[int, int]) -> list[tuple[np.ndarray, np.ndarray]]:
-    """The float reference of the panel's I420 terms: per-plane terms of a translucent overlay ``out = scene * keep / 255 + ink`` (BGR,
+    """The float reference of the panel's I420 terms: per-plane terms of a translucent
+    overlay ``out = scene * keep / 255 + ink`` (BGR,
     ``ink`` premultiplied): on a plane P with offset o the same blend is ``out_P = P *
     keep / 255 + (1 - keep / 255) * o + linear_P(ink)``, two ops per plane.
 
