@@ -164,3 +164,29 @@ def test_a_horizon_view_takes_the_marking_scale_only_when_it_makes_the_pair_a_li
         # a marking width taken across the neighbour lane would make the pair 2.4 m: kept as is
         wide = scale_view(g.lane_width_px * pair_m / 2.4)
         assert wide._with_measured_width(f, g, pair_m) is g
+
+
+def test_a_fresh_pair_that_is_no_lane_lets_the_lines_choose_the_horizon():
+    # A view whose horizon is well off makes the two lines converge in the bird's-eye view
+    # (slopes apart by more than parallel_max_rad): a pair that is no lane. Its lines, not
+    # that view, then choose the horizon row (before, the view was kept with that pair).
+    from lane.geometry.road import build_geometry
+    from lane.geometry.state import pair_width_m
+
+    for w, h in ((640, 360), (800, 450)):
+        spec = SyntheticRoad(width_px=w, height_px=h, supersample=1, seed=3)
+        f = BgrFrame(draw_road(spec))
+        vx, vy = spec.vanishing_point()
+        tried = 0
+        for d in np.arange(-0.12, -0.2, -0.01):      # the horizon this far (height frac) too high
+            off = build_geometry((w, h), (vx, vy + d * h), cfg=CFG.geometry, bottom_y=h - 0.5,
+                                 lane_width_px=spec.bottom_lane_width_px(), source="auto")
+            meas = measure_lane(f, off, config=CFG)
+            v = _still_view()
+            if not meas.found_both or v._is_lane(meas, off):
+                continue                              # not the case under test
+            tried += 1
+            g, m = v.fresh_start(f, off, meas)
+            assert v._is_lane(m, g) and abs(pair_width_m(m, g)[1]) < 0.02
+            assert g.vanishing_point[1] == pytest.approx(vy, abs=0.005 * h)
+        assert tried >= 1

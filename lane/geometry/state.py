@@ -119,8 +119,9 @@ class RoadView:
     def fresh_start(self, frame, geometry: RoadGeometry, meas):
         """Settle the view on a frame measured without a prior; return ``(geometry, meas)``.
 
-        When the segment VP gave no lane pair, the lines choose the horizon
-        (``_pitch_from_lines``); a pair that is no lane at this scale may set it
+        When the segment VP gave no lane pair, or a pair that is no lane (too narrow or
+        wide, or not parallel, after ``_scale_to_measured_pair``), the lines choose the
+        horizon (``_pitch_from_lines``); a pair that is no lane at this scale may set it
         (``_scale_to_measured_pair``); a pair that is a lane re-aims the view at its own VP
         (``_aim_at_measured_lines``). On a frame whose view was just estimated (a still,
         the warm-up) the final pair is the mean over sub-pixel phases (``_dithered``; a
@@ -131,11 +132,18 @@ class RoadView:
         if geometry.source != "config":
             if meas.found_both and self.config.geometry.override_lane_width_frac <= 0:
                 geometry, meas = self._scale_to_measured_pair(frame, geometry, meas)
-            if not meas.found_both and self.just_estimated and geometry.source == "auto":
+            if not self._is_lane(meas, geometry) and self.just_estimated and geometry.source == "auto":
+                # A pair that is no lane (or no pair) says the view or the pick is off: the
+                # horizon row that makes the lines parallel decides, unless it finds no pair
+                # where this view found one.
+                kept = self._geometry
                 searched = self._pitch_from_lines(frame, geometry)
                 if searched is not geometry:
-                    geometry = searched
-                    meas = self._measure(frame, geometry, prior=None, debug=self.config.search.debug)
+                    again = self._measure(frame, searched, prior=None, debug=self.config.search.debug)
+                    if again.found_both or not meas.found_both:
+                        geometry, meas = searched, again
+                    else:
+                        self._geometry = kept
             if meas.found_both:
                 geometry, meas = self._aim_at_measured_lines(frame, geometry, meas)
         return geometry, self._dithered(frame, geometry, meas) if self.just_estimated else meas
