@@ -205,6 +205,8 @@ class GeometryConfig:
     hood_dark_ratio: float = 0.7         # ...with the hood below darker than this share of the road just above it
     hood_unlit_ratio: float = 0.4        # or, not standing out (a glossy hood mirrors the lit road), most of it below this share (CULane night 0.08-0.28; daylight road >= 0.54)
     hood_sky_frac: float = 0.2           # ...and only at night: the road above it brighter than this top band of the frame
+    hood_black_quantile: float = 0.005   # at night the dark-hood tests count levels from the frame's black level, this gray quantile (haze lifts it)
+    hood_night_sky_share: float = 0.6    # ...night: the sky band above the black level by less than this share of the road's (CULane night 0.15-0.34, daylight sky ~1-2)
     reestimate_every: int = 50           # frames between geometry re-estimates (2 s at 25 fps)
     warmup_frames: int = 5               # first frames each re-estimate geometry (then blend settles)
 
@@ -218,6 +220,8 @@ class GeometryConfig:
             raise ValueError("`geometry.override_lane_width_frac` must lie in 0..2 (0: measure the lane)")
         if not all(0 < p < 1 for p in self.still_dither_phases):
             raise ValueError("`geometry.still_dither_phases` must be fractions of a bird's-eye px in (0, 1)")
+        if not 0 <= self.hood_black_quantile < 0.5:
+            raise ValueError("`geometry.hood_black_quantile` must lie in 0..0.5 (0: the darkest pixel)")
 
 
 @dataclass(frozen=True)

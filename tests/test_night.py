@@ -104,3 +104,37 @@ def test_in_daylight_a_shadow_reaching_a_dark_hood_is_not_taken_for_a_glossy_hoo
     top = round(h * (1.0 - HOOD_FRAC))
     g = estimate_geometry(_soft_dark_band(draw_road(s), top=top, floor=0.15, reflections=4), cfg=CFG)
     assert g.bottom_y > 0.95 * h
+
+
+def _haze(frame: np.ndarray, amount: float, airlight: float = 0.85) -> np.ndarray:
+    """Fog / veiling glare as ``lane.evaluation.conditions`` makes it: a blend towards a bright grey."""
+    return np.clip((1.0 - amount) * frame.astype(np.float32) + amount * 255.0 * airlight, 0, 255).round().astype(np.uint8)
+
+
+@pytest.mark.parametrize("w,h", SIZES)
+@pytest.mark.parametrize("amount", [0.3, 0.6])   # haze lifts the dark hood to 0.75-0.9 of the road's level
+@pytest.mark.parametrize("glossy", [False, True])
+def test_under_haze_a_night_hood_is_still_found(w, h, amount, glossy):
+    s = SyntheticRoad(width_px=w, height_px=h, supersample=1, road_bgr=(90, 95, 95), noise_sigma=2.0,
+                      pitch_rad=CULANE_PITCH_RAD)
+    top = round(h * (1.0 - HOOD_FRAC))
+    night = _night(draw_road(s), s)
+    if glossy:
+        frame = _soft_dark_band(night, top=top, floor=0.15, reflections=4)
+    else:                                                # an unlit hood with a sharp top edge
+        frame = night.astype(np.float32)
+        frame[top:] *= 0.2
+    g = estimate_geometry(_haze(frame, amount), cfg=CFG)
+    assert g.bottom_y == pytest.approx(top, abs=TOL_FRAC * h)
+
+
+@pytest.mark.parametrize("w,h", SIZES)
+@pytest.mark.parametrize("night", [False, True])
+def test_under_haze_a_darker_stretch_of_road_is_still_no_hood(w, h, night):
+    s = SyntheticRoad(width_px=w, height_px=h, supersample=1, road_bgr=(90, 95, 95), noise_sigma=2.0,
+                      pitch_rad=CULANE_PITCH_RAD)
+    top = round(h * (1.0 - HOOD_FRAC))
+    frame = draw_road(s)
+    frame = _soft_dark_band(_night(frame, s) if night else frame, top=top, floor=0.55, reflections=4)
+    g = estimate_geometry(_haze(frame, 0.45), cfg=CFG)
+    assert g.bottom_y > 0.95 * h

@@ -222,13 +222,20 @@ def detect_hood_top(gray: np.ndarray, *, cfg: GeometryConfig) -> float | None:
     A glossy hood at night mirrors the lit road and street lamps, so its edge may not
     stand out from its own reflections: then the topmost edge row below which the image
     stays dark (90 %) and is mostly unlit (``_unlit_hood_row``) is the hood.
+    On a night view the dark tests count levels from the frame's own black level
+    (``night_black_level``): haze and veiling glare lift a dark hood towards the airlight,
+    but not above the lifted black.
     """
     h = gray.shape[0]
     band = max(8, int(cfg.hood_search_frac * h))
     deep = max(8, int(cfg.hood_deep_frac * h))
     # A dark deep hood first: its own lower rows (dashboard, reflections) may hold an edge as
     # strong as a shallow hood's. A bright (daylight CarND) hood never passes its dark tests.
-    top = _deep_hood_row(gray, deep, cfg=cfg) if deep > band else None
+    if deep > band:
+        black = night_black_level(gray, deep, cfg=cfg)
+        top = _deep_hood_row(cv2.subtract(gray, black) if black >= 1 else gray, deep, cfg=cfg)
+    else:
+        top = None
     if top is not None:
         return top
     _, row_edge = _row_edges(gray, band)
@@ -238,9 +245,31 @@ def detect_hood_top(gray: np.ndarray, *, cfg: GeometryConfig) -> float | None:
     return None
 
 
+def night_black_level(gray: np.ndarray, deep: int, *, cfg: GeometryConfig) -> float:
+    """The black level the dark-hood tests count from: the frame's ``cfg.hood_black_quantile``
+    gray level on a night view, else 0.
+
+    Haze ``(1 - A) * frame + A * airlight`` lifts the black level by as much as every other
+    level and scales every contrast above it by ``1 - A``, so shares of the level above it
+    do not change with haze (a clear night frame's black level is 0: nothing changes). A
+    night view is one whose top band (``cfg.hood_sky_frac``, the sky) sits nearer the black
+    level than ``cfg.hood_night_sky_share`` of the road just above the ``deep`` bottom rows.
+    In daylight the darkest pixels may be the road itself (a flat grey road under a bright
+    sky): counted from them, any darker stretch of road would look like a hood.
+    """
+    h = gray.shape[0]
+    flat = gray[::2, ::2].ravel()
+    k = min(flat.size - 1, int(cfg.hood_black_quantile * flat.size))
+    black = float(np.partition(flat, k)[k])
+    top = h - deep
+    road = float(gray[max(0, top - max(3, int(0.03 * h))):top].mean()) if top > 0 else 0.0
+    sky = float(np.median(gray[: max(1, int(cfg.hood_sky_frac * h))]))
+    return black if sky - black < cfg.hood_night_sky_share * (road - black) else 0.0
+
+
 def _deep_hood_row(gray: np.ndarray, deep: int, *, cfg: GeometryConfig) -> float | None:
-    """The top row (work px) of a dark hood in the bottom ``deep`` rows, or None (see
-    ``detect_hood_top``)."""
+    """The top row (work px) of a dark hood in the bottom ``deep`` rows of ``gray`` (levels
+    above the frame's black level), or None (see ``detect_hood_top``)."""
     h = gray.shape[0]
     sub, row_edge = _row_edges(gray, deep)
     # Edges against the road's level, darkness as shares of it: the tests follow exposure.
