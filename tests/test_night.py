@@ -71,13 +71,15 @@ def test_a_darker_stretch_of_road_to_the_bottom_is_not_a_hood(w, h, share, night
 
 
 @pytest.mark.parametrize("w,h", SIZES)
-def test_no_line_is_drawn_on_a_glossy_hood(w, h):
+@pytest.mark.parametrize("haze", [0.0, 0.45])
+def test_no_line_is_drawn_on_a_glossy_hood(w, h, haze):
     from lane.pipeline import LanePipeline
 
     s = SyntheticRoad(width_px=w, height_px=h, supersample=1, road_bgr=(90, 95, 95), noise_sigma=2.0,
                       pitch_rad=CULANE_PITCH_RAD)
     top = round(h * (1.0 - HOOD_FRAC))
-    res = LanePipeline().process(_soft_dark_band(_night(draw_road(s), s), top=top, floor=0.15, reflections=4))
+    frame = _soft_dark_band(_night(draw_road(s), s), top=top, floor=0.15, reflections=4)
+    res = LanePipeline().process(_haze(frame, haze) if haze else frame)
     assert res.detected
     for line in (res.left, res.right):
         assert line.image_xy[:, 1].max() <= top + TOL_FRAC * h     # down to the hood edge, not over it
