@@ -205,8 +205,8 @@ class GeometryConfig:
     hood_dark_ratio: float = 0.7         # ...with the hood below darker than this share of the road just above it
     hood_unlit_ratio: float = 0.4        # or, not standing out (a glossy hood mirrors the lit road), most of it below this share (CULane night 0.08-0.28; daylight road >= 0.54)
     hood_sky_frac: float = 0.2           # ...and only at night: the road above it brighter than this top band of the frame
-    hood_black_quantile: float = 0.005   # at night the dark-hood tests count levels from the frame's black level, this gray quantile (haze lifts it)
-    hood_night_sky_share: float = 0.6    # ...night: the sky band above the black level by less than this share of the road's (CULane night 0.15-0.34, daylight sky ~1-2)
+    hood_black_quantile: float = 0.005   # at night the dark-hood tests count from the black level, this quantile (haze lifts it)
+    hood_night_sky_share: float = 0.6    # ...night: sky above black < this share of the road's (CULane 0.15-0.34, day ~1-2)
     reestimate_every: int = 50           # frames between geometry re-estimates (2 s at 25 fps)
     warmup_frames: int = 5               # first frames each re-estimate geometry (then blend settles)
 
