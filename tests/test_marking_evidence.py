@@ -1,13 +1,16 @@
 """Marking evidence that follows the exposure: haze (contrast counted from the lifted black level)
-and over-exposure (the texture floor capped by the headroom left to saturation)."""
+and over-exposure (the texture floor capped by the headroom left to saturation, and paint that
+has vanished from the gray found in the darkest colour channel)."""
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
 from lane.config import ThresholdConfig
-from lane.markings.threshold import haze_black, marking_mask, thin_cues
+from lane.io.yuv import I420Frame, colour_features, darkest_channel, yellowness, yuv_darkest, yuv_features
+from lane.markings.threshold import haze_black, lane_mask, marking_mask, thin_cues
 
 
 def _dotted_strip(px_per_m: float, *, haze: float, seed: int = 0) -> tuple[np.ndarray, list[int]]:
@@ -96,3 +99,66 @@ def test_the_cap_spares_the_texture_of_normal_roads():
     light[:, x0:x0 + width] = np.clip(light[:, x0:x0 + width].astype(int) + 15, 0, 255).astype(np.uint8)
     mask = marking_mask(light, np.zeros_like(light), cfg=cfg, m_per_px=0.05)
     assert (mask[:, x0:x0 + width] > 0).any(axis=1).mean() < 0.3
+
+
+def _over_exposed_view(m_per_px: float, seed: int = 0) -> tuple[np.ndarray, int, int, int]:
+    """A BGR bird's-eye view 8 m wide, half of it over-exposed (a partial clip): rough neutral
+    asphalt (120, sd 6 per channel) with a white line 40 levels above it on the left; on the
+    right, concrete lit off-white and nearly clipped (B, G, R = 228, 254, 250, gray ~250,
+    sd 2 per channel) with a neutral 15 cm line clipped at 255: about 5 gray levels above
+    the road (below the 8-level floor), 27 in blue."""
+    rng = np.random.default_rng(seed)
+    h, w = round(20.0 / m_per_px), round(8.0 / m_per_px)
+    view = np.empty((h, w, 3), np.float64)
+    view[:, : w // 2] = 120.0 + 6.0 * rng.standard_normal((h, w // 2, 3))
+    view[:, w // 2:] = np.array([228.0, 254.0, 250.0]) + 2.0 * rng.standard_normal((h, w - w // 2, 3))
+    width = max(1, round(0.15 / m_per_px))
+    x_dark, x_clip = round(0.25 * w), round(0.75 * w)
+    view[:, x_dark:x_dark + width] += 40.0
+    view[:, x_clip:x_clip + width] = 255.0
+    return np.clip(np.round(view), 0, 255).astype(np.uint8), x_dark, x_clip, width
+
+
+def _rows_found(mask: np.ndarray, x0: int, width: int) -> float:
+    return float((mask[:, x0 - 1:x0 + width + 1] > 0).any(axis=1).mean())
+
+
+@pytest.mark.parametrize("m_per_px", [0.05, 0.025])             # two view resolutions
+def test_paint_clipped_in_the_gray_is_found_in_the_darkest_channel(m_per_px: float):
+    cfg = ThresholdConfig()
+    view, x_dark, x_clip, width = _over_exposed_view(m_per_px)
+    gray_only = marking_mask(*colour_features(view), cfg=cfg, m_per_px=m_per_px)
+    mask = lane_mask(view, cfg=cfg, m_per_px=m_per_px)           # with the darkest channel
+    assert _rows_found(gray_only, x_clip, width) < 0.3           # the gray has lost it
+    assert _rows_found(mask, x_clip, width) >= 0.9               # the blue channel has not
+    assert _rows_found(mask, x_dark, width) >= 0.9               # the unclipped half as before
+    off = mask.copy()
+    for x0 in (x_dark, x_clip):
+        off[:, x0 - round(0.3 / m_per_px):x0 + width + round(0.3 / m_per_px)] = 0
+    assert np.count_nonzero(off) <= 0.002 * off.size            # colour noise is no paint
+
+
+def test_neutral_clipped_road_gains_nothing_from_the_darkest_channel():
+    """Grey (neutral) pixels have darkest == gray: over-exposed grey noise and a neutral road
+    get exactly the gray's mask (no second chance for texture to pass)."""
+    cfg = ThresholdConfig()
+    rng = np.random.default_rng(5)
+    grey = rng.integers(200, 256, (400, 160), dtype=np.uint8)
+    view = np.repeat(grey[:, :, None], 3, axis=2)
+    np.testing.assert_array_equal(darkest_channel(view), colour_features(view)[0])
+    with_darkest = lane_mask(view, cfg=cfg, m_per_px=0.05)
+    np.testing.assert_array_equal(with_darkest, marking_mask(*colour_features(view), cfg=cfg, m_per_px=0.05))
+
+
+def test_the_darkest_channel_from_the_planes_matches_the_bgr_one():
+    """The video path (I420 planes) sees the same darkest channel and the same clipped line."""
+    view, _, x_clip, width = _over_exposed_view(0.05)
+    frame = I420Frame.from_bgr(view)
+    h, w = view.shape[:2]
+    up = [cv2.resize(p, (w, h), interpolation=cv2.INTER_NEAREST) for p in (frame.u, frame.v)]
+    from_planes = yuv_darkest(frame.y, *up)
+    from_bgr = darkest_channel(frame.to_bgr())
+    assert np.percentile(np.abs(from_planes.astype(int) - from_bgr), 99) <= 1.0   # rounding only
+    yel = cv2.resize(yellowness(frame.u, frame.v), (w, h), interpolation=cv2.INTER_NEAREST)
+    mask = marking_mask(*yuv_features(frame.y, yel), from_planes, cfg=ThresholdConfig(), m_per_px=0.05)
+    assert _rows_found(mask, x_clip, width) >= 0.9

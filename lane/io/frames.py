@@ -6,7 +6,7 @@ kind it holds:
 
 - ``size``: (width, height) px; ``data``: the buffer itself;
 - ``gray(top)``: gray rows ``top:``; ``bev_features(warp, warp_chroma)``: the bird's-eye
-  (lightness, yellowness) the marking mask is made of;
+  (lightness, yellowness) the marking mask is made of, and a maker of its darkest channel;
 - ``planes``: (plane, shift, channel) to draw on, ``chroma_shift`` (0 or 1);
 - ``to_bgr()``: a BGR array; ``with_bgr(bgr)``: a frame of the same kind holding ``bgr``.
 
@@ -16,10 +16,13 @@ kind it holds:
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable
+
 import cv2
 import numpy as np
 
-from .yuv import I420Frame, colour_features
+from .yuv import I420Frame, colour_features, darkest_channel
 
 _WANT = "an (H, W, 3) uint8 BGR array"
 
@@ -64,10 +67,12 @@ class BgrFrame:
         """Gray rows ``top:``."""
         return cv2.cvtColor(self.data[top:], cv2.COLOR_BGR2GRAY)
 
-    def bev_features(self, warp, warp_chroma) -> tuple[np.ndarray, np.ndarray]:
-        """The bird's-eye (lightness, yellowness): ``colour_features`` of ``warp(data)``
+    def bev_features(self, warp, warp_chroma) -> tuple[np.ndarray, np.ndarray, Callable[[], np.ndarray]]:
+        """The bird's-eye (lightness, yellowness): ``colour_features`` of ``warp(data)``, and
+        a function that makes its ``darkest_channel`` (only over-exposed views ask)
         (``warp_chroma`` is for half-size planes; a BGR frame has none)."""
-        return colour_features(warp(self.data))
+        bev = warp(self.data)
+        return (*colour_features(bev), functools.partial(darkest_channel, bev))
 
 
 Frame = BgrFrame | I420Frame

@@ -14,6 +14,8 @@ yellowness (R + G) / 2 - B is a fixed mix of U and V.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import cv2
 import numpy as np
 
@@ -26,6 +28,11 @@ _LUMA_GAIN = 255.0 / 219.0
 # (R + G) / 2 - B = 0.3915 (V - 128) - 2.2135 (U - 128), from the inverse of the matrix above
 _YEL_V, _YEL_U = 0.3915, -2.2135
 _YEL_BIAS = -128.0 * (_YEL_V + _YEL_U)
+# gray minus each of R, G, B (gray is 0.299 R + 0.587 G + 0.114 B = 255/219 (Y - 16)):
+# R = gray + 1.596 (V - 128), G = gray - 0.391 (U - 128) - 0.813 (V - 128), B = gray + 2.018 (U - 128)
+_DROP_R_V = -1.596
+_DROP_G_U, _DROP_G_V = 0.391, 0.813
+_DROP_B_U = -2.018
 _GRAY_LUT = np.clip(np.round((np.arange(256) - 16.0) * _LUMA_GAIN), 0, 255).astype(np.uint8)
 
 
@@ -87,11 +94,14 @@ class I420Frame:
         """Gray rows ``top:`` (what BGR2GRAY gives), straight from the Y plane."""
         return gray_from_luma(self.y[top:])
 
-    def bev_features(self, warp, warp_chroma) -> tuple[np.ndarray, np.ndarray]:
-        """The bird's-eye (lightness, yellowness) under ``warp`` (full-size planes) and
-        ``warp_chroma`` (half-size planes): ``yuv_features`` of the warped planes."""
+    def bev_features(self, warp, warp_chroma) -> tuple[np.ndarray, np.ndarray, Callable[[], np.ndarray]]:
+        """The bird's-eye (lightness, yellowness, darkest channel) under ``warp`` (full-size
+        planes) and ``warp_chroma`` (half-size planes): ``yuv_features`` of the warped planes,
+        and a function that makes ``yuv_darkest`` of them (only over-exposed views ask)."""
         # yellowness at chroma size first: one plane to warp instead of two
-        return yuv_features(warp(self.y), warp_chroma(yellowness(self.u, self.v)))
+        y = warp(self.y)
+        light, yel = yuv_features(y, warp_chroma(yellowness(self.u, self.v)))
+        return light, yel, lambda: yuv_darkest(y, warp_chroma(self.u), warp_chroma(self.v))
 
 
 def gray_from_luma(y: np.ndarray) -> np.ndarray:
@@ -118,6 +128,26 @@ def colour_features(image_bgr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return light, yel
 
 
+def darkest_channel(image_bgr: np.ndarray) -> np.ndarray:
+    """Return min(B, G, R) of a BGR image, (H, W) uint8, with ``colour_features``' 3-px smoothing.
+
+    The channel with the most headroom below saturation at each pixel: white paint is
+    neutral and clips in all three channels, while a road lit or tinted off-white keeps
+    a darker channel below 255 when the gray has clipped (over-exposure, low sun).
+    """
+    b, g, r = cv2.split(image_bgr)
+    return cv2.blur(cv2.min(cv2.min(b, g), r), (3, 1))
+
+
+def yuv_darkest(y: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``darkest_channel`` from a luma image and U, V images of the same size: gray minus
+    the largest of (gray - R, gray - G, gray - B), each a fixed mix of U and V (BT.601)."""
+    drop_r = cv2.addWeighted(v, _DROP_R_V, v, 0.0, -128.0 * _DROP_R_V)
+    drop_g = cv2.addWeighted(u, _DROP_G_U, v, _DROP_G_V, -128.0 * (_DROP_G_U + _DROP_G_V))
+    drop_b = cv2.addWeighted(u, _DROP_B_U, u, 0.0, -128.0 * _DROP_B_U)
+    return cv2.blur(cv2.subtract(gray_from_luma(y), cv2.max(drop_r, cv2.max(drop_g, drop_b))), (3, 1))
+
+
 def yuv_features(y: np.ndarray, yel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``colour_features`` from a luma image and a yellowness image of one size (an I420
     frame's warped Y plane and its ``yellowness``, warped)."""
@@ -130,5 +160,5 @@ def yuv_colour(bgr) -> tuple[float, float, float]:
     return tuple(float(np.clip(o + m @ (r, g, b), 0.0, 255.0)) for o, m in zip(YUV_OFFSET, _RGB_TO_YUV))
 
 
-__all__ = ["I420Frame", "YUV_OFFSET", "colour_features", "gray_from_luma", "yellowness", "yuv_colour",
-           "yuv_features"]
+__all__ = ["I420Frame", "YUV_OFFSET", "colour_features", "darkest_channel", "gray_from_luma", "yellowness",
+           "yuv_colour", "yuv_darkest", "yuv_features"]

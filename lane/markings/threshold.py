@@ -10,18 +10,22 @@ RIGHT (a rising edge before it and a falling edge after it, no further apart tha
 marking is wide). Wide bright areas (sunlit concrete, sky, car bodies) fail because one of
 the two sides is bright too; shadows fail because their bright gaps are not brighter
 than the local road level by the relative margin. Yellow paint, which can be as light as
-concrete, is found the same way on a yellowness channel, (R + G) / 2 - B.
+concrete, is found the same way on a yellowness channel, (R + G) / 2 - B. Where the road
+is so bright that the gray has no headroom left (over-exposure, low sun), white paint is
+also looked for in the darkest colour channel, min(B, G, R), which keeps it longest.
 """
 
 from __future__ import annotations
 
+import functools
 import math
+from collections.abc import Callable
 
 import cv2
 import numpy as np
 
 from ..config import ThresholdConfig
-from ..io.yuv import colour_features
+from ..io.yuv import colour_features, darkest_channel
 
 _STAT_STEP = 2    # frame statistics (texture, road level) from every other row and column: the same figures, 1/4 of the cost
 
@@ -77,9 +81,35 @@ def _relative_need(level: np.ndarray, rel: float, *, cfg: ThresholdConfig, black
     cannot exceed ``255 - level``."""
     need = cv2.convertScaleAbs(cv2.subtract(level, black) if black >= 1 else level, alpha=rel)
     # the cap binds only above level 255 * headroom / (rel + headroom) (205 by default)
-    if cv2.minMaxLoc(level)[1] * (rel + cfg.ridge_headroom) <= 255.0 * cfg.ridge_headroom:
+    if cv2.minMaxLoc(level)[1] <= _headroom_level(rel, cfg=cfg):
         return need
     return cv2.min(need, cv2.convertScaleAbs(cv2.bitwise_not(level), alpha=cfg.ridge_headroom))
+
+
+def _headroom_level(rel: float, *, cfg: ThresholdConfig) -> float:
+    """The road level above which ``rel`` of it is more than ``cfg.ridge_headroom`` of the
+    levels left to 255: from there paint is held back by saturation, not by the road."""
+    return 255.0 * cfg.ridge_headroom / (rel + cfg.ridge_headroom)
+
+
+def _saturated_ridges(level: np.ndarray, darkest: np.ndarray | Callable[[], np.ndarray], d_px: int, *,
+                      cfg: ThresholdConfig, valid: np.ndarray | None = None) -> np.ndarray | None:
+    """Paint found in the darkest colour channel (``io.yuv.darkest_channel``) where the gray
+    road ``level`` is too bright for the gray's own test (above ``_headroom_level``); None
+    when no road is that bright (then ``darkest``, a function, is never called).
+
+    Over-exposure and low sun clip the gray first: bright concrete reaches 245-250 with the
+    paint at 253-255, a step below the JPEG floor. White paint is neutral and clips in all
+    three channels, while road lit or tinted off-white keeps a darker channel below 255
+    (TuSimple at +1.5 stops: blue 20-30 levels under the paint). The same two-sided test
+    with the same floors runs on that channel, so grey (neutral) noise gains nothing.
+    """
+    bright = _headroom_level(cfg.ridge_rel_contrast, cfg=cfg)
+    if cv2.minMaxLoc(level)[1] <= bright:
+        return None
+    dark = darkest() if callable(darkest) else darkest
+    ridges = _bright_ridges(dark, _road_level(dark, d_px), d_px, cfg=cfg, valid=valid, saturating=True)
+    return cv2.bitwise_and(ridges, cv2.compare(level, bright, cv2.CMP_GT))
 
 
 def haze_black(black: float, bright: float, *, cfg: ThresholdConfig) -> float:
@@ -239,24 +269,33 @@ def lane_mask(
     mask : ndarray (H, W) uint8, 0 or 255
     """
     light, yel = colour_features(image_bgr)
-    return marking_mask(light, yel, cfg=cfg, m_per_px=m_per_px, valid=valid)
+    return marking_mask(light, yel, functools.partial(darkest_channel, image_bgr), cfg=cfg, m_per_px=m_per_px,
+                        valid=valid)
 
 
 def marking_mask(
     light: np.ndarray,
     yel: np.ndarray,
+    darkest: np.ndarray | Callable[[], np.ndarray] | None = None,
     *,
     cfg: ThresholdConfig,
     m_per_px: float | None = None,
     valid: np.ndarray | None = None,
 ) -> np.ndarray:
-    """``lane_mask`` from the two feature images (``io.yuv.colour_features`` /
-    ``io.yuv.yuv_features``, or a frame's ``bev_features``)."""
+    """``lane_mask`` from the feature images (``io.yuv.colour_features`` /
+    ``io.yuv.yuv_features``, or a frame's ``bev_features``). ``darkest``, the view's
+    darkest colour channel or a function that makes it (``io.yuv.darkest_channel`` /
+    ``yuv_darkest``), adds the paint that saturation hides in the gray
+    (``_saturated_ridges``); without it only the gray and yellowness are tested."""
     h, w = light.shape[:2]
     if m_per_px is None:
         m_per_px = cfg.marking_max_width_m / max(0.01 * w, 1.0)
     d = marking_half_width_px(m_per_px, cfg=cfg)
-    white = _bright_ridges(light, _road_level(light, d), d, cfg=cfg, valid=valid, saturating=True)
+    level = _road_level(light, d)
+    white = _bright_ridges(light, level, d, cfg=cfg, valid=valid, saturating=True)
+    saturated = None if darkest is None else _saturated_ridges(level, darkest, d, cfg=cfg, valid=valid)
+    if saturated is not None:
+        white = cv2.bitwise_or(white, saturated)
     yellow = cv2.bitwise_and(
         cv2.compare(_side_contrast(yel, d), float(cfg.yellow_min_b), cv2.CMP_GT),
         cv2.compare(yel, float(cfg.yellow_abs_b), cv2.CMP_GT),
