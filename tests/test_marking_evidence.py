@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from lane.config import ThresholdConfig
-from lane.io.yuv import I420Frame, colour_features, darkest_channel, yellowness, yuv_darkest, yuv_features
+from lane.io.yuv import I420Frame, colour_features, darkest_channel, darkest_drop, yellowness, yuv_darkest, yuv_features
 from lane.markings.threshold import haze_black, lane_mask, marking_mask, thin_cues
 
 
@@ -155,8 +155,8 @@ def test_the_darkest_channel_from_the_planes_matches_the_bgr_one():
     view, _, x_clip, width = _over_exposed_view(0.05)
     frame = I420Frame.from_bgr(view)
     h, w = view.shape[:2]
-    up = [cv2.resize(p, (w, h), interpolation=cv2.INTER_NEAREST) for p in (frame.u, frame.v)]
-    from_planes = yuv_darkest(frame.y, *up)
+    drop = cv2.resize(darkest_drop(frame.u, frame.v), (w, h), interpolation=cv2.INTER_NEAREST)
+    from_planes = yuv_darkest(frame.y, drop)
     from_bgr = darkest_channel(frame.to_bgr())
     assert np.percentile(np.abs(from_planes.astype(int) - from_bgr), 99) <= 1.0   # rounding only
     yel = cv2.resize(yellowness(frame.u, frame.v), (w, h), interpolation=cv2.INTER_NEAREST)

@@ -101,7 +101,7 @@ class I420Frame:
         # yellowness at chroma size first: one plane to warp instead of two
         y = warp(self.y)
         light, yel = yuv_features(y, warp_chroma(yellowness(self.u, self.v)))
-        return light, yel, lambda: yuv_darkest(y, warp_chroma(self.u), warp_chroma(self.v))
+        return light, yel, lambda: yuv_darkest(y, warp_chroma(darkest_drop(self.u, self.v)))
 
 
 def gray_from_luma(y: np.ndarray) -> np.ndarray:
@@ -139,13 +139,19 @@ def darkest_channel(image_bgr: np.ndarray) -> np.ndarray:
     return cv2.blur(cv2.min(cv2.min(b, g), r), (3, 1))
 
 
-def yuv_darkest(y: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """``darkest_channel`` from a luma image and U, V images of the same size: gray minus
-    the largest of (gray - R, gray - G, gray - B), each a fixed mix of U and V (BT.601)."""
+def darkest_drop(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """How far the darkest of R, G, B lies below the gray, from U and V planes of one size:
+    the largest of (gray - R, gray - G, gray - B), each a fixed mix of U and V (BT.601).
+    Made at chroma size and warped once (nearest: it commutes with this per-pixel step)."""
     drop_r = cv2.addWeighted(v, _DROP_R_V, v, 0.0, -128.0 * _DROP_R_V)
     drop_g = cv2.addWeighted(u, _DROP_G_U, v, _DROP_G_V, -128.0 * (_DROP_G_U + _DROP_G_V))
     drop_b = cv2.addWeighted(u, _DROP_B_U, u, 0.0, -128.0 * _DROP_B_U)
-    return cv2.blur(cv2.subtract(gray_from_luma(y), cv2.max(drop_r, cv2.max(drop_g, drop_b))), (3, 1))
+    return cv2.max(drop_r, cv2.max(drop_g, drop_b))
+
+
+def yuv_darkest(y: np.ndarray, drop: np.ndarray) -> np.ndarray:
+    """``darkest_channel`` from a luma image and its ``darkest_drop`` of the same size."""
+    return cv2.blur(cv2.subtract(gray_from_luma(y), drop), (3, 1))
 
 
 def yuv_features(y: np.ndarray, yel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -160,5 +166,6 @@ def yuv_colour(bgr) -> tuple[float, float, float]:
     return tuple(float(np.clip(o + m @ (r, g, b), 0.0, 255.0)) for o, m in zip(YUV_OFFSET, _RGB_TO_YUV))
 
 
-__all__ = ["I420Frame", "YUV_OFFSET", "colour_features", "darkest_channel", "gray_from_luma", "yellowness",
+__all__ = ["I420Frame", "YUV_OFFSET", "colour_features", "darkest_channel", "darkest_drop", "gray_from_luma",
+           "yellowness",
            "yuv_colour", "yuv_darkest", "yuv_features"]
