@@ -167,5 +167,4 @@ def yuv_colour(bgr) -> tuple[float, float, float]:
 
 
 __all__ = ["I420Frame", "YUV_OFFSET", "colour_features", "darkest_channel", "darkest_drop", "gray_from_luma",
-           "yellowness",
-           "yuv_colour", "yuv_darkest", "yuv_features"]
+           "yellowness", "yuv_colour", "yuv_darkest", "yuv_features"]

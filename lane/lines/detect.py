@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+from collections.abc import Callable
 
 import cv2
 import numpy as np
@@ -28,7 +29,7 @@ def valid_core(geometry: RoadGeometry, cfg: ThresholdConfig) -> np.ndarray:
     return cv2.erode(valid, np.ones((1, 2 * d + 3), np.uint8)) * np.uint8(255)   # uint8 0/255: cheap to AND
 
 
-def bev_features(frame: Frame, geometry: RoadGeometry) -> tuple:
+def bev_features(frame: Frame, geometry: RoadGeometry) -> tuple[np.ndarray, np.ndarray, Callable[[], np.ndarray]]:
     """The bird's-eye (lightness, yellowness, darkest-channel maker) of a frame, in its own
     colour space (``threshold.marking_mask`` takes them in this order)."""
     return frame.bev_features(functools.partial(warp_to_bev, geometry=geometry),
