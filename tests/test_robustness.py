@@ -74,12 +74,15 @@ def test_conditions_that_hold_on_tusimple(shared_data: Path):
                                           "lowres:scale=0.5", "blur:sigma=0.0015",
                                           # 0.86 before a width its own view does not confirm was
                                           # refused as the scale (14900: 1706 px, then 2697)
-                                          "colour cast=cast:r=1.15,g=1,b=0.75", "cast:r=1.25,g=1,b=0.65")]
+                                          "colour cast=cast:r=1.15,g=1,b=0.75", "cast:r=1.25,g=1,b=0.65",
+                                          # 0.84 before a fresh pair that is no lane let the lines
+                                          # choose the horizon (14900: a 1.9 m pair kept its view)
+                                          "low-res upscaled=lowres:scale=0.35")]
     rows = evaluate_conditions(truth, root, conds, seed=0, time_limit=False)
     for r in rows:
         # goal >= 0.90 on every condition; these reach it (0.95-0.96; haze 0.66 before the dots
         # and joints counted contrast from the black level haze lifts). Not yet: haze 0.3 0.89,
-        # haze 0.6 0.76, noise 0.86, low-res 0.84 (14900: the lines stage), blur 0.70, motion
+        # haze 0.6 0.76, noise 0.86, blur 0.70, motion
         # blur 0.62, over-exposure 0.64: see the closing note of issue 10
         assert r["ego"]["accuracy"] >= 0.90, r
 
