@@ -178,6 +178,9 @@ class GeometryConfig:
     vp_canny_low: float = 0.5            # Canny thresholds as multiples of the frame's median grey:
     vp_canny_high: float = 1.2           # ...dark and bright footage give similar edge density
     vp_max_gap_frac: float = 0.008       # Hough joins collinear edge pieces this close (width frac)
+    vp_black_quantile: float = 0.005     # no VP on a hazed frame: Canny thresholds counted from the road region's black level (this quantile)...
+    vp_haze_black_ratio: tuple = (0.25, 0.35)  # ...once haze lifts it to this share of the bright end (clear <= 0.21), ramped
+    vp_haze_margin: float = 1.25         # ...and that VP kept only if thresholds this much higher find it too (no knife edge)
     vp_retry_edge_scale: float = 0.66    # no VP found: retry once with Canny thresholds scaled by this
     vp_sharp_blur_frac: float = 0.0027   # edge blur (sigma / width) of sharp footage: blurrier frames get lower Canny thresholds
     vp_min_angle_deg: float = 15.0       # flatter segments (horizon, car edges) are not road lines

@@ -39,17 +39,24 @@ def plausible_width(width_px, vp, image_size, bottom_y, *, cfg: GeometryConfig) 
     return w_at_hi <= width_px <= w_at_lo
 
 
-def _segments(gray: np.ndarray, *, cfg: GeometryConfig, bottom_y: float, edge_scale: float = 1.0) -> np.ndarray:
-    """Return road-like line segments (N, 4) float64 [x0, y0, x1, y1], work px."""
+def _segments(gray: np.ndarray, *, cfg: GeometryConfig, bottom_y: float, edge_scale: float = 1.0,
+              black: float = 0.0, floor_scale: float = 1.0) -> np.ndarray:
+    """Return road-like line segments (N, 4) float64 [x0, y0, x1, y1], work px; Canny's
+    thresholds are ``edge_scale`` times the median's multiples above ``black``, their
+    minimums ``floor_scale`` times the fixed ones, scaled to the levels above ``black``."""
     h, w = gray.shape
     top = int(cfg.vp_search_top_frac * h)
     bottom = int(min(h, bottom_y))
     if bottom - top < 8:
         return np.zeros((0, 4))
     roi = cv2.GaussianBlur(gray[top:bottom], (5, 5), 0)
-    med = float(np.median(roi))
-    # Canny thresholds follow the frame's own level (dark and bright footage alike).
-    edges = cv2.Canny(roi, max(10.0, edge_scale * cfg.vp_canny_low * med), max(20.0, edge_scale * cfg.vp_canny_high * med))
+    # Canny thresholds follow the frame's own level (dark and bright footage alike), counted
+    # from ``black`` (a hazed frame's lifted black level, see ``_estimate_auto``): haze adds
+    # to every level and scales every contrast, so the median and the floors are taken above it.
+    med = float(np.median(roi)) - black
+    floor = floor_scale * (1.0 - black / 255.0)
+    edges = cv2.Canny(roi, max(10.0 * floor, edge_scale * cfg.vp_canny_low * med),
+                      max(20.0 * floor, edge_scale * cfg.vp_canny_high * med))
     min_len = max(4, int(cfg.vp_min_segment_frac * w))
     found = cv2.HoughLinesP(edges, 1, np.pi / 180, threshold=max(8, min_len // 2), minLineLength=min_len,
                             maxLineGap=max(2, int(cfg.vp_max_gap_frac * w)))
@@ -60,6 +67,20 @@ def _segments(gray: np.ndarray, *, cfg: GeometryConfig, bottom_y: float, edge_sc
     ang = np.degrees(np.arctan2(np.abs(seg[:, 3] - seg[:, 1]), np.abs(seg[:, 2] - seg[:, 0])))
     keep = (ang >= cfg.vp_min_angle_deg) & (ang <= cfg.vp_max_angle_deg)
     return seg[keep]
+
+
+def haze_black_level(roi: np.ndarray, *, cfg: GeometryConfig) -> float:
+    """The road region's black level (its ``cfg.vp_black_quantile`` gray level) where haze
+    has lifted it against the bright end (the opposite quantile): ramped in over
+    ``cfg.vp_haze_black_ratio`` of that ratio, 0 on clear frames."""
+    flat = roi[::2, ::2].ravel()
+    if flat.size < 16:
+        return 0.0
+    k = int(cfg.vp_black_quantile * (flat.size - 1))
+    black, bright = (float(v) for v in np.partition(flat, (k, flat.size - 1 - k))[[k, flat.size - 1 - k]])
+    lo, hi = cfg.vp_haze_black_ratio
+    ramp = min(1.0, max(0.0, (black / max(bright, 1.0) - lo) / max(hi - lo, 1e-6)))
+    return ramp * black
 
 
 def edge_blur_px(gray: np.ndarray) -> float:
@@ -318,6 +339,49 @@ def _unlit_hood_row(sub: np.ndarray, row_edge: np.ndarray, m: int, *, sky_level:
     return None
 
 
+def _vote_with_retries(gray: np.ndarray, bottom: float, blur_scale: float, *, cfg: GeometryConfig):
+    """The VP (work px) and the segments it was voted from, or (None, None).
+
+    Low-contrast frames (concrete, haze) give too few edges at the normal thresholds: one
+    retry with lower ones (``cfg.vp_retry_edge_scale``, ``blur_scale`` for a blurred frame).
+    A hazed frame (``haze_black_level`` > 0) that still gives none is tried again with the
+    thresholds counted from its lifted black level. Those are low, and where the headlight
+    cone's texture and banding pass them the vote follows the threshold chaotically: a VP
+    found there is kept only when the thresholds (floors too) raised by ``cfg.vp_haze_margin``
+    vote for the same one (within twice the vote tolerance; with fewer edges, its support
+    need not reach ``cfg.vp_min_support_frac``).
+    """
+    sh, sw = gray.shape
+    top = int(cfg.vp_search_top_frac * sh)
+    black = haze_black_level(gray[top:max(top + 8, int(bottom))], cfg=cfg)
+    scales = (1.0, blur_scale * cfg.vp_retry_edge_scale)
+
+    def vote(edge_scale: float, blk: float, floor_scale: float = 1.0):
+        seg = _segments(gray, cfg=cfg, bottom_y=bottom, edge_scale=edge_scale, black=blk, floor_scale=floor_scale)
+        vp, support = _vote_vanishing_point(seg, (sw, sh), cfg=cfg)
+        if vp is None or support < cfg.vp_min_support_frac * support_unit_px((sw, sh), cfg=cfg) \
+                or vp[1] >= bottom - 0.1 * sh:
+            return None, seg
+        return vp, seg
+
+    for edge_scale in scales:
+        vp, seg = vote(edge_scale, 0.0)
+        if vp is not None:
+            return vp, seg
+    if black <= 0:
+        return None, None
+    m = cfg.vp_haze_margin
+    for edge_scale in scales:
+        vp, seg = vote(edge_scale, black)
+        if vp is None:
+            continue
+        check, _ = _vote_vanishing_point(_segments(gray, cfg=cfg, bottom_y=bottom, edge_scale=m * edge_scale,
+                                                   black=black, floor_scale=m), (sw, sh), cfg=cfg)
+        if check is not None and math.hypot(vp[0] - check[0], vp[1] - check[1]) <= 2 * cfg.vp_tolerance_frac * sw:
+            return vp, seg
+    return None, None
+
+
 def _estimate_auto(frame_bgr: np.ndarray, *, cfg: GeometryConfig):
     """Return (vp, bottom_y, lane_width_px) in frame px; vp None when no VP is found (the
     hood is still reported); None when the frame shows nothing to estimate from."""
@@ -341,15 +405,8 @@ def _estimate_auto(frame_bgr: np.ndarray, *, cfg: GeometryConfig):
     blur = edge_blur_px(gray[top:max(top + 8, int(bottom))])
     sharp = cfg.vp_sharp_blur_frac * sw
     blur_scale = min(1.0, sharp / blur) if blur > 0 else 1.0
-    # Low-contrast frames (concrete, haze) give too few edges at the normal thresholds:
-    # one retry with lower ones before giving up.
-    for edge_scale in (1.0, blur_scale * cfg.vp_retry_edge_scale):
-        seg = _segments(gray, cfg=cfg, bottom_y=bottom, edge_scale=edge_scale)
-        vp, support = _vote_vanishing_point(seg, (sw, sh), cfg=cfg)
-        if vp is not None and support >= cfg.vp_min_support_frac * support_unit_px((sw, sh), cfg=cfg) \
-                and vp[1] < bottom - 0.1 * sh:
-            break
-    else:
+    vp, seg = _vote_with_retries(gray, bottom, blur_scale, cfg=cfg)
+    if vp is None:
         return None, bottom * h / sh, None
     width = _lane_width_from_segments(seg, vp, bottom, (sw, sh), cfg=cfg)
     sx, sy = w / sw, h / sh
