@@ -1,11 +1,13 @@
 """lane.geometry.horizon: the metre scale comes from the width measurement the caller hands in."""
 
 import functools
+import math
 
 import numpy as np
 import pytest
 
 from lane.config import GeometryConfig, ThresholdConfig
+from lane.evaluation.conditions import parse_condition
 from lane.geometry.horizon import estimate_geometry
 from lane.markings.width import marking_lane_width
 from tests.synthetic import SyntheticRoad, draw_road
@@ -62,3 +64,24 @@ def test_a_width_its_own_view_does_not_confirm_is_not_the_scale(road):
 
     g = estimate_geometry(frame, cfg=CFG, measure_width=drifting)
     assert g.lane_width_px == pytest.approx(base.lane_width_px, rel=1e-6)
+
+
+@pytest.mark.parametrize("size", [(960, 540), (1640, 590)])
+@pytest.mark.parametrize("amount", [0.6, 0.75])
+def test_a_hazed_road_still_gives_its_vanishing_point(size, amount):
+    # Haze lifts the median the Canny thresholds follow while it scales every edge by
+    # 1 - amount: counted from the lifted black level the road's lines are found again.
+    spec = SyntheticRoad(width_px=size[0], height_px=size[1], supersample=1, seed=3)
+    hazed = parse_condition(f"haze:amount={amount}").apply(draw_road(spec), key="synthetic")
+    g = estimate_geometry(hazed, cfg=CFG)
+    assert g.source == "auto"
+    vx, vy = spec.vanishing_point()
+    assert math.hypot(g.vanishing_point[0] - vx, g.vanishing_point[1] - vy) <= 0.01 * size[0]
+
+
+def test_a_hazed_noise_frame_gives_no_vanishing_point():
+    # The lower thresholds of a hazed frame must not turn texture into a road.
+    rng = np.random.default_rng(5)
+    noise = np.clip(rng.normal(110, 25, (540, 960, 3)), 0, 255).astype(np.uint8)
+    hazed = parse_condition("haze:amount=0.6").apply(noise, key="noise")
+    assert estimate_geometry(hazed, cfg=CFG).source == "default"
