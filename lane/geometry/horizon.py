@@ -51,7 +51,7 @@ def _segments(gray: np.ndarray, *, cfg: GeometryConfig, bottom_y: float, edge_sc
         return np.zeros((0, 4))
     roi = cv2.GaussianBlur(gray[top:bottom], (5, 5), 0)
     # Canny thresholds follow the frame's own level (dark and bright footage alike), counted
-    # from ``black`` (a hazed frame's lifted black level, see ``_estimate_auto``): haze adds
+    # from ``black`` (a hazed frame's lifted black level, see ``_vote_with_retries``): haze adds
     # to every level and scales every contrast, so the median and the floors are taken above it.
     med = float(np.median(roi)) - black
     floor = floor_scale * (1.0 - black / 255.0)
@@ -72,7 +72,9 @@ def _segments(gray: np.ndarray, *, cfg: GeometryConfig, bottom_y: float, edge_sc
 def haze_black_level(roi: np.ndarray, *, cfg: GeometryConfig) -> float:
     """The road region's black level (its ``cfg.vp_black_quantile`` gray level) where haze
     has lifted it against the bright end (the opposite quantile): ramped in over
-    ``cfg.vp_haze_black_ratio`` of that ratio, 0 on clear frames."""
+    ``cfg.vp_haze_black_ratio`` of that ratio; 0 on a clear frame with real blacks (tyres,
+    shadows: TuSimple <= 0.21, CULane night 0). A flat road with no dark pixel may read as
+    hazed: it only lowers the thresholds of a retry that must confirm its VP."""
     flat = roi[::2, ::2].ravel()
     if flat.size < 16:
         return 0.0
