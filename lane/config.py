@@ -146,6 +146,7 @@ class ThresholdConfig:
     sparse_max_fill: float = 0.02        # dots+joints fallback only when they light < 2 % of the view (roads ~0.5 %, noise 10 %+)
     dot_max_length_m: float = 1.5        # raised dots are 10-15 cm long (stretched far away): longer bright runs are paint
     dot_size_m: float = 0.10             # raised dots are about 10 cm across: what blur spreads them from
+    cue_denoise_sd: tuple = (3.0, 4.5)   # dots/joints strips averaged over 3 rows from this pixel-noise sd (clean <= 1.8, +1.5 stops 3, noise 10: 5-7), ramped
     cue_sharp_blur_frac: float = 0.0029  # edge blur (sigma / width) of sharp footage: blurrier frames' dots/joints need less
     joint_max_width_m: float = 0.08      # joints are cuts a few cm wide: wider dark bands (tyre tracks) are not
     joint_min_length_m: float = 0.5      # joints are long straight cuts: shorter dark specks are texture

@@ -167,3 +167,45 @@ def test_blurred_dots_found_when_the_blur_is_known():
     on = slice(140, 161)
     assert np.count_nonzero(told[:, on]) > 4 * max(np.count_nonzero(sharp[:, on]), 1)
     assert np.count_nonzero(told) == np.count_nonzero(told[:, on])
+
+
+def test_pixel_noise_is_measured_and_marks_never_read_as_noise():
+    """``noise_sigma`` recovers white noise's sd within 15 %; a clean frame full of edges,
+    lines and dots reads below 1 level."""
+    import cv2
+
+    from lane.markings.threshold import noise_sigma
+
+    clean = np.full((240, 400), 120, np.uint8)
+    for x0 in range(0, 400, 50):
+        cv2.line(clean, (x0, 0), (x0 + 60, 239), 200, 4)     # slanted lines, as in the frame
+    for y in range(10, 240, 25):
+        cv2.circle(clean, (30, y), 4, 230, -1)
+    clean[120:, :] = cv2.subtract(clean[120:, :], 40)         # a wide shadow edge
+    assert noise_sigma(clean) < 1.0
+    rng = np.random.default_rng(2)
+    for sd in (3.0, 6.0, 10.0):
+        noisy = np.clip(clean + rng.normal(0, sd, clean.shape), 0, 255).astype(np.uint8)
+        assert abs(noise_sigma(noisy) - sd) < 0.15 * sd
+
+
+def test_noisy_dots_found_when_the_noise_is_known():
+    """Raised dots under sensor noise sd 10 are lost to the texture floor the noise raises;
+    told the noise, the strip is averaged along its rows and the dots are found again,
+    with nothing off their line."""
+    import cv2
+
+    from lane.markings.threshold import noise_sigma, thin_cues
+
+    rng = np.random.default_rng(4)
+    road = np.full((160, 300), 150, np.uint8)
+    for y in range(6, 160, 16):
+        cv2.circle(road, (150, y), 4, 185, -1)                # 10 cm dots at 90 px/m, +35
+    noisy = np.clip(road + rng.normal(0, 10, road.shape), 0, 255).astype(np.uint8)
+    plain, _ = thin_cues(noisy, cfg=CFG, px_per_m=90.0)
+    told, _ = thin_cues(noisy, cfg=CFG, px_per_m=90.0, noise_sd=noise_sigma(noisy))
+    on = slice(140, 161)
+    assert np.count_nonzero(told[:, on]) > 2 * max(np.count_nonzero(plain[:, on]), 1)
+    assert np.count_nonzero(told) - np.count_nonzero(told[:, on]) <= 0.05 * np.count_nonzero(told[:, on])
+    clean, _ = thin_cues(road, cfg=CFG, px_per_m=90.0, noise_sd=noise_sigma(road))
+    assert np.array_equal(clean, thin_cues(road, cfg=CFG, px_per_m=90.0)[0])   # a clean strip is left alone

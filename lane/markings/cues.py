@@ -13,7 +13,7 @@ from ..config import ThresholdConfig
 from ..geometry.horizon import frame_blur_px
 from ..geometry.road import RoadGeometry, apply_homography, warp_to_bev
 from ..io.frames import as_frame
-from .threshold import as_mask, haze_black, percentile_u8, thin_cues
+from .threshold import as_mask, haze_black, noise_sigma, percentile_u8, thin_cues
 
 
 @functools.lru_cache(maxsize=16)
@@ -92,9 +92,11 @@ def sparse_cues_bev(
     black_ref = haze_black(percentile_u8(gray, cfg.black_ref_quantile, step=4), bright_ref, cfg=cfg)
     blur = frame_blur_px(gray)                                           # defocus / shake: thin cues are spread
     sharp = cfg.cue_sharp_blur_frac * w
+    noise = noise_sigma(gray)                                            # sensor noise: strips averaged along rows
     for y0, y1, x0, x1, foot in bands:
         band_dots, band_joints = thin_cues(gray[y0 - top:y1 - top, x0:x1], cfg=cfg, px_per_m=foot / s,
-                                           bright_ref=bright_ref, black_ref=black_ref, blur_px=blur, sharp_px=sharp)
+                                           bright_ref=bright_ref, black_ref=black_ref, blur_px=blur, sharp_px=sharp,
+                                           noise_sd=noise)
         k = math.ceil(foot)
         if k > 1:   # one bird's-eye px wide: a nearest-neighbour warp cannot miss it
             kernel = np.ones((1, k), np.uint8)

@@ -64,6 +64,36 @@ def percentile_u8(image: np.ndarray, q: float, mask: np.ndarray | None = None, *
     return float(np.searchsorted(np.cumsum(counts), q * values.size))
 
 
+def noise_sigma(gray: np.ndarray) -> float:
+    """Robust sd (levels) of the pixel noise of ``gray`` (sensor noise, film grain): the
+    median absolute second difference down the columns, ``|2 c - up - down|``, which white
+    noise of sd s makes 0.6745 sqrt(6) s, while edges, markings and the road's texture,
+    several px across, light only a few pixels of it (the shared frames: 0-1.2 levels
+    clean, JPEG and blurred; 6-7 under sensor noise sd 10)."""
+    if gray.shape[0] < 3:
+        return 0.0
+    mid = gray[1:-1:_STAT_STEP, ::2]
+    second = cv2.absdiff(cv2.add(mid, mid, dtype=cv2.CV_16S),
+                         cv2.add(gray[:-2:_STAT_STEP, ::2], gray[2::_STAT_STEP, ::2], dtype=cv2.CV_16S))
+    return percentile_u8(cv2.convertScaleAbs(second), 0.5) / (0.6745 * math.sqrt(6.0))
+
+
+def _denoise_along(light: np.ndarray, noise_sd: float, *, cfg: ThresholdConfig) -> np.ndarray:
+    """``light`` averaged over 3 rows where the frame's pixel noise ``noise_sd`` is high,
+    blended in over ``cfg.cue_denoise_sd`` (none below, all above: no frame on an edge).
+
+    Dots and joints are a few px across but run over several rows, while white noise is
+    independent from row to row: the average keeps a mark's contrast and cuts the noise
+    by sqrt(3), which the texture floor (measured on the same image) then follows. A clean
+    frame is left as it is: averaging rows shortens the far dots (1-2 rows)."""
+    lo, hi = cfg.cue_denoise_sd
+    share = min(1.0, max(0.0, (noise_sd - lo) / max(hi - lo, 1e-6)))
+    if share <= 0 or light.shape[0] < 3:
+        return light
+    along = cv2.blur(light, (1, 3))
+    return along if share >= 1 else cv2.addWeighted(along, share, light, 1.0 - share, 0.0)
+
+
 def _noise_floor(contrast: np.ndarray, valid: np.ndarray | None, *, cfg: ThresholdConfig) -> float:
     """The contrast the road's own texture and noise reach in this frame: a multiple of the
     95th percentile of the two-sided contrast on road pixels (paint lights < 6 % of them),
@@ -193,7 +223,7 @@ def _spread_px(blur_px: float, sharp_px: float) -> int:
 
 def thin_cues(light: np.ndarray, *, cfg: ThresholdConfig, px_per_m: float,
               bright_ref: float = 255.0, black_ref: float = 0.0, blur_px: float = 0.0,
-              sharp_px: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+              sharp_px: float = 0.0, noise_sd: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Return (dots, joints) masks of a gray image strip seen at one scale.
 
     Raised dots and slab joints are a few cm wide: in the metric bird's-eye view they
@@ -216,6 +246,9 @@ def thin_cues(light: np.ndarray, *, cfg: ThresholdConfig, px_per_m: float,
         dot or joint is spread and flattened: its sides are sampled beyond the spread and
         the share of the road level it must stand out by falls with the contrast a mark its
         size keeps (the texture floor, measured in the same blurred frame, stays).
+    noise_sd : float
+        The frame's pixel noise (``noise_sigma`` of its road region): a noisy strip is
+        averaged along its rows first (``_denoise_along``).
 
     Returns
     -------
@@ -224,6 +257,7 @@ def thin_cues(light: np.ndarray, *, cfg: ThresholdConfig, px_per_m: float,
     spread = _spread_px(blur_px, sharp_px)
     d = marking_half_width_px(1.0 / max(px_per_m, 1e-6), cfg=cfg) + spread
     light = cv2.blur(light, (3, 1)) if px_per_m * cfg.marking_max_width_m >= 6 else light
+    light = _denoise_along(light, noise_sd, cfg=cfg)
     level = _road_level(light, d)
     # A joint is a cut, much narrower than paint: wider dark bands (tyre tracks, the
     # edges of shadows and patches) fail the narrower two-sided test.
@@ -311,4 +345,5 @@ def marking_mask(
     return mask
 
 
-__all__ = ["as_mask", "haze_black", "lane_mask", "marking_half_width_px", "marking_mask", "percentile_u8", "thin_cues"]
+__all__ = ["as_mask", "haze_black", "lane_mask", "marking_half_width_px", "marking_mask", "noise_sigma", "percentile_u8",
+           "thin_cues"]
