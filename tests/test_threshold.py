@@ -94,6 +94,31 @@ def test_dots_found_in_the_frame_land_on_their_lines_in_the_bird_eye_view():
     assert np.count_nonzero(sparse_cues_bev(noise, g, cfg=CFG)) <= 1e-3 * g.bev_size[0] * g.bev_size[1]
 
 
+def test_weak_dots_count_only_in_rows_along_the_road():
+    # Blurred frames: dots below the usual contrast are kept only in rows along the road.
+    # A row of 6 dots (10 cm, 1.2 m apart) in one bird's-eye column and 40 specks scattered at
+    # random (seed 3) over the rest of the view: the row is kept whole, and specks that happen
+    # to line up stay rare (at most 4 of 40 kept; 0-1 expected).
+    from lane.markings.cues import _in_rows
+
+    m_per_px = 0.05
+    mask = np.zeros((600, 185), np.uint8)
+    for k in range(6):
+        y = 100 + round(k * 1.2 / m_per_px)
+        mask[y:y + 2, 60] = 255
+    rng = np.random.default_rng(3)
+    specks = [(int(rng.integers(0, 598)), int(rng.integers(80, 185))) for _ in range(40)]
+    for y, x in specks:
+        mask[y:y + 2, x] = 255
+    kept = _in_rows(mask, cfg=CFG, m_per_px=m_per_px)
+    assert np.count_nonzero(kept[:, 60]) == 12                      # all six dots, 2 rows each
+    assert sum(bool(kept[y, x]) for y, x in specks) <= 4
+    # three dots are no row (dot_row_min 4): nothing is kept
+    few = np.zeros_like(mask)
+    few[100:102, 60] = few[124:126, 60] = few[148:150, 60] = 255
+    assert not _in_rows(few, cfg=CFG, m_per_px=m_per_px).any()
+
+
 # --- contrast relative to the road of the frame (issue 10) ------------------------------------
 
 

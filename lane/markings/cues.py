@@ -3,6 +3,7 @@ the frame and warped into the bird's-eye view (paint is ``lane.markings.threshol
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 
@@ -49,6 +50,58 @@ def _cue_bands(geometry: RoadGeometry, max_ratio: float = 1.5) -> tuple[tuple[in
     return tuple(bands)
 
 
+def _without_paint(bev_dots: np.ndarray, *, cfg: ThresholdConfig, m_per_px: float) -> np.ndarray:
+    """Drop bright runs longer than ``cfg.dot_max_length_m``: painted lines (the paint
+    mask's business), not dots."""
+    paint_px = round(cfg.dot_max_length_m / max(m_per_px, 1e-6))
+    if paint_px > 1 and bev_dots.shape[0] > paint_px:
+        return cv2.subtract(bev_dots, cv2.morphologyEx(bev_dots, cv2.MORPH_OPEN, np.ones((paint_px, 1), np.uint8)))
+    return bev_dots
+
+
+def _in_rows(bev_dots: np.ndarray, *, cfg: ThresholdConfig, m_per_px: float) -> np.ndarray:
+    """The dots of a bird's-eye mask that belong to a row of at least ``cfg.dot_row_min``
+    dots along the road, each at most ``cfg.dot_row_gap_m`` from the next (end to end) and
+    beside it by at most ``cfg.dot_row_lateral_m`` plus ``cfg.dot_row_heading`` per metre
+    of that gap. Raised dots repeat a metre or so apart along their line (one may be
+    missing); texture specks that pass a weak contrast test do not line up.
+
+    Parameters
+    ----------
+    bev_dots : ndarray (h, w) uint8, 0/255
+    cfg : ThresholdConfig
+    m_per_px : float
+
+    Returns
+    -------
+    ndarray (h, w) uint8, 0/255
+    """
+    n, labels, stats, centroids = cv2.connectedComponentsWithStats(bev_dots, connectivity=8)
+    if n - 1 < cfg.dot_row_min:
+        return np.zeros_like(bev_dots)
+    top = stats[1:, cv2.CC_STAT_TOP].astype(np.float64)
+    bottom = top + stats[1:, cv2.CC_STAT_HEIGHT] - 1
+    x = centroids[1:, 0]
+    gap = np.maximum(top[:, None] - bottom[None, :], top[None, :] - bottom[:, None])   # rows between two dots (n x n:
+    # at most a few hundred dots, sparse_cues_bev's fill rule)
+    beside = np.abs(x[:, None] - x[None, :])
+    near = (gap > 0) & (gap <= cfg.dot_row_gap_m / m_per_px) \
+        & (beside <= cfg.dot_row_lateral_m / m_per_px + cfg.dot_row_heading * gap)
+    parent = list(range(n - 1))      # union-find over the "next dot" pairs: one group per row of dots
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for i, j in zip(*np.nonzero(np.triu(near))):
+        parent[root(int(i))] = root(int(j))
+    groups = np.array([root(i) for i in range(n - 1)])
+    in_row = np.bincount(groups, minlength=n - 1)[groups] >= cfg.dot_row_min
+    return np.where(np.concatenate([[False], in_row])[labels], np.uint8(255), np.uint8(0))
+
+
 def sparse_cues_bev(
     frame,
     geometry: RoadGeometry,
@@ -63,7 +116,10 @@ def sparse_cues_bev(
     them away. They are found in the frame band by band (``threshold.thin_cues``), each
     band's mask widened to one bird's-eye px before it is warped. Joints must run
     ``cfg.joint_min_length_m`` along the road; bright runs longer than
-    ``cfg.dot_max_length_m`` are paint, not dots, and are left out. The mask is returned
+    ``cfg.dot_max_length_m`` are paint, not dots, and are left out. On a frame blurrier than
+    sharp footage, dots that keep only ``cfg.dot_weak_share`` of the contrast needed are
+    added where they line up along the road (``_in_rows``): blur flattens the far dots most,
+    and a row of them survives where single ones cannot be told from texture. The mask is returned
     empty when it lights more than ``cfg.sparse_max_fill`` of the view: such cues are
     trusted only where they are sparse (road texture, noise and gravel light up everywhere).
 
@@ -92,29 +148,39 @@ def sparse_cues_bev(
     black_ref = haze_black(percentile_u8(gray, cfg.black_ref_quantile, step=4), bright_ref, cfg=cfg)
     blur = frame_blur_px(gray)                                           # defocus / shake: thin cues are spread
     sharp = cfg.cue_sharp_blur_frac * w
+    # blurred: a second, weaker dot test whose dots count only in rows of dots (below)
+    weak_cfg = dataclasses.replace(cfg, ridge_rel_contrast=cfg.ridge_rel_contrast * cfg.dot_weak_share) \
+        if blur > sharp and cfg.dot_weak_share < 1.0 else None
+    weak = np.zeros_like(dots) if weak_cfg is not None else None
     for y0, y1, x0, x1, foot in bands:
-        band_dots, band_joints = thin_cues(gray[y0 - top:y1 - top, x0:x1], cfg=cfg, px_per_m=foot / s,
-                                           bright_ref=bright_ref, black_ref=black_ref, blur_px=blur, sharp_px=sharp)
+        strip = gray[y0 - top:y1 - top, x0:x1]
+        kw = {"px_per_m": foot / s, "bright_ref": bright_ref, "black_ref": black_ref, "blur_px": blur, "sharp_px": sharp}
+        found = list(thin_cues(strip, cfg=cfg, **kw))
+        if weak is not None:
+            found.append(thin_cues(strip, cfg=weak_cfg, **kw)[0])
         k = math.ceil(foot)
         if k > 1:   # one bird's-eye px wide: a nearest-neighbour warp cannot miss it
             kernel = np.ones((1, k), np.uint8)
-            band_dots = cv2.dilate(band_dots, kernel)
-            band_joints = cv2.dilate(band_joints, kernel)
-        dots[y0:y1, x0:x1] = band_dots
-        joints[y0:y1, x0:x1] = band_joints
+            found = [cv2.dilate(m, kernel) for m in found]
+        dots[y0:y1, x0:x1] = found[0]
+        joints[y0:y1, x0:x1] = found[1]
+        if weak is not None:
+            weak[y0:y1, x0:x1] = found[2]
     bev_joints = warp_to_bev(joints, geometry, interpolation=cv2.INTER_NEAREST)
     run_px = round(cfg.joint_min_length_m / max(s, 1e-6))
     if run_px > 1 and bev_joints.shape[0] > run_px:
         bev_joints = cv2.morphologyEx(bev_joints, cv2.MORPH_OPEN, np.ones((run_px, 1), np.uint8))
-    bev_dots = warp_to_bev(dots, geometry, interpolation=cv2.INTER_NEAREST)
-    paint_px = round(cfg.dot_max_length_m / max(s, 1e-6))
-    if paint_px > 1 and bev_dots.shape[0] > paint_px:
-        # Long bright runs are painted lines (the paint mask's business), not dots.
-        bev_dots = cv2.subtract(bev_dots, cv2.morphologyEx(bev_dots, cv2.MORPH_OPEN, np.ones((paint_px, 1), np.uint8)))
+    bev_dots = _without_paint(warp_to_bev(dots, geometry, interpolation=cv2.INTER_NEAREST), cfg=cfg, m_per_px=s)
+    area = bev_dots.size if valid is None else int(np.count_nonzero(valid))
+    if weak is not None:
+        bev_weak = _without_paint(warp_to_bev(weak, geometry, interpolation=cv2.INTER_NEAREST), cfg=cfg, m_per_px=s)
+        if valid is not None:
+            bev_weak = cv2.bitwise_and(bev_weak, as_mask(valid))
+        if cv2.countNonZero(bev_weak) <= cfg.sparse_max_fill * max(area, 1):   # else texture, not dots
+            bev_dots = cv2.bitwise_or(bev_dots, _in_rows(bev_weak, cfg=cfg, m_per_px=s))
     mask = cv2.bitwise_or(bev_dots, bev_joints)
     if valid is not None:
         mask = cv2.bitwise_and(mask, as_mask(valid))
-    area = mask.size if valid is None else int(np.count_nonzero(valid))
     if cv2.countNonZero(mask) > cfg.sparse_max_fill * max(area, 1):
         return np.zeros_like(mask)
     return mask
