@@ -50,6 +50,9 @@ def _cue_bands(geometry: RoadGeometry, max_ratio: float = 1.5) -> tuple[tuple[in
     return tuple(bands)
 
 
+_WEAK_DOT_BLURS = 4.0   # a dot wider than this many blur sigmas keeps > 95 % of its peak: no weak test there
+
+
 def _without_paint(bev_dots: np.ndarray, *, cfg: ThresholdConfig, m_per_px: float) -> np.ndarray:
     """Drop bright runs longer than ``cfg.dot_max_length_m``: painted lines (the paint
     mask's business), not dots."""
@@ -157,7 +160,9 @@ def sparse_cues_bev(
         kw = {"px_per_m": foot / s, "bright_ref": bright_ref, "black_ref": black_ref, "blur_px": blur, "sharp_px": sharp}
         found = list(thin_cues(strip, cfg=cfg, **kw))
         if weak is not None:
-            found.append(thin_cues(strip, cfg=weak_cfg, **kw)[0])
+            # only where the dots are small against the blur: larger ones keep their contrast
+            small = cfg.dot_size_m * foot / s < _WEAK_DOT_BLURS * blur
+            found.append(thin_cues(strip, cfg=weak_cfg, **kw)[0] if small else np.zeros_like(found[0]))
         k = math.ceil(foot)
         if k > 1:   # one bird's-eye px wide: a nearest-neighbour warp cannot miss it
             kernel = np.ones((1, k), np.uint8)
