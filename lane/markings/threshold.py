@@ -68,13 +68,15 @@ def noise_sigma(gray: np.ndarray) -> float:
     """Robust sd (levels) of the pixel noise of ``gray`` (sensor noise, film grain): the
     median absolute second difference down the columns, ``|2 c - up - down|``, which white
     noise of sd s makes 0.6745 sqrt(6) s, while edges, markings and the road's texture,
-    several px across, light only a few pixels of it (the shared frames: 0-1.2 levels
-    clean, JPEG and blurred; 6-7 under sensor noise sd 10)."""
+    several px across, light only a few pixels of it (the shared frames: 0-1.8 levels
+    clean, under JPEG, blur, haze and +-1.5 stops; 5-7 under sensor noise sd 10)."""
     if gray.shape[0] < 3:
         return 0.0
-    mid = gray[1:-1:_STAT_STEP, ::2]
+    step = 2 * _STAT_STEP           # every 4th row triple and column: ~1/16 of the pixels, the same median
+    mid = np.ascontiguousarray(gray[1:-1:step, ::step])
     second = cv2.absdiff(cv2.add(mid, mid, dtype=cv2.CV_16S),
-                         cv2.add(gray[:-2:_STAT_STEP, ::2], gray[2::_STAT_STEP, ::2], dtype=cv2.CV_16S))
+                         cv2.add(np.ascontiguousarray(gray[:-2:step, ::step]),
+                                 np.ascontiguousarray(gray[2::step, ::step]), dtype=cv2.CV_16S))
     return percentile_u8(cv2.convertScaleAbs(second), 0.5) / (0.6745 * math.sqrt(6.0))
 
 
