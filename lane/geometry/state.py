@@ -372,7 +372,8 @@ class RoadView:
 
         A single still has no track to learn from; its own two lines are the best VP
         evidence (segment votes are easily pulled by clutter). The frame is measured once
-        more in the re-aimed view, which is kept when both lines are found again.
+        more in the re-aimed view, which is kept when its pair is a lane too (``_is_lane``):
+        a re-aim that turns a lane into a 2 m pair was pulled by clutter.
         """
         if not self._is_lane(meas, geometry):
             return geometry, meas   # no lane: its lines say nothing about the road's direction
@@ -391,7 +392,7 @@ class RoadView:
         except ValueError:
             return geometry, meas
         again = self._measure(frame, aimed, prior=None, debug=self.config.search.debug)
-        if not again.found_both:
+        if not self._is_lane(again, aimed):
             return geometry, meas
         self._geometry = aimed
         return aimed, again
