@@ -190,3 +190,26 @@ def test_a_fresh_pair_that_is_no_lane_lets_the_lines_choose_the_horizon():
             assert v._is_lane(m, g) and abs(pair_width_m(m, g)[1]) < 0.02
             assert g.vanishing_point[1] == pytest.approx(vy, abs=0.005 * h)
         assert tried >= 1
+
+
+def test_a_re_aimed_view_is_kept_only_when_its_pair_is_a_lane_too():
+    """The re-aim at a lane's own VP measures the frame again; when the pair found there is
+    no lane (2.1 m, clutter: TuSimple 14900 under noise), the first view and pair stay."""
+    from lane.geometry.road import build_geometry
+    from lane.geometry.state import RoadView
+    from lane.result import LaneMeasurement, LineMeasurement
+
+    w, h = 1280, 720
+    g = build_geometry((w, h), (0.5 * w, 0.45 * h), cfg=CFG.geometry, bottom_y=h - 0.5)
+    cx, px, y = g.camera_x_px, 1.0 / g.m_per_px, g.bev_size[1] - 1.0
+
+    def pair(width_m, slope=0.0):   # lines meeting ahead (slope per bev row): a VP off the view's
+        def line(x, b):
+            return LineMeasurement(bev_fit=(0.0, b, x - b * y), n_pixels=500, y_range=(0.0, y), coverage=1.0)
+        return LaneMeasurement(left=line(cx - 0.5 * width_m * px, slope), right=line(cx + 0.5 * width_m * px, -slope))
+
+    first = pair(3.7, 0.02)
+    for again, kept in ((pair(2.1), True), (pair(3.6), False)):
+        v = RoadView(CFG, measure=lambda *a, again=again, **k: again)
+        aimed, meas = v._aim_at_measured_lines(None, g, first)
+        assert (aimed is g and meas is first) == kept
