@@ -77,12 +77,16 @@ def test_conditions_that_hold_on_tusimple(shared_data: Path):
                                           "colour cast=cast:r=1.15,g=1,b=0.75", "cast:r=1.25,g=1,b=0.65",
                                           # 0.84 before a fresh pair that is no lane let the lines
                                           # choose the horizon (14900: a 1.9 m pair kept its view)
-                                          "low-res upscaled=lowres:scale=0.35")]
+                                          "low-res upscaled=lowres:scale=0.35",
+                                          # 0.86 / 0.81 before noisy dot strips were averaged along
+                                          # rows (8260) and a re-aim to a pair that is no lane was
+                                          # refused (14900); now 0.95 / 0.96
+                                          "sensor noise=noise", "noise:sigma=6,shot=0.5")]
     rows = evaluate_conditions(truth, root, conds, seed=0, time_limit=False)
     for r in rows:
         # goal >= 0.90 on every condition; these reach it (0.95-0.96; haze 0.66 before the dots
         # and joints counted contrast from the black level haze lifts). Not yet: haze 0.3 0.89,
-        # haze 0.6 0.76, noise 0.86, blur 0.70, motion
+        # haze 0.6 0.76, noise sd 15 0.85, blur 0.70, motion
         # blur 0.62, over-exposure 0.64: see the closing note of issue 10
         assert r["ego"]["accuracy"] >= 0.90, r
 
