@@ -297,7 +297,11 @@ class RoadView:
             spread(vy_frac)
             return tried[vy_frac][2], tried[vy_frac][1]
 
-        best = self._horizon_by_sign(signed, gcfg)
+        # A segment VP's row is the prior: a crossing next to it wins over one the coarse
+        # walk finds further off (the spread is flat, with several zeros, over many rows).
+        best = self._crossing_near(signed, geometry.vanishing_point[1] / h, gcfg) if geometry.source == "auto" else None
+        if best is None:
+            best = self._horizon_by_sign(signed, gcfg)
         if best is not None:
             best = self._with_measured_width(frame, best, pair_width_of(best))
             self._geometry = best
@@ -334,6 +338,25 @@ class RoadView:
             return geometry
         # the pair must still be found, and be a lane, in the rescaled view
         return scaled if self._is_lane(self._measure(frame, scaled, debug=False), scaled) else geometry
+
+    @staticmethod
+    def _crossing_near(signed, vy_frac: float, gcfg) -> RoadGeometry | None:
+        """The view at the zero of the pair's signed spread in the bracket of height
+        ``pitch_prior_step`` nearest the row ``vy_frac`` (just below, just above, then the
+        next ones out), or None when the spread keeps its sign over those four brackets."""
+        step = gcfg.pitch_prior_step
+        if step <= 0:
+            return None
+        for k0, k1 in ((0, 1), (-1, 0), (1, 2), (-2, -1)):
+            f0, f1 = round(vy_frac + k0 * step, 6), round(vy_frac + k1 * step, 6)
+            s0, s1 = signed(f0)[0], signed(f1)[0]
+            if not (np.isfinite(s0) and np.isfinite(s1)) or s0 * s1 > 0:
+                continue
+            f = f0 if s0 == s1 else f0 + (f1 - f0) * s0 / (s0 - s1)
+            spread_f, g = signed(round(f, 6))
+            if g is not None and abs(spread_f) <= gcfg.fallback_max_spread:
+                return g
+        return None
 
     def _horizon_by_sign(self, signed, gcfg) -> RoadGeometry | None:
         """The horizon row where the pair's signed spread crosses zero, interpolated between
@@ -391,8 +414,8 @@ class RoadView:
         except ValueError:
             return geometry, meas
         again = self._measure(frame, aimed, prior=None, debug=self.config.search.debug)
-        if not again.found_both:
-            return geometry, meas
+        if not self._is_lane(again, aimed):
+            return geometry, meas   # the lane measured here is kept unless the re-aimed view has one too
         self._geometry = aimed
         return aimed, again
 
