@@ -54,12 +54,14 @@ def test_imperceptible_changes_keep_the_lanes(shared_data: Path, subset: str):
             for side in (0, 1):
                 total += 1
                 same += _same(rows[side], got[name][side], dx)
-    # Goal (issue 10 item 2): every lane the same within 5 px. Reached: TuSimple 66/80, CULane
-    # 25/40 (was 61/80, 24/40). With the view fixed, 74/80 and 33/40 stayed: the rest is the
-    # lines themselves (sparse Botts' dots, night) and views chosen apart (segment VP found or not).
+    # Goal (issue 10 item 2): every lane the same within 5 px. Reached: TuSimple 69/80, CULane
+    # 25/40 (was 61/80, 24/40; 66/80 before the horizon search started at the segment VP's row
+    # and a re-aim had to keep a lane: 14900 shifted 1 px, 120 at JPEG 95). With the view fixed,
+    # 74/80 and 33/40 stayed: the rest is the lines themselves (sparse Botts' dots, night) and
+    # views chosen apart (segment VP found or not).
     # CULane was 33/40 while 04800 was lost under every change (lost counts as the same); found
     # with a prior-scale start (tracking.single_prior_scale) its segment VP moves ~11 px.
-    floor = {"tusimple": 0.825, "culane": 0.625}[subset]
+    floor = {"tusimple": 0.85, "culane": 0.625}[subset]
     assert same / total >= floor, f"{same}/{total} lanes the same"
 
 

@@ -190,3 +190,21 @@ def test_a_fresh_pair_that_is_no_lane_lets_the_lines_choose_the_horizon():
             assert v._is_lane(m, g) and abs(pair_width_m(m, g)[1]) < 0.02
             assert g.vanishing_point[1] == pytest.approx(vy, abs=0.005 * h)
         assert tried >= 1
+
+
+def test_the_horizon_search_takes_the_zero_next_to_the_segment_vp_row():
+    """The pair's signed spread may cross zero several times (flat over many rows): the
+    crossing next to the segment VP's row wins over one further off (14900 shifted 1 px)."""
+    from lane.geometry.state import RoadView
+
+    zeros = (0.34, 0.375)   # height fractions: one next to the prior row, one a step off
+
+    def signed(f):
+        value = (f - zeros[0]) * (f - zeros[1]) * 10.0   # two zeros, small |spread| between
+        return value, ("view", round(f, 3))
+
+    for prior, want in ((0.335, 0.34), (0.38, 0.375)):
+        got = RoadView._crossing_near(signed, prior, CFG.geometry)
+        assert got is not None and abs(got[1] - want) <= 0.003, (prior, got)   # linear interpolation of the zero
+    # no sign change within two steps of the prior: no pick (the coarse walk decides)
+    assert RoadView._crossing_near(lambda f: (1.0 + f, object()), 0.34, CFG.geometry) is None
