@@ -197,6 +197,9 @@ class GeometryConfig:
     fallback_horizon_fracs: tuple = (0.3, 0.36, 0.42, 0.48, 0.54, 0.6)
     fallback_horizon_step: float = 0.03  # ...then the best row's neighbours this far up and down
     fallback_max_spread: float = 0.04    # ...one wins only if its two lines are this parallel (slope difference)
+    fallback_clear_spread: float = 0.08  # ...or this parallel, when every other row's lane is...
+    fallback_clear_margin: float = 2.0   # ...this many times less parallel (the clearly best row)
+    fallback_clear_agree_frac: float = 0.05  # ...and its lines meet within this of its horizon row (height frac)
     still_dither_phases: tuple = (1 / 3, 2 / 3)  # a fresh start's pair is measured again on grids shifted by these bev px
     dither_same_line_m: float = 0.3      # ...a phase's line further than this from the first is another line: not averaged
     vp_min_side_frac: float = 0.02       # depth-weighted segment length each side of the VP must reach (support units)

@@ -190,3 +190,24 @@ def test_a_fresh_pair_that_is_no_lane_lets_the_lines_choose_the_horizon():
             assert v._is_lane(m, g) and abs(pair_width_m(m, g)[1]) < 0.02
             assert g.vanishing_point[1] == pytest.approx(vy, abs=0.005 * h)
         assert tried >= 1
+
+
+def test_a_blurred_dotted_road_without_a_segment_vp_takes_the_clearly_best_horizon_row():
+    # Botts' dots on both sides, blurred, with the horizon below the searched rows: only the
+    # nearest row (0.60 h) finds a lane pair, a little short of parallel (spread 0.04-0.08).
+    # It is clearly the one lane and its lines meet near that row, so it is taken; before,
+    # the default view (0.14 h off) was kept.
+    import cv2
+
+    from lane.geometry.road import default_geometry
+
+    w, h = 640, 360
+    spec = SyntheticRoad(width_px=w, height_px=h, supersample=1, seed=3, pitch_rad=-0.10,
+                         left_style="dots", right_style="dots")
+    f = BgrFrame(cv2.GaussianBlur(draw_road(spec), (0, 0), 0.0025 * w))
+    vy = spec.vanishing_point()[1]
+    g0 = default_geometry((w, h), cfg=CFG.geometry)
+    assert abs(g0.vanishing_point[1] - vy) > 0.1 * h        # the default view is far off
+    g = _still_view()._pitch_from_lines(f, g0)
+    assert g.source == "auto"
+    assert g.vanishing_point[1] == pytest.approx(vy, abs=0.04 * h)

@@ -259,7 +259,8 @@ class RoadView:
         so this needs no segment votes, just the two lines. The row is where their signed
         spread crosses zero between two coarse rows (``_horizon_by_sign``); failing that,
         the best coarse row and its neighbours (``fallback_horizon_step``). A row wins only
-        when its lines are parallel within ``fallback_max_spread``. Runs only on frames
+        when its lines are parallel within ``fallback_max_spread``, or a little less when it
+        is clearly the one lane (``_parallel_enough``). Runs only on frames
         where a fresh estimate gave no lane pair (a few measurements, a few ms each).
         """
         w, h = geometry.image_size
@@ -288,7 +289,10 @@ class RoadView:
             if not tcfg.width_min_m <= width_m <= tcfg.width_max_m:
                 return np.inf
             tried[vy_frac] = (abs(slopes[1] - slopes[0]), g, slopes[1] - slopes[0], width_m)
+            pairs[vy_frac] = meas
             return tried[vy_frac][0]
+
+        pairs: dict[float, Any] = {}
 
         def pair_width_of(g: RoadGeometry) -> float:
             return next(t[3] for t in tried.values() if t[1] is g)
@@ -307,11 +311,32 @@ class RoadView:
             step = gcfg.fallback_horizon_step
             min((coarse - step, coarse, coarse + step), key=spread)
         score, best, _, width_m = min(tried.values(), key=lambda t: t[0])
-        if best is None or score > gcfg.fallback_max_spread:
+        if best is None:
+            return geometry
+        row = next(f for f, t in tried.items() if t[1] is best)
+        if not self._parallel_enough(score, best, pairs[row], [t[0] for f, t in tried.items() if f != row]):
             return geometry
         best = self._with_measured_width(frame, best, width_m)
         self._geometry = best
         return best
+
+    def _parallel_enough(self, spread: float, view: RoadGeometry, meas, others: list[float]) -> bool:
+        """Whether the most parallel row's pair (slopes ``spread`` apart in ``view``) sets the
+        horizon: when within ``fallback_max_spread``; or within ``fallback_clear_spread`` when
+        it is clearly the one lane among the rows tried (every other row's lane, ``others``
+        up to ``parallel_max_rad``, is ``fallback_clear_margin`` times less parallel) and its
+        own lines meet within ``fallback_clear_agree_frac`` of the row. A blurred dotted line
+        is found at one row and lost at the next, so the row nearest the true horizon may
+        hold the only pair; a rival about as parallel, or lines meeting far from the row, say
+        the pair or the row is wrong."""
+        gcfg = self.config.geometry
+        if spread <= gcfg.fallback_max_spread:
+            return True
+        rivals = [s for s in others if s <= self.config.tracking.parallel_max_rad]
+        if spread > gcfg.fallback_clear_spread or any(s < gcfg.fallback_clear_margin * spread for s in rivals):
+            return False
+        vp = vanishing_point_from_lines(meas.left.bev_fit, meas.right.bev_fit, view)
+        return vp is not None and abs(vp[1] - view.vanishing_point[1]) <= gcfg.fallback_clear_agree_frac * view.image_size[1]
 
     def _with_measured_width(self, frame, geometry: RoadGeometry, pair_m: float) -> RoadGeometry:
         """The view with its scale from the lane width measured on marking pixels (as a
