@@ -259,7 +259,8 @@ class RoadView:
         so this needs no segment votes, just the two lines. The row is where their signed
         spread crosses zero between two coarse rows (``_horizon_by_sign``); failing that,
         the best coarse row and its neighbours (``fallback_horizon_step``). A row wins only
-        when its lines are parallel within ``fallback_max_spread``. Runs only on frames
+        when its lines are parallel within ``fallback_max_spread``, or a little less when it
+        is clearly the one lane (``_parallel_enough``). Runs only on frames
         where a fresh estimate gave no lane pair (a few measurements, a few ms each).
         """
         w, h = geometry.image_size
@@ -288,7 +289,10 @@ class RoadView:
             if not tcfg.width_min_m <= width_m <= tcfg.width_max_m:
                 return np.inf
             tried[vy_frac] = (abs(slopes[1] - slopes[0]), g, slopes[1] - slopes[0], width_m)
+            pairs[vy_frac] = meas
             return tried[vy_frac][0]
+
+        pairs: dict[float, Any] = {}
 
         def pair_width_of(g: RoadGeometry) -> float:
             return next(t[3] for t in tried.values() if t[1] is g)
@@ -297,7 +301,11 @@ class RoadView:
             spread(vy_frac)
             return tried[vy_frac][2], tried[vy_frac][1]
 
-        best = self._horizon_by_sign(signed, gcfg)
+        # A segment VP's row is the prior: a crossing next to it wins over one the coarse
+        # walk finds further off (the spread is flat, with several zeros, over many rows).
+        best = self._crossing_near(signed, geometry.vanishing_point[1] / h, gcfg) if geometry.source == "auto" else None
+        if best is None:
+            best = self._horizon_by_sign(signed, gcfg)
         if best is not None:
             best = self._with_measured_width(frame, best, pair_width_of(best))
             self._geometry = best
@@ -307,11 +315,32 @@ class RoadView:
             step = gcfg.fallback_horizon_step
             min((coarse - step, coarse, coarse + step), key=spread)
         score, best, _, width_m = min(tried.values(), key=lambda t: t[0])
-        if best is None or score > gcfg.fallback_max_spread:
+        if best is None:
+            return geometry
+        row = next(f for f, t in tried.items() if t[1] is best)
+        if not self._parallel_enough(score, best, pairs[row], [t[0] for f, t in tried.items() if f != row]):
             return geometry
         best = self._with_measured_width(frame, best, width_m)
         self._geometry = best
         return best
+
+    def _parallel_enough(self, spread: float, view: RoadGeometry, meas, others: list[float]) -> bool:
+        """Whether the most parallel row's pair (slopes ``spread`` apart in ``view``) sets the
+        horizon: when within ``fallback_max_spread``; or within ``fallback_clear_spread`` when
+        it is clearly the one lane among the rows tried (every other row's lane, ``others``
+        up to ``parallel_max_rad``, is ``fallback_clear_margin`` times less parallel) and its
+        own lines meet within ``fallback_clear_agree_frac`` of the row. A blurred dotted line
+        is found at one row and lost at the next, so the row nearest the true horizon may
+        hold the only pair; a rival about as parallel, or lines meeting far from the row, say
+        the pair or the row is wrong."""
+        gcfg = self.config.geometry
+        if spread <= gcfg.fallback_max_spread:
+            return True
+        rivals = [s for s in others if s <= self.config.tracking.parallel_max_rad]
+        if spread > gcfg.fallback_clear_spread or any(s < gcfg.fallback_clear_margin * spread for s in rivals):
+            return False
+        vp = vanishing_point_from_lines(meas.left.bev_fit, meas.right.bev_fit, view)
+        return vp is not None and abs(vp[1] - view.vanishing_point[1]) <= gcfg.fallback_clear_agree_frac * view.image_size[1]
 
     def _with_measured_width(self, frame, geometry: RoadGeometry, pair_m: float) -> RoadGeometry:
         """The view with its scale from the lane width measured on marking pixels (as a
@@ -334,6 +363,25 @@ class RoadView:
             return geometry
         # the pair must still be found, and be a lane, in the rescaled view
         return scaled if self._is_lane(self._measure(frame, scaled, debug=False), scaled) else geometry
+
+    @staticmethod
+    def _crossing_near(signed, vy_frac: float, gcfg) -> RoadGeometry | None:
+        """The view at the zero of the pair's signed spread in the bracket of height
+        ``pitch_prior_step`` nearest the row ``vy_frac`` (just below, just above, then the
+        next ones out), or None when the spread keeps its sign over those four brackets."""
+        step = gcfg.pitch_prior_step
+        if step <= 0:
+            return None
+        for k0, k1 in ((0, 1), (-1, 0), (1, 2), (-2, -1)):
+            f0, f1 = round(vy_frac + k0 * step, 6), round(vy_frac + k1 * step, 6)
+            s0, s1 = signed(f0)[0], signed(f1)[0]
+            if not (np.isfinite(s0) and np.isfinite(s1)) or s0 * s1 > 0:
+                continue
+            f = f0 if s0 == s1 else f0 + (f1 - f0) * s0 / (s0 - s1)
+            spread_f, g = signed(round(f, 6))
+            if g is not None and abs(spread_f) <= gcfg.fallback_max_spread:
+                return g
+        return None
 
     def _horizon_by_sign(self, signed, gcfg) -> RoadGeometry | None:
         """The horizon row where the pair's signed spread crosses zero, interpolated between
@@ -393,7 +441,7 @@ class RoadView:
             return geometry, meas
         again = self._measure(frame, aimed, prior=None, debug=self.config.search.debug)
         if not self._is_lane(again, aimed):
-            return geometry, meas
+            return geometry, meas   # the lane measured here is kept unless the re-aimed view has one too
         self._geometry = aimed
         return aimed, again
 
