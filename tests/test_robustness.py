@@ -82,7 +82,7 @@ def test_conditions_that_hold_on_tusimple(shared_data: Path):
                                           "low-res upscaled=lowres:scale=0.35",
                                           # 0.86 / 0.81 before noisy dot strips were averaged along
                                           # rows (8260) and a re-aim to a pair that is no lane was
-                                          # refused (14900); now 0.95 / 0.96
+                                          # refused (14900); now 0.91 / 0.96 (8260: a wrong horizon)
                                           "sensor noise=noise", "noise:sigma=6,shot=0.5")]
     rows = evaluate_conditions(truth, root, conds, seed=0, time_limit=False)
     for r in rows:
