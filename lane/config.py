@@ -151,6 +151,7 @@ class ThresholdConfig:
     dot_row_gap_m: float = 1.6           # ...each this close to the next, end to end (dots repeat ~1-1.5 m)...
     dot_row_lateral_m: float = 0.1       # ...and beside it by at most this (one dot's width)...
     dot_row_heading: float = 0.1         # ...plus this per metre of gap (a line's heading in a rough view)
+    cue_denoise_sd: tuple = (3.0, 4.5)   # dots/joints strips averaged over 3 rows from this pixel-noise sd (clean <= 1.8, +1.5 stops 3, noise 10: 5-7), ramped
     cue_sharp_blur_frac: float = 0.0029  # edge blur (sigma / width) of sharp footage: blurrier frames' dots/joints need less
     joint_max_width_m: float = 0.08      # joints are cuts a few cm wide: wider dark bands (tyre tracks) are not
     joint_min_length_m: float = 0.5      # joints are long straight cuts: shorter dark specks are texture

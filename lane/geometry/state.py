@@ -420,7 +420,8 @@ class RoadView:
 
         A single still has no track to learn from; its own two lines are the best VP
         evidence (segment votes are easily pulled by clutter). The frame is measured once
-        more in the re-aimed view, which is kept when both lines are found again.
+        more in the re-aimed view, which is kept when its pair is a lane too (``_is_lane``):
+        a re-aim that turns a lane into a 2 m pair was pulled by clutter.
         """
         if not self._is_lane(meas, geometry):
             return geometry, meas   # no lane: its lines say nothing about the road's direction

@@ -14,7 +14,7 @@ from ..config import ThresholdConfig
 from ..geometry.horizon import frame_blur_px
 from ..geometry.road import RoadGeometry, apply_homography, warp_to_bev
 from ..io.frames import as_frame
-from .threshold import as_mask, haze_black, percentile_u8, thin_cues
+from .threshold import as_mask, haze_black, noise_sigma, percentile_u8, thin_cues
 
 
 @functools.lru_cache(maxsize=16)
@@ -151,13 +151,15 @@ def sparse_cues_bev(
     black_ref = haze_black(percentile_u8(gray, cfg.black_ref_quantile, step=4), bright_ref, cfg=cfg)
     blur = frame_blur_px(gray)                                           # defocus / shake: thin cues are spread
     sharp = cfg.cue_sharp_blur_frac * w
+    noise = noise_sigma(gray)                                            # sensor noise: strips averaged along rows
     # blurred: a second, weaker dot test whose dots count only in rows of dots (below)
     weak_cfg = dataclasses.replace(cfg, ridge_rel_contrast=cfg.ridge_rel_contrast * cfg.dot_weak_share) \
         if blur > sharp and cfg.dot_weak_share < 1.0 else None
     weak = np.zeros_like(dots) if weak_cfg is not None else None
     for y0, y1, x0, x1, foot in bands:
         strip = gray[y0 - top:y1 - top, x0:x1]
-        kw = {"px_per_m": foot / s, "bright_ref": bright_ref, "black_ref": black_ref, "blur_px": blur, "sharp_px": sharp}
+        kw = {"px_per_m": foot / s, "bright_ref": bright_ref, "black_ref": black_ref, "blur_px": blur, "sharp_px": sharp,
+              "noise_sd": noise}
         found = list(thin_cues(strip, cfg=cfg, **kw))
         if weak is not None:
             # only where the dots are small against the blur: larger ones keep their contrast
