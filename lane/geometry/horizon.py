@@ -80,7 +80,13 @@ def haze_black_level(roi: np.ndarray, *, cfg: GeometryConfig) -> float:
         return 0.0
     k = int(cfg.vp_black_quantile * (flat.size - 1))
     black, bright = (float(v) for v in np.partition(flat, (k, flat.size - 1 - k))[[k, flat.size - 1 - k]])
-    lo, hi = cfg.vp_haze_black_ratio
+    return lifted_black(black, bright, cfg.vp_haze_black_ratio)
+
+
+def lifted_black(black: float, bright: float, ratio: tuple) -> float:
+    """``black`` where haze has lifted it against ``bright`` (their ratio past ``ratio[0]``,
+    ramped in to ``ratio[1]`` so that no frame sits on an edge), else 0."""
+    lo, hi = ratio
     ramp = min(1.0, max(0.0, (black / max(bright, 1.0) - lo) / max(hi - lo, 1e-6)))
     return ramp * black
 

@@ -261,7 +261,8 @@ class RoadView:
         the best coarse row and its neighbours (``fallback_horizon_step``). A row wins only
         when its lines are parallel within ``fallback_max_spread``, or a little less when it
         is clearly the one lane (``_parallel_enough``). Runs only on frames
-        where a fresh estimate gave no lane pair (a few measurements, a few ms each).
+        where a fresh estimate gave no pair or one that is no lane (a few measurements, a few
+        ms each).
         """
         w, h = geometry.image_size
         gcfg = self.config.geometry
@@ -269,6 +270,7 @@ class RoadView:
         # An estimated VP keeps its column (the road's direction); a default one is centred.
         vx = geometry.vanishing_point[0] if geometry.source == "auto" else 0.5 * w
         tried: dict[float, tuple[float, RoadGeometry | None, float, float]] = {}
+        pairs: dict[float, Any] = {}      # the measured pair of each row in ``tried``
 
         def spread(vy_frac: float) -> float:
             if vy_frac in tried:
@@ -291,8 +293,6 @@ class RoadView:
             tried[vy_frac] = (abs(slopes[1] - slopes[0]), g, slopes[1] - slopes[0], width_m)
             pairs[vy_frac] = meas
             return tried[vy_frac][0]
-
-        pairs: dict[float, Any] = {}
 
         def pair_width_of(g: RoadGeometry) -> float:
             return next(t[3] for t in tried.values() if t[1] is g)
@@ -377,7 +377,7 @@ class RoadView:
             s0, s1 = signed(f0)[0], signed(f1)[0]
             if not (np.isfinite(s0) and np.isfinite(s1)) or s0 * s1 > 0:
                 continue
-            f = f0 if s0 == s1 else f0 + (f1 - f0) * s0 / (s0 - s1)
+            f = _zero_between(f0, s0, f1, s1)
             spread_f, g = signed(round(f, 6))
             if g is not None and abs(spread_f) <= gcfg.fallback_max_spread:
                 return g
@@ -409,7 +409,7 @@ class RoadView:
             if not (np.isfinite(s0) and np.isfinite(s1)):
                 break
             if s0 * s1 <= 0:
-                f = f0 if s0 == s1 else f0 + (f1 - f0) * s0 / (s0 - s1)
+                f = _zero_between(f0, s0, f1, s1)
                 spread_f, g = signed(round(f, 6))
                 return g if g is not None and abs(spread_f) <= gcfg.fallback_max_spread else None
             i += -1 if abs(s0) < abs(s1) else 1
@@ -454,4 +454,11 @@ def pair_width_m(meas, geometry: RoadGeometry) -> tuple[float, float]:
     return width_px * geometry.m_per_px, (2 * ar * y + br) - (2 * al * y + bl)
 
 
+def _zero_between(f0: float, s0: float, f1: float, s1: float) -> float:
+    """The row between ``f0`` and ``f1`` where a spread ``s0`` there and ``s1`` here of
+    opposite signs crosses zero, interpolated linearly (``f0`` when both are 0)."""
+    return f0 if s0 == s1 else f0 + (f1 - f0) * s0 / (s0 - s1)
+
+
 __all__ = ["RoadView", "pair_width_m"]
+

@@ -25,6 +25,7 @@ import cv2
 import numpy as np
 
 from ..config import ThresholdConfig
+from ..geometry.horizon import lifted_black
 from ..io.yuv import colour_features, darkest_channel
 
 _STAT_STEP = 2    # frame statistics (texture, road level) from every other row and column: the same figures, 1/4 of the cost
@@ -149,9 +150,7 @@ def haze_black(black: float, bright: float, *, cfg: ThresholdConfig) -> float:
     where it is lifted against its bright end ``bright`` as haze lifts it (haze: black /
     bright 0.35-0.6), 0 on clear frames (TuSimple 0.02-0.21, CULane 0, over-exposed ~0.28),
     ramped in between so that no frame sits on an edge."""
-    lo, hi = cfg.haze_black_ratio
-    ramp = min(1.0, max(0.0, (black / max(bright, 1.0) - lo) / max(hi - lo, 1e-6)))
-    return ramp * black
+    return lifted_black(black, bright, cfg.haze_black_ratio)
 
 
 def _saturating_floor(light: np.ndarray, level: np.ndarray, floor: float, *, cfg: ThresholdConfig) -> np.ndarray | float:
