@@ -178,6 +178,9 @@ def _annotate_whole(job: Job, lease: str, *, settings, store: JobStore, files: J
                                      telemetry_csv=folder.telemetry_csv, progress=beat.update,
                                      should_cancel=beat.lost.is_set, max_duration_s=settings["MAX_DURATION_S"],
                                      **kwargs)
+        except KeyboardInterrupt:
+            folder.clear_attempt()  # a shutdown leaves no partial output (the job is queued again)
+            raise
         except Cancelled:
             log.info("job %s: stopped (deleted or taken over)", job.id)
             if store.get(job.id) is None:
