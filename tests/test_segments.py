@@ -100,9 +100,11 @@ def test_a_segment_whose_worker_died_is_retried_alone(tmp_path, long_road):
             time.sleep(0.02)
         first.send_signal(signal.SIGKILL)
         first.wait(timeout=10)
-    with running_worker(data, tmp_path / "w2.log", JOB_LEASE_S=1, **SPLIT):
+    # short enough to take the dead worker's segment soon, long enough to spare the live ones
+    with running_worker(data, tmp_path / "w2.log", JOB_LEASE_S=3, **SPLIT):
         final, _ = api.wait(job["id"])
-    assert final["status"] == "done" and final["frames_done"] == FRAMES
+    assert final["status"] == "done" and final["frames_done"] == FRAMES, \
+        f"{final['error']}\n{(tmp_path / 'w2.log').read_text()[-3000:]}"
     assert final["attempts"] == 1, "the job itself was not run again"
     attempts = [s.attempts for s in store.segments(job["id"])]
     assert attempts[0] == 1 and attempts[1] == 2 and attempts[2] >= 1

@@ -79,10 +79,12 @@ def test_job_of_a_killed_worker_is_retried_by_the_next_one(tmp_path, clips):
         # its job and scheduler processes die with it instead of running on unsupervised
         assert wait_until_gone(str(data)), "processes of the killed worker are still running"
     assert api.job(job["id"])["status"] == "running"
-    # a short lease so the next worker gives up on the dead one quickly
-    with running_worker(data, tmp_path / "w2.log", JOB_LEASE_S=1):
+    # a short lease so the next worker gives up on the dead one quickly, yet long enough that a
+    # loaded machine (the heartbeat every 0.1 s held up) never takes the live retry away too
+    with running_worker(data, tmp_path / "w2.log", JOB_LEASE_S=3):
         final, _ = api.wait(job["id"])
-    assert final["status"] == "done" and final["attempts"] == 2
+    assert (final["status"], final["attempts"]) == ("done", 2), \
+        f"{final['error']}\n{(tmp_path / 'w2.log').read_text()[-3000:]}"
     assert final["frames_done"] == final["frames_total"] == LONG_FRAMES
 
 
