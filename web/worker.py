@@ -43,6 +43,10 @@ POLL_MAX_S = 1.0
 CLEANUP_EVERY_S = 600.0
 # Queued jobs without a task in the queue (a Redis restarted empty) are looked for this often, s.
 ORPHANS_EVERY_S = 15.0
+# How long a stopping consumer waits for its interrupted job processes to hand their jobs back and
+# remove their partial files, s (huey waits 1 s; they die with the consumer). Below the app's
+# WORKER_STOP_TIMEOUT_S, so app.py never has to kill the worker meanwhile.
+JOB_STOP_WAIT_S = 12.0
 
 
 class Maintenance:
@@ -130,6 +134,18 @@ class MaintainedConsumer(Consumer):
         health_check_ts = super().loop(health_check_ts)
         self.maintenance.tick()
         return health_check_ts
+
+    def _interrupt_workers(self):
+        """Interrupt the job processes, then wait until they have cleaned up (see JOB_STOP_WAIT_S).
+
+        Aborting a run kills its encoder and joins its threads, which can take more than the
+        second huey allows; the consumer exiting sooner would SIGKILL them mid-way
+        (``die_with_parent``) and leave ``.part`` files and a job marked running.
+        """
+        super()._interrupt_workers()
+        deadline = time.monotonic() + JOB_STOP_WAIT_S
+        for _, proc in self.worker_threads:
+            proc.join(max(deadline - time.monotonic(), 0))
 
     def check_worker_health(self):
         """Replace dead job processes (huey), then hand their jobs back at once.
