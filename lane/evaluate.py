@@ -324,16 +324,7 @@ def format_report(report: dict, *, verbose: bool = False) -> str:
     """Return the human-readable table of an ``evaluate`` report."""
     lines = []
     if verbose:
-        lines.append(f"{'frame':40s} {'acc':>6s} {'fp':>5s} {'fn':>5s}   "
-                     f"{'ego acc':>7s} {'fp':>5s} {'fn':>5s} {'ms':>7s}")
-        for f in report["frames"]:
-            a, e = f["all"], f["ego"]
-            ego = (f"{e['accuracy']:7.3f} {e['fp']:5.2f} {e['fn']:5.2f}" if e
-                   else f"{'-':>7s} {'-':>5s} {'-':>5s}")
-            ms = "-" if f["run_time"] is None else f"{f['run_time']:.1f}"
-            cap = f"  capped: {a['capped']}" if a["capped"] else ""
-            lines.append(f"{f['raw_file']:40s} {a['accuracy']:6.3f} {a['fp']:5.2f} "
-                         f"{a['fn']:5.2f}   {ego} {ms:>7s}{cap}")
+        lines.extend(_frame_lines(report["frames"]))
         lines.append("")
     widths = sorted({f["image_width"] for f in report["frames"]})
     thresholds = ", ".join(f"{pixel_threshold_px(w):g} px at {w} wide" for w in widths)
@@ -349,11 +340,27 @@ def format_report(report: dict, *, verbose: bool = False) -> str:
     return "\n".join(lines)
 
 
+def _frame_lines(frames: Sequence[dict]) -> list[str]:
+    """One line per scored frame (``evaluate``'s ``frames``) under a header."""
+    lines = [f"{'frame':40s} {'acc':>6s} {'fp':>5s} {'fn':>5s}   "
+             f"{'ego acc':>7s} {'fp':>5s} {'fn':>5s} {'ms':>7s}"]
+    for f in frames:
+        a, e = f["all"], f["ego"]
+        ego = (f"{e['accuracy']:7.3f} {e['fp']:5.2f} {e['fn']:5.2f}" if e
+               else f"{'-':>7s} {'-':>5s} {'-':>5s}")
+        ms = "-" if f["run_time"] is None else f"{f['run_time']:.1f}"
+        cap = f"  capped: {a['capped']}" if a["capped"] else ""
+        lines.append(f"{f['raw_file']:40s} {a['accuracy']:6.3f} {a['fp']:5.2f} "
+                     f"{a['fn']:5.2f}   {ego} {ms:>7s}{cap}")
+    return lines
+
+
 def evaluate_conditions(truth: Truth, root: Path, conditions: Sequence[Condition], *, config: str | None = None,
                         seed: int = 0, **score_kw) -> list[dict]:
     """Run the pipeline on every labelled frame under each condition and score it.
 
-    Returns one ``{"name", "spec", "all", "ego"}`` per condition (``evaluate``'s means).
+    Returns one ``{"name", "spec", "all", "ego", "frames"}`` per condition (``evaluate``'s
+    means and per-frame scores).
     """
     specs = [spec for spec, _ in truth]
     out = []
@@ -363,14 +370,21 @@ def evaluate_conditions(truth: Truth, root: Path, conditions: Sequence[Condition
 
         records = _predict_all(specs, root, config, transform=transform)
         report = evaluate(truth, _by_file(records), root=root, **score_kw)
-        out.append({"name": cond.name, "spec": cond.spec, "all": report["all"], "ego": report["ego"]})
+        out.append({"name": cond.name, "spec": cond.spec, "all": report["all"], "ego": report["ego"],
+                    "frames": report["frames"]})
     return out
 
 
-def format_conditions(rows: Sequence[dict], *, seed: int) -> str:
-    """Return the per-condition table (ego boundaries, then all lanes' accuracy)."""
-    lines = [f"TuSimple rule per image condition (seed {seed}); ego boundaries accuracy / FP / FN, all-lanes accuracy",
-             f"{'condition':18s} {'perturbation':36s} {'ego acc':>8s} {'FP':>6s} {'FN':>6s} {'all acc':>8s}"]
+def format_conditions(rows: Sequence[dict], *, seed: int, verbose: bool = False) -> str:
+    """Return the per-condition table (ego boundaries, then all lanes' accuracy); with
+    ``verbose``, each condition's frames first, one line each (which frames a condition breaks)."""
+    lines = []
+    if verbose:
+        for r in rows:
+            title = r["name"] if r["name"] == r["spec"] else f"{r['name']} ({r['spec']})"
+            lines.extend([title, *_frame_lines(r["frames"]), ""])
+    lines += [f"TuSimple rule per image condition (seed {seed}); ego boundaries accuracy / FP / FN, all-lanes accuracy",
+              f"{'condition':18s} {'perturbation':36s} {'ego acc':>8s} {'FP':>6s} {'FN':>6s} {'all acc':>8s}"]
     for r in rows:
         e, a = r["ego"], r["all"]
         lines.append(f"{r['name'][:18]:18s} {r['spec'][:36]:36s} {_fmt(e['accuracy'])} {_fmt(e['fp'], 6)} "
@@ -393,7 +407,11 @@ def _cmd_eval(args: argparse.Namespace) -> int:
             raise ValueError("--conditions runs the pipeline: it cannot score a --pred file")
         conds = [parse_condition(s) for s in args.conditions] or list(DEFAULT_SUITE)
         rows = evaluate_conditions(truth, root, conds, config=args.config, seed=args.seed, **score_kw)
-        print(json.dumps(rows, indent=2) if args.json else format_conditions(rows, seed=args.seed))
+        if args.json:
+            print(json.dumps(rows if args.verbose else [{k: v for k, v in r.items() if k != "frames"} for r in rows],
+                             indent=2))
+        else:
+            print(format_conditions(rows, seed=args.seed, verbose=args.verbose))
         return 0
     preds = read_predictions(args.pred, specs) if args.pred else _by_file(_predict_all(specs, root, args.config))
     report = evaluate(truth, preds, root=root, **score_kw)
@@ -447,7 +465,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="do not score frames slower than 200 ms as 0")
     e.add_argument("--image-width", type=int, default=None,
                    help="score every frame as this wide (default: each frame's own width)")
-    e.add_argument("--verbose", action="store_true", help="also print one line per frame")
+    e.add_argument("--verbose", action="store_true",
+                   help="also print one line per frame (per condition with --conditions)")
     e.add_argument("--json", action="store_true", help="print the figures as JSON")
     e.set_defaults(func=_cmd_eval)
 

@@ -105,3 +105,27 @@ def test_eval_conditions_prints_one_line_per_condition(tmp_path: Path, capsys):
     assert [r["name"] for r in rows] == ["clean", "dark"] and all(r["ego"]["frames"] == 0 for r in rows)
     assert main(["eval", str(labels), "--root", str(tmp_path), "--conditions", "fog"]) == 1
     assert "unknown condition kind 'fog'" in capsys.readouterr().err
+
+
+def test_eval_conditions_verbose_prints_each_conditions_frames(tmp_path: Path, capsys):
+    """``--verbose`` with ``--conditions`` lists every labelled frame under each condition
+    (which frames a condition breaks), before the table; JSON keeps the frames only then."""
+    from tests.test_evaluate import synthetic_clip_labels, write_lines
+
+    records = synthetic_clip_labels(tmp_path)
+    labels = write_lines(tmp_path / "labels.json", [dict(r, lanes=[[-2] * len(r["h_samples"])]) for r in records])
+    args = ["eval", str(labels), "--root", str(tmp_path), "--conditions", "clean=exposure:stops=0",
+            "dark=exposure:stops=-2"]
+    assert main([*args, "--verbose"]) == 0
+    out = capsys.readouterr().out
+    head, table = out.split("TuSimple rule per image condition")
+    for name, spec in (("clean", "exposure:stops=0"), ("dark", "exposure:stops=-2")):
+        block = head.split(f"{name} ({spec})\n")[1].split("\n\n")[0].splitlines()
+        assert block[0].split()[:2] == ["frame", "acc"]
+        assert [line.split()[0] for line in block[1:]] == [r["raw_file"] for r in records]
+    assert "\nclean " in table and "\ndark " in table
+    assert main([*args, "--json"]) == 0
+    assert all("frames" not in r for r in json.loads(capsys.readouterr().out))
+    assert main([*args, "--json", "--verbose"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert [[f["raw_file"] for f in r["frames"]] for r in rows] == [[r["raw_file"] for r in records]] * 2

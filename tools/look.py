@@ -2,9 +2,12 @@
 and the bird's-eye mask with the search windows, side by side.
 
     .venv/bin/python tools/look.py OUT_DIR FILE [FILE ...] [--frames 0,50,100] [--warm 10]
+    .venv/bin/python tools/look.py OUT_DIR FILE --labels LABELS --condition "jpeg:quality=20"
 
 FILE is an image or a video; for a video the listed frames are written (each after
 ``--warm`` earlier frames through the same pipeline, so the tracker is warmed up).
+``--condition SPEC`` perturbs every frame read as ``lane eval --conditions SPEC`` does (the
+same noise for the same ``--seed``, when FILE lies under the folder of ``--labels``).
 """
 
 from __future__ import annotations
@@ -20,6 +23,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from lane.config import LaneConfig
+from lane.evaluate import earlier_frames
+from lane.evaluation.conditions import parse_condition
 from lane.geometry.road import warp_to_bev
 from lane.pipeline import LanePipeline
 
@@ -61,6 +66,23 @@ def panel(frame: np.ndarray, pipe: LanePipeline, res, gt=None) -> np.ndarray:
     return np.hstack([out, side])
 
 
+def _perturbation(spec: str | None, seed: int, root: Path | None):
+    """``(frame, path, index) -> frame`` under the condition ``spec`` (identity without one),
+    its noise keyed by the path relative to ``root`` as ``lane eval --conditions`` keys it."""
+    if not spec:
+        return lambda frame, path, index: frame
+    cond = parse_condition(spec)
+
+    def apply(frame: np.ndarray, path: Path, index: int) -> np.ndarray:
+        try:
+            key = path.resolve().relative_to(root.resolve()).as_posix() if root is not None else path.name
+        except ValueError:   # not under the labels' folder
+            key = path.name
+        return cond.apply(frame, seed=seed, key=key, index=index)
+
+    return apply
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("out")
@@ -70,7 +92,10 @@ def main(argv=None) -> int:
     ap.add_argument("--config")
     ap.add_argument("--scale", type=float, default=0.6, help="output scale")
     ap.add_argument("--labels", help="TuSimple labels: draw the ground truth, feed earlier clip frames first")
+    ap.add_argument("--condition", help="image condition SPEC applied to every frame (see `lane eval --help`)")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the condition's noise (default 0)")
     args = ap.parse_args(argv)
+    perturb = _perturbation(args.condition, args.seed, Path(args.labels).parent if args.labels else None)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     cfg = LaneConfig.from_file(args.config) if args.config else LaneConfig()
@@ -93,6 +118,7 @@ def main(argv=None) -> int:
                 ok, frame = cap.read()
                 if not ok:
                     break
+                frame = perturb(frame, p, k)
                 res = pipe.process(frame)
                 if k in wanted:
                     frames[k] = panel(frame, pipe, res)
@@ -108,12 +134,12 @@ def main(argv=None) -> int:
                 continue
             pipe = LanePipeline(cfg)
             gt = next((rec for key, rec in labels.items() if str(p).endswith(key)), None)
-            if gt is not None and p.stem.isdigit():
-                for k in range(1, int(p.stem)):
-                    prev = p.with_name(f"{k}{p.suffix}")
-                    earlier = cv2.imread(str(prev), cv2.IMREAD_COLOR) if prev.is_file() else None
-                    if earlier is not None:
-                        pipe.process(earlier)
+            earlier = earlier_frames(p) if gt is not None else []
+            for k, prev in enumerate(earlier):
+                image = cv2.imread(str(prev), cv2.IMREAD_COLOR)
+                if image is not None:
+                    pipe.process(perturb(image, prev, k))
+            frame = perturb(frame, p, len(earlier))
             res = pipe.process(frame)
             dst = out / f"{p.parent.name}_{p.stem}.png"
             cv2.imwrite(str(dst), cv2.resize(panel(frame, pipe, res, gt), None, fx=args.scale, fy=args.scale))
