@@ -204,6 +204,7 @@ class GeometryConfig:
     fallback_clear_agree_frac: float = 0.05  # ...and its lines meet within this of its horizon row (height frac)
     still_dither_phases: tuple = (1 / 3, 2 / 3)  # a fresh start's pair is measured again on grids shifted by these bev px
     dither_same_line_m: float = 0.3      # ...a phase's line further than this from the first is another line: not averaged
+    lone_line_same_m: float = 0.1        # a one-line view's line must stay within this (bottom row) through the horizon search, or give way to a better seen one (kept: 0-0.03 m; lost: 0.2 m+)
     vp_min_side_frac: float = 0.02       # depth-weighted segment length each side of the VP must reach (support units)
     vp_min_inlier_frac: float = 0.15     # share of all segment length through the VP: noise has ~none
     vp_blend: float = 0.3                # weight of a new estimate against the previous one (stable video)

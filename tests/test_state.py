@@ -252,3 +252,43 @@ def test_a_re_aimed_view_is_kept_only_when_its_pair_is_a_lane_too():
         v = RoadView(CFG, measure=lambda *a, again=again, **k: again)
         aimed, meas = v._aim_at_measured_lines(None, g, first)
         assert (aimed is g and meas is first) == kept
+
+
+def test_the_horizon_search_on_a_one_line_view_may_add_the_other_line_not_drop_the_one_seen():
+    """A one-line view (a faint night line missing) goes to the horizon search; a pair
+    found there replaces the view only when it keeps the line seen (within
+    ``lone_line_same_m`` at the bottom row) or is better seen than it (CULane 04800 under
+    JPEG 20: a 1270 px line gave way to texture pairs of 200 and 541 px)."""
+    from lane.geometry.road import build_geometry, image_from_bev_points
+    from lane.geometry.state import RoadView, _bottom_x
+    from lane.result import LaneMeasurement, LineMeasurement
+
+    for w, h in ((1640, 590), (820, 295)):                      # two resolutions: sizes are fractions
+        g = build_geometry((w, h), (0.47 * w, 0.45 * h), cfg=CFG.geometry, bottom_y=0.68 * h, source="auto")
+        high = build_geometry((w, h), (0.47 * w, 0.36 * h), cfg=CFG.geometry, bottom_y=0.68 * h, source="auto")
+        m_per_px = CFG.geometry.lane_width_m / g.lane_width_px   # metres per image px at the bottom row
+
+        def line_at(view, x_img, n):   # a straight bird's-eye line at image x ``x_img`` on the nearest row
+            y = view.bev_size[1] - 1.0
+            xb = np.linspace(-view.bev_size[0], 2 * view.bev_size[0], 2001)
+            xi = image_from_bev_points(np.column_stack([xb, np.full_like(xb, y)]), view)[:, 0]
+            return LineMeasurement(bev_fit=(0.0, 0.0, float(np.interp(x_img, xi, xb))), n_pixels=n,
+                                   y_range=(0.0, y), coverage=1.0)
+
+        seen_x = 0.3 * w
+        for seen_n, off_m, n_found, replaced in ((1270, 0.25, (200, 541), False),   # texture pair: the view stays
+                                                 (1270, 0.02, (1200, 541), True),   # the line kept, the other added
+                                                 (84, 0.25, (165, 118), True)):     # a weak lone line, better ones
+            lone = LaneMeasurement(left=line_at(g, seen_x, seen_n), right=None)
+            x_left = seen_x + off_m / m_per_px
+            pair = LaneMeasurement(left=line_at(high, x_left, n_found[0]),
+                                   right=line_at(high, x_left + CFG.geometry.lane_width_m / m_per_px, n_found[1]))
+            v = RoadView(CFG, measure=lambda *a, pair=pair, **k: pair)
+            v._geometry = g
+            v._pitch_from_lines = lambda frame, geometry: high            # the search's view
+            v._aim_at_measured_lines = lambda frame, geometry, meas: (geometry, meas)
+            got, meas = v.fresh_start(BgrFrame(np.zeros((h, w, 3), np.uint8)), g, lone)
+            assert (got is high and meas.found_both) == replaced, (w, seen_n, off_m)
+            if not replaced:
+                assert got is g and v.geometry is g and meas.right is None
+                assert _bottom_x(meas.left.bev_fit, got) == pytest.approx(seen_x, abs=0.5)

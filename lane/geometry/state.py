@@ -32,7 +32,7 @@ import numpy as np
 from ..config import LaneConfig
 from ..result import FrameStatus
 from .horizon import WidthMeasure, estimate_geometry, plausible_width, refined_width, vanishing_point_from_lines
-from .road import RoadGeometry, build_geometry
+from .road import RoadGeometry, build_geometry, image_from_bev_points
 
 Measure = Callable[..., Any]
 """``measure(frame, geometry, *, prior=None, debug=False) -> LaneMeasurement``."""
@@ -130,6 +130,8 @@ class RoadView:
         if self._aimed_by_lines:
             return geometry, meas
         if geometry.source != "config":
+            # a view that saw one line only: the searches below may add the other, not lose it
+            lone = (self._geometry, geometry, meas) if (meas.left is None) != (meas.right is None) else None
             if meas.found_both and self.config.geometry.override_lane_width_frac <= 0:
                 geometry, meas = self._scale_to_measured_pair(frame, geometry, meas)
             if not self._is_lane(meas, geometry) and self.just_estimated and geometry.source == "auto":
@@ -146,7 +148,29 @@ class RoadView:
                         self._geometry = kept
             if meas.found_both:
                 geometry, meas = self._aim_at_measured_lines(frame, geometry, meas)
+            if lone is not None and not self._keeps_line(lone[1], lone[2], geometry, meas):
+                self._geometry, geometry, meas = lone
         return geometry, self._dithered(frame, geometry, meas) if self.just_estimated else meas
+
+    def _keeps_line(self, view: RoadGeometry, seen, geometry: RoadGeometry, meas) -> bool:
+        """Whether ``meas`` (in ``geometry``) keeps the evidence of the one line ``seen``
+        measured in ``view``: a line of it within ``lone_line_same_m`` of that line at the
+        bottom row, or one with at least its pixels.
+
+        The horizon search on a one-line view looks for the row whose view makes a pair
+        parallel; where the other line is missing from the frame (a faint night line) a row
+        can pair texture with texture and drop the line that was seen (CULane 04800 under
+        JPEG 20: a 1270 px line at 497 px gave way to 200 px and 541 px ones, the first at
+        473 px, and the re-aim followed them 100 px off). A search that finds the missing
+        line keeps the one seen within a few cm (TuSimple 120 under every condition: 0-3 px
+        of 1070; 8260 blurred: 9 px, 0.03 m); one that finds two lines better seen than a
+        weak lone one (8260 under noise: 84 px) may replace it."""
+        line = seen.left if seen.left is not None else seen.right
+        x0 = _bottom_x(line.bev_fit, view)
+        found = [lm for lm in (meas.left, meas.right) if lm is not None]
+        m_per_image_px = self.config.geometry.lane_width_m / view.lane_width_px
+        return any(abs(_bottom_x(lm.bev_fit, geometry) - x0) * m_per_image_px <= self.config.geometry.lone_line_same_m
+                   or lm.n_pixels >= line.n_pixels for lm in found)
 
     def _is_lane(self, meas, geometry: RoadGeometry) -> bool:
         """Both lines measured, a plausible lane width apart and near-parallel."""
@@ -444,6 +468,13 @@ class RoadView:
             return geometry, meas   # the lane measured here is kept unless the re-aimed view has one too
         self._geometry = aimed
         return aimed, again
+
+
+def _bottom_x(fit, geometry: RoadGeometry) -> float:
+    """Image x (px) of a bird's-eye fit at the view's nearest row."""
+    y = geometry.bev_size[1] - 1.0
+    a, b, c = fit
+    return float(image_from_bev_points(np.array([[(a * y + b) * y + c, y]]), geometry)[0, 0])
 
 
 def pair_width_m(meas, geometry: RoadGeometry) -> tuple[float, float]:
