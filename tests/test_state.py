@@ -252,3 +252,36 @@ def test_a_re_aimed_view_is_kept_only_when_its_pair_is_a_lane_too():
         v = RoadView(CFG, measure=lambda *a, again=again, **k: again)
         aimed, meas = v._aim_at_measured_lines(None, g, first)
         assert (aimed is g and meas is first) == kept
+
+
+def test_a_re_aimed_view_is_kept_only_when_its_pair_is_about_as_parallel():
+    """Aimed at where two lines meet, those lines come out parallel: a pair that is a lane
+    by width but much less parallel after the re-aim (0.17 against 0.04) is other lines
+    (TuSimple 1755 at +1.5 stops: 0.006 -> 0.175, then lost by the tracker), and the first
+    view and pair stay; a re-aimed pair less parallel by no more than
+    ``aim_max_spread_gain`` (the fits' noise) is kept."""
+    from lane.geometry.road import build_geometry
+    from lane.geometry.state import RoadView, pair_width_m
+    from lane.result import LaneMeasurement, LineMeasurement
+
+    w, h = 1280, 720
+    g = build_geometry((w, h), (0.5 * w, 0.45 * h), cfg=CFG.geometry, bottom_y=h - 0.5)
+    cx, px, y = g.camera_x_px, 1.0 / g.m_per_px, g.bev_size[1] - 1.0
+
+    def pair(width_m, slope=0.0):   # spread (right minus left slope) = -2 * slope
+        def line(x, b):
+            return LineMeasurement(bev_fit=(0.0, b, x - b * y), n_pixels=500, y_range=(0.0, y), coverage=1.0)
+        return LaneMeasurement(left=line(cx - 0.5 * width_m * px, slope), right=line(cx + 0.5 * width_m * px, -slope))
+
+    first = pair(3.7, 0.02)
+    gain = CFG.geometry.aim_max_spread_gain
+    assert abs(pair_width_m(first, g)[1]) == pytest.approx(0.04)
+    cases = ((pair(4.9, 0.085), True),                   # 0.17: 0.13 less parallel, other lines
+             (pair(3.6, 0.02 + 0.5 * gain + 0.01), True),    # 0.06 + 0.02 beyond the allowed gain
+             (pair(3.6, 0.01), False),                   # more parallel than the first
+             (pair(3.6, 0.02 + 0.5 * gain - 0.005), False))  # within the gain
+    for again, kept in cases:
+        v = RoadView(CFG, measure=lambda *a, again=again, **k: again)
+        assert v._is_lane(again, g)                      # every candidate is a lane by width and spread
+        aimed, meas = v._aim_at_measured_lines(None, g, first)
+        assert (aimed is g and meas is first) == kept

@@ -415,6 +415,16 @@ class RoadView:
             i += -1 if abs(s0) < abs(s1) else 1
         return None
 
+    def _as_parallel(self, again, aimed: RoadGeometry, meas, geometry: RoadGeometry) -> bool:
+        """Whether the pair measured in the view re-aimed at ``meas``' own VP is the same
+        pair: aimed at where two lines meet, those lines come out parallel there, so the
+        new pair may be less parallel than the first by at most the fit noise
+        (``aim_max_spread_gain``). One that is much less parallel is other lines that the new
+        view made the pick (TuSimple at +1.5 stops: 1755 0.006 -> 0.175, 14900 0.002 ->
+        0.097, both then wrong; CULane 04800 under JPEG 20 0.016 -> 0.045, right)."""
+        gain = abs(pair_width_m(again, aimed)[1]) - abs(pair_width_m(meas, geometry)[1])
+        return gain <= self.config.geometry.aim_max_spread_gain
+
     def _aim_at_measured_lines(self, frame, geometry: RoadGeometry, meas):
         """On a fresh start, re-aim the view at the VP of the two lines just measured.
 
@@ -440,7 +450,7 @@ class RoadView:
         except ValueError:
             return geometry, meas
         again = self._measure(frame, aimed, prior=None, debug=self.config.search.debug)
-        if not self._is_lane(again, aimed):
+        if not self._is_lane(again, aimed) or not self._as_parallel(again, aimed, meas, geometry):
             return geometry, meas   # the lane measured here is kept unless the re-aimed view has one too
         self._geometry = aimed
         return aimed, again
