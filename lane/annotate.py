@@ -14,6 +14,7 @@ This module is the job function the web worker calls; it knows nothing about HTT
 
 from __future__ import annotations
 
+import contextlib
 import os
 import time
 from collections.abc import Callable
@@ -37,6 +38,10 @@ from .render.text import NumberHold, hud_text
 CALLBACK_INTERVAL_S = 0.2
 # Decoded fewer than this share of the expected frames: say the file looks truncated.
 TRUNCATED_SHARE = 0.97
+# OpenCV threads while a video runs: the decoder, the pipeline and the encoder already keep
+# the cores busy, and OpenCV's pool splitting the pipeline's small per-frame operations only
+# adds wake-ups and spinning (~0.3 ms of CPU a 720p frame); the results are the same.
+VIDEO_OPENCV_THREADS = 1
 
 __all__ = ["Cancelled", "VideoError", "EncoderError", "FrameSpan", "annotate_video", "annotate_clip", "annotate_image",
            "describe_camera"]
@@ -192,7 +197,8 @@ def _transcode(src: Path, dst: Path, info: VideoInfo, pipeline, *, preset: str, 
                              audio_copy=info.audio_codec == "aac", max_duration_s=max_duration_s,
                              on_written=reader.release, sar=info.sar)
         telemetry = TelemetryRecorder(fps=info.fps, json_path=telemetry_json, csv_path=telemetry_csv)
-        done = _annotate_frames(reader, pipeline, writer, telemetry, fps=info.fps, span=span, **frame_kw)
+        with _opencv_threads(VIDEO_OPENCV_THREADS):
+            done = _annotate_frames(reader, pipeline, writer, telemetry, fps=info.fps, span=span, **frame_kw)
         warnings = list(reader.warnings)
         if done == 0:
             raise VideoError(f"no frame of {src.name} could be decoded")
@@ -204,6 +210,19 @@ def _transcode(src: Path, dst: Path, info: VideoInfo, pipeline, *, preset: str, 
         raise
     reader.close()
     return done, telemetry, warnings
+
+
+@contextlib.contextmanager
+def _opencv_threads(n: int):
+    """Run the block with OpenCV's pool at ``n`` threads, then restore it (process-wide)."""
+    import cv2
+
+    before = cv2.getNumThreads()
+    cv2.setNumThreads(n)
+    try:
+        yield
+    finally:
+        cv2.setNumThreads(before)
 
 
 def _annotate_frames(reader, pipeline, writer, telemetry, *, hud_cfg, fps: float, total: int | None,

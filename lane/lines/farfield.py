@@ -71,11 +71,11 @@ def _window_halves(geometry: RoadGeometry, x_tan: np.ndarray, bev_y: np.ndarray,
 def _predict(last: list[list[tuple[float, float]]], z: np.ndarray) -> np.ndarray:
     """Deviation (lines, rows) expected at distances ``z``: the last two paint centres of each
     line extrapolated (one: held; none: the tangent)."""
-    base = np.array([[p[-1][1] if p else 0.0] for p in last])
-    slope = np.array([[(p[-1][1] - p[-2][1]) / max(p[-1][0] - p[-2][0], 1e-3) if len(p) >= 2 else 0.0]
-                      for p in last])
-    z_last = np.array([[p[-1][0] if p else 0.0] for p in last])
-    return base + slope * (z[None, :] - z_last)
+    # one (lines, 3) array of (base, slope, z_last): a single conversion a block
+    par = np.array([(p[-1][1] if p else 0.0,
+                     (p[-1][1] - p[-2][1]) / max(p[-1][0] - p[-2][0], 1e-3) if len(p) >= 2 else 0.0,
+                     p[-1][0] if p else 0.0) for p in last])
+    return par[:, :1] + par[:, 1:2] * (z[None, :] - par[:, 2:])
 
 
 _TAPS = np.arange(-1, 2)
@@ -120,19 +120,21 @@ def _follow(plane, geometry: RoadGeometry, fits: list[Fit], ys, dist, bev_y, *, 
     x_tan = np.array([[c] for _a, _b, c in fits]) + np.array([[b] for _a, b, _c in fits]) * bev_y[None, :]
     du_dx, half = _window_halves(geometry, x_tan, bev_y[None, :], cfg)
     m_per_u = s / np.maximum(du_dx, 1e-6)                 # metres across per image px
-    rows = np.clip(ys.astype(np.intp), 0, plane.shape[0] - 1)
+    rows = np.minimum(np.maximum(ys.astype(np.intp), 0), plane.shape[0] - 1)
     # u = (h00 x + h01 y + h02) / (h20 x + h21 y + h22): the parts fixed by the row, once
     num_y, den_y = hm[0, 1] * bev_y + hm[0, 2], hm[2, 1] * bev_y + hm[2, 2]
     h00, h20 = float(hm[0, 0]), float(hm[2, 0])
     last: list[list[tuple[float, float]]] = [[] for _ in fits]     # the last two paint centres a line
     oks, devs = [], []
-    for start in range(0, len(ys), _BLOCK_ROWS):
+    starts = range(0, len(ys), _BLOCK_ROWS)
+    # one scale per block (its rows are close): the widest window of its rows, all blocks at once
+    widths = (2 * np.maximum.reduceat(half.max(axis=0), starts) + 1).tolist() if len(ys) else []
+    for start, width in zip(starts, widths):
         sl = slice(start, start + _BLOCK_ROWS)
         z = dist[sl]
         e_pred = _predict(last, z)
         xb = x_tan[:, sl] + e_pred / s
         u = (h00 * xb + num_y[sl]) / (h20 * xb + den_y[sl])
-        width = 2 * int(half[:, sl].max()) + 1      # one scale per block: its rows are close
         ok, uc = _block_centres(plane, rows[sl], u, width, cfg.min_contrast)
         e = e_pred + (uc - u) * m_per_u[:, sl]
         oks.append(ok)

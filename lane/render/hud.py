@@ -50,7 +50,9 @@ class _Scale:
     line_px: int       # row pitch of body text, px
 
 
+@functools.lru_cache(maxsize=16)
 def _scale(width: int, height: int, min_text_scale: float = 0.5) -> _Scale:
+    """The HUD's sizes for a frame size (cached: a video asks the same every frame)."""
     # the smaller of the two ratios so a portrait or 4:3 frame keeps the panel inside
     s = min(width / 1280.0, height / 720.0)
     # below ~0.5 Hershey glyphs stop being legible: keep a floor (the panel grows relatively)
@@ -79,11 +81,12 @@ def _fill_lane(frame, poly: np.ndarray, colour, alpha: float) -> None:
     """
     grey = (ROAD_GREY,) * 3
     masks: dict[int, tuple] = {}     # U and V share theirs
+    (lo_x, lo_y), (hi_x, hi_y) = poly.min(axis=0).tolist(), poly.max(axis=0).tolist()
     for plane, shift, ch in frame.planes:
         if shift not in masks:
             h, w = plane.shape[:2]
-            x0, y0 = np.maximum(poly.min(axis=0) >> shift, 0)
-            x1, y1 = np.minimum((poly.max(axis=0) >> shift) + 1, (w, h))
+            x0, y0 = max(lo_x >> shift, 0), max(lo_y >> shift, 0)
+            x1, y1 = min((hi_x >> shift) + 1, w), min((hi_y >> shift) + 1, h)
             if x1 <= x0 or y1 <= y0:
                 return
             mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
@@ -307,8 +310,10 @@ def _draw_panel(frame, text: HudText, sc: _Scale, keep: float = 0.35) -> None:
         cv2.add(roi, ink, dst=roi)
 
 
+@functools.lru_cache(maxsize=16)
 def _inset_box(size: tuple[int, int], mask_shape: tuple[int, int], sc: _Scale, frac: float, even: bool):
-    """The inset's (x0, y0, width, height) at the top-right, or None without room."""
+    """The inset's (x0, y0, width, height) at the top-right, or None without room (cached:
+    fixed by the frame and view sizes, and its scalar numpy maths costs ~0.05 ms a frame)."""
     w, h = size
     mh, mw = mask_shape
     # A schematic, not a measurement: a bird's-eye view is usually tall and narrow, so it

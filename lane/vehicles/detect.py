@@ -26,6 +26,7 @@ Distances are road distances from the camera along the road (as ``bev_y_at_dista
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -144,8 +145,19 @@ def road_strip(frame, geometry: RoadGeometry, fits, *, cfg: VehicleConfig):
     strip = cv2.remap(plane, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     if isinstance(frame, I420Frame):
         strip = gray_from_luma(strip)
-    sample_m = float(np.median(width)) * geometry.m_per_px / n
+    sample_m = _median(width) * geometry.m_per_px / n
     return strip.astype(np.float32), ys, dist, map_x, sample_m
+
+
+def _median(values: np.ndarray) -> float:
+    """``np.median`` of a non-empty 1-D array, the same value at a fraction of its cost on
+    the few values a frame has here (np.median's generic dispatch is ~20 us a call)."""
+    n = len(values)
+    half = n // 2
+    if n % 2:
+        return float(np.partition(values, half)[half])
+    part = np.partition(values, (half - 1, half))
+    return float((part[half - 1] + part[half]) / 2)
 
 
 def _window_means(m: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -272,7 +284,7 @@ def _check(strip, i, j, ys, dist, map_x, sample_m, px_per_m, nb, road_level, rat
     # dark: below half-way between the band's own level (its core) and the road, and at
     # most the day's fixed share of the road (at night the road beside the band falls off
     # with our headlights' reach: a fixed share of the nearer road would take it in)
-    core = float(np.median(row[j * n + n // 2 - 2:j * n + n // 2 + 2]))
+    core = _median(row[j * n + n // 2 - 2:j * n + n // 2 + 2])
     dark = row < min(0.5 * (1.0 + cfg.dark_ratio) * road_level, 0.5 * (core + road_level))
     seed = j * n + n // 2
     if not dark[seed]:
@@ -293,7 +305,7 @@ def _check(strip, i, j, ys, dist, map_x, sample_m, px_per_m, nb, road_level, rat
     # Sub-row edge: the dark share of the contact row's px (its upper part) moves the edge.
     contact = float(strip[i, lo:hi + 1].mean())
     level = float(strip[i - nb + 1:i, lo:hi + 1].mean()) if nb > 1 else contact
-    frac = float(np.clip((road_level - contact) / max(road_level - level, 1.0), 0.0, 1.0)) if nb > 1 else 0.5
+    frac = _unit((road_level - contact) / max(road_level - level, 1.0)) if nb > 1 else 0.5
     y1 = float(ys[i]) - 0.5 + frac
     distance = float(np.interp(y1, ys, dist))
     xl = float(map_x[i, lo]) - 0.5 * (map_x[i, 1] - map_x[i, 0])
@@ -312,13 +324,18 @@ def _check(strip, i, j, ys, dist, map_x, sample_m, px_per_m, nb, road_level, rat
         xl, xr = sl, sr        # the body's sides: without its cast shadow beside it
     k = (np.arange(map_x.shape[1]) + 0.5) / n - 1.5
     centre_k = float(np.interp(0.5 * (xl + xr), map_x[i], k))     # lane widths from the ego centre
-    lane = LANES[int(np.clip(np.floor(centre_k + 1.5), 0, 2))]
-    darkness = float(np.clip((cfg.dark_ratio - ratio) / cfg.dark_ratio + 0.5, 0.0, 1.0))
-    score = float(np.clip(0.4 * darkness + 0.3 * min(fl, fr) + 0.3 * sym, 0.0, 1.0))
+    lane = LANES[min(max(math.floor(centre_k + 1.5), 0), 2)]
+    darkness = _unit((cfg.dark_ratio - ratio) / cfg.dark_ratio + 0.5)
+    score = _unit(0.4 * darkness + 0.3 * min(fl, fr) + 0.3 * sym)
     return VehicleCandidate(
         lane=lane, distance_m=distance, lateral_m=float(centre_k * n * sample_m),
         width_m=float((xr - xl) / px_per_m), box=(xl, min(top_l, top_r), xr, y1), score=score,
     )
+
+
+def _unit(x: float) -> float:
+    """``x`` clipped to 0..1 (a scalar: np.clip costs ~5 us a call)."""
+    return float(min(max(x, 0.0), 1.0))
 
 
 def _dedupe(found: list[VehicleCandidate]) -> tuple[VehicleCandidate, ...]:
