@@ -96,6 +96,15 @@ def _rows(geometry: RoadGeometry, near_m: float, far_m: float):
     return ys, dist, bev[:, 1].copy()
 
 
+@functools.lru_cache(maxsize=16)
+def _row_map(geometry: RoadGeometry, near_m: float, far_m: float, cols: int) -> np.ndarray:
+    """The strip's remap rows: each searched image row repeated ``cols`` times (float32)."""
+    ys = _rows(geometry, near_m, far_m)[0]
+    out = np.repeat(ys[:, None], cols, axis=1).astype(np.float32)
+    out.setflags(write=False)
+    return out
+
+
 def _to_image(pts: np.ndarray, geometry: RoadGeometry) -> np.ndarray:
     ph = np.column_stack([pts, np.ones(len(pts))]) @ geometry.image_from_bev.T
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -113,7 +122,7 @@ def _lane_frame(geometry: RoadGeometry, bev_y: np.ndarray, fits: tuple[Fit | Non
         far = bev_y < 0   # beyond the view nothing was measured: along the tangent (as line_image_xy)
         x[far] = c + b * bev_y[far]
         xs.append(x)
-    width = np.clip(xs[1] - xs[0], 2.5 / s, 5.0 / s)
+    width = np.minimum(np.maximum(xs[1] - xs[0], 2.5 / s), 5.0 / s)   # np.clip's dispatch costs more
     return 0.5 * (xs[0] + xs[1]), width
 
 
@@ -136,11 +145,11 @@ def road_strip(frame, geometry: RoadGeometry, fits, *, cfg: VehicleConfig):
     k = (np.arange(3 * n, dtype=np.float64) + 0.5) / n - 1.5      # lane widths from the ego centre
     centre, width = _lane_frame(geometry, bev_y, fits, cfg.default_lane_width_m)
     bx = centre[:, None] + k[None, :] * width[:, None]
-    by = np.broadcast_to(bev_y[:, None], bx.shape)
+    by = bev_y[:, None]      # the row's terms once a row, added in the same order
     hm = geometry.image_from_bev
     den = hm[2, 0] * bx + hm[2, 1] * by + hm[2, 2]
     map_x = ((hm[0, 0] * bx + hm[0, 1] * by + hm[0, 2]) / den).astype(np.float32)
-    map_y = np.broadcast_to(ys[:, None], bx.shape).astype(np.float32)
+    map_y = _row_map(geometry, cfg.min_distance_m, cfg.max_distance_m, 3 * n)
     plane = gray_plane(frame)
     strip = cv2.remap(plane, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     if isinstance(frame, I420Frame):
@@ -160,9 +169,15 @@ def _median(values: np.ndarray) -> float:
     return float((part[half - 1] + part[half]) / 2)
 
 
-def _window_means(m: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """Mean of rows lo[i]..hi[i]-1 of m (R, L) for each i (empty windows give NaN)."""
-    c = np.vstack([np.zeros((1, m.shape[1])), np.cumsum(m, axis=0)])
+def _prefix(m: np.ndarray) -> np.ndarray:
+    """Running sums of the rows of m (R, L), float64, with a zero row first."""
+    c = np.zeros((m.shape[0] + 1, m.shape[1]))
+    c[1:] = np.cumsum(m, axis=0)
+    return c
+
+
+def _window_means(c: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Mean of rows lo[i]..hi[i]-1 for each i, from their ``_prefix`` c (empty windows give NaN)."""
     n = (hi - lo).astype(np.float64)[:, None]
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(n > 0, (c[hi] - c[lo]) / n, np.nan)
@@ -237,17 +252,21 @@ def _bands(strip, ys, dist, map_x, sample_m, cfg: VehicleConfig):
     """Per row and lane: px per metre, band rows, road level, band/road ratio, contact flags."""
     n = max(2, cfg.samples_per_lane)
     core = max(1, round(cfg.core_half_width_m / max(sample_m, 1e-6)))
-    cols = [slice(j * n + n // 2 - core, j * n + n // 2 + core) for j in range(3)]
-    m = np.column_stack([strip[:, c].mean(axis=1) for c in cols])     # (R, 3)
+    if core <= n // 2:   # each lane's core within its own samples: one reduction for the three
+        m = strip.reshape(len(strip), 3, n)[:, :, n // 2 - core:n // 2 + core].mean(axis=2)     # (R, 3)
+    else:
+        cols = [slice(j * n + n // 2 - core, j * n + n // 2 + core) for j in range(3)]
+        m = np.column_stack([strip[:, c].mean(axis=1) for c in cols])
     r = len(ys)
     idx = np.arange(r)
     # Image px per metre at each row (lateral; the car's rear face is as far, so vertical too).
     px_per_m = np.abs(map_x[:, -1] - map_x[:, 0]) / (3 * n * sample_m)
     band_rows = np.maximum(1, np.round(cfg.band_height_m * px_per_m)).astype(int)
-    band = _window_means(m, np.maximum(0, idx - band_rows + 1), idx + 1)
+    sums = _prefix(m)
+    band = _window_means(sums, np.maximum(0, idx - band_rows + 1), idx + 1)
     near_lo = np.searchsorted(-dist, -(dist - cfg.road_window_m[0]))   # rows are far->near: dist falls
     near_hi = np.searchsorted(-dist, -(dist - cfg.road_window_m[1]))
-    road = _window_means(m, np.minimum(near_lo, r), np.minimum(np.maximum(near_hi, near_lo + 2), r))
+    road = _window_means(sums, np.minimum(near_lo, r), np.minimum(np.maximum(near_hi, near_lo + 2), r))
     with np.errstate(invalid="ignore", divide="ignore"):
         ratio = band / np.maximum(road, 1.0)
         below = np.vstack([m[1:], m[-1:]]) / np.maximum(road, 1.0)

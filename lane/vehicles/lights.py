@@ -65,10 +65,21 @@ _GRAY_LUT = np.clip(np.round((np.arange(256) - 16) * 255.0 / 219.0), 0, 255).ast
 def scene_gray(frame) -> float:
     """Median gray of the frame on a coarse grid (every 16th px): ~10-30 at night, 55+ by day."""
     if isinstance(frame, I420Frame):
-        return float(np.median(cv2.LUT(np.ascontiguousarray(frame.y[::16, ::16]), _GRAY_LUT)))
+        return _median_u8(cv2.LUT(np.ascontiguousarray(frame.y[::16, ::16]), _GRAY_LUT))
     data = frame.data if isinstance(frame, BgrFrame) else frame
     sub = np.ascontiguousarray(data[::16, ::16])
-    return float(np.median(cv2.cvtColor(sub, cv2.COLOR_BGR2GRAY) if sub.ndim == 3 else sub))
+    return _median_u8(cv2.cvtColor(sub, cv2.COLOR_BGR2GRAY) if sub.ndim == 3 else sub)
+
+
+def _median_u8(values: np.ndarray) -> float:
+    """``np.median`` of a non-empty uint8 array (any shape), the same value: a partition and
+    the mean of the two middle values in float64 (np.median's dispatch costs ~4x more)."""
+    flat = values.reshape(-1)
+    half = len(flat) // 2
+    if len(flat) % 2:
+        return float(np.partition(flat, half)[half])
+    part = np.partition(flat, (half - 1, half))
+    return (float(part[half - 1]) + float(part[half])) / 2
 
 
 def red_blobs(frame, roi: tuple[int, int, int, int], *, cfg: VehicleConfig) -> list[Blob]:
