@@ -26,6 +26,7 @@ Distances are road distances from the camera along the road (as ``bev_y_at_dista
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -95,6 +96,15 @@ def _rows(geometry: RoadGeometry, near_m: float, far_m: float):
     return ys, dist, bev[:, 1].copy()
 
 
+@functools.lru_cache(maxsize=16)
+def _row_map(geometry: RoadGeometry, near_m: float, far_m: float, cols: int) -> np.ndarray:
+    """The strip's remap rows: each searched image row repeated ``cols`` times (float32)."""
+    ys = _rows(geometry, near_m, far_m)[0]
+    out = np.repeat(ys[:, None], cols, axis=1).astype(np.float32)
+    out.setflags(write=False)
+    return out
+
+
 def _to_image(pts: np.ndarray, geometry: RoadGeometry) -> np.ndarray:
     ph = np.column_stack([pts, np.ones(len(pts))]) @ geometry.image_from_bev.T
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -112,7 +122,7 @@ def _lane_frame(geometry: RoadGeometry, bev_y: np.ndarray, fits: tuple[Fit | Non
         far = bev_y < 0   # beyond the view nothing was measured: along the tangent (as line_image_xy)
         x[far] = c + b * bev_y[far]
         xs.append(x)
-    width = np.clip(xs[1] - xs[0], 2.5 / s, 5.0 / s)
+    width = np.minimum(np.maximum(xs[1] - xs[0], 2.5 / s), 5.0 / s)   # np.clip's dispatch costs more
     return 0.5 * (xs[0] + xs[1]), width
 
 
@@ -135,22 +145,39 @@ def road_strip(frame, geometry: RoadGeometry, fits, *, cfg: VehicleConfig):
     k = (np.arange(3 * n, dtype=np.float64) + 0.5) / n - 1.5      # lane widths from the ego centre
     centre, width = _lane_frame(geometry, bev_y, fits, cfg.default_lane_width_m)
     bx = centre[:, None] + k[None, :] * width[:, None]
-    by = np.broadcast_to(bev_y[:, None], bx.shape)
+    by = bev_y[:, None]      # the row's terms once a row, added in the same order
     hm = geometry.image_from_bev
     den = hm[2, 0] * bx + hm[2, 1] * by + hm[2, 2]
     map_x = ((hm[0, 0] * bx + hm[0, 1] * by + hm[0, 2]) / den).astype(np.float32)
-    map_y = np.broadcast_to(ys[:, None], bx.shape).astype(np.float32)
+    map_y = _row_map(geometry, cfg.min_distance_m, cfg.max_distance_m, 3 * n)
     plane = gray_plane(frame)
     strip = cv2.remap(plane, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     if isinstance(frame, I420Frame):
         strip = gray_from_luma(strip)
-    sample_m = float(np.median(width)) * geometry.m_per_px / n
+    sample_m = _median(width) * geometry.m_per_px / n
     return strip.astype(np.float32), ys, dist, map_x, sample_m
 
 
-def _window_means(m: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """Mean of rows lo[i]..hi[i]-1 of m (R, L) for each i (empty windows give NaN)."""
-    c = np.vstack([np.zeros((1, m.shape[1])), np.cumsum(m, axis=0)])
+def _median(values: np.ndarray) -> float:
+    """``np.median`` of a non-empty 1-D array, the same value at a fraction of its cost on
+    the few values a frame has here (np.median's generic dispatch is ~20 us a call)."""
+    n = len(values)
+    half = n // 2
+    if n % 2:
+        return float(np.partition(values, half)[half])
+    part = np.partition(values, (half - 1, half))
+    return float((part[half - 1] + part[half]) / 2)
+
+
+def _prefix(m: np.ndarray) -> np.ndarray:
+    """Running sums of the rows of m (R, L), float64, with a zero row first."""
+    c = np.zeros((m.shape[0] + 1, m.shape[1]))
+    c[1:] = np.cumsum(m, axis=0)
+    return c
+
+
+def _window_means(c: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Mean of rows lo[i]..hi[i]-1 for each i, from their ``_prefix`` c (empty windows give NaN)."""
     n = (hi - lo).astype(np.float64)[:, None]
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(n > 0, (c[hi] - c[lo]) / n, np.nan)
@@ -225,17 +252,21 @@ def _bands(strip, ys, dist, map_x, sample_m, cfg: VehicleConfig):
     """Per row and lane: px per metre, band rows, road level, band/road ratio, contact flags."""
     n = max(2, cfg.samples_per_lane)
     core = max(1, round(cfg.core_half_width_m / max(sample_m, 1e-6)))
-    cols = [slice(j * n + n // 2 - core, j * n + n // 2 + core) for j in range(3)]
-    m = np.column_stack([strip[:, c].mean(axis=1) for c in cols])     # (R, 3)
+    if core <= n // 2:   # each lane's core within its own samples: one reduction for the three
+        m = strip.reshape(len(strip), 3, n)[:, :, n // 2 - core:n // 2 + core].mean(axis=2)     # (R, 3)
+    else:
+        cols = [slice(j * n + n // 2 - core, j * n + n // 2 + core) for j in range(3)]
+        m = np.column_stack([strip[:, c].mean(axis=1) for c in cols])
     r = len(ys)
     idx = np.arange(r)
     # Image px per metre at each row (lateral; the car's rear face is as far, so vertical too).
     px_per_m = np.abs(map_x[:, -1] - map_x[:, 0]) / (3 * n * sample_m)
     band_rows = np.maximum(1, np.round(cfg.band_height_m * px_per_m)).astype(int)
-    band = _window_means(m, np.maximum(0, idx - band_rows + 1), idx + 1)
+    sums = _prefix(m)
+    band = _window_means(sums, np.maximum(0, idx - band_rows + 1), idx + 1)
     near_lo = np.searchsorted(-dist, -(dist - cfg.road_window_m[0]))   # rows are far->near: dist falls
     near_hi = np.searchsorted(-dist, -(dist - cfg.road_window_m[1]))
-    road = _window_means(m, np.minimum(near_lo, r), np.minimum(np.maximum(near_hi, near_lo + 2), r))
+    road = _window_means(sums, np.minimum(near_lo, r), np.minimum(np.maximum(near_hi, near_lo + 2), r))
     with np.errstate(invalid="ignore", divide="ignore"):
         ratio = band / np.maximum(road, 1.0)
         below = np.vstack([m[1:], m[-1:]]) / np.maximum(road, 1.0)
@@ -272,7 +303,7 @@ def _check(strip, i, j, ys, dist, map_x, sample_m, px_per_m, nb, road_level, rat
     # dark: below half-way between the band's own level (its core) and the road, and at
     # most the day's fixed share of the road (at night the road beside the band falls off
     # with our headlights' reach: a fixed share of the nearer road would take it in)
-    core = float(np.median(row[j * n + n // 2 - 2:j * n + n // 2 + 2]))
+    core = _median(row[j * n + n // 2 - 2:j * n + n // 2 + 2])
     dark = row < min(0.5 * (1.0 + cfg.dark_ratio) * road_level, 0.5 * (core + road_level))
     seed = j * n + n // 2
     if not dark[seed]:
@@ -293,7 +324,7 @@ def _check(strip, i, j, ys, dist, map_x, sample_m, px_per_m, nb, road_level, rat
     # Sub-row edge: the dark share of the contact row's px (its upper part) moves the edge.
     contact = float(strip[i, lo:hi + 1].mean())
     level = float(strip[i - nb + 1:i, lo:hi + 1].mean()) if nb > 1 else contact
-    frac = float(np.clip((road_level - contact) / max(road_level - level, 1.0), 0.0, 1.0)) if nb > 1 else 0.5
+    frac = _unit((road_level - contact) / max(road_level - level, 1.0)) if nb > 1 else 0.5
     y1 = float(ys[i]) - 0.5 + frac
     distance = float(np.interp(y1, ys, dist))
     xl = float(map_x[i, lo]) - 0.5 * (map_x[i, 1] - map_x[i, 0])
@@ -312,13 +343,18 @@ def _check(strip, i, j, ys, dist, map_x, sample_m, px_per_m, nb, road_level, rat
         xl, xr = sl, sr        # the body's sides: without its cast shadow beside it
     k = (np.arange(map_x.shape[1]) + 0.5) / n - 1.5
     centre_k = float(np.interp(0.5 * (xl + xr), map_x[i], k))     # lane widths from the ego centre
-    lane = LANES[int(np.clip(np.floor(centre_k + 1.5), 0, 2))]
-    darkness = float(np.clip((cfg.dark_ratio - ratio) / cfg.dark_ratio + 0.5, 0.0, 1.0))
-    score = float(np.clip(0.4 * darkness + 0.3 * min(fl, fr) + 0.3 * sym, 0.0, 1.0))
+    lane = LANES[min(max(math.floor(centre_k + 1.5), 0), 2)]
+    darkness = _unit((cfg.dark_ratio - ratio) / cfg.dark_ratio + 0.5)
+    score = _unit(0.4 * darkness + 0.3 * min(fl, fr) + 0.3 * sym)
     return VehicleCandidate(
         lane=lane, distance_m=distance, lateral_m=float(centre_k * n * sample_m),
         width_m=float((xr - xl) / px_per_m), box=(xl, min(top_l, top_r), xr, y1), score=score,
     )
+
+
+def _unit(x: float) -> float:
+    """``x`` clipped to 0..1 (a scalar: np.clip costs ~5 us a call)."""
+    return float(min(max(x, 0.0), 1.0))
 
 
 def _dedupe(found: list[VehicleCandidate]) -> tuple[VehicleCandidate, ...]:
