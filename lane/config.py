@@ -131,6 +131,8 @@ class ThresholdConfig:
     ridge_noise_factor: float = 4.0      # ...and this many times the road's texture (95th pct contrast; 12-20 in daylight)
     noise_quantile: float = 0.95         # the texture statistic: paint lights < 6 % of road px, so this is road
     ridge_rel_contrast: float = 0.12     # ...and this fraction of the local road level (bright concrete)
+    night_rel_contrast: float = 0.06     # ...at night (no sun: no sunlit gaps between shadows): worn paint at 8-10 % of the lit road
+    night_scene_ratio: tuple = (0.35, 0.55)  # night: frame median over the near road, both from black, below this (CULane night <= 0.28 in every condition, day >= 0.67), ramped
     ridge_headroom: float = 0.5          # ...capped at this share of 255 - level: saturated paint on bright road
     ridge_clip_level: int = 250          # ...and that cap only on pixels this bright (the paint itself clipped)
     yellow_min_b: float = 14.0           # yellowness (R+G)/2-B above both sides: yellow paint on concrete
@@ -187,6 +189,7 @@ class GeometryConfig:
     vp_black_quantile: float = 0.005     # no VP on a hazed frame: Canny thresholds counted from the road region's black level (this quantile)...
     vp_haze_black_ratio: tuple = (0.25, 0.35)  # ...once haze lifts it to this share of the bright end (clear <= 0.21), ramped
     vp_haze_margin: float = 1.25         # ...and that VP kept only if thresholds this much higher find it too (no knife edge)
+    vp_hood_margin: float = 1.25         # no VP, a hood: support counted above the hood must clear the need by this, and thresholds this much higher find the VP too
     vp_retry_edge_scale: float = 0.66    # no VP found: retry once with Canny thresholds scaled by this
     vp_sharp_blur_frac: float = 0.0027   # edge blur (sigma / width) of sharp footage: blurrier frames get lower Canny thresholds
     vp_min_angle_deg: float = 15.0       # flatter segments (horizon, car edges) are not road lines

@@ -85,3 +85,28 @@ def test_a_hazed_noise_frame_gives_no_vanishing_point():
     noise = np.clip(rng.normal(110, 25, (540, 960, 3)), 0, 255).astype(np.uint8)
     hazed = parse_condition("haze:amount=0.6").apply(noise, key="noise")
     assert estimate_geometry(hazed, cfg=CFG).source == "default"
+
+
+def test_lines_seen_only_above_a_deep_hood_count_against_the_road_they_can_fill():
+    # Work-size frame (640x230, CULane's aspect) with a hood from row 158 and a VP at (300, 100):
+    # one segment each side, 80 px long, ending just above the hood (rows 115-155). Counted
+    # against the frame's depth below the VP (130 rows) they hold about 0.3 of their length: a
+    # support of 37, under the 49 a VP needs; against the road's (58 rows down to the hood) 0.6.
+    from lane.geometry.horizon import _vote_vanishing_point, support_unit_px
+
+    need = CFG.vp_min_support_frac * support_unit_px((640, 230), cfg=CFG)
+    vp, rows = np.array([300.0, 100.0]), (115.0, 155.0)
+    seg = []
+    for side in (-1.0, 1.0):
+        ends = [vp + (y - vp[1]) * np.array([side * 69.0 / 40.0, 1.0]) for y in rows]
+        seg.append([*ends[0], *ends[1]])
+    seg = np.asarray(seg)
+    _, frame_support = _vote_vanishing_point(seg, (640, 230), cfg=CFG)
+    assert frame_support < 0.8 * need
+    found, road_support = _vote_vanishing_point(seg, (640, 230), cfg=CFG, bottom_y=158.0)
+    assert road_support > 1.3 * need
+    assert math.hypot(found[0] - vp[0], found[1] - vp[1]) < 1.0
+    # the need stays: half the length (rows 115-135) is too little, hood or not
+    half = seg.copy()
+    half[:, 2:] = 0.5 * (seg[:, :2] + seg[:, 2:])
+    assert _vote_vanishing_point(half, (640, 230), cfg=CFG, bottom_y=158.0)[1] < 0.7 * need

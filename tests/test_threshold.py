@@ -234,3 +234,42 @@ def test_noisy_dots_found_when_the_noise_is_known():
     assert np.count_nonzero(told) - np.count_nonzero(told[:, on]) <= 0.05 * np.count_nonzero(told[:, on])
     clean, _ = thin_cues(road, cfg=CFG, px_per_m=90.0, noise_sd=noise_sigma(road))
     assert np.array_equal(clean, thin_cues(road, cfg=CFG, px_per_m=90.0)[0])   # a clean strip is left alone
+
+
+# --- night: the relative margin follows the light (issue 10, CULane 00810) ---------------------
+
+
+def _gray_mask(img: np.ndarray, night: float) -> np.ndarray:
+    from lane.markings.threshold import marking_mask, night_config
+
+    light = img[..., 0].copy()
+    return marking_mask(light, np.zeros_like(light), cfg=night_config(CFG, night), m_per_px=M_PER_PX)
+
+
+def test_at_night_worn_paint_below_the_daylight_margin_is_found_and_texture_is_not():
+    # A lit road at 150 with worn paint +13 (8.7 %: under the daylight 12 % = 18 levels, over
+    # the night 6 % = 9 and over 4x the texture of a road of sd 1.0, about 2 levels).
+    worn = _with_line(150, 13, noise=1.0)
+    assert _found(_gray_mask(worn, night=0.0)) < 0.1
+    at_night = _gray_mask(worn, night=1.0)
+    assert _found(at_night) > 0.9
+    assert (at_night[:, :40] > 0).mean() < 0.01           # the road beside it stays road
+    # the texture floor is kept: on a rough road (sd 6) the same line is not told apart
+    rough = _gray_mask(_with_line(150, 13, noise=6.0), night=1.0)
+    assert (rough[:, :40] > 0).mean() < 0.01
+    assert _found(rough) < 0.5
+
+
+def test_night_share_tells_a_lit_road_in_the_dark_from_daylight():
+    from lane.io.frames import as_frame, coarse_gray
+    from lane.markings.threshold import night_share
+    from tests.nightscenes import night_road
+    from tests.synthetic import SyntheticRoad, draw_road
+
+    for w, h in ((640, 360), (1024, 368)):
+        day = draw_road(SyntheticRoad(width_px=w, height_px=h, supersample=1))
+        night = draw_road(night_road(width_px=w, height_px=h, supersample=1))
+        # haze lifts every level towards the airlight: counted from the lifted black, still night
+        hazed = (0.55 * night + 0.45 * 217).astype(np.uint8)
+        for frame, want in ((day, 0.0), (night, 1.0), (hazed, 1.0), ((day * 0.35).astype(np.uint8), 0.0)):
+            assert night_share(coarse_gray(as_frame(frame), 4), 1.0, cfg=CFG) == want

@@ -135,9 +135,10 @@ def support_unit_px(size: tuple[int, int], *, cfg: GeometryConfig) -> float:
     return min(float(w), cfg.vp_support_aspect * float(h))
 
 
-def _vote_vanishing_point(seg: np.ndarray, size: tuple[int, int], *, cfg: GeometryConfig):
+def _vote_vanishing_point(seg: np.ndarray, size: tuple[int, int], *, cfg: GeometryConfig, bottom_y: float | None = None):
     """Vote for the VP over a grid of candidates; return ((x, y), support_px) or (None, 0)."""
     w, h = size
+    road_end = float(h) if bottom_y is None else float(bottom_y)
     if len(seg) < 2:
         return None, 0.0
     p0, p1 = seg[:, :2], seg[:, 2:]
@@ -165,8 +166,9 @@ def _vote_vanishing_point(seg: np.ndarray, size: tuple[int, int], *, cfg: Geomet
     sup_r = (vote * ~left).sum(axis=1)
     score = np.sqrt(sup_l * sup_r) + 0.25 * (sup_l + sup_r)
     best = int(np.argmax(score))
+    sup_l, sup_r = _road_support(length, mid_y, (dist[best] < tol) & below[best], left[best], cand[best, 1], road_end)
     # A VP needs converging lines from both sides; one long line is met by every point on it.
-    if min(sup_l[best], sup_r[best]) < cfg.vp_min_side_frac * support_unit_px(size, cfg=cfg):
+    if min(sup_l, sup_r) < cfg.vp_min_side_frac * support_unit_px(size, cfg=cfg):
         return None, 0.0
     inl = (dist[best] < 2 * tol) & below[best]
     # Noise and clutter give many segments but few through any one point.
@@ -181,7 +183,22 @@ def _vote_vanishing_point(seg: np.ndarray, size: tuple[int, int], *, cfg: Geomet
     vp = np.linalg.solve(a, b)
     if np.hypot(*(vp - cand[best])) > 4 * tol:   # ill-conditioned refit: keep the grid vote
         vp = cand[best]
-    return (float(vp[0]), float(vp[1])), float(min(sup_l[best], sup_r[best]) + 0.25 * (sup_l[best] + sup_r[best]))
+    return (float(vp[0]), float(vp[1])), float(min(sup_l, sup_r) + 0.25 * (sup_l + sup_r))
+
+
+def _road_support(length: np.ndarray, mid_y: np.ndarray, through: np.ndarray, left: np.ndarray, vp_y: float,
+                  road_end: float) -> tuple[float, float]:
+    """The support (left, right of the VP) of the segments ``through`` a VP at row ``vp_y``:
+    their lengths weighted by their depth below it as a share of the road's, which ends at
+    ``road_end`` (the hood's top, else the frame's bottom).
+
+    A deep hood (CULane's covers 31 % of the frame) hides the near road, and a night frame
+    shows its lines only as far as the headlights reach: counted against the frame's
+    height, the lines it does show (CULane 00810: 34 of the 49 needed) weigh as if most of
+    them were missing. The pick among candidates keeps the frame's depth weights."""
+    depth = np.clip((mid_y - vp_y) / max(road_end - vp_y, 1.0), 0.0, 1.0)
+    vote = np.where(through, length * depth, 0.0)
+    return float(vote[left].sum()), float(vote[~left].sum())
 
 
 def _lane_width_from_segments(seg: np.ndarray, vp, bottom_y: float, size, *, cfg: GeometryConfig) -> float | None:
@@ -352,6 +369,11 @@ def _vote_with_retries(gray: np.ndarray, bottom: float, blur_scale: float, *, cf
 
     Low-contrast frames (concrete, haze) give too few edges at the normal thresholds: one
     retry with lower ones (``cfg.vp_retry_edge_scale``, ``blur_scale`` for a blurred frame).
+    A frame with a hood above ``bottom`` that gives none is voted again with the support
+    counted against the road above the hood (``_road_support``): only frames that had no VP
+    at all take this path, and its VP must clear the support needed by ``cfg.vp_hood_margin``
+    and be voted again by thresholds that much higher (a clutter VP a little over the need,
+    or one that moves with the threshold, is not taken: CULane 02250 darker, 02250 JPEG 95).
     A hazed frame (``haze_black_level`` > 0) that still gives none is tried again with the
     thresholds counted from its lifted black level. Those are low, and where the headlight
     cone's texture and banding pass them the vote follows the threshold chaotically: a VP
@@ -364,28 +386,37 @@ def _vote_with_retries(gray: np.ndarray, bottom: float, blur_scale: float, *, cf
     black = haze_black_level(gray[top:max(top + 8, int(bottom))], cfg=cfg)
     scales = (1.0, blur_scale * cfg.vp_retry_edge_scale)
 
-    def vote(edge_scale: float, blk: float, floor_scale: float = 1.0):
+    def vote(edge_scale: float, blk: float, floor_scale: float = 1.0, road_end: float | None = None,
+             need: float = 1.0):
         seg = _segments(gray, cfg=cfg, bottom_y=bottom, edge_scale=edge_scale, black=blk, floor_scale=floor_scale)
-        vp, support = _vote_vanishing_point(seg, (sw, sh), cfg=cfg)
-        if vp is None or support < cfg.vp_min_support_frac * support_unit_px((sw, sh), cfg=cfg) \
+        vp, support = _vote_vanishing_point(seg, (sw, sh), cfg=cfg, bottom_y=road_end)
+        if vp is None or support < need * cfg.vp_min_support_frac * support_unit_px((sw, sh), cfg=cfg) \
                 or vp[1] >= bottom - 0.1 * sh:
             return None, seg
         return vp, seg
+
+    def confirmed(vp, edge_scale: float, blk: float, margin: float, road_end: float | None = None) -> bool:
+        """Thresholds (floors too) ``margin`` times higher vote for the same VP."""
+        check, _ = _vote_vanishing_point(_segments(gray, cfg=cfg, bottom_y=bottom, edge_scale=margin * edge_scale,
+                                                   black=blk, floor_scale=margin), (sw, sh), cfg=cfg, bottom_y=road_end)
+        return check is not None and math.hypot(vp[0] - check[0], vp[1] - check[1]) <= 2 * cfg.vp_tolerance_frac * sw
 
     for edge_scale in scales:
         vp, seg = vote(edge_scale, 0.0)
         if vp is not None:
             return vp, seg
+    if bottom < sh - 1:
+        # a hood: the road's lines can only fill the rows above it (``_road_support``)
+        m = cfg.vp_hood_margin
+        for edge_scale in scales:
+            vp, seg = vote(edge_scale, 0.0, road_end=bottom, need=m)
+            if vp is not None and confirmed(vp, edge_scale, 0.0, m, road_end=bottom):
+                return vp, seg
     if black <= 0:
         return None, None
-    m = cfg.vp_haze_margin
     for edge_scale in scales:
         vp, seg = vote(edge_scale, black)
-        if vp is None:
-            continue
-        check, _ = _vote_vanishing_point(_segments(gray, cfg=cfg, bottom_y=bottom, edge_scale=m * edge_scale,
-                                                   black=black, floor_scale=m), (sw, sh), cfg=cfg)
-        if check is not None and math.hypot(vp[0] - check[0], vp[1] - check[1]) <= 2 * cfg.vp_tolerance_frac * sw:
+        if vp is not None and confirmed(vp, edge_scale, black, cfg.vp_haze_margin):
             return vp, seg
     return None, None
 

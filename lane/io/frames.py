@@ -115,6 +115,17 @@ def drawable(frame: object) -> Frame:
     return frame if isinstance(frame, (BgrFrame, I420Frame)) else BgrFrame(frame)
 
 
+def coarse_gray(frame, step: int) -> np.ndarray:
+    """The frame's lightness on a grid of every ``step``-th row and column, for frame
+    statistics: a BGR frame's gray, an I420 frame's Y plane as it is (limited range: use
+    ratios of levels counted from its own black on it)."""
+    if isinstance(frame, I420Frame):
+        return frame.y[::step, ::step]
+    data = frame.data if isinstance(frame, BgrFrame) else frame
+    sub = np.ascontiguousarray(data[::step, ::step])
+    return cv2.cvtColor(sub, cv2.COLOR_BGR2GRAY) if sub.ndim == 3 else sub
+
+
 def gray_plane(frame) -> np.ndarray:
     """The whole frame's lightness as one (H, W) uint8 plane, cheaply: an I420 frame's Y
     plane as it is (limited range: use relative steps on it), a BGR frame converted to
@@ -126,4 +137,4 @@ def gray_plane(frame) -> np.ndarray:
     return cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY) if frame.ndim == 3 else frame
 
 
-__all__ = ["BgrFrame", "Frame", "I420Frame", "as_frame", "drawable", "gray_plane"]
+__all__ = ["BgrFrame", "Frame", "I420Frame", "as_frame", "coarse_gray", "drawable", "gray_plane"]

@@ -11,14 +11,15 @@ import numpy as np
 
 from ..config import LaneConfig, ThresholdConfig
 from ..geometry.road import RoadGeometry, mask_bev_valid, warp_chroma_to_bev, warp_to_bev
-from ..io.frames import Frame, as_frame
+from ..io.frames import Frame, as_frame, coarse_gray
 from ..markings.cues import sparse_cues_bev
-from ..markings.threshold import marking_half_width_px, marking_mask
+from ..markings.threshold import marking_half_width_px, marking_mask, night_config, night_share
 from ..result import LaneMeasurement, LineMeasurement, SearchDebug
 from .fit import eval_poly
 from .search import search_around, sliding_window_search
 
 Fit = tuple[float, float, float]
+_STAT_GRID = 4     # the night test's frame statistics from every 4th row and column: the same levels, 1/16 of the cost
 
 
 @functools.lru_cache(maxsize=16)
@@ -63,8 +64,10 @@ def measure_lane(
     LaneMeasurement
     """
     frame = as_frame(frame)
-    tcfg = config.threshold
-    valid = valid_core(geometry, tcfg)
+    valid = valid_core(geometry, config.threshold)
+    # a night view's margins (markings.threshold.night_config) for the paint and the dots alike
+    tcfg = night_config(config.threshold, night_share(coarse_gray(frame, _STAT_GRID),
+                                                      geometry.bottom_y / geometry.image_size[1], cfg=config.threshold))
     mask = marking_mask(*bev_features(frame, geometry), cfg=tcfg, m_per_px=geometry.m_per_px, valid=valid)
     kw = {"cfg": config.search, "m_per_px": geometry.m_per_px, "camera_x_px": geometry.camera_x_px, "debug": debug}
     if cv2.countNonZero(mask) > tcfg.paint_max_fill * max(cv2.countNonZero(valid), 1):

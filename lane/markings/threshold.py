@@ -17,6 +17,7 @@ also looked for in the darkest colour channel, min(B, G, R), which keeps it long
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from collections.abc import Callable
@@ -95,6 +96,49 @@ def _denoise_along(light: np.ndarray, noise_sd: float, *, cfg: ThresholdConfig) 
         return light
     along = cv2.blur(light, (1, 3))
     return along if share >= 1 else cv2.addWeighted(along, share, light, 1.0 - share, 0.0)
+
+
+def night_share(coarse: np.ndarray, bottom_frac: float, *, cfg: ThresholdConfig) -> float:
+    """How much a frame is a night view, 0 (daylight) to 1 (night), from its lightness on a
+    coarse grid (``io.frames.coarse_gray``) and its lowest road row (``bottom_frac`` of the
+    height).
+
+    At night the lit road near the car (the band above the bottom row, middle columns: the
+    headlights' cone or a street light) stands far above a scene that is mostly dark, while
+    by day the road is no brighter than the frame's typical pixel: the frame's median over
+    that road level, both counted from the frame's black level (haze and exposure then
+    leave the ratio alone), below ``cfg.night_scene_ratio``, ramped (CULane night 0.1-0.28;
+    TuSimple, CarND and other daylight stills 0.67-3.8, under trees or a bridge too, in every
+    condition of the suite). A frame with no lit road is no night view (0)."""
+    h, w = coarse.shape[:2]
+    bottom = int(round(min(max(bottom_frac, 0.0), 1.0) * h))
+    band = coarse[max(0, bottom - max(2, round(0.1 * h))):bottom, int(0.3 * w):int(0.7 * w)]
+    if band.size == 0:
+        return 0.0
+    black = percentile_u8(coarse, cfg.black_ref_quantile)
+    road = percentile_u8(band, 0.5) - black
+    if road < cfg.ridge_min_contrast:
+        return 0.0
+    lo, hi = cfg.night_scene_ratio
+    ratio = (percentile_u8(coarse, 0.5) - black) / road
+    return min(1.0, max(0.0, (hi - ratio) / max(hi - lo, 1e-6)))
+
+
+def night_config(cfg: ThresholdConfig, night: float) -> ThresholdConfig:
+    """``cfg`` with its relative margin (``ridge_rel_contrast``: paint, dots, joints) moved
+    towards ``cfg.night_rel_contrast`` by ``night`` (``night_share``, 0..1).
+
+    The margin is there for daylight: sunlit gaps between shadows and sunlit concrete
+    texture stand out by a share of the road's level. A road lit by lamps at night has
+    neither, while its paint, worn or seen through low-light blur, may stand out by less
+    (CULane 00810: the ego right line 13-15 levels on a lit road at 135-170). The texture
+    floor, measured in the same view, is kept, so a rough or noisy road needs as much
+    contrast as before."""
+    share = min(1.0, max(0.0, night))
+    if share <= 0.0:
+        return cfg
+    rel = cfg.ridge_rel_contrast + share * (cfg.night_rel_contrast - cfg.ridge_rel_contrast)
+    return dataclasses.replace(cfg, ridge_rel_contrast=rel)
 
 
 def _noise_floor(contrast: np.ndarray, valid: np.ndarray | None, *, cfg: ThresholdConfig) -> float:
@@ -346,5 +390,5 @@ def marking_mask(
     return mask
 
 
-__all__ = ["as_mask", "haze_black", "lane_mask", "marking_half_width_px", "marking_mask", "noise_sigma", "percentile_u8",
-           "thin_cues"]
+__all__ = ["as_mask", "haze_black", "lane_mask", "marking_half_width_px", "marking_mask", "night_config", "night_share",
+           "noise_sigma", "percentile_u8", "thin_cues"]

@@ -12,7 +12,8 @@ import numpy as np
 from ..config import GeometryConfig, ThresholdConfig
 from ..geometry.road import RoadGeometry, mask_bev_valid, warp_to_bev
 from .cues import sparse_cues_bev
-from .threshold import lane_mask
+from ..io.frames import coarse_gray
+from .threshold import lane_mask, night_config, night_share
 
 
 def marking_lane_width(
@@ -34,6 +35,8 @@ def marking_lane_width(
         hist = (mask[int(0.4 * bh):] > 0).sum(axis=0).astype(np.float64)
         return np.convolve(hist, np.ones(k), mode="same")
 
+    # the line search's paint and dot tests, a night view's margins included (lines.detect.measure_lane)
+    tcfg = night_config(tcfg, night_share(coarse_gray(frame_bgr, 4), geometry.bottom_y / geometry.image_size[1], cfg=tcfg))
     hists = [column_hist(lane_mask(bev, cfg=tcfg, m_per_px=s, valid=valid))]
     xs = np.arange(bw, dtype=np.float64)
     cam = geometry.camera_x_px
