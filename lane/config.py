@@ -202,7 +202,7 @@ class GeometryConfig:
     fallback_clear_spread: float = 0.08  # ...or this parallel, when every other row's lane is...
     fallback_clear_margin: float = 2.0   # ...this many times less parallel (the clearly best row)
     fallback_clear_agree_frac: float = 0.05  # ...and its lines meet within this of its horizon row (height frac)
-    aim_max_spread_gain: float = 0.05    # a fresh pair re-aimed at its own VP may come out this much less parallel (fit noise); more is other lines
+    aim_max_spread_gain: float = 0.05    # a fresh pair re-aimed at its own VP may come out this much less parallel (fit noise); more is other lines (0.072-0.17 measured)
     still_dither_phases: tuple = (1 / 3, 2 / 3)  # a fresh start's pair is measured again on grids shifted by these bev px
     dither_same_line_m: float = 0.3      # ...a phase's line further than this from the first is another line: not averaged
     vp_min_side_frac: float = 0.02       # depth-weighted segment length each side of the VP must reach (support units)

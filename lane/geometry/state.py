@@ -421,7 +421,8 @@ class RoadView:
         new pair may be less parallel than the first by at most the fit noise
         (``aim_max_spread_gain``). One that is much less parallel is other lines that the new
         view made the pick (TuSimple at +1.5 stops: 1755 0.006 -> 0.175, 14900 0.002 ->
-        0.097, both then wrong; CULane 04800 under JPEG 20 0.016 -> 0.045, right)."""
+        0.097; 8260 under sensor noise 0.001 -> 0.073: all then wrong; a right re-aim, CULane
+        04800 under JPEG 20, 0.016 -> 0.045)."""
         gain = abs(pair_width_m(again, aimed)[1]) - abs(pair_width_m(meas, geometry)[1])
         return gain <= self.config.geometry.aim_max_spread_gain
 
