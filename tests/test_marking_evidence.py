@@ -4,6 +4,8 @@ has vanished from the gray found in the darkest colour channel)."""
 
 from __future__ import annotations
 
+import functools
+
 import cv2
 import numpy as np
 import pytest
@@ -162,3 +164,37 @@ def test_the_darkest_channel_from_the_planes_matches_the_bgr_one():
     yel = cv2.resize(yellowness(frame.u, frame.v), (w, h), interpolation=cv2.INTER_NEAREST)
     mask = marking_mask(*yuv_features(frame.y, yel), from_planes, cfg=ThresholdConfig(), m_per_px=0.05)
     assert _rows_found(mask, x_clip, width) >= 0.9
+
+
+def _thin_clipped_dash_view(m_per_px: float, seed: int = 0) -> tuple[np.ndarray, int, int]:
+    """A neutral BGR bird's-eye view 8 m wide: rough asphalt (120, sd 8) on the left half
+    (the texture floor: high), over-exposed concrete (230, sd 2) on the right with a 15 cm
+    dash clipped at 255 that is only 2 px wide at this scale: ``colour_features``' 3-px
+    smoothing pulls it to ~247, under ``ridge_clip_level``, as on TuSimple 1521 at +1.5 stops."""
+    rng = np.random.default_rng(seed)
+    h, w = round(20.0 / m_per_px), round(8.0 / m_per_px)
+    grey = np.empty((h, w), np.float64)
+    grey[:, : w // 2] = 120.0 + 8.0 * rng.standard_normal((h, w // 2))
+    grey[:, w // 2:] = 230.0 + 2.0 * rng.standard_normal((h, w - w // 2))
+    x0, width = round(0.75 * w), max(1, round(0.15 / m_per_px))
+    grey[:, x0:x0 + width] = 255.0
+    grey = np.clip(np.round(grey), 0, 255).astype(np.uint8)
+    return np.repeat(grey[:, :, None], 3, axis=2), x0, width
+
+
+def test_a_dash_clipped_before_the_smoothing_gets_the_capped_floor():
+    """The clip test reads the gray before the smoothing: a thin dash at 255 is clipped paint
+    even where the smoothed gray reads below ``ridge_clip_level`` (neutral, so the darkest
+    channel adds nothing)."""
+    cfg = ThresholdConfig()
+    m_per_px = 0.075                                             # a 15 cm dash: 2 px
+    view, x0, width = _thin_clipped_dash_view(m_per_px)
+    light, yel = colour_features(view)
+    assert light[:, x0:x0 + width].max() < cfg.ridge_clip_level  # smoothed: no longer "clipped"
+    smoothed_only = marking_mask(light, yel, functools.partial(darkest_channel, view), cfg=cfg, m_per_px=m_per_px)
+    mask = lane_mask(view, cfg=cfg, m_per_px=m_per_px)           # with the unsmoothed gray
+    assert _rows_found(smoothed_only, x0, width) < 0.3           # the asphalt's floor holds it back
+    assert _rows_found(mask, x0, width) >= 0.9
+    off = mask.copy()
+    off[:, x0 - round(0.3 / m_per_px):x0 + width + round(0.3 / m_per_px)] = 0
+    assert np.count_nonzero(off) <= 0.002 * off.size            # the textures: (almost) nothing

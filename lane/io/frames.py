@@ -6,7 +6,8 @@ kind it holds:
 
 - ``size``: (width, height) px; ``data``: the buffer itself;
 - ``gray(top)``: gray rows ``top:``; ``bev_features(warp, warp_chroma)``: the bird's-eye
-  (lightness, yellowness) the marking mask is made of, and a maker of its darkest channel;
+  (lightness, yellowness) the marking mask is made of, and makers of its darkest channel
+  and of its gray before the smoothing;
 - ``planes``: (plane, shift, channel) to draw on, ``chroma_shift`` (0 or 1);
 - ``to_bgr()``: a BGR array; ``with_bgr(bgr)``: a frame of the same kind holding ``bgr``.
 
@@ -67,12 +68,14 @@ class BgrFrame:
         """Gray rows ``top:``."""
         return cv2.cvtColor(self.data[top:], cv2.COLOR_BGR2GRAY)
 
-    def bev_features(self, warp, warp_chroma) -> tuple[np.ndarray, np.ndarray, Callable[[], np.ndarray]]:
+    def bev_features(self, warp, warp_chroma) -> tuple[np.ndarray, np.ndarray, Callable[[], np.ndarray],
+                                                        Callable[[], np.ndarray]]:
         """The bird's-eye (lightness, yellowness): ``colour_features`` of ``warp(data)``, and
-        a function that makes its ``darkest_channel`` (only over-exposed views ask)
-        (``warp_chroma`` is for half-size planes; a BGR frame has none)."""
+        functions that make its ``darkest_channel`` and its gray before the smoothing (only
+        over-exposed views ask) (``warp_chroma`` is for half-size planes; a BGR frame has none)."""
         bev = warp(self.data)
-        return (*colour_features(bev), functools.partial(darkest_channel, bev))
+        return (*colour_features(bev), functools.partial(darkest_channel, bev),
+                functools.partial(cv2.cvtColor, bev, cv2.COLOR_BGR2GRAY))
 
 
 Frame = BgrFrame | I420Frame

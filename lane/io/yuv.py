@@ -94,14 +94,16 @@ class I420Frame:
         """Gray rows ``top:`` (what BGR2GRAY gives), straight from the Y plane."""
         return gray_from_luma(self.y[top:])
 
-    def bev_features(self, warp, warp_chroma) -> tuple[np.ndarray, np.ndarray, Callable[[], np.ndarray]]:
-        """The bird's-eye (lightness, yellowness, darkest channel) under ``warp`` (full-size
-        planes) and ``warp_chroma`` (half-size planes): ``yuv_features`` of the warped planes,
-        and a function that makes ``yuv_darkest`` of them (only over-exposed views ask)."""
+    def bev_features(self, warp, warp_chroma) -> tuple[np.ndarray, np.ndarray, Callable[[], np.ndarray],
+                                                        Callable[[], np.ndarray]]:
+        """The bird's-eye (lightness, yellowness, darkest channel, unsmoothed gray) under
+        ``warp`` (full-size planes) and ``warp_chroma`` (half-size planes): ``yuv_features``
+        of the warped planes, and functions that make ``yuv_darkest`` of them and their gray
+        before the smoothing (only over-exposed views ask)."""
         # yellowness at chroma size first: one plane to warp instead of two
         y = warp(self.y)
         light, yel = yuv_features(y, warp_chroma(yellowness(self.u, self.v)))
-        return light, yel, lambda: yuv_darkest(y, warp_chroma(darkest_drop(self.u, self.v)))
+        return light, yel, lambda: yuv_darkest(y, warp_chroma(darkest_drop(self.u, self.v))), lambda: gray_from_luma(y)
 
 
 def gray_from_luma(y: np.ndarray) -> np.ndarray:

@@ -30,8 +30,9 @@ def valid_core(geometry: RoadGeometry, cfg: ThresholdConfig) -> np.ndarray:
     return cv2.erode(valid, np.ones((1, 2 * d + 3), np.uint8)) * np.uint8(255)   # uint8 0/255: cheap to AND
 
 
-def bev_features(frame: Frame, geometry: RoadGeometry) -> tuple[np.ndarray, np.ndarray, Callable[[], np.ndarray]]:
-    """The bird's-eye (lightness, yellowness, darkest-channel maker) of a frame, in its own
+def bev_features(frame: Frame, geometry: RoadGeometry) -> tuple[np.ndarray, np.ndarray, Callable[[], np.ndarray],
+                                                                 Callable[[], np.ndarray]]:
+    """The bird's-eye (lightness, yellowness, darkest-channel maker, unsmoothed-gray maker) of a frame, in its own
     colour space (``threshold.marking_mask`` takes them in this order)."""
     return frame.bev_features(functools.partial(warp_to_bev, geometry=geometry),
                               functools.partial(warp_chroma_to_bev, geometry=geometry))

@@ -197,24 +197,32 @@ def haze_black(black: float, bright: float, *, cfg: ThresholdConfig) -> float:
     return lifted_black(black, bright, cfg.haze_black_ratio)
 
 
-def _saturating_floor(light: np.ndarray, level: np.ndarray, floor: float, *, cfg: ThresholdConfig) -> np.ndarray | float:
+def _saturating_floor(light: np.ndarray, level: np.ndarray, floor: float, *, cfg: ThresholdConfig,
+                      raw: np.ndarray | Callable[[], np.ndarray] | None = None) -> np.ndarray | float:
     """The texture floor, capped like the relative need at ``cfg.ridge_headroom`` of the
     levels left above the road (never below ``cfg.ridge_min_contrast``): near saturation
     (over-exposed concrete, low sun) paint clips at 255 and cannot stand out by more than
-    ``255 - level``, while the floor was measured on the frame's typical road."""
+    ``255 - level``, while the floor was measured on the frame's typical road.
+
+    The cap holds only where the paint itself has clipped. ``raw`` (the view's gray before
+    ``colour_features``' 3-px smoothing, or a function that makes it) tells that: a thin
+    dash at 255 on a view a few px per marking reads ~236 once smoothed, below
+    ``cfg.ridge_clip_level`` (TuSimple 1521 at +1.5 stops); without it the smoothed
+    ``light`` is tested."""
     if cv2.minMaxLoc(level)[1] * cfg.ridge_headroom <= 255.0 * cfg.ridge_headroom - floor:
         return floor                     # no road bright enough for the cap to bind
     cap = cv2.max(cv2.convertScaleAbs(cv2.bitwise_not(level), alpha=cfg.ridge_headroom), float(cfg.ridge_min_contrast))
     capped = cv2.min(cap, floor)
     # only where the pixel itself has clipped: elsewhere a bright noisy road keeps its floor
-    unclipped = cv2.compare(light, float(cfg.ridge_clip_level), cv2.CMP_LT)
+    seen = light if raw is None else (raw() if callable(raw) else raw)
+    unclipped = cv2.compare(seen, float(cfg.ridge_clip_level), cv2.CMP_LT)
     capped[unclipped > 0] = floor
     return capped
 
 
 def _bright_ridges(light: np.ndarray, level: np.ndarray, d_px: int, *, cfg: ThresholdConfig,
                    valid: np.ndarray | None = None, rel: float | None = None, black: float = 0.0,
-                   saturating: bool = False) -> np.ndarray:
+                   saturating: bool = False, raw: np.ndarray | Callable[[], np.ndarray] | None = None) -> np.ndarray:
     """Pixels brighter than the road ``d_px`` to their left and right (paint, raised dots).
 
     The contrast needed is relative to the road measured in this frame: a share of the
@@ -225,7 +233,7 @@ def _bright_ridges(light: np.ndarray, level: np.ndarray, d_px: int, *, cfg: Thre
     contrast = _side_contrast(light, d_px)
     floor = _noise_floor(contrast, valid, cfg=cfg)
     if saturating:
-        floor = _saturating_floor(light, level, floor, cfg=cfg)
+        floor = _saturating_floor(light, level, floor, cfg=cfg, raw=raw)
     need = cv2.max(_relative_need(level, cfg.ridge_rel_contrast if rel is None else rel, cfg=cfg, black=black), floor)
     road = percentile_u8(light, 0.5, None if valid is None else as_mask(valid), step=_STAT_STEP)
     dark = min(float(cfg.dark_floor_l), cfg.dark_floor_rel * road)
@@ -348,7 +356,8 @@ def lane_mask(
     mask : ndarray (H, W) uint8, 0 or 255
     """
     light, yel = colour_features(image_bgr)
-    return marking_mask(light, yel, functools.partial(darkest_channel, image_bgr), cfg=cfg, m_per_px=m_per_px,
+    return marking_mask(light, yel, functools.partial(darkest_channel, image_bgr),
+                        functools.partial(cv2.cvtColor, image_bgr, cv2.COLOR_BGR2GRAY), cfg=cfg, m_per_px=m_per_px,
                         valid=valid)
 
 
@@ -356,6 +365,7 @@ def marking_mask(
     light: np.ndarray,
     yel: np.ndarray,
     darkest: np.ndarray | Callable[[], np.ndarray] | None = None,
+    raw: np.ndarray | Callable[[], np.ndarray] | None = None,
     *,
     cfg: ThresholdConfig,
     m_per_px: float | None = None,
@@ -365,13 +375,15 @@ def marking_mask(
     ``io.yuv.yuv_features``, or a frame's ``bev_features``). ``darkest``, the view's
     darkest colour channel or a function that makes it (``io.yuv.darkest_channel`` /
     ``yuv_darkest``), adds the paint that saturation hides in the gray
-    (``_saturated_ridges``); without it only the gray and yellowness are tested."""
+    (``_saturated_ridges``); without it only the gray and yellowness are tested. ``raw``,
+    the view's gray before the 3-px smoothing (or its maker; only over-exposed views ask),
+    tells which paint has clipped (``_saturating_floor``); without it the smoothed gray does."""
     h, w = light.shape[:2]
     if m_per_px is None:
         m_per_px = cfg.marking_max_width_m / max(0.01 * w, 1.0)
     d = marking_half_width_px(m_per_px, cfg=cfg)
     level = _road_level(light, d)
-    white = _bright_ridges(light, level, d, cfg=cfg, valid=valid, saturating=True)
+    white = _bright_ridges(light, level, d, cfg=cfg, valid=valid, saturating=True, raw=raw)
     saturated = None if darkest is None else _saturated_ridges(level, darkest, d, cfg=cfg, valid=valid)
     if saturated is not None:
         white = cv2.bitwise_or(white, saturated)
