@@ -9,6 +9,7 @@ import pytest
 from lane.config import GeometryConfig, ThresholdConfig
 from lane.evaluation.conditions import parse_condition
 from lane.geometry.horizon import estimate_geometry
+from lane.geometry.road import lane_width_px_for_height
 from lane.markings.width import marking_lane_width
 from tests.synthetic import SyntheticRoad, draw_road
 
@@ -35,12 +36,20 @@ def test_the_marking_measurement_gives_the_lane_width_at_the_bottom_row(road):
     assert g.lane_width_px == pytest.approx(truth, rel=0.05)
 
 
-def test_a_measurement_that_finds_nothing_keeps_the_segment_estimate(road):
-    _, frame = road
+def test_a_measurement_that_finds_nothing_leaves_the_scale_to_the_camera_height(road):
+    # Without a measurement the segment estimate is the scale; a measurement that finds no
+    # lane in the segment estimate's view does not confirm it (the nearest strong segment
+    # peaks may be a kerb or a railing: CULane 04800 at low-res 0.5), so the default camera
+    # height sets it. The VP is the segments' either way.
+    spec, frame = road
     segments_only = estimate_geometry(frame, cfg=CFG)
     nothing = estimate_geometry(frame, cfg=CFG, measure_width=lambda frame_bgr, geometry: None)
-    assert nothing.lane_width_px == segments_only.lane_width_px
     assert nothing.vanishing_point == segments_only.vanishing_point
+    assert segments_only.lane_width_px == pytest.approx(true_width_px(spec, segments_only.bottom_y), rel=0.1)
+    default = lane_width_px_for_height(nothing.vanishing_point, nothing.image_size, nothing.bottom_y,
+                                       CFG.default_camera_height_m, cfg=CFG)
+    assert nothing.lane_width_px == pytest.approx(default, rel=1e-6)
+    assert abs(default - segments_only.lane_width_px) > 0.02 * segments_only.lane_width_px   # a different scale
 
 
 def test_the_measured_width_is_the_scale_when_it_is_plausible(road):

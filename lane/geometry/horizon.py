@@ -429,7 +429,11 @@ def refined_width(frame_bgr, vp, bottom: float, width: float | None, size, *, cf
     The second pass confirms the first: a width whose own view measures no plausible lane
     (on 14900 under a colour cast the first pass spans a line and a neighbour's dots,
     1706 px, and its view then measures 2697) is a knife-edge pick, not a scale, and the
-    first guess is kept."""
+    first guess is kept. The first pass confirms the segment guess likewise: when its view
+    measures no lane (one line seen, at night), the guess is the nearest strong segment
+    peaks each side (a kerb, a railing: CULane 04800 at low-res 0.5 took 492 px for a
+    418 px lane) and None is returned, so the default camera height sets the scale.
+    Without a ``measure`` the segment guess is the width."""
     try:
         if width is not None and not plausible_width(width, vp, size, bottom, cfg=cfg):
             width = None
@@ -438,8 +442,9 @@ def refined_width(frame_bgr, vp, bottom: float, width: float | None, size, *, cf
             g = build_geometry(size, vp, cfg=cfg, bottom_y=bottom, lane_width_px=width, source="auto")
             better = measure(frame_bgr, g) if measure is not None and frame_bgr.ndim == 3 else None
             if better is None or not plausible_width(better, vp, size, bottom, cfg=cfg):
-                if attempt:
-                    width = guess   # the first measurement is not confirmed in its own view
+                # not confirmed in its own view: the first measurement falls back to the
+                # segment guess, the segment guess itself to none (the default camera height)
+                width = guess if attempt or measure is None else None
                 break
             width = better
     except ValueError:
