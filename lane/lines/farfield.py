@@ -81,17 +81,17 @@ def _predict(last: list[list[tuple[float, float]]], z: np.ndarray) -> np.ndarray
 _TAPS = np.arange(-1, 2)
 
 
-def _block_centres(plane, rows, u, width: int, min_contrast: float):
-    """Paint in windows of ``width`` px centred on ``u`` (lines, m) in image ``rows`` (m):
+def _block_centres(pixels, w: int, row_starts, u, width: int, min_contrast: float):
+    """Paint in windows of ``width`` px centred on ``u`` (lines, m) in the image rows that
+    start at ``row_starts`` (m) of the flat plane ``pixels`` (``w`` px a row):
     (ok mask, sub-px column of the paint centre) per (line, row)."""
-    w = plane.shape[1]
     half = width // 2
     cols = np.rint(u).astype(np.intp) - half           # each window's first column
-    inside = (cols >= 0) & (cols <= w - width)
     # a window off the frame is never ok: its start is clipped, whatever it then holds
     # (np.minimum / np.maximum: np.clip costs ~10 us a call on arrays this small)
-    start = np.minimum(np.maximum(cols, 0), max(0, w - width)) + rows[None, :] * w
-    seg = np.ascontiguousarray(plane).reshape(-1)[start[..., None] + np.arange(min(width, w))].astype(np.float32)
+    first = np.minimum(np.maximum(cols, 0), max(0, w - width))
+    inside = first == cols if w >= width else np.zeros(cols.shape, bool)
+    seg = pixels[(first + row_starts[None, :])[..., None] + np.arange(min(width, w))].astype(np.float32)
     flat = seg.reshape(-1, seg.shape[-1])
     road = np.partition(flat, half, axis=1)[:, half, None]     # the median, cheaply
     k = np.argmax(flat, axis=1)
@@ -120,7 +120,9 @@ def _follow(plane, geometry: RoadGeometry, fits: list[Fit], ys, dist, bev_y, *, 
     x_tan = np.array([[c] for _a, _b, c in fits]) + np.array([[b] for _a, b, _c in fits]) * bev_y[None, :]
     du_dx, half = _window_halves(geometry, x_tan, bev_y[None, :], cfg)
     m_per_u = s / np.maximum(du_dx, 1e-6)                 # metres across per image px
-    rows = np.minimum(np.maximum(ys.astype(np.intp), 0), plane.shape[0] - 1)
+    w = plane.shape[1]
+    pixels = np.ascontiguousarray(plane).reshape(-1)
+    row_starts = np.minimum(np.maximum(ys.astype(np.intp), 0), plane.shape[0] - 1) * w
     # u = (h00 x + h01 y + h02) / (h20 x + h21 y + h22): the parts fixed by the row, once
     num_y, den_y = hm[0, 1] * bev_y + hm[0, 2], hm[2, 1] * bev_y + hm[2, 2]
     h00, h20 = float(hm[0, 0]), float(hm[2, 0])
@@ -135,7 +137,7 @@ def _follow(plane, geometry: RoadGeometry, fits: list[Fit], ys, dist, bev_y, *, 
         e_pred = _predict(last, z)
         xb = x_tan[:, sl] + e_pred / s
         u = (h00 * xb + num_y[sl]) / (h20 * xb + den_y[sl])
-        ok, uc = _block_centres(plane, rows[sl], u, width, cfg.min_contrast)
+        ok, uc = _block_centres(pixels, w, row_starts[sl], u, width, cfg.min_contrast)
         e = e_pred + (uc - u) * m_per_u[:, sl]
         oks.append(ok)
         devs.append(e)

@@ -262,7 +262,7 @@ class SpeedEstimator:
         speed = speeds[len(speeds) // 2] if len(speeds) % 2 else 0.5 * (speeds[len(speeds) // 2 - 1] + speeds[len(speeds) // 2])
         spread = (speeds[-1] - speeds[0]) / max(speed, 1.0) if len(speeds) > 1 else 0.5
         conf = min(1.0, raw[1] / (4 * cfg.min_response)) * math.exp(-spread)
-        return float(speed), float(np.clip(conf, 0.0, 1.0))
+        return float(speed), float(min(max(conf, 0.0), 1.0))   # a scalar: np.clip's dispatch costs more
 
 
 __all__ = ["SpeedEstimator", "prepare_strip", "refine_shift", "road_motion", "road_strip_bev", "strip_spectrum"]

@@ -400,7 +400,7 @@ def _draw_inset(frame, result: FrameResult, sc: _Scale, frac: float) -> None:
         elif shift:
             roi[...] = _mask_levels(ch)[0]      # gray has no chroma: the neutral value
         else:
-            roi[...] = cv2.LUT(small, _mask_levels(ch))
+            cv2.LUT(small, _mask_levels(ch), dst=roi)   # straight into the frame: no copy
         bits = _SUB + shift
         if windows:
             # a 1-px outline covers half of each 2x2 chroma sample it crosses: half its chroma

@@ -115,7 +115,7 @@ class VehicleTracker:
             ttc = distance / closing if closing is not None and closing > cfg.min_closing_mps else None
             conf = tr.score * min(1.0, tr.hits / (2.0 * cfg.confirm_hits)) * (0.5 ** tr.misses)
             v = VehicleAhead(distance_m=float(distance), lane=tr.lane, closing_mps=closing, ttc_s=ttc,
-                             box=tuple(float(x) for x in tr.box), confidence=float(np.clip(conf, 0.0, 1.0)),
+                             box=tuple(float(x) for x in tr.box), confidence=float(min(max(conf, 0.0), 1.0)),
                              measured=measured)
             if tr.lane not in best or v.distance_m < best[tr.lane].distance_m:
                 best[tr.lane] = v
