@@ -179,8 +179,8 @@ def _prefix(m: np.ndarray) -> np.ndarray:
 def _window_means(c: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """Mean of rows lo[i]..hi[i]-1 for each i, from their ``_prefix`` c (empty windows give NaN)."""
     n = (hi - lo).astype(np.float64)[:, None]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(n > 0, (c[hi] - c[lo]) / n, np.nan)
+    with np.errstate(invalid="ignore", divide="ignore"):   # np.take: the same rows as c[hi], ~2x cheaper
+        return np.where(n > 0, (np.take(c, hi, axis=0) - np.take(c, lo, axis=0)) / n, np.nan)
 
 
 def _edge_extent(plane, x: float, y1: float, px_per_m: float, *, cfg: VehicleConfig, ref: float):
