@@ -40,7 +40,7 @@ CALLBACK_INTERVAL_S = 0.2
 TRUNCATED_SHARE = 0.97
 # OpenCV threads while a video runs: the decoder, the pipeline and the encoder already keep
 # the cores busy, and OpenCV's pool splitting the pipeline's small per-frame operations only
-# adds wake-ups and spinning (~0.3 ms of CPU a 720p frame); the results are the same.
+# adds wake-ups and spinning (~0.7 ms of CPU a 720p frame with the encoder running); the results are the same.
 VIDEO_OPENCV_THREADS = 1
 
 __all__ = ["Cancelled", "VideoError", "EncoderError", "FrameSpan", "annotate_video", "annotate_clip", "annotate_image",
