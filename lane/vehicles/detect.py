@@ -252,8 +252,10 @@ def _bands(strip, ys, dist, map_x, sample_m, cfg: VehicleConfig):
     """Per row and lane: px per metre, band rows, road level, band/road ratio, contact flags."""
     n = max(2, cfg.samples_per_lane)
     core = max(1, round(cfg.core_half_width_m / max(sample_m, 1e-6)))
-    if core <= n // 2:   # each lane's core within its own samples: one reduction for the three
-        m = strip.reshape(len(strip), 3, n)[:, :, n // 2 - core:n // 2 + core].mean(axis=2)     # (R, 3)
+    if core <= n // 2:   # each lane's core within its own samples
+        # the strip holds whole grey levels, so these float32 sums are exact in any order: one
+        # small matrix product gives the very means of three column slices, several times cheaper
+        m = (strip @ _core_picker(n, core)) / np.float32(2 * core)     # (R, 3)
     else:
         cols = [slice(j * n + n // 2 - core, j * n + n // 2 + core) for j in range(3)]
         m = np.column_stack([strip[:, c].mean(axis=1) for c in cols])
@@ -276,6 +278,16 @@ def _bands(strip, ys, dist, map_x, sample_m, cfg: VehicleConfig):
     # row just nearer is road.
     contact = (ratio < cfg.dark_ratio) & (here < mid) & (below > mid) & (road > cfg.min_road_gray)
     return px_per_m, band_rows, road, ratio, contact
+
+
+@functools.lru_cache(maxsize=8)
+def _core_picker(n: int, core: int) -> np.ndarray:
+    """(3 n, 3) float32 of 0 / 1: column j sums lane j's ``2 core`` centre samples of a strip row."""
+    pick = np.zeros((3 * n, 3), np.float32)
+    for j in range(3):
+        pick[j * n + n // 2 - core:j * n + n // 2 + core, j] = 1.0
+    pick.setflags(write=False)
+    return pick
 
 
 def _from_lights(v: LightVehicle, ys, dist, px_per_m, map_x, sample_m, cfg: VehicleConfig) -> VehicleCandidate:
