@@ -9,6 +9,7 @@ import pytest
 from lane.config import GeometryConfig, ThresholdConfig
 from lane.evaluation.conditions import parse_condition
 from lane.geometry.horizon import estimate_geometry
+from lane.geometry.road import lane_width_px_for_height
 from lane.markings.width import marking_lane_width
 from tests.synthetic import SyntheticRoad, draw_road
 
@@ -35,12 +36,20 @@ def test_the_marking_measurement_gives_the_lane_width_at_the_bottom_row(road):
     assert g.lane_width_px == pytest.approx(truth, rel=0.05)
 
 
-def test_a_measurement_that_finds_nothing_keeps_the_segment_estimate(road):
-    _, frame = road
+def test_a_measurement_that_finds_nothing_leaves_the_scale_to_the_camera_height(road):
+    # Without a measurement the segment estimate is the scale; a measurement that finds no
+    # lane in the segment estimate's view does not confirm it (the nearest strong segment
+    # peaks may be a kerb or a railing: CULane 04800 at low-res 0.5), so the default camera
+    # height sets it. The VP is the segments' either way.
+    spec, frame = road
     segments_only = estimate_geometry(frame, cfg=CFG)
     nothing = estimate_geometry(frame, cfg=CFG, measure_width=lambda frame_bgr, geometry: None)
-    assert nothing.lane_width_px == segments_only.lane_width_px
     assert nothing.vanishing_point == segments_only.vanishing_point
+    assert segments_only.lane_width_px == pytest.approx(true_width_px(spec, segments_only.bottom_y), rel=0.1)
+    default = lane_width_px_for_height(nothing.vanishing_point, nothing.image_size, nothing.bottom_y,
+                                       CFG.default_camera_height_m, cfg=CFG)
+    assert nothing.lane_width_px == pytest.approx(default, rel=1e-6)
+    assert abs(default - segments_only.lane_width_px) > 0.02 * segments_only.lane_width_px   # a different scale
 
 
 def test_the_measured_width_is_the_scale_when_it_is_plausible(road):
@@ -85,3 +94,28 @@ def test_a_hazed_noise_frame_gives_no_vanishing_point():
     noise = np.clip(rng.normal(110, 25, (540, 960, 3)), 0, 255).astype(np.uint8)
     hazed = parse_condition("haze:amount=0.6").apply(noise, key="noise")
     assert estimate_geometry(hazed, cfg=CFG).source == "default"
+
+
+def test_lines_seen_only_above_a_deep_hood_count_against_the_road_they_can_fill():
+    # Work-size frame (640x230, CULane's aspect) with a hood from row 158 and a VP at (300, 100):
+    # one segment each side, 80 px long, ending just above the hood (rows 115-155). Counted
+    # against the frame's depth below the VP (130 rows) they hold about 0.3 of their length: a
+    # support of 37, under the 49 a VP needs; against the road's (58 rows down to the hood) 0.6.
+    from lane.geometry.horizon import _vote_vanishing_point, support_unit_px
+
+    need = CFG.vp_min_support_frac * support_unit_px((640, 230), cfg=CFG)
+    vp, rows = np.array([300.0, 100.0]), (115.0, 155.0)
+    seg = []
+    for side in (-1.0, 1.0):
+        ends = [vp + (y - vp[1]) * np.array([side * 69.0 / 40.0, 1.0]) for y in rows]
+        seg.append([*ends[0], *ends[1]])
+    seg = np.asarray(seg)
+    _, frame_support = _vote_vanishing_point(seg, (640, 230), cfg=CFG)
+    assert frame_support < 0.8 * need
+    found, road_support = _vote_vanishing_point(seg, (640, 230), cfg=CFG, bottom_y=158.0)
+    assert road_support > 1.3 * need
+    assert math.hypot(found[0] - vp[0], found[1] - vp[1]) < 1.0
+    # the need stays: half the length (rows 115-135) is too little, hood or not
+    half = seg.copy()
+    half[:, 2:] = 0.5 * (seg[:, :2] + seg[:, 2:])
+    assert _vote_vanishing_point(half, (640, 230), cfg=CFG, bottom_y=158.0)[1] < 0.7 * need
