@@ -64,18 +64,24 @@ def test_clear_frames_keep_no_black_level():
     assert max(np.abs(np.diff(vals))) <= 5.0
 
 
-def _clipped_view(m_per_px: float, seed: int = 0) -> tuple[np.ndarray, int, int]:
-    """A bird's-eye view 8 m wide: rough asphalt (level 120, texture sd 6) on the left half,
-    over-exposed concrete (level 240, sd 2) on the right, where a 15 cm line is clipped
-    at 255 (15 levels above the road)."""
+def _half_clipped_road(m_per_px: float, *, asphalt_sd: float, concrete: float, seed: int = 0
+                       ) -> tuple[np.ndarray, int, int]:
+    """A grey bird's-eye view 8 m wide: rough asphalt (level 120, texture sd ``asphalt_sd``) on
+    the left half, over-exposed concrete (``concrete``, sd 2) on the right, where a 15 cm line
+    is clipped at 255."""
     rng = np.random.default_rng(seed)
     h, w = round(20.0 / m_per_px), round(8.0 / m_per_px)
     view = np.empty((h, w), np.float64)
-    view[:, : w // 2] = 120.0 + 6.0 * rng.standard_normal((h, w // 2))
-    view[:, w // 2:] = 240.0 + 2.0 * rng.standard_normal((h, w - w // 2))
+    view[:, : w // 2] = 120.0 + asphalt_sd * rng.standard_normal((h, w // 2))
+    view[:, w // 2:] = concrete + 2.0 * rng.standard_normal((h, w - w // 2))
     x0, width = round(0.75 * w), max(1, round(0.15 / m_per_px))
     view[:, x0:x0 + width] = 255.0
     return np.clip(np.round(view), 0, 255).astype(np.uint8), x0, width
+
+
+def _clipped_view(m_per_px: float, seed: int = 0) -> tuple[np.ndarray, int, int]:
+    """Asphalt with texture sd 6 beside concrete at 240: the clipped line 15 levels above it."""
+    return _half_clipped_road(m_per_px, asphalt_sd=6.0, concrete=240.0, seed=seed)
 
 
 @pytest.mark.parametrize("m_per_px", [0.05, 0.025])             # two view resolutions
@@ -167,18 +173,10 @@ def test_the_darkest_channel_from_the_planes_matches_the_bgr_one():
 
 
 def _thin_clipped_dash_view(m_per_px: float, seed: int = 0) -> tuple[np.ndarray, int, int]:
-    """A neutral BGR bird's-eye view 8 m wide: rough asphalt (120, sd 8) on the left half
-    (the texture floor: high), over-exposed concrete (230, sd 2) on the right with a 15 cm
-    dash clipped at 255 that is only 2 px wide at this scale: ``colour_features``' 3-px
-    smoothing pulls it to ~247, under ``ridge_clip_level``, as on TuSimple 1521 at +1.5 stops."""
-    rng = np.random.default_rng(seed)
-    h, w = round(20.0 / m_per_px), round(8.0 / m_per_px)
-    grey = np.empty((h, w), np.float64)
-    grey[:, : w // 2] = 120.0 + 8.0 * rng.standard_normal((h, w // 2))
-    grey[:, w // 2:] = 230.0 + 2.0 * rng.standard_normal((h, w - w // 2))
-    x0, width = round(0.75 * w), max(1, round(0.15 / m_per_px))
-    grey[:, x0:x0 + width] = 255.0
-    grey = np.clip(np.round(grey), 0, 255).astype(np.uint8)
+    """A neutral BGR view: asphalt with texture sd 8 (the texture floor: high) beside concrete
+    at 230, whose 15 cm dash clipped at 255 is only 2 px wide at this scale: ``colour_features``'
+    3-px smoothing pulls it to ~247, under ``ridge_clip_level``, as on TuSimple 1521 at +1.5 stops."""
+    grey, x0, width = _half_clipped_road(m_per_px, asphalt_sd=8.0, concrete=230.0, seed=seed)
     return np.repeat(grey[:, :, None], 3, axis=2), x0, width
 
 
