@@ -11,15 +11,14 @@ import numpy as np
 
 from ..config import LaneConfig, ThresholdConfig
 from ..geometry.road import RoadGeometry, mask_bev_valid, warp_chroma_to_bev, warp_to_bev
-from ..io.frames import Frame, as_frame, coarse_gray
+from ..io.frames import Frame, as_frame
 from ..markings.cues import sparse_cues_bev
-from ..markings.threshold import marking_half_width_px, marking_mask, night_config, night_share
+from ..markings.threshold import marking_half_width_px, marking_mask, night_view_config
 from ..result import LaneMeasurement, LineMeasurement, SearchDebug
 from .fit import eval_poly
 from .search import search_around, sliding_window_search
 
 Fit = tuple[float, float, float]
-_STAT_GRID = 4     # the night test's frame statistics from every 4th row and column: the same levels, 1/16 of the cost
 
 
 @functools.lru_cache(maxsize=16)
@@ -67,8 +66,7 @@ def measure_lane(
     frame = as_frame(frame)
     valid = valid_core(geometry, config.threshold)
     # a night view's margins (markings.threshold.night_config) for the paint and the dots alike
-    tcfg = night_config(config.threshold, night_share(coarse_gray(frame, _STAT_GRID),
-                                                      geometry.bottom_y / geometry.image_size[1], cfg=config.threshold))
+    tcfg = night_view_config(config.threshold, frame, geometry.bottom_y / geometry.image_size[1])
     mask = marking_mask(*bev_features(frame, geometry), cfg=tcfg, m_per_px=geometry.m_per_px, valid=valid)
     kw = {"cfg": config.search, "m_per_px": geometry.m_per_px, "camera_x_px": geometry.camera_x_px, "debug": debug}
     if cv2.countNonZero(mask) > tcfg.paint_max_fill * max(cv2.countNonZero(valid), 1):

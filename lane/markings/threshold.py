@@ -27,6 +27,7 @@ import numpy as np
 
 from ..config import ThresholdConfig
 from ..geometry.horizon import lifted_black
+from ..io.frames import coarse_gray
 from ..io.yuv import colour_features, darkest_channel
 
 _STAT_STEP = 2    # frame statistics (texture, road level) from every other row and column: the same figures, 1/4 of the cost
@@ -139,6 +140,16 @@ def night_config(cfg: ThresholdConfig, night: float) -> ThresholdConfig:
         return cfg
     rel = cfg.ridge_rel_contrast + share * (cfg.night_rel_contrast - cfg.ridge_rel_contrast)
     return dataclasses.replace(cfg, ridge_rel_contrast=rel)
+
+
+_NIGHT_STAT_GRID = 4   # the night test's frame statistics from every 4th row and column: the same levels, 1/16 of the cost
+
+
+def night_view_config(cfg: ThresholdConfig, frame, bottom_frac: float) -> ThresholdConfig:
+    """``cfg`` with the margins of ``frame``'s view (``night_config`` by ``night_share``), the
+    one used by the line search and the marking width alike; ``bottom_frac``: the view's
+    lowest road row as a share of the frame's height."""
+    return night_config(cfg, night_share(coarse_gray(frame, _NIGHT_STAT_GRID), bottom_frac, cfg=cfg))
 
 
 def _noise_floor(contrast: np.ndarray, valid: np.ndarray | None, *, cfg: ThresholdConfig) -> float:
@@ -402,5 +413,5 @@ def marking_mask(
     return mask
 
 
-__all__ = ["as_mask", "haze_black", "lane_mask", "marking_half_width_px", "marking_mask", "night_config", "night_share",
+__all__ = ["as_mask", "haze_black", "lane_mask", "marking_half_width_px", "marking_mask", "night_config", "night_share", "night_view_config",
            "noise_sigma", "percentile_u8", "thin_cues"]

@@ -12,8 +12,7 @@ import numpy as np
 from ..config import GeometryConfig, ThresholdConfig
 from ..geometry.road import RoadGeometry, mask_bev_valid, warp_to_bev
 from .cues import sparse_cues_bev
-from ..io.frames import coarse_gray
-from .threshold import lane_mask, night_config, night_share
+from .threshold import lane_mask, night_view_config
 
 
 def marking_lane_width(
@@ -36,7 +35,7 @@ def marking_lane_width(
         return np.convolve(hist, np.ones(k), mode="same")
 
     # the line search's paint and dot tests, a night view's margins included (lines.detect.measure_lane)
-    tcfg = night_config(tcfg, night_share(coarse_gray(frame_bgr, 4), geometry.bottom_y / geometry.image_size[1], cfg=tcfg))
+    tcfg = night_view_config(tcfg, frame_bgr, geometry.bottom_y / geometry.image_size[1])
     hists = [column_hist(lane_mask(bev, cfg=tcfg, m_per_px=s, valid=valid))]
     xs = np.arange(bw, dtype=np.float64)
     cam = geometry.camera_x_px
