@@ -26,6 +26,7 @@ from .geometry.road import RoadGeometry, line_image_xy
 from .geometry.state import RoadView
 from .io.frames import as_frame
 from .lines.detect import measure_lane
+from .markings.threshold import denoised_frame
 from .markings.width import marking_lane_width
 from .result import FrameResult, FrameStatus, Line, LineMeasurement
 from .tracking.ahead import AheadTracker
@@ -92,6 +93,7 @@ class LanePipeline:
             When ``frame`` is not an image array (the message names ``frame``).
         """
         frame = as_frame(frame)   # the one check, and the one frame type from here on
+        frame = denoised_frame(frame, cfg=self.config.threshold)   # low-light sensor noise (a clean frame as it is)
         size = frame.size
         index = self._index
         self._index += 1

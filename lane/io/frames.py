@@ -118,6 +118,29 @@ def drawable(frame: object) -> Frame:
     return frame if isinstance(frame, (BgrFrame, I420Frame)) else BgrFrame(frame)
 
 
+def smoothed(frame: Frame, sigma_px: float, share: float = 1.0) -> Frame:
+    """A new frame of ``frame``'s kind with every plane Gaussian-smoothed by ``sigma_px``
+    (half that on half-size chroma planes) and blended in by ``share`` (0: the frame itself)."""
+    share = min(1.0, max(0.0, float(share)))
+    if share <= 0.0 or sigma_px <= 0.0:
+        return frame
+
+    def smooth(plane: np.ndarray, sigma: float) -> np.ndarray:
+        out = cv2.GaussianBlur(plane, (0, 0), sigma)
+        return out if share >= 1.0 else cv2.addWeighted(out, share, plane, 1.0 - share, 0.0)
+
+    if isinstance(frame, I420Frame):
+        data = np.empty_like(frame.data)
+        h, w = frame.height, frame.width
+        quarter = h * w // 4
+        flat = data.reshape(-1)
+        data[:h] = smooth(frame.y, sigma_px)
+        flat[h * w:h * w + quarter] = smooth(frame.u, 0.5 * sigma_px).ravel()
+        flat[h * w + quarter:] = smooth(frame.v, 0.5 * sigma_px).ravel()
+        return I420Frame(data)
+    return BgrFrame(smooth(frame.data, sigma_px))
+
+
 def coarse_gray(frame, step: int) -> np.ndarray:
     """The frame's lightness on a grid of every ``step``-th row and column, for frame
     statistics: a BGR frame's gray, an I420 frame's Y plane as it is (limited range: use

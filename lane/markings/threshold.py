@@ -27,7 +27,7 @@ import numpy as np
 
 from ..config import ThresholdConfig
 from ..geometry.horizon import lifted_black
-from ..io.frames import coarse_gray
+from ..io.frames import Frame, coarse_gray, smoothed
 from ..io.yuv import colour_features, darkest_channel
 
 _STAT_STEP = 2    # frame statistics (texture, road level) from every other row and column: the same figures, 1/4 of the cost
@@ -81,6 +81,23 @@ def noise_sigma(gray: np.ndarray) -> float:
                          cv2.add(np.ascontiguousarray(gray[:-2:step, ::step]),
                                  np.ascontiguousarray(gray[2::step, ::step]), dtype=cv2.CV_16S))
     return percentile_u8(cv2.convertScaleAbs(second), 0.5) / (0.6745 * math.sqrt(6.0))
+
+
+def denoised_frame(frame: Frame, *, cfg: ThresholdConfig) -> Frame:
+    """``frame`` smoothed (``io.frames.smoothed``, ``cfg.frame_denoise_px``) where its pixel
+    noise (``noise_sigma`` of its gray) is high, blended in over ``cfg.frame_denoise_sd``
+    (a clean frame is returned as it is: no frame on an edge).
+
+    Low-light sensor noise is independent from pixel to pixel, while the bird's-eye view
+    samples the frame a pixel at a time (one in ~13 near the car at 1640 px): each sample
+    keeps the noise's full sd, so specks pass the paint test in lines and the far field
+    stretches them into streaks; the segments the VP is voted from break up and tilt
+    (CULane 04800 under noise 10: its one visible line's VP 25 px off, the other line
+    placed from it 30 px off). A 1 px Gaussian cuts white noise by ~3.5 and keeps a line
+    3 px wide."""
+    lo, hi = cfg.frame_denoise_sd
+    share = min(1.0, max(0.0, (noise_sigma(frame.gray(0)) - lo) / max(hi - lo, 1e-6)))
+    return smoothed(frame, cfg.frame_denoise_px, share) if share > 0 else frame
 
 
 def _denoise_along(light: np.ndarray, noise_sd: float, *, cfg: ThresholdConfig) -> np.ndarray:
@@ -413,5 +430,5 @@ def marking_mask(
     return mask
 
 
-__all__ = ["as_mask", "haze_black", "lane_mask", "marking_half_width_px", "marking_mask", "night_config", "night_share", "night_view_config",
+__all__ = ["as_mask", "denoised_frame", "haze_black", "lane_mask", "marking_half_width_px", "marking_mask", "night_config", "night_share", "night_view_config",
            "noise_sigma", "percentile_u8", "thin_cues"]
