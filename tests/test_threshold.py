@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from lane.config import ThresholdConfig
 from lane.markings.threshold import lane_mask
@@ -212,6 +213,33 @@ def test_pixel_noise_is_measured_and_marks_never_read_as_noise():
     for sd in (3.0, 6.0, 10.0):
         noisy = np.clip(clean + rng.normal(0, sd, clean.shape), 0, 255).astype(np.uint8)
         assert abs(noise_sigma(noisy) - sd) < 0.15 * sd
+
+
+@pytest.mark.parametrize("w,h", [(400, 240), (800, 480)])
+def test_a_noisy_frame_is_denoised_and_a_clean_one_left_as_it_is(w, h):
+    """``denoised_frame`` returns a clean frame itself; a frame with sensor noise (sd 10)
+    comes back of the same kind with its noise cut by well over half and its lines kept."""
+    import cv2
+
+    from lane.io.frames import BgrFrame
+    from lane.io.yuv import I420Frame
+    from lane.markings.threshold import denoised_frame, noise_sigma
+
+    cfg = ThresholdConfig()
+    clean = np.full((h, w, 3), 90, np.uint8)
+    for x0 in range(0, w, w // 8):
+        cv2.line(clean, (x0, 0), (x0 + w // 7, h - 1), (200, 200, 200), 4)
+    frame = BgrFrame(clean)
+    assert denoised_frame(frame, cfg=cfg) is frame
+    rng = np.random.default_rng(5)
+    noisy = np.clip(clean + rng.normal(0, 10, clean.shape), 0, 255).astype(np.uint8)
+    for kind in (BgrFrame, I420Frame.from_bgr):
+        before = kind(noisy)
+        after = denoised_frame(before, cfg=cfg)
+        assert type(after) is type(before) and after.size == before.size
+        assert noise_sigma(after.gray(0)) < 0.5 * noise_sigma(before.gray(0))
+        line = after.gray(0)[h // 2, :].astype(np.float32)
+        assert line.max() - np.median(line) > 80      # the 4 px lines keep most of their 110 levels
 
 
 def test_noisy_dots_found_when_the_noise_is_known():

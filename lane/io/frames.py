@@ -23,7 +23,7 @@ from collections.abc import Callable
 import cv2
 import numpy as np
 
-from .yuv import I420Frame, colour_features, darkest_channel
+from .yuv import I420Frame, colour_features, darkest_channel, gray_from_luma
 
 _WANT = "an (H, W, 3) uint8 BGR array"
 
@@ -119,26 +119,19 @@ def drawable(frame: object) -> Frame:
 
 
 def smoothed(frame: Frame, sigma_px: float, share: float = 1.0) -> Frame:
-    """A new frame of ``frame``'s kind with every plane Gaussian-smoothed by ``sigma_px``
-    (half that on half-size chroma planes) and blended in by ``share`` (0: the frame itself)."""
+    """A new frame of ``frame``'s kind, its BGR image Gaussian-smoothed by ``sigma_px`` and
+    blended in by ``share`` (0: the frame itself)."""
     share = min(1.0, max(0.0, float(share)))
     if share <= 0.0 or sigma_px <= 0.0:
         return frame
 
-    def smooth(plane: np.ndarray, sigma: float) -> np.ndarray:
-        out = cv2.GaussianBlur(plane, (0, 0), sigma)
-        return out if share >= 1.0 else cv2.addWeighted(out, share, plane, 1.0 - share, 0.0)
+    def smooth(bgr: np.ndarray) -> np.ndarray:
+        out = cv2.GaussianBlur(bgr, (0, 0), sigma_px)
+        return out if share >= 1.0 else cv2.addWeighted(out, share, bgr, 1.0 - share, 0.0)
 
-    if isinstance(frame, I420Frame):
-        data = np.empty_like(frame.data)
-        h, w = frame.height, frame.width
-        quarter = h * w // 4
-        flat = data.reshape(-1)
-        data[:h] = smooth(frame.y, sigma_px)
-        flat[h * w:h * w + quarter] = smooth(frame.u, 0.5 * sigma_px).ravel()
-        flat[h * w + quarter:] = smooth(frame.v, 0.5 * sigma_px).ravel()
-        return I420Frame(data)
-    return BgrFrame(smooth(frame.data, sigma_px))
+    if isinstance(frame, I420Frame):   # through BGR: the smoothing the frame's BGR copy gets
+        return I420Frame.from_bgr(smooth(frame.to_bgr()))
+    return BgrFrame(smooth(frame.data))
 
 
 def coarse_gray(frame, step: int) -> np.ndarray:
@@ -150,6 +143,17 @@ def coarse_gray(frame, step: int) -> np.ndarray:
     data = frame.data if isinstance(frame, BgrFrame) else frame
     sub = np.ascontiguousarray(data[::step, ::step])
     return cv2.cvtColor(sub, cv2.COLOR_BGR2GRAY) if sub.ndim == 3 else sub
+
+
+def gray_grid(frame, step: int, row0: int = 0) -> np.ndarray:
+    """The frame's gray (full range, what BGR2GRAY gives, for an I420 frame too) on the grid
+    of rows ``row0::step`` and columns ``::step``: a statistic of neighbouring rows (pixel
+    noise) from a few grids, without the whole frame's gray."""
+    if isinstance(frame, I420Frame):
+        return gray_from_luma(np.ascontiguousarray(frame.y[row0::step, ::step]))
+    data = frame.data if isinstance(frame, BgrFrame) else frame
+    rows = data[row0::step]           # whole rows first: OpenCV converts strided rows without a copy
+    return np.ascontiguousarray((cv2.cvtColor(rows, cv2.COLOR_BGR2GRAY) if rows.ndim == 3 else rows)[:, ::step])
 
 
 def gray_plane(frame) -> np.ndarray:

@@ -27,7 +27,7 @@ import numpy as np
 
 from ..config import ThresholdConfig
 from ..geometry.horizon import lifted_black
-from ..io.frames import Frame, coarse_gray, smoothed
+from ..io.frames import Frame, coarse_gray, gray_grid, smoothed
 from ..io.yuv import colour_features, darkest_channel
 
 _STAT_STEP = 2    # frame statistics (texture, road level) from every other row and column: the same figures, 1/4 of the cost
@@ -76,11 +76,26 @@ def noise_sigma(gray: np.ndarray) -> float:
     if gray.shape[0] < 3:
         return 0.0
     step = 2 * _STAT_STEP           # every 4th row triple and column: ~1/16 of the pixels, the same median
-    mid = np.ascontiguousarray(gray[1:-1:step, ::step])
-    second = cv2.absdiff(cv2.add(mid, mid, dtype=cv2.CV_16S),
-                         cv2.add(np.ascontiguousarray(gray[:-2:step, ::step]),
-                                 np.ascontiguousarray(gray[2::step, ::step]), dtype=cv2.CV_16S))
+    return _second_difference_sd(gray[:-2:step, ::step], gray[1:-1:step, ::step], gray[2::step, ::step])
+
+
+def _second_difference_sd(up: np.ndarray, mid: np.ndarray, down: np.ndarray) -> float:
+    """``noise_sigma`` from three row grids, each one row below the last."""
+    up, mid, down = (np.ascontiguousarray(a) for a in (up, mid, down))
+    second = cv2.absdiff(cv2.add(mid, mid, dtype=cv2.CV_16S), cv2.add(up, down, dtype=cv2.CV_16S))
     return percentile_u8(cv2.convertScaleAbs(second), 0.5) / (0.6745 * math.sqrt(6.0))
+
+
+def frame_noise_sigma(frame: Frame) -> float:
+    """``noise_sigma`` of a frame's gray, from the three row grids it reads (``gray_grid``):
+    the same figure without converting the whole frame."""
+    step = 2 * _STAT_STEP
+    if frame.size[1] < 3:
+        return 0.0
+    grids = [gray_grid(frame, step, r) for r in range(3)]
+    n = min(len(g) for g in grids)
+    n = min(n, len(range(1, frame.size[1] - 1, step)))
+    return _second_difference_sd(*(g[:n] for g in grids))
 
 
 def denoised_frame(frame: Frame, *, cfg: ThresholdConfig) -> Frame:
@@ -96,7 +111,7 @@ def denoised_frame(frame: Frame, *, cfg: ThresholdConfig) -> Frame:
     placed from it 30 px off). A 1 px Gaussian cuts white noise by ~3.5 and keeps a line
     3 px wide."""
     lo, hi = cfg.frame_denoise_sd
-    share = min(1.0, max(0.0, (noise_sigma(frame.gray(0)) - lo) / max(hi - lo, 1e-6)))
+    share = min(1.0, max(0.0, (frame_noise_sigma(frame) - lo) / max(hi - lo, 1e-6)))
     return smoothed(frame, cfg.frame_denoise_px, share) if share > 0 else frame
 
 
@@ -431,4 +446,4 @@ def marking_mask(
 
 
 __all__ = ["as_mask", "denoised_frame", "haze_black", "lane_mask", "marking_half_width_px", "marking_mask", "night_config", "night_share", "night_view_config",
-           "noise_sigma", "percentile_u8", "thin_cues"]
+           "frame_noise_sigma", "noise_sigma", "percentile_u8", "thin_cues"]
