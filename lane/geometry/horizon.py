@@ -165,11 +165,18 @@ def _vote_vanishing_point(seg: np.ndarray, size: tuple[int, int], *, cfg: Geomet
     sup_l = (vote * left).sum(axis=1)
     sup_r = (vote * ~left).sum(axis=1)
     score = np.sqrt(sup_l * sup_r) + 0.25 * (sup_l + sup_r)
-    best = int(np.argmax(score))
-    sup_l, sup_r = _road_support(length, mid_y, (dist[best] < tol) & below[best], left[best], cand[best, 1], road_end)
     # A VP needs converging lines from both sides; one long line is met by every point on it.
-    if min(sup_l, sup_r) < cfg.vp_min_side_frac * support_unit_px(size, cfg=cfg):
+    # The side test is the road's (``_road_support``), taken over every candidate before the
+    # pick: a long line alone outscores a pair with one faint side (a night frame's dashes),
+    # and whether it wins would decide, by a threshold's hair, between that pair's VP and none.
+    road_depth = np.clip((mid_y[None, :] - cand[:, 1:2]) / np.maximum(road_end - cand[:, 1:2], 1.0), 0.0, 1.0)
+    road_vote = np.where((dist < tol) & below, length[None, :] * road_depth, 0.0)
+    sides_ok = np.minimum((road_vote * left).sum(axis=1), (road_vote * ~left).sum(axis=1)) \
+        >= cfg.vp_min_side_frac * support_unit_px(size, cfg=cfg)
+    if not sides_ok.any():
         return None, 0.0
+    best = int(np.argmax(np.where(sides_ok, score, -1.0)))
+    sup_l, sup_r = _road_support(length, mid_y, (dist[best] < tol) & below[best], left[best], cand[best, 1], road_end)
     inl = (dist[best] < 2 * tol) & below[best]
     # Noise and clutter give many segments but few through any one point.
     if inl.sum() < 2 or length[inl].sum() < cfg.vp_min_inlier_frac * length.sum():
