@@ -190,6 +190,8 @@ class GeometryConfig:
     vp_haze_black_ratio: tuple = (0.25, 0.35)  # ...once haze lifts it to this share of the bright end (clear <= 0.21), ramped
     vp_haze_margin: float = 1.25         # ...and that VP kept only if thresholds this much higher find it too (no knife edge)
     vp_hood_margin: float = 1.25         # no VP, a hood: support counted above the hood must clear the need by this, and thresholds this much higher find the VP too
+    vp_bright_quantile: float = 0.995    # the road region's bright end (paint, lamps)...
+    vp_dim_bright_level: float = 128.0   # ...below this level the frame is under-exposed: Canny's floors scale down with it
     vp_retry_edge_scale: float = 0.66    # no VP found: retry once with Canny thresholds scaled by this
     vp_sharp_blur_frac: float = 0.0027   # edge blur (sigma / width) of sharp footage: blurrier frames get lower Canny thresholds
     vp_min_angle_deg: float = 15.0       # flatter segments (horizon, car edges) are not road lines

@@ -88,6 +88,22 @@ def test_a_hazed_road_still_gives_its_vanishing_point(size, amount):
     assert math.hypot(g.vanishing_point[0] - vx, g.vanishing_point[1] - vy) <= 0.01 * size[0]
 
 
+@pytest.mark.parametrize("size", [(960, 540), (1640, 590)])
+def test_a_dim_blurred_road_still_gives_its_vanishing_point(size):
+    # A night frame: every level scaled to 12 % (the brightest paint at 27 of 255) and
+    # softened by a 2 px blur (at 960 wide). Its edges' gradients fall under Canny's fixed
+    # floors (grey levels), which now scale with the frame's bright end.
+    import cv2
+
+    spec = SyntheticRoad(width_px=size[0], height_px=size[1], supersample=1, seed=3)
+    soft = cv2.GaussianBlur(draw_road(spec), (0, 0), 2.0 * size[0] / 960)
+    dim = np.round(soft.astype(np.float32) * 0.12).astype(np.uint8)
+    g = estimate_geometry(dim, cfg=CFG)
+    assert g.source == "auto"
+    vx, vy = spec.vanishing_point()
+    assert math.hypot(g.vanishing_point[0] - vx, g.vanishing_point[1] - vy) <= 0.01 * size[0]
+
+
 def test_a_hazed_noise_frame_gives_no_vanishing_point():
     # The lower thresholds of a hazed frame must not turn texture into a road.
     rng = np.random.default_rng(5)

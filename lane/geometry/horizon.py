@@ -54,7 +54,7 @@ def _segments(gray: np.ndarray, *, cfg: GeometryConfig, bottom_y: float, edge_sc
     # from ``black`` (a hazed frame's lifted black level, see ``_vote_with_retries``): haze adds
     # to every level and scales every contrast, so the median and the floors are taken above it.
     med = float(np.median(roi)) - black
-    floor = floor_scale * (1.0 - black / 255.0)
+    floor = floor_scale * (1.0 - black / 255.0) * _dim_share(roi, black, cfg=cfg)
     edges = cv2.Canny(roi, max(10.0 * floor, edge_scale * cfg.vp_canny_low * med),
                       max(20.0 * floor, edge_scale * cfg.vp_canny_high * med))
     min_len = max(4, int(cfg.vp_min_segment_frac * w))
@@ -67,6 +67,19 @@ def _segments(gray: np.ndarray, *, cfg: GeometryConfig, bottom_y: float, edge_sc
     ang = np.degrees(np.arctan2(np.abs(seg[:, 3] - seg[:, 1]), np.abs(seg[:, 2] - seg[:, 0])))
     keep = (ang >= cfg.vp_min_angle_deg) & (ang <= cfg.vp_max_angle_deg)
     return seg[keep]
+
+
+def _dim_share(roi: np.ndarray, black: float, *, cfg: GeometryConfig) -> float:
+    """How far an under-exposed region's bright end (its ``cfg.vp_bright_quantile`` level
+    above ``black``) falls short of ``cfg.vp_dim_bright_level``: 1 on a normally exposed
+    frame, less on one whose every contrast a dark exposure has scaled down (the Canny
+    floors are grey levels: on a night frame 2.5 stops darker they alone would decide)."""
+    flat = roi[::2, ::2].ravel()
+    if flat.size < 16:
+        return 1.0
+    k = int(cfg.vp_bright_quantile * (flat.size - 1))
+    bright = float(np.partition(flat, k)[k]) - black
+    return min(1.0, max(bright, 1.0) / cfg.vp_dim_bright_level)
 
 
 def haze_black_level(roi: np.ndarray, *, cfg: GeometryConfig) -> float:
