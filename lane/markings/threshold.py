@@ -248,23 +248,7 @@ def _bright_ridges(light: np.ndarray, level: np.ndarray, d_px: int, *, cfg: Thre
     need = cv2.max(_relative_need(level, cfg.ridge_rel_contrast if rel is None else rel, cfg=cfg, black=black), floor)
     road = percentile_u8(light, 0.5, None if valid is None else as_mask(valid), step=_STAT_STEP)
     dark = min(float(cfg.dark_floor_l), cfg.dark_floor_rel * road)
-    found = cv2.bitwise_and(cv2.compare(contrast, need, cv2.CMP_GT), cv2.compare(light, dark, cv2.CMP_GT))
-    if saturating:
-        found = cv2.bitwise_and(found, _with_headroom(level, cfg=cfg))
-    return found
-
-
-def _with_headroom(level: np.ndarray, *, cfg: ThresholdConfig) -> np.ndarray:
-    """Road (0/255 mask) whose local ``level`` leaves paint room to show: where even the
-    headroom cap (``cfg.ridge_headroom`` of ``255 - level``) is below ``cfg.ridge_min_contrast``,
-    level above ``255 - ridge_min_contrast / ridge_headroom`` (239 by default), paint can be
-    no brighter than the road by what the test needs. What passes there is noise: a clipped
-    pixel beside the JPEG dips of a saturated surface, in specks all over an over-exposed
-    strip of light concrete (TuSimple 30360 at +1.5 stops: the strip at 248-255 lit the near
-    field, whose specks pulled the lane-width peaks and the left line), or a night view's
-    clipped headlight cone (CULane 00810 at +1.5 stops)."""
-    limit = 255.0 - cfg.ridge_min_contrast / max(cfg.ridge_headroom, 1e-6)
-    return cv2.compare(level, limit, cv2.CMP_LE)
+    return cv2.bitwise_and(cv2.compare(contrast, need, cv2.CMP_GT), cv2.compare(light, dark, cv2.CMP_GT))
 
 
 def _dark_ridges(light: np.ndarray, level: np.ndarray, d_px: int, *, cfg: ThresholdConfig,
