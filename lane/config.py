@@ -135,6 +135,7 @@ class ThresholdConfig:
     night_scene_ratio: tuple = (0.35, 0.55)  # night: frame median over the near road, both from black, below this (CULane night <= 0.28 in every condition, day >= 0.67), ramped
     ridge_headroom: float = 0.5          # ...capped at this share of 255 - level: saturated paint on bright road
     ridge_clip_level: int = 250          # ...and that cap only on pixels this bright (the paint itself clipped)
+    clip_room_contrasts: float = 1.5     # ...and no paint where the road level leaves less than this many ridge_min_contrast below 255: JPEG specks on clipped concrete (0: off)
     yellow_min_b: float = 14.0           # yellowness (R+G)/2-B above both sides: yellow paint on concrete
     yellow_abs_b: float = 30.0           # yellowness of clearly yellow paint (grey and white are ~0)
     use_joints: bool = True              # a side without paint may follow raised dots + concrete slab joints (Botts' dots roads)

@@ -248,7 +248,23 @@ def _bright_ridges(light: np.ndarray, level: np.ndarray, d_px: int, *, cfg: Thre
     need = cv2.max(_relative_need(level, cfg.ridge_rel_contrast if rel is None else rel, cfg=cfg, black=black), floor)
     road = percentile_u8(light, 0.5, None if valid is None else as_mask(valid), step=_STAT_STEP)
     dark = min(float(cfg.dark_floor_l), cfg.dark_floor_rel * road)
-    return cv2.bitwise_and(cv2.compare(contrast, need, cv2.CMP_GT), cv2.compare(light, dark, cv2.CMP_GT))
+    found = cv2.bitwise_and(cv2.compare(contrast, need, cv2.CMP_GT), cv2.compare(light, dark, cv2.CMP_GT))
+    if saturating and cfg.clip_room_contrasts > 0:
+        found = cv2.bitwise_and(found, _with_room(level, cfg=cfg))
+    return found
+
+
+def _with_room(level: np.ndarray, *, cfg: ThresholdConfig) -> np.ndarray:
+    """Road (0/255 mask) whose local ``level`` leaves ``cfg.clip_room_contrasts`` times
+    ``cfg.ridge_min_contrast`` below 255 (243 by default): room for paint to show.
+
+    Over-exposed light concrete clips in strips whose whole surface sits at 245-255: paint on
+    it is lost with the surface, and what the capped margins of a clipped pixel let through
+    there are its JPEG dips, in specks all over the strip (TuSimple 30360 at +1.5 stops: they
+    lit its washed-out near field and pulled the lane-width peaks; CULane 00810 at +1.5
+    stops: the clipped cone of the headlights). Paint clipped on concrete a little darker
+    (240: 15 levels of room) is still found."""
+    return cv2.compare(level, 255.0 - cfg.clip_room_contrasts * cfg.ridge_min_contrast, cv2.CMP_LE)
 
 
 def _dark_ridges(light: np.ndarray, level: np.ndarray, d_px: int, *, cfg: ThresholdConfig,
