@@ -4,6 +4,7 @@ has vanished from the gray found in the darkest colour channel)."""
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import cv2
@@ -196,3 +197,24 @@ def test_a_dash_clipped_before_the_smoothing_gets_the_capped_floor():
     off = mask.copy()
     off[:, x0 - round(0.3 / m_per_px):x0 + width + round(0.3 / m_per_px)] = 0
     assert np.count_nonzero(off) <= 0.002 * off.size            # the textures: (almost) nothing
+
+
+@pytest.mark.parametrize("m_per_px", [0.05, 0.025])             # two view resolutions
+def test_a_clipped_strip_lights_no_specks(m_per_px: float):
+    """Over-exposed concrete clipped in a strip (level ~250, noise clipped at 255) leaves paint
+    no room to stand out: its noise dips beside clipped pixels pass the capped margins in
+    specks unless the road's level must leave room for the minimal contrast."""
+    cfg = ThresholdConfig()
+    light, _, _ = _half_clipped_road(m_per_px, asphalt_sd=6.0, concrete=250.0)
+    rng = np.random.default_rng(1)
+    half = light.shape[1] // 2
+    # JPEG noise of the frame, stretched along the road by the warp: runs of ~0.3 m
+    run = round(0.3 / m_per_px)
+    cells = rng.standard_normal((light.shape[0] // run + 1, light.shape[1] - half))
+    strip = 250.0 + 6.0 * np.repeat(cells, run, axis=0)[: light.shape[0]]
+    light[:, half:] = np.clip(np.round(strip), 0, 255).astype(np.uint8)   # no line: the strip alone
+    yel = np.zeros_like(light)
+    on_strip = marking_mask(light, yel, cfg=cfg, m_per_px=m_per_px)[:, half + 8:]
+    assert np.count_nonzero(on_strip) <= 0.002 * on_strip.size
+    without = marking_mask(light, yel, cfg=dataclasses.replace(cfg, clip_room_contrasts=0.0), m_per_px=m_per_px)
+    assert np.count_nonzero(without[:, half + 8:]) > 0.002 * on_strip.size   # the specks the rule keeps out
