@@ -135,6 +135,7 @@ class ThresholdConfig:
     night_scene_ratio: tuple = (0.35, 0.55)  # night: frame median over the near road, both from black, below this (CULane night <= 0.28 in every condition, day >= 0.67), ramped
     ridge_headroom: float = 0.5          # ...capped at this share of 255 - level: saturated paint on bright road
     ridge_clip_level: int = 250          # ...and that cap only on pixels this bright (the paint itself clipped)
+    clip_room_contrasts: float = 1.5     # ...and no paint where the road level leaves less than this many ridge_min_contrast below 255: JPEG specks on clipped concrete (0: off)
     yellow_min_b: float = 14.0           # yellowness (R+G)/2-B above both sides: yellow paint on concrete
     yellow_abs_b: float = 30.0           # yellowness of clearly yellow paint (grey and white are ~0)
     use_joints: bool = True              # a side without paint may follow raised dots + concrete slab joints (Botts' dots roads)
@@ -192,6 +193,8 @@ class GeometryConfig:
     vp_haze_black_ratio: tuple = (0.25, 0.35)  # ...once haze lifts it to this share of the bright end (clear <= 0.21), ramped
     vp_haze_margin: float = 1.25         # ...and that VP kept only if thresholds this much higher find it too (no knife edge)
     vp_hood_margin: float = 1.25         # no VP, a hood: support counted above the hood must clear the need by this, and thresholds this much higher find the VP too
+    vp_bright_quantile: float = 0.995    # the road region's bright end (paint, lamps)...
+    vp_dim_bright_level: float = 128.0   # ...below this level the frame is under-exposed: Canny's floors scale down with it
     vp_retry_edge_scale: float = 0.66    # no VP found: retry once with Canny thresholds scaled by this
     vp_sharp_blur_frac: float = 0.0027   # edge blur (sigma / width) of sharp footage: blurrier frames get lower Canny thresholds
     vp_min_angle_deg: float = 15.0       # flatter segments (horizon, car edges) are not road lines
