@@ -135,3 +135,25 @@ def test_lines_seen_only_above_a_deep_hood_count_against_the_road_they_can_fill(
     half = seg.copy()
     half[:, 2:] = 0.5 * (seg[:, :2] + seg[:, 2:])
     assert _vote_vanishing_point(half, (640, 230), cfg=CFG, bottom_y=158.0)[1] < 0.7 * need
+
+
+@pytest.mark.parametrize("size", [(960, 540), (1640, 590)])
+def test_a_smear_along_the_rows_reads_as_blur_across_the_lines(size):
+    # Camera shake smears along the rows: the horizontal edges (horizon, car bodies) stay
+    # sharp, so the edge blur barely moves, while every lane line crosses the rows and is
+    # spread. Measured on the road region of the work-size copy, as the cue search does.
+    import cv2
+
+    from lane.geometry.horizon import edge_blur_px, line_blur_px
+
+    w, h = size
+    frame = draw_road(SyntheticRoad(width_px=w, height_px=h, supersample=2, seed=3))
+
+    def road_gray(image):
+        gray = cv2.resize(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY), (640, round(h * 640 / w)), interpolation=cv2.INTER_AREA)
+        return gray[int(0.55 * gray.shape[0]):]
+
+    clean = road_gray(frame)
+    smeared = road_gray(parse_condition("motion:length=0.012").apply(frame, key="synthetic"))
+    assert edge_blur_px(smeared) <= 1.25 * edge_blur_px(clean)      # measured 1.13-1.15x
+    assert line_blur_px(smeared) >= 1.4 * line_blur_px(clean)       # measured 1.5-1.75x

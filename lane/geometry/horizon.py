@@ -25,6 +25,8 @@ from .road import RoadGeometry, apply_homography, build_geometry, config_geometr
 # parameters are then in stable units, and the cost does not grow with the frame.
 _WORK_WIDTH_PX = 640
 _BLUR_PROBE_PX = 2.0   # the known extra blur (sigma, work px) that ``edge_blur_px`` measures against
+_ACROSS_TOP_SHARE = 0.02   # ``across_blur_px`` reads the strongest 2 % of x gradients: edges, not the road's texture
+_ACROSS_SHARP_EXCESS_PX = 1.5   # ...which read sharp footage this much blurrier than edge_blur_px (quadrature; work px)
 
 WidthMeasure = Callable[[np.ndarray, RoadGeometry], "float | None"]
 """``measure(frame_bgr, geometry) -> image px`` of the ego lane at ``geometry.bottom_y``, or None."""
@@ -130,14 +132,51 @@ def edge_blur_px(gray: np.ndarray) -> float:
     return _BLUR_PROBE_PX * ratio / math.sqrt(1.0 - ratio * ratio)
 
 
-def frame_blur_px(gray: np.ndarray) -> float:
-    """``edge_blur_px`` of a gray frame region measured on its ``_WORK_WIDTH_PX`` copy (the
-    units the sharp reference ``cfg.vp_sharp_blur_frac`` is in), in the region's own px."""
+def across_blur_px(gray: np.ndarray) -> float:
+    """Return the blur (Gaussian sigma, px) of a gray image ACROSS its lane lines: along its rows.
+
+    Each of the strongest x-gradient pixels (``_ACROSS_TOP_SHARE`` of them) is blurred
+    again by ``_BLUR_PROBE_PX`` along x only, and the median ratio of the two gradients
+    gives sigma as in ``edge_blur_px``. Thin lines read blurrier than steps (their two
+    edges meet under the probe): ``line_blur_px`` takes that excess off.
+    """
+    if gray.size < 64:
+        return 0.0
+    src = cv2.GaussianBlur(gray, (5, 5), 0).astype(np.float32)
+    first = cv2.absdiff(cv2.Sobel(src, cv2.CV_32F, 1, 0), 0)
+    again = cv2.absdiff(cv2.Sobel(cv2.GaussianBlur(src, (int(6 * _BLUR_PROBE_PX) | 1, 1), _BLUR_PROBE_PX),
+                                  cv2.CV_32F, 1, 0), 0)
+    flat = first[::2].ravel()
+    k = int((1.0 - _ACROSS_TOP_SHARE) * (flat.size - 1))
+    strong = first >= max(float(np.partition(flat, k)[k]), 1e-3)
+    ratio = min(float(np.median(again[strong] / first[strong])), 0.99)
+    return _BLUR_PROBE_PX * ratio / math.sqrt(1.0 - ratio * ratio)
+
+
+def line_blur_px(gray: np.ndarray) -> float:
+    """Return the blur (Gaussian sigma, px) lane lines see in a gray image: ``edge_blur_px``,
+    or the blur across the lines (``across_blur_px``, less its sharp-footage excess
+    ``_ACROSS_SHARP_EXCESS_PX`` in quadrature) where that is more.
+
+    ``edge_blur_px`` reads the strongest edges in any direction, and a smear along the rows
+    (camera shake, motion blur) leaves the horizontal ones (car bodies, bridge decks, the
+    horizon) as sharp as before: it reads such a frame as sharp while every lane line,
+    which crosses the rows, is spread (shared frames at 640 px, road region: clean 1.2-1.7
+    either way; a smear of 0.012 of the width: edge 1.4-1.9, this 2.3-3.2)."""
+    across = across_blur_px(gray)
+    return max(edge_blur_px(gray), math.sqrt(max(0.0, across * across - _ACROSS_SHARP_EXCESS_PX ** 2)))
+
+
+def frame_blur_px(gray: np.ndarray, *, across: bool = False) -> float:
+    """``edge_blur_px`` (``line_blur_px`` with ``across``) of a gray frame region measured on
+    its ``_WORK_WIDTH_PX`` copy (the units the sharp references ``cfg.vp_sharp_blur_frac``,
+    ``cfg.cue_sharp_blur_frac`` are in), in the region's own px."""
     h, w = gray.shape[:2]
+    measure = line_blur_px if across else edge_blur_px
     if w <= _WORK_WIDTH_PX:
-        return edge_blur_px(gray)
+        return measure(gray)
     small = cv2.resize(gray, (_WORK_WIDTH_PX, max(8, round(h * _WORK_WIDTH_PX / w))), interpolation=cv2.INTER_AREA)
-    return edge_blur_px(small) * w / _WORK_WIDTH_PX
+    return measure(small) * w / _WORK_WIDTH_PX
 
 
 def support_unit_px(size: tuple[int, int], *, cfg: GeometryConfig) -> float:

@@ -149,7 +149,10 @@ def sparse_cues_bev(
     s = geometry.m_per_px
     bright_ref = percentile_u8(gray, cfg.bright_ref_quantile, step=4)   # exposure: the road region's bright end
     black_ref = haze_black(percentile_u8(gray, cfg.black_ref_quantile, step=4), bright_ref, cfg=cfg)
-    blur = frame_blur_px(gray)                                           # defocus / shake: thin cues are spread
+    # Defocus and shake spread thin cues (``spread``: the edges' blur, any direction) and flatten
+    # them (``blur``: across the lines too, where a smear along the rows leaves other edges sharp)
+    spread = frame_blur_px(gray)
+    blur = max(spread, frame_blur_px(gray, across=True))
     sharp = cfg.cue_sharp_blur_frac * w
     noise = noise_sigma(gray)                                            # sensor noise: strips averaged along rows
     # blurred: a second, weaker dot test whose dots count only in rows of dots (below)
@@ -158,7 +161,7 @@ def sparse_cues_bev(
     weak = np.zeros_like(dots) if weak_cfg is not None else None
     for y0, y1, x0, x1, foot in bands:
         strip = gray[y0 - top:y1 - top, x0:x1]
-        kw = {"px_per_m": foot / s, "bright_ref": bright_ref, "black_ref": black_ref, "blur_px": blur, "sharp_px": sharp,
+        kw = {"px_per_m": foot / s, "bright_ref": bright_ref, "black_ref": black_ref, "blur_px": blur, "sharp_px": sharp, "spread_blur_px": spread,
               "noise_sd": noise}
         found = list(thin_cues(strip, cfg=cfg, **kw))
         if weak is not None:

@@ -335,7 +335,8 @@ def _spread_px(blur_px: float, sharp_px: float) -> int:
 
 def thin_cues(light: np.ndarray, *, cfg: ThresholdConfig, px_per_m: float,
               bright_ref: float = 255.0, black_ref: float = 0.0, blur_px: float = 0.0,
-              sharp_px: float = 0.0, noise_sd: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+              sharp_px: float = 0.0, noise_sd: float = 0.0,
+              spread_blur_px: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Return (dots, joints) masks of a gray image strip seen at one scale.
 
     Raised dots and slab joints are a few cm wide: in the metric bird's-eye view they
@@ -358,6 +359,11 @@ def thin_cues(light: np.ndarray, *, cfg: ThresholdConfig, px_per_m: float,
         dot or joint is spread and flattened: its sides are sampled beyond the spread and
         the share of the road level it must stand out by falls with the contrast a mark its
         size keeps (the texture floor, measured in the same blurred frame, stays).
+    spread_blur_px : float, optional
+        The blur the sides are sampled beyond, when it is not ``blur_px``: a smear along the
+        rows flattens a dot a few px across as much as defocus does, but the edges' blur
+        (``horizon.edge_blur_px``) it leaves is what the road's texture is spread by; sampled
+        as far out as the across-line blur says, that texture raises the floor over the dots.
     noise_sd : float
         The frame's pixel noise (``noise_sigma`` of its road region): a noisy strip is
         averaged along its rows first (``_denoise_along``).
@@ -366,7 +372,7 @@ def thin_cues(light: np.ndarray, *, cfg: ThresholdConfig, px_per_m: float,
     -------
     dots, joints : ndarray (H, W) uint8, 0 or 255
     """
-    spread = _spread_px(blur_px, sharp_px)
+    spread = _spread_px(blur_px if spread_blur_px is None else spread_blur_px, sharp_px)
     d = marking_half_width_px(1.0 / max(px_per_m, 1e-6), cfg=cfg) + spread
     light = cv2.blur(light, (3, 1)) if px_per_m * cfg.marking_max_width_m >= 6 else light
     light = _denoise_along(light, noise_sd, cfg=cfg)
