@@ -12,7 +12,7 @@ import numpy as np
 from ..config import LaneConfig, ThresholdConfig
 from ..geometry.road import RoadGeometry, mask_bev_valid, warp_chroma_to_bev, warp_to_bev
 from ..io.frames import Frame, as_frame
-from ..markings.cues import sparse_cues_bev
+from ..markings.cues import sparse_cues_bev, view_black
 from ..markings.threshold import marking_half_width_px, marking_mask, night_view_config
 from ..result import LaneMeasurement, LineMeasurement, SearchDebug
 from .fit import eval_poly
@@ -67,7 +67,8 @@ def measure_lane(
     valid = valid_core(geometry, config.threshold)
     # a night view's margins (markings.threshold.night_config) for the paint and the dots alike
     tcfg = night_view_config(config.threshold, frame, geometry.bottom_y / geometry.image_size[1])
-    mask = marking_mask(*bev_features(frame, geometry), cfg=tcfg, m_per_px=geometry.m_per_px, valid=valid)
+    mask = marking_mask(*bev_features(frame, geometry), cfg=tcfg, m_per_px=geometry.m_per_px, valid=valid,
+                        black=view_black(frame, geometry, cfg=tcfg))
     kw = {"cfg": config.search, "m_per_px": geometry.m_per_px, "camera_x_px": geometry.camera_x_px, "debug": debug}
     if cv2.countNonZero(mask) > tcfg.paint_max_fill * max(cv2.countNonZero(valid), 1):
         # Paint is a few thin lines; a view this full is noise or texture, not a road.

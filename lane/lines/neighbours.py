@@ -15,7 +15,7 @@ import numpy as np
 
 from ..config import LaneConfig
 from ..geometry.road import RoadGeometry, bev_from_image_points, build_geometry, line_image_xy, warp_to_bev
-from ..markings.cues import sparse_cues_bev
+from ..markings.cues import sparse_cues_bev, view_black
 from ..markings.threshold import lane_mask
 from ..result import FrameResult, Line
 from .detect import valid_core
@@ -78,7 +78,8 @@ def neighbour_lines(frame_bgr: np.ndarray, geometry: RoadGeometry | None, result
         return ()
     priors = ((fits[0][0], fits[0][1], fits[0][2] - width_px), (fits[1][0], fits[1][1], fits[1][2] + width_px))
     valid = valid_core(wide, config.threshold)
-    mask = lane_mask(warp_to_bev(frame_bgr, wide), cfg=config.threshold, m_per_px=wide.m_per_px, valid=valid)
+    mask = lane_mask(warp_to_bev(frame_bgr, wide), cfg=config.threshold, m_per_px=wide.m_per_px, valid=valid,
+                     black=view_black(frame_bgr, wide, cfg=config.threshold))
     search_cfg = dataclasses.replace(config.search, band_margin_m=BAND_M, shared_curvature=False)
     kw = {"m_per_px": wide.m_per_px, "camera_x_px": wide.camera_x_px}
     found = search_around(mask, priors[0], priors[1], cfg=search_cfg, **kw)

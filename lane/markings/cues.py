@@ -13,7 +13,7 @@ import numpy as np
 from ..config import ThresholdConfig
 from ..geometry.horizon import frame_blur_px
 from ..geometry.road import RoadGeometry, apply_homography, warp_to_bev
-from ..io.frames import as_frame
+from ..io.frames import as_frame, coarse_gray
 from .threshold import as_mask, haze_black, noise_sigma, percentile_u8, thin_cues
 
 
@@ -105,6 +105,21 @@ def _in_rows(bev_dots: np.ndarray, *, cfg: ThresholdConfig, m_per_px: float) -> 
     return np.where(np.concatenate([[False], in_row])[labels], np.uint8(255), np.uint8(0))
 
 
+def _lifted_black(gray: np.ndarray, bright_ref: float, *, cfg: ThresholdConfig) -> float:
+    """``haze_black`` of a gray road region (rows from the view's top) whose bright end is ``bright_ref``."""
+    return haze_black(percentile_u8(gray, cfg.black_ref_quantile, step=4), bright_ref, cfg=cfg)
+
+
+def view_black(frame, geometry: RoadGeometry, *, cfg: ThresholdConfig) -> float:
+    """The lifted black level (``haze_black``) of the frame's road region, the rows the
+    view sees (those of the dot bands): the level paint's relative margin counts from
+    (``threshold.marking_mask``), the one the dots and joints count from."""
+    bands = _cue_bands(geometry)
+    top = min((b[0] for b in bands), default=0)
+    gray = coarse_gray(as_frame(frame), 2)[top // 2:]
+    return _lifted_black(gray, percentile_u8(gray, cfg.bright_ref_quantile, step=2), cfg=cfg)
+
+
 def sparse_cues_bev(
     frame,
     geometry: RoadGeometry,
@@ -148,7 +163,7 @@ def sparse_cues_bev(
     gray = as_frame(frame).gray(top)
     s = geometry.m_per_px
     bright_ref = percentile_u8(gray, cfg.bright_ref_quantile, step=4)   # exposure: the road region's bright end
-    black_ref = haze_black(percentile_u8(gray, cfg.black_ref_quantile, step=4), bright_ref, cfg=cfg)
+    black_ref = _lifted_black(gray, bright_ref, cfg=cfg)
     blur = frame_blur_px(gray)                                           # defocus / shake: thin cues are spread
     sharp = cfg.cue_sharp_blur_frac * w
     noise = noise_sigma(gray)                                            # sensor noise: strips averaged along rows
@@ -194,4 +209,4 @@ def sparse_cues_bev(
 
 
 
-__all__ = ["sparse_cues_bev"]
+__all__ = ["sparse_cues_bev", "view_black"]

@@ -364,6 +364,7 @@ def lane_mask(
     cfg: ThresholdConfig,
     m_per_px: float | None = None,
     valid: np.ndarray | None = None,
+    black: float = 0.0,
 ) -> np.ndarray:
     """Return the lane-marking mask of a colour image.
 
@@ -377,6 +378,9 @@ def lane_mask(
         about 1 % of the image width wide (a near-field guess for plain frames).
     valid : ndarray (H, W) bool or uint8 0/255, optional
         Pixels that see the road (e.g. ``geometry.road.mask_bev_valid``); others are never paint.
+    black : float, optional
+        The frame's lifted black level (``haze_black``, e.g. ``markings.cues.view_black``):
+        the relative margin counts from it (see ``marking_mask``).
 
     Returns
     -------
@@ -385,7 +389,7 @@ def lane_mask(
     light, yel = colour_features(image_bgr)
     return marking_mask(light, yel, functools.partial(darkest_channel, image_bgr),
                         functools.partial(cv2.cvtColor, image_bgr, cv2.COLOR_BGR2GRAY), cfg=cfg, m_per_px=m_per_px,
-                        valid=valid)
+                        valid=valid, black=black)
 
 
 def marking_mask(
@@ -397,6 +401,7 @@ def marking_mask(
     cfg: ThresholdConfig,
     m_per_px: float | None = None,
     valid: np.ndarray | None = None,
+    black: float = 0.0,
 ) -> np.ndarray:
     """``lane_mask`` from the feature images (``io.yuv.colour_features`` /
     ``io.yuv.yuv_features``, or a frame's ``bev_features``). ``darkest``, the view's
@@ -404,13 +409,16 @@ def marking_mask(
     ``yuv_darkest``), adds the paint that saturation hides in the gray
     (``_saturated_ridges``); without it only the gray and yellowness are tested. ``raw``,
     the view's gray before the 3-px smoothing (or its maker; only over-exposed views ask),
-    tells which paint has clipped (``_saturating_floor``); without it the smoothed gray does."""
+    tells which paint has clipped (``_saturating_floor``); without it the smoothed gray does.
+    ``black``, the frame's lifted black level (``haze_black``; 0 on a clear frame): haze
+    scales every contrast down and lifts every level, so the gray's relative margin counts
+    from it, as the dots' and joints' do."""
     h, w = light.shape[:2]
     if m_per_px is None:
         m_per_px = cfg.marking_max_width_m / max(0.01 * w, 1.0)
     d = marking_half_width_px(m_per_px, cfg=cfg)
     level = _road_level(light, d)
-    white = _bright_ridges(light, level, d, cfg=cfg, valid=valid, saturating=True, raw=raw)
+    white = _bright_ridges(light, level, d, cfg=cfg, valid=valid, black=black, saturating=True, raw=raw)
     saturated = None if darkest is None else _saturated_ridges(level, darkest, d, cfg=cfg, valid=valid)
     if saturated is not None:
         white = cv2.bitwise_or(white, saturated)

@@ -11,7 +11,7 @@ import numpy as np
 
 from ..config import GeometryConfig, ThresholdConfig
 from ..geometry.road import RoadGeometry, mask_bev_valid, warp_to_bev
-from .cues import sparse_cues_bev
+from .cues import sparse_cues_bev, view_black
 from .threshold import lane_mask, night_view_config
 
 
@@ -36,7 +36,8 @@ def marking_lane_width(
 
     # the line search's paint and dot tests, a night view's margins included (lines.detect.measure_lane)
     tcfg = night_view_config(tcfg, frame_bgr, geometry.bottom_y / geometry.image_size[1])
-    hists = [column_hist(lane_mask(bev, cfg=tcfg, m_per_px=s, valid=valid))]
+    hists = [column_hist(lane_mask(bev, cfg=tcfg, m_per_px=s, valid=valid,
+                                  black=view_black(frame_bgr, geometry, cfg=tcfg)))]
     xs = np.arange(bw, dtype=np.float64)
     cam = geometry.camera_x_px
     half = 0.5 * cfg.lane_width_m / s
