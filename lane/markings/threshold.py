@@ -238,8 +238,11 @@ def _bright_ridges(light: np.ndarray, level: np.ndarray, d_px: int, *, cfg: Thre
 
     The contrast needed is relative to the road measured in this frame: a share of the
     local level (capped by the headroom to saturation) and a multiple of the texture on
-    road pixels (``valid``), whichever is higher; dark pixels (``cfg.dark_floor_rel`` of the
-    road's median) are never paint.
+    road pixels (``valid``), whichever is higher; dark pixels (``cfg.dark_floor_l``, or
+    ``cfg.dark_floor_rel`` of the road's median) are never paint. Both, like the relative
+    need, count from the lifted black ``black``: haze lifts a dark car body or shadow above
+    any fixed grey level (TuSimple 14900 under haze 0.3/0.9, black 73: specks on the lifted
+    dark body of the car beside the lane joined a "paint" line along its edge).
     """
     contrast = _side_contrast(light, d_px)
     floor = _noise_floor(contrast, valid, cfg=cfg)
@@ -247,7 +250,7 @@ def _bright_ridges(light: np.ndarray, level: np.ndarray, d_px: int, *, cfg: Thre
         floor = _saturating_floor(light, level, floor, cfg=cfg, raw=raw)
     need = cv2.max(_relative_need(level, cfg.ridge_rel_contrast if rel is None else rel, cfg=cfg, black=black), floor)
     road = percentile_u8(light, 0.5, None if valid is None else as_mask(valid), step=_STAT_STEP)
-    dark = min(float(cfg.dark_floor_l), cfg.dark_floor_rel * road)
+    dark = black + min(float(cfg.dark_floor_l) * (1.0 - black / 255.0), cfg.dark_floor_rel * max(road - black, 0.0))
     found = cv2.bitwise_and(cv2.compare(contrast, need, cv2.CMP_GT), cv2.compare(light, dark, cv2.CMP_GT))
     if saturating and cfg.clip_room_contrasts > 0:
         found = cv2.bitwise_and(found, _with_room(level, cfg=cfg))
