@@ -149,6 +149,8 @@ def across_blur_px(gray: np.ndarray) -> float:
     flat = first[::2].ravel()
     k = int((1.0 - _ACROSS_TOP_SHARE) * (flat.size - 1))
     strong = first >= max(float(np.partition(flat, k)[k]), 1e-3)
+    if not strong.any():   # a flat region: no edge to read a blur from
+        return 0.0
     ratio = min(float(np.median(again[strong] / first[strong])), 0.99)
     return _BLUR_PROBE_PX * ratio / math.sqrt(1.0 - ratio * ratio)
 
