@@ -92,8 +92,10 @@ class LanePipeline:
         ValueError
             When ``frame`` is not an image array (the message names ``frame``).
         """
-        frame = as_frame(frame)   # the one check, and the one frame type from here on
-        frame = denoised_frame(frame, cfg=self.config.threshold)   # low-light sensor noise (a clean frame as it is)
+        raw = as_frame(frame)     # the one check, and the one frame type from here on
+        # the lane stages see low-light sensor noise smoothed (a clean frame as it is); the
+        # vehicle and speed stages the frame itself (the road's fine texture is what speed tracks)
+        frame = denoised_frame(raw, cfg=self.config.threshold)
         size = frame.size
         index = self._index
         self._index += 1
@@ -117,7 +119,7 @@ class LanePipeline:
         # issue 12: the vehicle ahead, the car's own speed, the headway
         scale = lane.m_per_px / geometry.m_per_px if lane.m_per_px else 1.0
         # (6., drawing, is the caller's: lane.render.hud)
-        return self._ahead.update(frame, geometry, result, dt_s=dt, far=far, scale=scale)
+        return self._ahead.update(raw, geometry, result, dt_s=dt, far=far, scale=scale)
 
     def _result(
         self, index, size, geometry, meas_left: LineMeasurement | None, meas_right, lane: TrackedLane, debug

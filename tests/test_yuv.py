@@ -79,7 +79,11 @@ def test_yellow_paint_on_concrete_is_found_from_the_planes():
 @pytest.mark.parametrize("w,h", [(640, 360), (960, 540)])
 @pytest.mark.parametrize("offset_m, curvature", [(-0.5, 0.0), (0.4, 1 / 500)])
 def test_the_pipeline_measures_an_i420_frame_like_its_bgr_copy(w, h, offset_m, curvature):
-    spec = SyntheticRoad(width_px=w, height_px=h, supersample=1, offset_m=offset_m, curvature_per_m=curvature)
+    # Texture noise sd 2, under the pipeline's denoise ramp (3-4.5): the two paths' measuring is
+    # compared, not their smoothing (a noisier frame is smoothed plane by plane on the I420 path
+    # and in BGR on the other; at the default sd 4 the widths then differ by up to 5.6 cm).
+    spec = SyntheticRoad(width_px=w, height_px=h, supersample=1, offset_m=offset_m, curvature_per_m=curvature,
+                         noise_sigma=2.0)
     on_bgr, on_yuv = LanePipeline(), LanePipeline()
     with np.errstate(invalid="ignore"):   # synthetic.py: inf*0 above the horizon
         frames = list(road_sequence(spec, 8))

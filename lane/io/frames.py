@@ -129,8 +129,16 @@ def smoothed(frame: Frame, sigma_px: float, share: float = 1.0) -> Frame:
         out = cv2.GaussianBlur(bgr, (0, 0), sigma_px)
         return out if share >= 1.0 else cv2.addWeighted(out, share, bgr, 1.0 - share, 0.0)
 
-    if isinstance(frame, I420Frame):   # through BGR: the smoothing the frame's BGR copy gets
-        return I420Frame.from_bgr(smooth(frame.to_bgr()))
+    if isinstance(frame, I420Frame):
+        # plane by plane, the chroma at its half size by half the width: a video frame stays
+        # I420 (no conversion to BGR and back on every frame of a noisy video)
+        out = np.empty_like(frame.data)
+        smoothed_frame = I420Frame(out)
+        for src, dst, sigma in ((frame.y, smoothed_frame.y, sigma_px), (frame.u, smoothed_frame.u, 0.5 * sigma_px),
+                                (frame.v, smoothed_frame.v, 0.5 * sigma_px)):
+            blurred = cv2.GaussianBlur(src, (0, 0), sigma)
+            dst[...] = blurred if share >= 1.0 else cv2.addWeighted(blurred, share, src, 1.0 - share, 0.0)
+        return smoothed_frame
     return BgrFrame(smooth(frame.data))
 
 
