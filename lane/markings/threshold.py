@@ -57,6 +57,31 @@ def percentile_u8(image: np.ndarray, q: float, mask: np.ndarray | None = None, *
     """Return the ``q`` quantile (0..1) of a uint8 image (over ``mask`` when given) from a
     256-bin histogram of every ``step``-th row and every other column when ``step`` > 1:
     a frame statistic, cheap enough for every frame."""
+    if image.ndim != 2 or image.dtype != np.uint8 or image.size == 0:
+        return _percentile_values(image, q, mask, step=step)
+    if mask is not None:
+        # masked-out pixels counted as 0s, then taken off bin 0: OpenCV's histogram under
+        # a mask is ~10x slower than a full one, and a boolean-indexed copy slower still
+        image = cv2.bitwise_and(image, image, mask=as_mask(mask))
+    if step > 1:
+        image = image[::step, ::2]
+        mask = None if mask is None else mask[::step, ::2]
+    counts = _histogram(image)
+    if mask is not None:
+        counts[0] -= _histogram(as_mask(mask))[0]
+    cumulative = np.cumsum(counts)
+    if cumulative[-1] == 0:
+        return 0.0
+    return float(np.searchsorted(cumulative, q * cumulative[-1]))
+
+
+def _histogram(image: np.ndarray) -> np.ndarray:
+    """256-bin counts of a 2-D uint8 image (int64; OpenCV's, several times numpy's speed)."""
+    return cv2.calcHist([image], [0], None, [256], [0, 256]).ravel().astype(np.int64)
+
+
+def _percentile_values(image: np.ndarray, q: float, mask: np.ndarray | None, *, step: int) -> float:
+    """``percentile_u8`` of any uint8 array (the general path: numpy's counts)."""
     if step > 1:
         image = image[::step, ::2]
         mask = None if mask is None else mask[::step, ::2]
