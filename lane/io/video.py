@@ -17,7 +17,9 @@ Writing
     ``+faststart`` into a temporary name that is renamed only after ffmpeg exited 0, so a
     failure never leaves a file that looks finished. yuv420p needs even sides: an odd
     width or height is padded by one black column/row at the right/bottom (every input
-    pixel is kept; the output is at most one pixel larger).
+    pixel is kept; the output is at most one pixel larger). Pooled I420 frames go into the
+    pipe without a copy on Linux (``vmsplice``: the pipe refers to the frame's pages) and
+    are handed back once the encoder has read them.
 
 Corrupt input
     Frames that decode are delivered; ffmpeg's error lines are kept as warnings. A read
@@ -28,12 +30,15 @@ Corrupt input
 
 from __future__ import annotations
 
+import array
 import collections
+import errno
 import os
 import queue
 import select
 import subprocess
 import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -69,8 +74,67 @@ _MAX_WARNINGS = 20
 SINGLE_THREAD_DECODE_PX = 1920 * 1088
 
 
+# A frame spliced into the encoder's pipe stays the pipe's until ffmpeg has read it: while
+# the writer holds some, it looks this often (s) whether they were read, so a small frame
+# pool is never starved by frames the encoder has long taken.
+_HELD_POLL_S = 0.05
+
+
 class EncoderError(RuntimeError):
     """The ffmpeg encoder failed (not the user's fault: disk full, bad build, ...)."""
+
+
+class _Splicer:
+    """Zero-copy writes of whole buffers into a pipe (Linux ``vmsplice``).
+
+    The pipe refers to the buffer's pages instead of copying them (~0.25 ms of CPU a 720p
+    frame), so a buffer must not change until the reading process has read it:
+    ``consumed()`` says how many of the bytes sent so far it has read.
+    """
+
+    def __init__(self, fileobj):
+        import ctypes
+        import fcntl
+        import termios
+
+        class _Iovec(ctypes.Structure):
+            _fields_ = [("base", ctypes.c_void_p), ("len", ctypes.c_size_t)]
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        self._vmsplice = libc.vmsplice     # AttributeError where the C library has none
+        self._vmsplice.argtypes = [ctypes.c_int, ctypes.POINTER(_Iovec), ctypes.c_ulong, ctypes.c_uint]
+        self._vmsplice.restype = ctypes.c_ssize_t
+        self._ctypes, self._iovec, self._ioctl, self._fionread = ctypes, _Iovec, fcntl.ioctl, termios.FIONREAD
+        self._fd = fileobj.fileno()
+        self.sent = 0
+        self.consumed()                    # OSError where a pipe cannot tell its unread bytes
+
+    @classmethod
+    def open(cls, fileobj) -> _Splicer | None:
+        """A splicer for ``fileobj``, or None where the platform has no vmsplice."""
+        try:
+            return cls(fileobj)
+        except (ImportError, AttributeError, OSError):
+            return None
+
+    def send(self, data: np.ndarray) -> None:
+        """Queue all of a C-contiguous array's bytes (blocks while the pipe is full)."""
+        base, size, done = data.ctypes.data, data.nbytes, 0
+        while done < size:
+            n = self._vmsplice(self._fd, self._ctypes.byref(self._iovec(base + done, size - done)), 1, 0)
+            if n < 0:
+                err = self._ctypes.get_errno()
+                if err == errno.EINTR:
+                    continue
+                raise OSError(err, os.strerror(err))
+            done += n
+        self.sent += size
+
+    def consumed(self) -> int:
+        """Bytes sent that the other end has read."""
+        unread = array.array("i", [0])
+        self._ioctl(self._fd, self._fionread, unread, True)
+        return self.sent - unread[0]
 
 
 def _grow_pipe(fileobj) -> None:
@@ -394,12 +458,26 @@ class FrameWriter:
         stream = self._proc.stdin
         h, w = self._shape
         yuv = np.empty((h * 3 // 2, w), np.uint8) if self.yuv else None
+        # only frames handed back through on_written are spliced: nothing else says when
+        # their buffer may change again
+        splicer = _Splicer.open(stream) if self._on_written is not None else None
+        held: collections.deque = collections.deque()   # (bytes sent up to its end, frame)
         while True:
-            frame = self._queue.get()
+            try:
+                frame = self._queue.get(timeout=_HELD_POLL_S if held else None)
+            except queue.Empty:
+                self._hand_back(held, splicer)
+                continue
             if frame is None:
                 break
             if self.error is None:
                 try:
+                    if splicer is not None and isinstance(frame, I420Frame):
+                        splicer.send(frame.data)
+                        held.append((splicer.sent, frame))
+                        self.frames_written += 1
+                        self._hand_back(held, splicer)
+                        continue
                     if isinstance(frame, I420Frame):
                         view = memoryview(frame.data.reshape(-1))
                     elif self.yuv:
@@ -415,6 +493,32 @@ class FrameWriter:
                     self.error = exc
             if self._on_written is not None:
                 self._on_written(frame)
+        self._drain(held, splicer)
+
+    def _hand_back(self, held: collections.deque, splicer: _Splicer | None) -> None:
+        """``on_written`` for the spliced frames the encoder has read (all, once it failed)."""
+        read = None
+        while held:
+            if self.error is None and read is None:
+                try:
+                    read = splicer.consumed()
+                except OSError as exc:   # the pipe is gone: nothing reads the frames any more
+                    self.error = exc
+            if self.error is None and held[0][0] > read:
+                return
+            self._on_written(held.popleft()[1])
+
+    def _drain(self, held: collections.deque, splicer: _Splicer | None) -> None:
+        """Wait until the encoder has read every spliced frame (or exited), handing them back."""
+        deadline = time.monotonic() + self.stall_timeout_s
+        while held:
+            self._hand_back(held, splicer)
+            if not held:
+                break
+            if self._proc.poll() is not None or time.monotonic() > deadline:
+                self.error = self.error or EncoderError("the encoder stopped reading frames")
+                continue
+            time.sleep(0.002)
 
     def write(self, frame) -> None:
         """Queue one (H, W, 3) uint8 BGR frame (an array or a ``BgrFrame``) or an
