@@ -335,6 +335,47 @@ def test_i420_frames_go_from_decoder_to_encoder_unconverted(tmp_path):
     assert 10 * np.log10(255 ** 2 / mse) > 30
 
 
+@pytest.mark.parametrize("size", [(320, 240), (1280, 720)])
+def test_a_buffer_handed_back_by_the_writer_may_change_at_once(tmp_path, size):
+    """Pooled I420 frames reach the encoder without a copy: a buffer comes back through
+    ``on_written`` only once ffmpeg has read it, so scribbling on it straight away never
+    reaches the file (a lossless encode decodes to exactly the frames written). Small
+    frames leave several in the pipe at once, large ones more than the pipe holds."""
+    import queue
+
+    import numpy as np
+
+    from lane.io.video import FrameWriter
+    from lane.io.yuv import I420Frame
+
+    w, h = size
+    rng = np.random.default_rng(0)
+    frames = [rng.integers(16, 236, (h * 3 // 2, w), dtype=np.uint8) for _ in range(12)]
+    free: queue.Queue = queue.Queue()
+    for _ in range(2):
+        free.put(np.empty((h * 3 // 2, w), np.uint8))
+
+    def handed_back(frame):
+        frame.data[...] = 0            # the pool reuses a buffer the moment it is back
+        free.put(frame.data)
+
+    out = tmp_path / "lossless.mp4"
+    writer = FrameWriter(out, width=w, height=h, fps=25.0, preset="ultrafast", crf=0, on_written=handed_back)
+    for frame in frames:
+        buf = free.get(timeout=30)
+        np.copyto(buf, frame)
+        writer.write(I420Frame(buf))
+    writer.close()
+    assert free.qsize() == 2           # every buffer came back
+    with FrameReader(out, probe_video(out), i420=True) as reader:
+        got = []
+        for _, frame in reader:
+            got.append(frame.data.copy())
+            reader.release(frame)
+    assert len(got) == len(frames)
+    assert all(np.array_equal(a, b) for a, b in zip(got, frames))
+
+
 def test_odd_sizes_stay_bgr_when_i420_is_asked(tmp_path):
     clip = make_clip(tmp_path / "odd.mp4", size=(321, 239), frames=3)
     info = probe_video(clip)
