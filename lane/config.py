@@ -135,6 +135,7 @@ class ThresholdConfig:
     night_scene_ratio: tuple = (0.35, 0.55)  # night: frame median over the near road, both from black, below this (CULane night <= 0.28 in every condition, day >= 0.67), ramped
     ridge_headroom: float = 0.5          # ...capped at this share of 255 - level: saturated paint on bright road
     ridge_clip_level: int = 250          # ...and that cap only on pixels this bright (the paint itself clipped)
+    clip_room_contrasts: float = 1.5     # ...and no paint where the road level leaves less than this many ridge_min_contrast below 255: JPEG specks on clipped concrete (0: off)
     yellow_min_b: float = 14.0           # yellowness (R+G)/2-B above both sides: yellow paint on concrete
     yellow_abs_b: float = 30.0           # yellowness of clearly yellow paint (grey and white are ~0)
     use_joints: bool = True              # a side without paint may follow raised dots + concrete slab joints (Botts' dots roads)
@@ -154,6 +155,8 @@ class ThresholdConfig:
     dot_row_lateral_m: float = 0.1       # ...and beside it by at most this (one dot's width)...
     dot_row_heading: float = 0.1         # ...plus this per metre of gap (a line's heading in a rough view)
     cue_denoise_sd: tuple = (3.0, 4.5)   # dots/joints strips averaged over 3 rows from this pixel-noise sd (clean <= 1.8, +1.5 stops 3, noise 10: 5-7), ramped
+    frame_denoise_sd: tuple = (3.0, 4.5)  # whole frame smoothed from this pixel-noise sd (clean <= 1.2, +1.5 stops <= 2.4, noise 6: 3.6-4.8, noise 10: 5.4-7.3), ramped
+    frame_denoise_px: float = 1.0        # ...by a Gaussian this wide (sigma, px: the noise is per px): noise / 3.5, a 3 px far line keeps its peak
     cue_sharp_blur_frac: float = 0.0029  # edge blur (sigma / width) of sharp footage: blurrier frames' dots/joints need less
     joint_max_width_m: float = 0.08      # joints are cuts a few cm wide: wider dark bands (tyre tracks) are not
     joint_min_length_m: float = 0.5      # joints are long straight cuts: shorter dark specks are texture
@@ -190,6 +193,8 @@ class GeometryConfig:
     vp_haze_black_ratio: tuple = (0.25, 0.35)  # ...once haze lifts it to this share of the bright end (clear <= 0.21), ramped
     vp_haze_margin: float = 1.25         # ...and that VP kept only if thresholds this much higher find it too (no knife edge)
     vp_hood_margin: float = 1.25         # no VP, a hood: support counted above the hood must clear the need by this, and thresholds this much higher find the VP too
+    vp_bright_quantile: float = 0.995    # the road region's bright end (paint, lamps)...
+    vp_dim_bright_level: float = 128.0   # ...below this level the frame is under-exposed: Canny's floors scale down with it
     vp_retry_edge_scale: float = 0.66    # no VP found: retry once with Canny thresholds scaled by this
     vp_sharp_blur_frac: float = 0.0027   # edge blur (sigma / width) of sharp footage: blurrier frames get lower Canny thresholds
     vp_min_angle_deg: float = 15.0       # flatter segments (horizon, car edges) are not road lines

@@ -25,6 +25,8 @@ from .road import RoadGeometry, apply_homography, build_geometry, config_geometr
 # parameters are then in stable units, and the cost does not grow with the frame.
 _WORK_WIDTH_PX = 640
 _BLUR_PROBE_PX = 2.0   # the known extra blur (sigma, work px) that ``edge_blur_px`` measures against
+_ACROSS_TOP_SHARE = 0.02   # ``across_blur_px`` reads the strongest 2 % of x gradients: edges, not the road's texture
+_ACROSS_SHARP_EXCESS_PX = 1.5   # ...which read sharp footage this much blurrier than edge_blur_px (quadrature; work px)
 
 WidthMeasure = Callable[[np.ndarray, RoadGeometry], "float | None"]
 """``measure(frame_bgr, geometry) -> image px`` of the ego lane at ``geometry.bottom_y``, or None."""
@@ -54,7 +56,7 @@ def _segments(gray: np.ndarray, *, cfg: GeometryConfig, bottom_y: float, edge_sc
     # from ``black`` (a hazed frame's lifted black level, see ``_vote_with_retries``): haze adds
     # to every level and scales every contrast, so the median and the floors are taken above it.
     med = float(np.median(roi)) - black
-    floor = floor_scale * (1.0 - black / 255.0)
+    floor = floor_scale * (1.0 - black / 255.0) * _dim_share(roi, black, cfg=cfg)
     edges = cv2.Canny(roi, max(10.0 * floor, edge_scale * cfg.vp_canny_low * med),
                       max(20.0 * floor, edge_scale * cfg.vp_canny_high * med))
     min_len = max(4, int(cfg.vp_min_segment_frac * w))
@@ -67,6 +69,19 @@ def _segments(gray: np.ndarray, *, cfg: GeometryConfig, bottom_y: float, edge_sc
     ang = np.degrees(np.arctan2(np.abs(seg[:, 3] - seg[:, 1]), np.abs(seg[:, 2] - seg[:, 0])))
     keep = (ang >= cfg.vp_min_angle_deg) & (ang <= cfg.vp_max_angle_deg)
     return seg[keep]
+
+
+def _dim_share(roi: np.ndarray, black: float, *, cfg: GeometryConfig) -> float:
+    """How far an under-exposed region's bright end (its ``cfg.vp_bright_quantile`` level
+    above ``black``) falls short of ``cfg.vp_dim_bright_level``: 1 on a normally exposed
+    frame, less on one whose every contrast a dark exposure has scaled down (the Canny
+    floors are grey levels: on a night frame 2.5 stops darker they alone would decide)."""
+    flat = roi[::2, ::2].ravel()
+    if flat.size < 16:
+        return 1.0
+    k = int(cfg.vp_bright_quantile * (flat.size - 1))
+    bright = float(np.partition(flat, k)[k]) - black
+    return min(1.0, max(bright, 1.0) / cfg.vp_dim_bright_level)
 
 
 def haze_black_level(roi: np.ndarray, *, cfg: GeometryConfig) -> float:
@@ -117,14 +132,53 @@ def edge_blur_px(gray: np.ndarray) -> float:
     return _BLUR_PROBE_PX * ratio / math.sqrt(1.0 - ratio * ratio)
 
 
-def frame_blur_px(gray: np.ndarray) -> float:
-    """``edge_blur_px`` of a gray frame region measured on its ``_WORK_WIDTH_PX`` copy (the
-    units the sharp reference ``cfg.vp_sharp_blur_frac`` is in), in the region's own px."""
+def across_blur_px(gray: np.ndarray) -> float:
+    """Return the blur (Gaussian sigma, px) of a gray image ACROSS its lane lines: along its rows.
+
+    Each of the strongest x-gradient pixels (``_ACROSS_TOP_SHARE`` of them) is blurred
+    again by ``_BLUR_PROBE_PX`` along x only, and the median ratio of the two gradients
+    gives sigma as in ``edge_blur_px``. Thin lines read blurrier than steps (their two
+    edges meet under the probe): ``line_blur_px`` takes that excess off.
+    """
+    if gray.size < 64:
+        return 0.0
+    src = cv2.GaussianBlur(gray, (5, 5), 0).astype(np.float32)
+    first = cv2.absdiff(cv2.Sobel(src, cv2.CV_32F, 1, 0), 0)
+    again = cv2.absdiff(cv2.Sobel(cv2.GaussianBlur(src, (int(6 * _BLUR_PROBE_PX) | 1, 1), _BLUR_PROBE_PX),
+                                  cv2.CV_32F, 1, 0), 0)
+    flat = first[::2].ravel()
+    k = int((1.0 - _ACROSS_TOP_SHARE) * (flat.size - 1))
+    strong = first >= max(float(np.partition(flat, k)[k]), 1e-3)
+    if not strong.any():   # a flat region: no edge to read a blur from
+        return 0.0
+    ratio = min(float(np.median(again[strong] / first[strong])), 0.99)
+    return _BLUR_PROBE_PX * ratio / math.sqrt(1.0 - ratio * ratio)
+
+
+def line_blur_px(gray: np.ndarray) -> float:
+    """Return the blur (Gaussian sigma, px) lane lines see in a gray image: ``edge_blur_px``,
+    or the blur across the lines (``across_blur_px``, less its sharp-footage excess
+    ``_ACROSS_SHARP_EXCESS_PX`` in quadrature) where that is more.
+
+    ``edge_blur_px`` reads the strongest edges in any direction, and a smear along the rows
+    (camera shake, motion blur) leaves the horizontal ones (car bodies, bridge decks, the
+    horizon) as sharp as before: it reads such a frame as sharp while every lane line,
+    which crosses the rows, is spread (shared frames at 640 px, road region: clean 1.2-1.7
+    either way; a smear of 0.012 of the width: edge 1.4-1.9, this 2.3-3.2)."""
+    across = across_blur_px(gray)
+    return max(edge_blur_px(gray), math.sqrt(max(0.0, across * across - _ACROSS_SHARP_EXCESS_PX ** 2)))
+
+
+def frame_blur_px(gray: np.ndarray, *, across: bool = False) -> float:
+    """``edge_blur_px`` (``line_blur_px`` with ``across``) of a gray frame region measured on
+    its ``_WORK_WIDTH_PX`` copy (the units the sharp references ``cfg.vp_sharp_blur_frac``,
+    ``cfg.cue_sharp_blur_frac`` are in), in the region's own px."""
     h, w = gray.shape[:2]
+    measure = line_blur_px if across else edge_blur_px
     if w <= _WORK_WIDTH_PX:
-        return edge_blur_px(gray)
+        return measure(gray)
     small = cv2.resize(gray, (_WORK_WIDTH_PX, max(8, round(h * _WORK_WIDTH_PX / w))), interpolation=cv2.INTER_AREA)
-    return edge_blur_px(small) * w / _WORK_WIDTH_PX
+    return measure(small) * w / _WORK_WIDTH_PX
 
 
 def support_unit_px(size: tuple[int, int], *, cfg: GeometryConfig) -> float:
@@ -165,11 +219,18 @@ def _vote_vanishing_point(seg: np.ndarray, size: tuple[int, int], *, cfg: Geomet
     sup_l = (vote * left).sum(axis=1)
     sup_r = (vote * ~left).sum(axis=1)
     score = np.sqrt(sup_l * sup_r) + 0.25 * (sup_l + sup_r)
-    best = int(np.argmax(score))
-    sup_l, sup_r = _road_support(length, mid_y, (dist[best] < tol) & below[best], left[best], cand[best, 1], road_end)
     # A VP needs converging lines from both sides; one long line is met by every point on it.
-    if min(sup_l, sup_r) < cfg.vp_min_side_frac * support_unit_px(size, cfg=cfg):
+    # The side test is the road's (``_road_support``), taken over every candidate before the
+    # pick: a long line alone outscores a pair with one faint side (a night frame's dashes),
+    # and whether it wins would decide, by a threshold's hair, between that pair's VP and none.
+    road_depth = np.clip((mid_y[None, :] - cand[:, 1:2]) / np.maximum(road_end - cand[:, 1:2], 1.0), 0.0, 1.0)
+    road_vote = np.where((dist < tol) & below, length[None, :] * road_depth, 0.0)
+    sides_ok = np.minimum((road_vote * left).sum(axis=1), (road_vote * ~left).sum(axis=1)) \
+        >= cfg.vp_min_side_frac * support_unit_px(size, cfg=cfg)
+    if not sides_ok.any():
         return None, 0.0
+    best = int(np.argmax(np.where(sides_ok, score, -1.0)))
+    sup_l, sup_r = _road_support(length, mid_y, (dist[best] < tol) & below[best], left[best], cand[best, 1], road_end)
     inl = (dist[best] < 2 * tol) & below[best]
     # Noise and clutter give many segments but few through any one point.
     if inl.sum() < 2 or length[inl].sum() < cfg.vp_min_inlier_frac * length.sum():

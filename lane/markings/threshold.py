@@ -27,7 +27,7 @@ import numpy as np
 
 from ..config import ThresholdConfig
 from ..geometry.horizon import lifted_black
-from ..io.frames import coarse_gray
+from ..io.frames import Frame, coarse_gray, gray_grid, smoothed
 from ..io.yuv import colour_features, darkest_channel
 
 _STAT_STEP = 2    # frame statistics (texture, road level) from every other row and column: the same figures, 1/4 of the cost
@@ -101,11 +101,43 @@ def noise_sigma(gray: np.ndarray) -> float:
     if gray.shape[0] < 3:
         return 0.0
     step = 2 * _STAT_STEP           # every 4th row triple and column: ~1/16 of the pixels, the same median
-    mid = np.ascontiguousarray(gray[1:-1:step, ::step])
-    second = cv2.absdiff(cv2.add(mid, mid, dtype=cv2.CV_16S),
-                         cv2.add(np.ascontiguousarray(gray[:-2:step, ::step]),
-                                 np.ascontiguousarray(gray[2::step, ::step]), dtype=cv2.CV_16S))
+    return _second_difference_sd(gray[:-2:step, ::step], gray[1:-1:step, ::step], gray[2::step, ::step])
+
+
+def _second_difference_sd(up: np.ndarray, mid: np.ndarray, down: np.ndarray) -> float:
+    """``noise_sigma`` from three row grids, each one row below the last."""
+    up, mid, down = (np.ascontiguousarray(a) for a in (up, mid, down))
+    second = cv2.absdiff(cv2.add(mid, mid, dtype=cv2.CV_16S), cv2.add(up, down, dtype=cv2.CV_16S))
     return percentile_u8(cv2.convertScaleAbs(second), 0.5) / (0.6745 * math.sqrt(6.0))
+
+
+def frame_noise_sigma(frame: Frame) -> float:
+    """``noise_sigma`` of a frame's gray, from the three row grids it reads (``gray_grid``):
+    the same figure without converting the whole frame."""
+    step = 2 * _STAT_STEP
+    if frame.size[1] < 3:
+        return 0.0
+    grids = [gray_grid(frame, step, r) for r in range(3)]
+    n = min(len(g) for g in grids)
+    n = min(n, len(range(1, frame.size[1] - 1, step)))
+    return _second_difference_sd(*(g[:n] for g in grids))
+
+
+def denoised_frame(frame: Frame, *, cfg: ThresholdConfig) -> Frame:
+    """``frame`` smoothed (``io.frames.smoothed``, ``cfg.frame_denoise_px``) where its pixel
+    noise (``noise_sigma`` of its gray) is high, blended in over ``cfg.frame_denoise_sd``
+    (a clean frame is returned as it is: no frame on an edge).
+
+    Low-light sensor noise is independent from pixel to pixel, while the bird's-eye view
+    samples the frame a pixel at a time (one in ~13 near the car at 1640 px): each sample
+    keeps the noise's full sd, so specks pass the paint test in lines and the far field
+    stretches them into streaks; the segments the VP is voted from break up and tilt
+    (CULane 04800 under noise 10: its one visible line's VP 25 px off, the other line
+    placed from it 30 px off). A 1 px Gaussian cuts white noise by ~3.5 and keeps a line
+    3 px wide."""
+    lo, hi = cfg.frame_denoise_sd
+    share = min(1.0, max(0.0, (frame_noise_sigma(frame) - lo) / max(hi - lo, 1e-6)))
+    return smoothed(frame, cfg.frame_denoise_px, share) if share > 0 else frame
 
 
 def _denoise_along(light: np.ndarray, noise_sd: float, *, cfg: ThresholdConfig) -> np.ndarray:
@@ -263,8 +295,11 @@ def _bright_ridges(light: np.ndarray, level: np.ndarray, d_px: int, *, cfg: Thre
 
     The contrast needed is relative to the road measured in this frame: a share of the
     local level (capped by the headroom to saturation) and a multiple of the texture on
-    road pixels (``valid``), whichever is higher; dark pixels (``cfg.dark_floor_rel`` of the
-    road's median) are never paint.
+    road pixels (``valid``), whichever is higher; dark pixels (``cfg.dark_floor_l``, or
+    ``cfg.dark_floor_rel`` of the road's median) are never paint. Both, like the relative
+    need, count from the lifted black ``black``: haze lifts a dark car body or shadow above
+    any fixed grey level (TuSimple 14900 under haze 0.3/0.9, black 73: specks on the lifted
+    dark body of the car beside the lane joined a "paint" line along its edge).
     """
     contrast = _side_contrast(light, d_px)
     floor = _noise_floor(contrast, valid, cfg=cfg)
@@ -272,8 +307,24 @@ def _bright_ridges(light: np.ndarray, level: np.ndarray, d_px: int, *, cfg: Thre
         floor = _saturating_floor(light, level, floor, cfg=cfg, raw=raw)
     need = cv2.max(_relative_need(level, cfg.ridge_rel_contrast if rel is None else rel, cfg=cfg, black=black), floor)
     road = percentile_u8(light, 0.5, None if valid is None else as_mask(valid), step=_STAT_STEP)
-    dark = min(float(cfg.dark_floor_l), cfg.dark_floor_rel * road)
-    return cv2.bitwise_and(cv2.compare(contrast, need, cv2.CMP_GT), cv2.compare(light, dark, cv2.CMP_GT))
+    dark = black + min(float(cfg.dark_floor_l) * (1.0 - black / 255.0), cfg.dark_floor_rel * max(road - black, 0.0))
+    found = cv2.bitwise_and(cv2.compare(contrast, need, cv2.CMP_GT), cv2.compare(light, dark, cv2.CMP_GT))
+    if saturating and cfg.clip_room_contrasts > 0:
+        found = cv2.bitwise_and(found, _with_room(level, cfg=cfg))
+    return found
+
+
+def _with_room(level: np.ndarray, *, cfg: ThresholdConfig) -> np.ndarray:
+    """Road (0/255 mask) whose local ``level`` leaves ``cfg.clip_room_contrasts`` times
+    ``cfg.ridge_min_contrast`` below 255 (243 by default): room for paint to show.
+
+    Over-exposed light concrete clips in strips whose whole surface sits at 245-255: paint on
+    it is lost with the surface, and what the capped margins of a clipped pixel let through
+    there are its JPEG dips, in specks all over the strip (TuSimple 30360 at +1.5 stops: they
+    lit its washed-out near field and pulled the lane-width peaks; CULane 00810 at +1.5
+    stops: the clipped cone of the headlights). Paint clipped on concrete a little darker
+    (240: 15 levels of room) is still found."""
+    return cv2.compare(level, 255.0 - cfg.clip_room_contrasts * cfg.ridge_min_contrast, cv2.CMP_LE)
 
 
 def _dark_ridges(light: np.ndarray, level: np.ndarray, d_px: int, *, cfg: ThresholdConfig,
@@ -312,7 +363,8 @@ def _spread_px(blur_px: float, sharp_px: float) -> int:
 
 def thin_cues(light: np.ndarray, *, cfg: ThresholdConfig, px_per_m: float,
               bright_ref: float = 255.0, black_ref: float = 0.0, blur_px: float = 0.0,
-              sharp_px: float = 0.0, noise_sd: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+              sharp_px: float = 0.0, noise_sd: float = 0.0,
+              spread_blur_px: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Return (dots, joints) masks of a gray image strip seen at one scale.
 
     Raised dots and slab joints are a few cm wide: in the metric bird's-eye view they
@@ -335,6 +387,11 @@ def thin_cues(light: np.ndarray, *, cfg: ThresholdConfig, px_per_m: float,
         dot or joint is spread and flattened: its sides are sampled beyond the spread and
         the share of the road level it must stand out by falls with the contrast a mark its
         size keeps (the texture floor, measured in the same blurred frame, stays).
+    spread_blur_px : float, optional
+        The blur the sides are sampled beyond, when it is not ``blur_px``: a smear along the
+        rows flattens a dot a few px across as much as defocus does, but the edges' blur
+        (``horizon.edge_blur_px``) it leaves is what the road's texture is spread by; sampled
+        as far out as the across-line blur says, that texture raises the floor over the dots.
     noise_sd : float
         The frame's pixel noise (``noise_sigma`` of its road region): a noisy strip is
         averaged along its rows first (``_denoise_along``).
@@ -343,7 +400,7 @@ def thin_cues(light: np.ndarray, *, cfg: ThresholdConfig, px_per_m: float,
     -------
     dots, joints : ndarray (H, W) uint8, 0 or 255
     """
-    spread = _spread_px(blur_px, sharp_px)
+    spread = _spread_px(blur_px if spread_blur_px is None else spread_blur_px, sharp_px)
     d = marking_half_width_px(1.0 / max(px_per_m, 1e-6), cfg=cfg) + spread
     light = cv2.blur(light, (3, 1)) if px_per_m * cfg.marking_max_width_m >= 6 else light
     light = _denoise_along(light, noise_sd, cfg=cfg)
@@ -373,6 +430,7 @@ def lane_mask(
     cfg: ThresholdConfig,
     m_per_px: float | None = None,
     valid: np.ndarray | None = None,
+    black: float = 0.0,
 ) -> np.ndarray:
     """Return the lane-marking mask of a colour image.
 
@@ -386,6 +444,9 @@ def lane_mask(
         about 1 % of the image width wide (a near-field guess for plain frames).
     valid : ndarray (H, W) bool or uint8 0/255, optional
         Pixels that see the road (e.g. ``geometry.road.mask_bev_valid``); others are never paint.
+    black : float, optional
+        The frame's lifted black level (``haze_black``, e.g. ``markings.cues.view_black``):
+        the relative margin counts from it (see ``marking_mask``).
 
     Returns
     -------
@@ -394,7 +455,7 @@ def lane_mask(
     light, yel = colour_features(image_bgr)
     return marking_mask(light, yel, functools.partial(darkest_channel, image_bgr),
                         functools.partial(cv2.cvtColor, image_bgr, cv2.COLOR_BGR2GRAY), cfg=cfg, m_per_px=m_per_px,
-                        valid=valid)
+                        valid=valid, black=black)
 
 
 def marking_mask(
@@ -406,6 +467,7 @@ def marking_mask(
     cfg: ThresholdConfig,
     m_per_px: float | None = None,
     valid: np.ndarray | None = None,
+    black: float = 0.0,
 ) -> np.ndarray:
     """``lane_mask`` from the feature images (``io.yuv.colour_features`` /
     ``io.yuv.yuv_features``, or a frame's ``bev_features``). ``darkest``, the view's
@@ -413,13 +475,16 @@ def marking_mask(
     ``yuv_darkest``), adds the paint that saturation hides in the gray
     (``_saturated_ridges``); without it only the gray and yellowness are tested. ``raw``,
     the view's gray before the 3-px smoothing (or its maker; only over-exposed views ask),
-    tells which paint has clipped (``_saturating_floor``); without it the smoothed gray does."""
+    tells which paint has clipped (``_saturating_floor``); without it the smoothed gray does.
+    ``black``, the frame's lifted black level (``haze_black``; 0 on a clear frame): haze
+    scales every contrast down and lifts every level, so the gray's relative margin counts
+    from it, as the dots' and joints' do."""
     h, w = light.shape[:2]
     if m_per_px is None:
         m_per_px = cfg.marking_max_width_m / max(0.01 * w, 1.0)
     d = marking_half_width_px(m_per_px, cfg=cfg)
     level = _road_level(light, d)
-    white = _bright_ridges(light, level, d, cfg=cfg, valid=valid, saturating=True, raw=raw)
+    white = _bright_ridges(light, level, d, cfg=cfg, valid=valid, black=black, saturating=True, raw=raw)
     saturated = None if darkest is None else _saturated_ridges(level, darkest, d, cfg=cfg, valid=valid)
     if saturated is not None:
         white = cv2.bitwise_or(white, saturated)
@@ -438,5 +503,5 @@ def marking_mask(
     return mask
 
 
-__all__ = ["as_mask", "haze_black", "lane_mask", "marking_half_width_px", "marking_mask", "night_config", "night_share", "night_view_config",
-           "noise_sigma", "percentile_u8", "thin_cues"]
+__all__ = ["as_mask", "denoised_frame", "haze_black", "lane_mask", "marking_half_width_px", "marking_mask", "night_config", "night_share", "night_view_config",
+           "frame_noise_sigma", "noise_sigma", "percentile_u8", "thin_cues"]
