@@ -156,6 +156,7 @@ class ThresholdConfig:
     dot_row_heading: float = 0.1         # ...plus this per metre of gap (a line's heading in a rough view)
     cue_denoise_sd: tuple = (3.0, 4.5)   # dots/joints strips averaged over 3 rows from this pixel-noise sd (clean <= 1.8, +1.5 stops 3, noise 10: 5-7), ramped
     frame_denoise_sd: tuple = (3.0, 4.5)  # whole frame smoothed from this pixel-noise sd (clean <= 1.2, +1.5 stops <= 2.4, noise 6: 3.6-4.8, noise 10: 5.4-7.3), ramped
+    frame_denoise_every: int = 10        # ...its share re-measured every this many frames of a video (the noise follows the light)
     frame_denoise_px: float = 1.0        # ...by a Gaussian this wide (sigma, px: the noise is per px): noise / 3.5, a 3 px far line keeps its peak
     cue_sharp_blur_frac: float = 0.0029  # edge blur (sigma / width) of sharp footage: blurrier frames' dots/joints need less
     joint_max_width_m: float = 0.08      # joints are cuts a few cm wide: wider dark bands (tyre tracks) are not

@@ -26,7 +26,7 @@ from .geometry.road import RoadGeometry, line_image_xy
 from .geometry.state import RoadView
 from .io.frames import as_frame
 from .lines.detect import measure_lane
-from .markings.threshold import denoised_frame
+from .markings.threshold import denoise_share, denoised_frame
 from .markings.width import marking_lane_width
 from .result import FrameResult, FrameStatus, Line, LineMeasurement
 from .tracking.ahead import AheadTracker
@@ -69,6 +69,7 @@ class LanePipeline:
     def reset(self) -> None:
         """Forget the geometry and the tracking state (new video)."""
         self._index = 0
+        self._denoise = 0.0   # the share of the frame denoise, re-measured every few frames
         self._view.reset()
         self._tracker.reset()
         self._ahead.reset()
@@ -95,13 +96,16 @@ class LanePipeline:
         raw = as_frame(frame)     # the one check, and the one frame type from here on
         # the lane stages see low-light sensor noise smoothed (a clean frame as it is); the
         # vehicle and speed stages the frame itself (the road's fine texture is what speed tracks)
-        frame = denoised_frame(raw, cfg=self.config.threshold)
-        size = frame.size
+        size = raw.size
         index = self._index
         self._index += 1
-        if self._view.camera_changed(size):
+        changed = self._view.camera_changed(size)
+        if changed:
             self._tracker.reset()
             self._ahead.reset()
+        if changed or index % max(1, self.config.threshold.frame_denoise_every) == 0:
+            self._denoise = denoise_share(raw, cfg=self.config.threshold)
+        frame = denoised_frame(raw, cfg=self.config.threshold, share=self._denoise)
         # 1. road geometry
         geometry = self._view.update(frame, index=index, tracking=self._tracker.is_tracking)
         # 2.-3. marking mask and line search (around the prediction, mapped into this view)

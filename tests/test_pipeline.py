@@ -169,3 +169,28 @@ def test_a_lane_width_override_sets_the_scale_while_the_vp_is_estimated():
     assert pipe.geometry.lane_width_px == pytest.approx(1.2 * spec.bottom_lane_width_px(), rel=1e-6)
     assert res.measured
     assert res.lane_width_m == pytest.approx(3.7 / 1.2, rel=0.08)
+
+
+def test_a_video_s_noise_is_measured_every_few_frames_and_its_smoothing_kept_between(monkeypatch):
+    # The frame denoise's share follows the light, not the frame: measured on the first frame,
+    # then every ``frame_denoise_every`` frames and on a new camera; the frames between are
+    # smoothed by the share measured last.
+    import lane.pipeline as pipeline_module
+    from lane.config import ThresholdConfig
+
+    every = ThresholdConfig().frame_denoise_every
+    measured, shares = [], []
+    share_of, denoise = pipeline_module.denoise_share, pipeline_module.denoised_frame
+    monkeypatch.setattr(pipeline_module, "denoise_share", lambda f, cfg: measured.append(1) or share_of(f, cfg=cfg))
+    monkeypatch.setattr(pipeline_module, "denoised_frame",
+                        lambda f, cfg, share: shares.append(share) or denoise(f, cfg=cfg, share=share))
+    spec = SyntheticRoad(width_px=640, height_px=360, supersample=1, noise_sigma=8.0)   # noisy: smoothed
+    pipe = LanePipeline()
+    with np.errstate(invalid="ignore"):
+        frames = list(road_sequence(spec, 2 * every + 1))
+    for frame in frames:
+        pipe.process(frame)
+    assert len(measured) == 3                      # frames 0, every, 2 * every
+    assert len(shares) == len(frames) and min(shares) == 1.0
+    pipe.process(np.ascontiguousarray(frames[0][:352, :624]))   # another camera: measured at once
+    assert len(measured) == 4

@@ -123,7 +123,14 @@ def frame_noise_sigma(frame: Frame) -> float:
     return _second_difference_sd(*(g[:n] for g in grids))
 
 
-def denoised_frame(frame: Frame, *, cfg: ThresholdConfig) -> Frame:
+def denoise_share(frame: Frame, *, cfg: ThresholdConfig) -> float:
+    """How much of ``denoised_frame``'s smoothing a frame with this pixel noise gets: 0 below
+    ``cfg.frame_denoise_sd``, 1 above, ramped between."""
+    lo, hi = cfg.frame_denoise_sd
+    return min(1.0, max(0.0, (frame_noise_sigma(frame) - lo) / max(hi - lo, 1e-6)))
+
+
+def denoised_frame(frame: Frame, *, cfg: ThresholdConfig, share: float | None = None) -> Frame:
     """``frame`` smoothed (``io.frames.smoothed``, ``cfg.frame_denoise_px``) where its pixel
     noise (``noise_sigma`` of its gray) is high, blended in over ``cfg.frame_denoise_sd``
     (a clean frame is returned as it is: no frame on an edge).
@@ -134,9 +141,9 @@ def denoised_frame(frame: Frame, *, cfg: ThresholdConfig) -> Frame:
     stretches them into streaks; the segments the VP is voted from break up and tilt
     (CULane 04800 under noise 10: its one visible line's VP 25 px off, the other line
     placed from it 30 px off). A 1 px Gaussian cuts white noise by ~3.5 and keeps a line
-    3 px wide."""
-    lo, hi = cfg.frame_denoise_sd
-    share = min(1.0, max(0.0, (frame_noise_sigma(frame) - lo) / max(hi - lo, 1e-6)))
+    3 px wide. ``share``: a ``denoise_share`` measured before (on an earlier frame of the
+    same video: its noise changes with the light, not from frame to frame)."""
+    share = denoise_share(frame, cfg=cfg) if share is None else share
     return smoothed(frame, cfg.frame_denoise_px, share) if share > 0 else frame
 
 
@@ -503,5 +510,5 @@ def marking_mask(
     return mask
 
 
-__all__ = ["as_mask", "denoised_frame", "haze_black", "lane_mask", "marking_half_width_px", "marking_mask", "night_config", "night_share", "night_view_config",
+__all__ = ["as_mask", "denoise_share", "denoised_frame", "haze_black", "lane_mask", "marking_half_width_px", "marking_mask", "night_config", "night_share", "night_view_config",
            "frame_noise_sigma", "noise_sigma", "percentile_u8", "thin_cues"]
