@@ -165,16 +165,22 @@ def line_blur_px(gray: np.ndarray) -> float:
     horizon) as sharp as before: it reads such a frame as sharp while every lane line,
     which crosses the rows, is spread (shared frames at 640 px, road region: clean 1.2-1.7
     either way; a smear of 0.012 of the width: edge 1.4-1.9, this 2.3-3.2)."""
+    return max(edge_blur_px(gray), _across_line_blur_px(gray))
+
+
+def _across_line_blur_px(gray: np.ndarray) -> float:
+    """``across_blur_px`` less its sharp-footage excess ``_ACROSS_SHARP_EXCESS_PX`` (quadrature)."""
     across = across_blur_px(gray)
-    return max(edge_blur_px(gray), math.sqrt(max(0.0, across * across - _ACROSS_SHARP_EXCESS_PX ** 2)))
+    return math.sqrt(max(0.0, across * across - _ACROSS_SHARP_EXCESS_PX ** 2))
 
 
 def frame_blur_px(gray: np.ndarray, *, across: bool = False) -> float:
-    """``edge_blur_px`` (``line_blur_px`` with ``across``) of a gray frame region measured on
+    """``edge_blur_px`` (with ``across``: the across-line part of ``line_blur_px`` alone, for a
+    caller that has the edge blur already) of a gray frame region measured on
     its ``_WORK_WIDTH_PX`` copy (the units the sharp references ``cfg.vp_sharp_blur_frac``,
     ``cfg.cue_sharp_blur_frac`` are in), in the region's own px."""
     h, w = gray.shape[:2]
-    measure = line_blur_px if across else edge_blur_px
+    measure = _across_line_blur_px if across else edge_blur_px
     if w <= _WORK_WIDTH_PX:
         return measure(gray)
     small = cv2.resize(gray, (_WORK_WIDTH_PX, max(8, round(h * _WORK_WIDTH_PX / w))), interpolation=cv2.INTER_AREA)

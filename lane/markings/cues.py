@@ -165,7 +165,8 @@ def sparse_cues_bev(
     bright_ref = percentile_u8(gray, cfg.bright_ref_quantile, step=4)   # exposure: the road region's bright end
     black_ref = _lifted_black(gray, bright_ref, cfg=cfg)
     # Defocus and shake spread thin cues (``spread``: the edges' blur, any direction) and flatten
-    # them (``blur``: across the lines too, where a smear along the rows leaves other edges sharp)
+    # them (``blur``: across the lines too, where a smear along the rows leaves other edges sharp:
+    # ``horizon.line_blur_px``, its edge part measured once)
     spread = frame_blur_px(gray)
     blur = max(spread, frame_blur_px(gray, across=True))
     sharp = cfg.cue_sharp_blur_frac * w
