@@ -158,6 +158,8 @@ class ThresholdConfig:
     frame_denoise_sd: tuple = (3.0, 4.5)  # whole frame smoothed from this pixel-noise sd (clean <= 1.2, +1.5 stops <= 2.4, noise 6: 3.6-4.8, noise 10: 5.4-7.3), ramped
     frame_denoise_every: int = 10        # ...its share re-measured every this many frames of a video (the noise follows the light)
     frame_denoise_px: float = 1.0        # ...by a Gaussian this wide (sigma, px: the noise is per px): noise / 3.5, a 3 px far line keeps its peak
+    deblock_excess: tuple = (0.5, 1.0)   # frame's 8x8 JPEG grid steps taken out from this step excess each way (levels, io.blocks.block_excess: none ~0, stills as saved 0.1-0.3, TuSimple 0601 ~1, re-encoded at 80 0.6-1, at 50-20 1.1-3.7), ramped...
+    deblock_max_step: float = 4.0        # ...of the steps across a grid line up to this many times that excess (larger ones are real edges): the staircase of a quantised dark gradient, not the picture
     cue_sharp_blur_frac: float = 0.0029  # edge blur (sigma / width) of sharp footage: blurrier frames' dots/joints need less
     joint_max_width_m: float = 0.08      # joints are cuts a few cm wide: wider dark bands (tyre tracks) are not
     joint_min_length_m: float = 0.5      # joints are long straight cuts: shorter dark specks are texture

@@ -24,9 +24,10 @@ import numpy as np
 from .config import LaneConfig
 from .geometry.road import RoadGeometry, line_image_xy
 from .geometry.state import RoadView
+from .io.blocks import deblocked
 from .io.frames import as_frame
 from .lines.detect import measure_lane
-from .markings.threshold import denoise_share, denoised_frame
+from .markings.threshold import deblock_grid, denoise_share, denoised_frame
 from .markings.width import marking_lane_width
 from .result import FrameResult, FrameStatus, Line, LineMeasurement
 from .tracking.ahead import AheadTracker
@@ -70,6 +71,7 @@ class LanePipeline:
         """Forget the geometry and the tracking state (new video)."""
         self._index = 0
         self._denoise = 0.0   # the share of the frame denoise, re-measured every few frames
+        self._blocks = (((0, 0.0), (0, 0.0)), (0.0, 0.0))   # the block grid's deblock (deblock_grid), likewise
         self._view.reset()
         self._tracker.reset()
         self._ahead.reset()
@@ -94,8 +96,9 @@ class LanePipeline:
             When ``frame`` is not an image array (the message names ``frame``).
         """
         raw = as_frame(frame)     # the one check, and the one frame type from here on
-        # the lane stages see low-light sensor noise smoothed (a clean frame as it is); the
-        # vehicle and speed stages the frame itself (the road's fine texture is what speed tracks)
+        # the lane stages see a JPEG's block-grid steps and low-light sensor noise smoothed (a
+        # clean frame as it is); the vehicle and speed stages the frame itself (the road's fine
+        # texture is what speed tracks)
         size = raw.size
         index = self._index
         self._index += 1
@@ -105,7 +108,10 @@ class LanePipeline:
             self._ahead.reset()
         if changed or index % max(1, self.config.threshold.frame_denoise_every) == 0:
             self._denoise = denoise_share(raw, cfg=self.config.threshold)
-        frame = denoised_frame(raw, cfg=self.config.threshold, share=self._denoise)
+            self._blocks = deblock_grid(raw, cfg=self.config.threshold)
+        # the block-grid steps out first (io.blocks): they are the coder's, not the road's
+        frame = deblocked(raw, self._blocks[0], max_step=self._blocks[1])
+        frame = denoised_frame(frame, cfg=self.config.threshold, share=self._denoise)
         # 1. road geometry
         geometry = self._view.update(frame, index=index, tracking=self._tracker.is_tracking)
         # 2.-3. marking mask and line search (around the prediction, mapped into this view)

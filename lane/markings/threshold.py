@@ -27,6 +27,7 @@ import numpy as np
 
 from ..config import ThresholdConfig
 from ..geometry.horizon import lifted_black
+from ..io.blocks import frame_block_excess
 from ..io.frames import Frame, coarse_gray, gray_grid, smoothed
 from ..io.yuv import colour_features, darkest_channel
 
@@ -128,6 +129,25 @@ def denoise_share(frame: Frame, *, cfg: ThresholdConfig) -> float:
     ``cfg.frame_denoise_sd``, 1 above, ramped between."""
     lo, hi = cfg.frame_denoise_sd
     return min(1.0, max(0.0, (frame_noise_sigma(frame) - lo) / max(hi - lo, 1e-6)))
+
+
+def deblock_grid(frame: Frame, *, cfg: ThresholdConfig) -> tuple[tuple[tuple[int, float], tuple[int, float]],
+                                                                tuple[float, float]]:
+    """What ``io.blocks.deblocked`` takes out of a frame: its grid ((phase_x, share_x),
+    (phase_y, share_y)), each share 0 below ``cfg.deblock_excess`` of that direction's step
+    excess (``io.blocks.block_excess``), 1 above, ramped between; and the largest step excess
+    each way that is the coder's (``cfg.deblock_max_step`` times the measured one).
+
+    At night a lit road is a smooth dark gradient, and JPEG quantises each 8x8 block of it
+    nearly flat: the gradient becomes a staircase of 1-4 level steps on the block grid,
+    which the lane stages read as short segments and faint paint edges, and which a
+    re-encode at another quality moves though nothing on the road does (CULane 04800 under
+    JPEG 20: a lane width from block-edge segments, its missing line placed 30-60 px off;
+    02250 under JPEG 50: the left line's far end grown by block-edge "paint")."""
+    lo, hi = cfg.deblock_excess
+    measured = frame_block_excess(frame)
+    grid = tuple((phase, min(1.0, max(0.0, (excess - lo) / max(hi - lo, 1e-6)))) for phase, excess in measured)
+    return grid, tuple(cfg.deblock_max_step * excess for _, excess in measured)
 
 
 def denoised_frame(frame: Frame, *, cfg: ThresholdConfig, share: float | None = None) -> Frame:
@@ -510,5 +530,5 @@ def marking_mask(
     return mask
 
 
-__all__ = ["as_mask", "denoise_share", "denoised_frame", "haze_black", "lane_mask", "marking_half_width_px", "marking_mask", "night_config", "night_share", "night_view_config",
+__all__ = ["as_mask", "deblock_grid", "denoise_share", "denoised_frame", "haze_black", "lane_mask", "marking_half_width_px", "marking_mask", "night_config", "night_share", "night_view_config",
            "frame_noise_sigma", "noise_sigma", "percentile_u8", "thin_cues"]

@@ -1,0 +1,135 @@
+"""JPEG's 8x8 block grid: how strongly a frame shows it, and the frame with its steps taken out.
+
+A JPEG (and an MPEG intra frame without a deblocking filter) is coded in 8x8 blocks of
+quantised cosine coefficients. On a dark, smooth road the quantisation leaves each block
+nearly flat, so a gradient becomes a staircase of steps on the block grid: edges a few
+levels high, one pixel wide and 8 px apart, which the lane stages read as short
+segments and paint edges, and which a re-encode at another quality moves by a level or
+two where the real picture does not change. ``block_excess`` measures the steps (the
+mean step across the grid's lines above the mean step between other pixels, levels);
+``deblocked`` takes the excess out of the two pixels either side of each grid line,
+leaving the rest of the frame as it is.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from .frames import BgrFrame, Frame, gray_grid
+from .yuv import I420Frame
+
+BLOCK_PX = 8          # JPEG's (and MPEG's intra) transform block
+_STAT_STEP = 2        # the excess from every other row (x steps) or column (y steps): the same figure, half the cost
+
+
+def _phase_steps(diff: np.ndarray) -> np.ndarray:
+    """Mean absolute step of each of the 8 phases of the grid: entry p is over the steps
+    between pixel ``8k + p - 1`` and ``8k + p`` (``diff`` taken along its last axis)."""
+    n = diff.shape[-1] // BLOCK_PX * BLOCK_PX
+    if n == 0:
+        return np.zeros(BLOCK_PX)
+    # diff[..., i] is the step between pixels i and i + 1: the step into phase (i + 1) % 8
+    per = diff[..., :n].reshape(-1, n // BLOCK_PX, BLOCK_PX).mean(axis=(0, 1))
+    return np.roll(per, 1)
+
+
+def _axis_excess(diff: np.ndarray) -> tuple[int, float]:
+    """(phase, excess) of one axis: the phase whose steps are largest, and how far its mean
+    step stands above the median of the other phases' (levels; ~0 without a grid)."""
+    per = _phase_steps(diff)
+    phase = int(np.argmax(per))
+    others = np.delete(per, phase)
+    return phase, float(per[phase] - np.median(others))
+
+
+def block_excess(gray: np.ndarray) -> tuple[tuple[int, float], tuple[int, float]]:
+    """Return ((phase_x, excess_x), (phase_y, excess_y)) of a gray image's 8x8 block grid.
+
+    ``excess`` (levels) is the mean step across the grid's lines of one direction (the
+    vertical lines for x) less the typical step between other pixels; ``phase_x`` is the
+    first column of a block (mod 8), ``phase_y`` its first row: a cropped or shifted frame
+    keeps its grid where the coder put it, not at the origin. Sensor noise, blur and
+    rescaling leave no grid (~0 each way); shared frames, each way: CULane and TuSimple
+    stills as saved 0.1-0.3 (TuSimple 0601 and 120: 0.9-1.5), re-encoded at quality 80
+    0.6-1.0, at 50 1.1-2.3, at 20 1.3-3.7.
+    """
+    if gray.shape[0] < 2 * BLOCK_PX or gray.shape[1] < 2 * BLOCK_PX:
+        return (0, 0.0), (0, 0.0)
+    g = gray.astype(np.int16)
+    dx = np.abs(np.diff(g[::_STAT_STEP], axis=1))
+    dy = np.abs(np.diff(g[:, ::_STAT_STEP], axis=0)).T
+    return _axis_excess(dx), _axis_excess(dy)
+
+
+def frame_block_excess(frame: Frame) -> tuple[tuple[int, float], tuple[int, float]]:
+    """``block_excess`` of a frame's gray (an I420 frame's luma)."""
+    return block_excess(gray_grid(frame, 1))
+
+
+def _remove_steps(plane: np.ndarray, axis: int, phase: int, share: float, max_step: float) -> None:
+    """Take the step excess across each grid line of one direction out of ``plane`` (float32,
+    in place; ``axis`` 1: the vertical lines, between columns; 0: the horizontal ones). At a
+    line between pixels p0 | q0 (p1, q1 the next ones out) the excess is
+    ``e = (q0 - p0) - ((q1 - q0) + (p0 - p1)) / 2``, the step beyond what the gradient on
+    either side continues, and ``share`` of it is spread over the four pixels (1/8, 3/8
+    each side: the excess then vanishes). Excesses above ``max_step`` levels are real edges
+    and are kept, and so are the four pixels where one of them is clipped (0 or 255). Only
+    those four pixels of every 8 are read and written."""
+    n = plane.shape[axis]
+    first = phase if phase >= 2 else phase + BLOCK_PX        # q0 lines with two pixels before them
+    m = len(range(first, n - 1, BLOCK_PX))
+    if m == 0:
+        return
+
+    def at(offset: int) -> tuple:   # the pixels ``offset`` from every q0, as one strided view
+        lines = slice(first + offset, first + offset + BLOCK_PX * (m - 1) + 1, BLOCK_PX)
+        return (slice(None), lines) if axis == 1 else (lines,)
+
+    p1, p0, q0, q1 = (plane[at(o)] for o in (-2, -1, 0, 1))
+    e = (q0 - p0) - 0.5 * ((q1 - q0) + (p0 - p1))
+    # a clipped pixel (0 or 255) keeps its value: its step is the clip's, not the coder's
+    # (over-exposed paint and road stay at 255, where the saturation tests look for them)
+    keep = (np.abs(e) <= max_step) & (cv2.min(cv2.min(p1, p0), cv2.min(q0, q1)) > 0.5) \
+        & (cv2.max(cv2.max(p1, p0), cv2.max(q0, q1)) < 254.5)
+    e = np.where(keep, e * np.float32(share), np.float32(0.0))   # a new array: the views change below
+    p1 += 0.125 * e
+    p0 += 0.375 * e
+    q0 -= 0.375 * e
+    q1 -= 0.125 * e
+
+
+def deblocked_plane(plane: np.ndarray, grid: tuple[tuple[int, float], tuple[int, float]], *,
+                    max_step: tuple[float, float]) -> np.ndarray:
+    """``plane`` (uint8, 2-D or with channels) with the step excess across its block grid's
+    lines taken out (``_remove_steps``), the vertical lines first, then the horizontal ones;
+    ``grid``: ((phase_x, share_x), (phase_y, share_y)), each direction by its share (0:
+    none), ``max_step`` (levels) the largest excess each way that is the coder's. Only the
+    two pixels either side of a line change, and a thin mark that straddles one keeps its
+    contrast (its sides' steps cancel). A new array."""
+    (px, sx), (py, sy) = grid
+    out = plane.astype(np.float32)
+    if sx > 0:
+        _remove_steps(out, 1, px, min(sx, 1.0), max_step[0])
+    if sy > 0:
+        _remove_steps(out, 0, py, min(sy, 1.0), max_step[1])
+    return cv2.convertScaleAbs(cv2.max(out, 0.0))   # rounded and saturated (no negative left to fold)
+
+
+def deblocked(frame: Frame, grid: tuple[tuple[int, float], tuple[int, float]], *,
+              max_step: tuple[float, float]) -> Frame:
+    """A new frame of ``frame``'s kind with its block grid's steps taken out (``deblocked_plane``;
+    ``grid``: ((phase_x, share_x), (phase_y, share_y))), the frame itself when both shares
+    are 0. A BGR frame's three channels share the luma grid (JPEG's half-size chroma
+    blocks end on every other luma line); an I420 frame's luma alone is smoothed (its
+    chroma grid is the coder's, in half-size px)."""
+    if grid[0][1] <= 0 and grid[1][1] <= 0:
+        return frame
+    if isinstance(frame, I420Frame):
+        out = I420Frame(frame.data.copy())
+        out.y[...] = deblocked_plane(frame.y, grid, max_step=max_step)
+        return out
+    return BgrFrame(deblocked_plane(frame.data, grid, max_step=max_step))
+
+
+__all__ = ["BLOCK_PX", "block_excess", "deblocked", "deblocked_plane", "frame_block_excess"]
