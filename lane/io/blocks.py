@@ -68,9 +68,9 @@ def frame_block_excess(frame: Frame) -> tuple[tuple[int, float], tuple[int, floa
 
 
 def _remove_steps(plane: np.ndarray, axis: int, phase: int, share: float, max_step: float) -> None:
-    """Take the step excess across each grid line of one direction out of ``plane`` (float32,
-    in place; ``axis`` 1: the vertical lines, between columns; 0: the horizontal ones). At a
-    line between pixels p0 | q0 (p1, q1 the next ones out) the excess is
+    """Take the step excess across each grid line of one direction out of ``plane`` (2-D
+    float32, in place; ``axis`` 1: the vertical lines, between columns; 0: the horizontal
+    ones). At a line between pixels p0 | q0 (p1, q1 the next ones out) the excess is
     ``e = (q0 - p0) - ((q1 - q0) + (p0 - p1)) / 2``, the step beyond what the gradient on
     either side continues, and ``share`` of it is spread over the four pixels (1/8, 3/8
     each side: the excess then vanishes). Excesses above ``max_step`` levels are real edges
@@ -107,6 +107,8 @@ def deblocked_plane(plane: np.ndarray, grid: tuple[tuple[int, float], tuple[int,
     none), ``max_step`` (levels) the largest excess each way that is the coder's. Only the
     two pixels either side of a line change, and a thin mark that straddles one keeps its
     contrast (its sides' steps cancel). A new array."""
+    if plane.ndim == 3:   # channel by channel: strided columns of an interleaved plane are ~10x slower
+        return cv2.merge([deblocked_plane(c, grid, max_step=max_step) for c in cv2.split(plane)])
     (px, sx), (py, sy) = grid
     out = plane.astype(np.float32)
     if sx > 0:
