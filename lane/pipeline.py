@@ -26,7 +26,7 @@ from .geometry.road import RoadGeometry, line_image_xy
 from .geometry.state import RoadView
 from .io.frames import as_frame
 from .lines.detect import measure_lane
-from .markings.threshold import denoise_share, denoised_frame
+from .markings.threshold import denoise_share, denoised_frame, least_clipped_frame
 from .markings.width import marking_lane_width
 from .result import FrameResult, FrameStatus, Line, LineMeasurement
 from .tracking.ahead import AheadTracker
@@ -106,6 +106,8 @@ class LanePipeline:
         if changed or index % max(1, self.config.threshold.frame_denoise_every) == 0:
             self._denoise = denoise_share(raw, cfg=self.config.threshold)
         frame = denoised_frame(raw, cfg=self.config.threshold, share=self._denoise)
+        # an over-exposed frame's lane stages see its least-clipped channel (a frame not clipped as it is)
+        frame = least_clipped_frame(frame, cfg=self.config.threshold)
         # 1. road geometry
         geometry = self._view.update(frame, index=index, tracking=self._tracker.is_tracking)
         # 2.-3. marking mask and line search (around the prediction, mapped into this view)

@@ -96,6 +96,17 @@ def test_conditions_that_hold_on_tusimple(shared_data: Path):
         assert r["ego"]["accuracy"] >= 0.90, r
 
 
+def test_over_exposed_tusimple_frames(shared_data: Path):
+    """+1.5 stops clips the sunlit concrete (up to 15 % of the road rows): 0.82 (FP/FN 0.30)
+    before the lane stages saw such a frame's least-clipped channel (``least_clipped_frame``),
+    0.90 (0.25) since (30360: the left line had gone out along a clipped strip's edge)."""
+    root = shared_data / "tusimple"
+    truth = read_ground_truth(root / "labels.json", root)
+    rows = evaluate_conditions(truth, root, [parse_condition("over-exposed=exposure:stops=1.5")], seed=0,
+                               time_limit=False)
+    assert rows[0]["ego"]["accuracy"] >= 0.88, rows[0]
+
+
 def test_culane_night_frames(shared_data: Path):
     root = shared_data / "culane"
     truth = read_ground_truth(root)

@@ -301,3 +301,37 @@ def test_night_share_tells_a_lit_road_in_the_dark_from_daylight():
         hazed = (0.55 * night + 0.45 * 217).astype(np.uint8)
         for frame, want in ((day, 0.0), (night, 1.0), (hazed, 1.0), ((day * 0.35).astype(np.uint8), 0.0)):
             assert night_share(coarse_gray(as_frame(frame), 4), 1.0, cfg=CFG) == want
+
+
+def test_an_over_exposed_frame_is_seen_in_its_least_clipped_channel():
+    """``least_clipped_frame``: on a frame whose road has clipped in the gray (a warm-tinted
+    road, red and green at 255, blue lower) the white paint, clipped in every channel, stands
+    out again by the blue's room below 255; a frame that is not clipped comes back itself,
+    BGR or I420 alike."""
+    import cv2
+
+    from lane.io.frames import BgrFrame
+    from lane.io.yuv import I420Frame
+    from lane.markings.threshold import clip_share, least_clipped_frame
+
+    cfg = ThresholdConfig()
+    h, w = 240, 400
+    road = np.zeros((h, w, 3), np.uint8)
+    road[:] = (215, 255, 255)                                   # B, G, R: gray ~250, clipped
+    road[: int(0.4 * h)] = (240, 200, 150)                      # sky, not counted
+    for x in (120, 280):
+        cv2.line(road, (x, int(0.4 * h)), (x, h - 1), (255, 255, 255), 6)
+    frame = BgrFrame(road)
+    assert clip_share(frame, cfg=cfg) > 0.9
+    gray = cv2.cvtColor(road, cv2.COLOR_BGR2GRAY)
+    assert int(gray[h - 10, 120]) - int(gray[h - 10, 200]) <= 6             # no contrast left in the gray
+    for kind in (BgrFrame, I420Frame.from_bgr):
+        seen = least_clipped_frame(kind(road), cfg=cfg)
+        assert seen.size == (w, h)
+        row = seen.gray(0)[h - 10].astype(int)
+        assert row[120] - row[200] > 30 and row[280] - row[200] > 30      # the paint stands out again
+    calm = road.copy()
+    calm[int(0.4 * h):] = (120, 130, 140)                       # the same frame, exposed right
+    for kind in (BgrFrame, I420Frame.from_bgr):
+        f = kind(calm)
+        assert least_clipped_frame(f, cfg=cfg) is f

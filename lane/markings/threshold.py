@@ -147,6 +147,49 @@ def denoised_frame(frame: Frame, *, cfg: ThresholdConfig, share: float | None = 
     return smoothed(frame, cfg.frame_denoise_px, share) if share > 0 else frame
 
 
+def clip_share(frame: Frame, *, cfg: ThresholdConfig) -> float:
+    """The share of ``frame``'s road rows (below ``cfg.clip_frame_top_frac`` of its height)
+    whose gray is clipped (``cfg.ridge_clip_level`` or above), on a grid of every 4th row and
+    column: a frame statistic, cheap enough for every frame."""
+    step = 2 * _STAT_STEP
+    grid = gray_grid(frame, step)
+    road = grid[int(cfg.clip_frame_top_frac * grid.shape[0]):]
+    if road.size == 0:
+        return 0.0
+    return cv2.countNonZero(cv2.compare(road, float(cfg.ridge_clip_level), cv2.CMP_GE)) / road.size
+
+
+def least_clipped_frame(frame: Frame, *, cfg: ThresholdConfig, share: float | None = None) -> Frame:
+    """``frame`` seen in its darkest colour channel, min(B, G, R) in all three, where
+    over-exposure has clipped its road (``clip_share`` over ``cfg.clip_frame_share``,
+    blended in over that range: no frame on an edge); a frame that is not clipped is
+    returned as it is.
+
+    Over-exposure clips the gray of sunlit concrete to 250-255 in strips: the paint on it,
+    the edges the VP is voted from and the dots all go with it, and what is left of them
+    sits at the strips' edges, where the road level jumps (TuSimple 30360 at +1.5 stops:
+    8 % of the road rows clipped, the left line taken 0.5 m out along a strip's edge; 1755:
+    15 %, no VP from the segments). The channels clip at different levels: sunlit road is
+    tinted, and its darkest channel (mostly blue) stays below the gray, with the marks on it
+    (TuSimple at +1.5 stops: the road rows' median blue 191-202 against a green of 205-227) (white paint is neutral and clips last). Every stage then sees that
+    one image: the VP vote, the paint and cue tests, the scale; the per-pixel minimum keeps
+    the most room below saturation everywhere. Yellowness is lost with the colour (a yellow
+    line is dark in the minimum, which the paint test does not take): a limit of frames this
+    clipped, whose shared examples have white paint. ``share``: a ``clip_share`` measured
+    before."""
+    lo, hi = cfg.clip_frame_share
+    share = clip_share(frame, cfg=cfg) if share is None else share
+    weight = min(1.0, max(0.0, (share - lo) / max(hi - lo, 1e-6)))
+    if weight <= 0.0:
+        return frame
+    bgr = frame.to_bgr()
+    darkest = cv2.min(cv2.min(bgr[..., 0], bgr[..., 1]), bgr[..., 2])
+    seen = cv2.merge([darkest, darkest, darkest])
+    if weight < 1.0:
+        seen = cv2.addWeighted(seen, weight, bgr, 1.0 - weight, 0.0)
+    return frame.with_bgr(seen)
+
+
 def _denoise_along(light: np.ndarray, noise_sd: float, *, cfg: ThresholdConfig) -> np.ndarray:
     """``light`` averaged over 3 rows where the frame's pixel noise ``noise_sd`` is high,
     blended in over ``cfg.cue_denoise_sd`` (none below, all above: no frame on an edge).
@@ -510,5 +553,5 @@ def marking_mask(
     return mask
 
 
-__all__ = ["as_mask", "denoise_share", "denoised_frame", "haze_black", "lane_mask", "marking_half_width_px", "marking_mask", "night_config", "night_share", "night_view_config",
+__all__ = ["as_mask", "clip_share", "denoise_share", "denoised_frame", "haze_black", "lane_mask", "least_clipped_frame", "marking_half_width_px", "marking_mask", "night_config", "night_share", "night_view_config",
            "frame_noise_sigma", "noise_sigma", "percentile_u8", "thin_cues"]
