@@ -158,7 +158,7 @@ class ThresholdConfig:
     frame_denoise_sd: tuple = (3.0, 4.5)  # whole frame smoothed from this pixel-noise sd (clean <= 1.2, +1.5 stops <= 2.4, noise 6: 3.6-4.8, noise 10: 5.4-7.3), ramped
     frame_denoise_every: int = 10        # ...its share re-measured every this many frames of a video (the noise follows the light)
     frame_denoise_px: float = 1.0        # ...by a Gaussian this wide (sigma, px: the noise is per px): noise / 3.5, a 3 px far line keeps its peak
-    clip_frame_share: tuple = (0.03, 0.08)  # share of the road rows' gray at ridge_clip_level or above (over-exposure) from which the frame is seen in its darkest channel min(B, G, R), ramped (TuSimple clean <= 0.006, +1 stops <= 0.02, +1.5: 0-0.15, +2: 0.004-0.5; CULane night +2 <= 0.035)
+    clip_frame_share: tuple = (0.04, 0.08)  # share of the road rows' gray at ridge_clip_level or above (over-exposure) from which the frame is seen in its darkest channel min(B, G, R), ramped (TuSimple clean <= 0.006, +1 stops <= 0.02, +1.5: 0-0.15, +2: 0.005-0.5; CULane night +2 <= 0.035, its clipped headlight cone: a small share of the darkest channel there moved a night pair, 0.82 -> 0.78)
     clip_frame_top_frac: float = 0.4     # ...the road rows: those below this share of the frame's height (the sky above clips by day)
     cue_sharp_blur_frac: float = 0.0029  # edge blur (sigma / width) of sharp footage: blurrier frames' dots/joints need less
     joint_max_width_m: float = 0.08      # joints are cuts a few cm wide: wider dark bands (tyre tracks) are not
