@@ -191,6 +191,7 @@ class GeometryConfig:
     vp_min_segment_frac: float = 0.025   # Hough segment length / width: shorter is texture
     vp_canny_low: float = 0.5            # Canny thresholds as multiples of the frame's median grey:
     vp_canny_high: float = 1.2           # ...dark and bright footage give similar edge density
+    vp_canny_headroom: float = 3.0       # ...that grey capped at this many times the levels left above it (binds from 191: over-exposed roads, whose edges clip at 255; TuSimple clean medians ~125-130, +1 stop ~170-176)
     vp_max_gap_frac: float = 0.008       # Hough joins collinear edge pieces this close (width frac)
     vp_black_quantile: float = 0.005     # no VP on a hazed frame: Canny thresholds counted from the road region's black level (this quantile)...
     vp_haze_black_ratio: tuple = (0.25, 0.35)  # ...once haze lifts it to this share of the bright end (clear <= 0.21), ramped

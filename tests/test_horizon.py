@@ -157,3 +157,40 @@ def test_a_smear_along_the_rows_reads_as_blur_across_the_lines(size):
     smeared = road_gray(parse_condition("motion:length=0.012").apply(frame, key="synthetic"))
     assert edge_blur_px(smeared) <= 1.25 * edge_blur_px(clean)      # measured 1.13-1.15x
     assert line_blur_px(smeared) >= 1.4 * line_blur_px(clean)       # measured 1.5-1.75x
+
+
+def test_an_over_exposed_road_still_gives_its_vanishing_point(shared_data):
+    """TuSimple 1755 at +2 stops, seen as the pipeline sees it (its least-clipped channel):
+    the road's median is ~240 and its lines stand out by the few levels left to 255, under
+    Canny thresholds that followed the median (none found, before they were capped by the
+    headroom, ``vp_canny_headroom``). Now a VP ~25 px from where the labelled lines meet."""
+    import json
+
+    import cv2
+
+    from lane.geometry.horizon import _estimate_auto
+    from lane.io.frames import as_frame
+    from lane.markings.threshold import least_clipped_frame
+
+    root = shared_data / "tusimple"
+    spec = next(json.loads(line) for line in (root / "labels.json").read_text().splitlines()
+                if "0313-2/1755/" in line)
+    frame = cv2.imread(str(root / spec["raw_file"]))
+    seen = least_clipped_frame(as_frame(parse_condition("exposure:stops=2").apply(frame, key=spec["raw_file"])),
+                               cfg=ThresholdConfig()).to_bgr()
+    # where the two ego lines (labels, their lowest 8 rows) meet
+    hs = np.asarray(spec["h_samples"], float)
+    fits = []
+    for xs in spec["lanes"]:
+        xs = np.asarray(xs, float)
+        ok = xs >= 0
+        if ok.sum() >= 8:
+            fits.append(np.polyfit(hs[ok][-8:], xs[ok][-8:], 1))
+    bottom = sorted(fits, key=lambda p: np.polyval(p, hs[-1]))
+    left = max((p for p in bottom if np.polyval(p, hs[-1]) < frame.shape[1] / 2), key=lambda p: np.polyval(p, hs[-1]))
+    right = min((p for p in bottom if np.polyval(p, hs[-1]) >= frame.shape[1] / 2), key=lambda p: np.polyval(p, hs[-1]))
+    vy = (right[1] - left[1]) / (left[0] - right[0])
+    vx = np.polyval(left, vy)
+    found = _estimate_auto(seen, cfg=CFG)
+    assert found is not None and found[0] is not None
+    assert math.hypot(found[0][0] - vx, found[0][1] - vy) <= 0.03 * frame.shape[1]

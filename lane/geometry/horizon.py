@@ -55,7 +55,11 @@ def _segments(gray: np.ndarray, *, cfg: GeometryConfig, bottom_y: float, edge_sc
     # Canny thresholds follow the frame's own level (dark and bright footage alike), counted
     # from ``black`` (a hazed frame's lifted black level, see ``_vote_with_retries``): haze adds
     # to every level and scales every contrast, so the median and the floors are taken above it.
+    # On a bright (over-exposed) road the edges can rise no further than 255: the level they
+    # follow is capped at ``cfg.vp_canny_headroom`` times the levels left above the median
+    # (TuSimple 1755 at +1.5 stops: median 205, no VP at the thresholds of 205).
     med = float(np.median(roi)) - black
+    med = min(med, cfg.vp_canny_headroom * (255.0 - black - med))
     floor = floor_scale * (1.0 - black / 255.0) * _dim_share(roi, black, cfg=cfg)
     edges = cv2.Canny(roi, max(10.0 * floor, edge_scale * cfg.vp_canny_low * med),
                       max(20.0 * floor, edge_scale * cfg.vp_canny_high * med))
