@@ -160,6 +160,8 @@ class ThresholdConfig:
     frame_denoise_px: float = 1.0        # ...by a Gaussian this wide (sigma, px: the noise is per px): noise / 3.5, a 3 px far line keeps its peak
     deblock_excess: tuple = (0.5, 1.0)   # frame's 8x8 JPEG grid steps taken out from this step excess each way (levels, io.blocks.block_excess: none ~0, stills as saved 0.1-0.3, TuSimple 0601 ~1, re-encoded at 80 0.6-1, at 50-20 1.1-3.7), ramped...
     deblock_max_step: float = 4.0        # ...of the steps across a grid line up to this many times that excess (larger ones are real edges): the staircase of a quantised dark gradient, not the picture
+    clip_frame_share: tuple = (0.04, 0.08)  # share of the road rows' gray at ridge_clip_level or above (over-exposure) from which the frame is seen in its darkest channel min(B, G, R), ramped (TuSimple clean <= 0.006, +1 stops <= 0.02, +1.5: 0-0.15, +2: 0.005-0.5; CULane night +2 <= 0.035, its clipped headlight cone: a small share of the darkest channel there moved a night pair, 0.82 -> 0.78)
+    clip_frame_top_frac: float = 0.4     # ...the road rows: those below this share of the frame's height (the sky above clips by day)
     cue_sharp_blur_frac: float = 0.0029  # edge blur (sigma / width) of sharp footage: blurrier frames' dots/joints need less
     joint_max_width_m: float = 0.08      # joints are cuts a few cm wide: wider dark bands (tyre tracks) are not
     joint_min_length_m: float = 0.5      # joints are long straight cuts: shorter dark specks are texture
@@ -191,6 +193,7 @@ class GeometryConfig:
     vp_min_segment_frac: float = 0.025   # Hough segment length / width: shorter is texture
     vp_canny_low: float = 0.5            # Canny thresholds as multiples of the frame's median grey:
     vp_canny_high: float = 1.2           # ...dark and bright footage give similar edge density
+    vp_canny_headroom: float = 3.0       # ...that grey capped at this many times the levels left above it (binds from 191: over-exposed roads, whose edges clip at 255; TuSimple clean medians ~125-130, +1 stop ~170-176)
     vp_max_gap_frac: float = 0.008       # Hough joins collinear edge pieces this close (width frac)
     vp_black_quantile: float = 0.005     # no VP on a hazed frame: Canny thresholds counted from the road region's black level (this quantile)...
     vp_haze_black_ratio: tuple = (0.25, 0.35)  # ...once haze lifts it to this share of the bright end (clear <= 0.21), ramped

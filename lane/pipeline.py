@@ -27,7 +27,7 @@ from .geometry.state import RoadView
 from .io.blocks import deblocked
 from .io.frames import as_frame
 from .lines.detect import measure_lane
-from .markings.threshold import deblock_grid, denoise_share, denoised_frame
+from .markings.threshold import deblock_grid, denoise_share, denoised_frame, least_clipped_frame
 from .markings.width import marking_lane_width
 from .result import FrameResult, FrameStatus, Line, LineMeasurement
 from .tracking.ahead import AheadTracker
@@ -112,6 +112,8 @@ class LanePipeline:
         # the block-grid steps out first (io.blocks): they are the coder's, not the road's
         frame = deblocked(raw, self._blocks[0], max_step=self._blocks[1])
         frame = denoised_frame(frame, cfg=self.config.threshold, share=self._denoise)
+        # an over-exposed frame's lane stages see its least-clipped channel (a frame not clipped as it is)
+        frame = least_clipped_frame(frame, cfg=self.config.threshold)
         # 1. road geometry
         geometry = self._view.update(frame, index=index, tracking=self._tracker.is_tracking)
         # 2.-3. marking mask and line search (around the prediction, mapped into this view)
