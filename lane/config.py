@@ -158,6 +158,8 @@ class ThresholdConfig:
     frame_denoise_sd: tuple = (3.0, 4.5)  # whole frame smoothed from this pixel-noise sd (clean <= 1.2, +1.5 stops <= 2.4, noise 6: 3.6-4.8, noise 10: 5.4-7.3), ramped
     frame_denoise_every: int = 10        # ...its share re-measured every this many frames of a video (the noise follows the light)
     frame_denoise_px: float = 1.0        # ...by a Gaussian this wide (sigma, px: the noise is per px): noise / 3.5, a 3 px far line keeps its peak
+    paint_follows_blur: bool = True      # a blurrier frame than cue_sharp_blur_frac: the paint test samples the road beyond the blur's spread (a wider, lower ridge)...
+    paint_spread_sigmas: float = 1.0     # ...this many of the blur's sigmas (beyond the sharp one's) further out each side: the sharp distance leaves a 15 cm line 12 cm of road already
     cue_sharp_blur_frac: float = 0.0029  # edge blur (sigma / width) of sharp footage: blurrier frames' dots/joints need less
     joint_max_width_m: float = 0.08      # joints are cuts a few cm wide: wider dark bands (tyre tracks) are not
     joint_min_length_m: float = 0.5      # joints are long straight cuts: shorter dark specks are texture
@@ -197,6 +199,7 @@ class GeometryConfig:
     vp_bright_quantile: float = 0.995    # the road region's bright end (paint, lamps)...
     vp_dim_bright_level: float = 128.0   # ...below this level the frame is under-exposed: Canny's floors scale down with it
     vp_retry_edge_scale: float = 0.66    # no VP found: retry once with Canny thresholds scaled by this
+    vp_far_line_frac: float = 0.004      # a far lane line's width / frame width (15 cm ~30 m ahead): on a blurred frame thinner than the blur, its edges fall as 1 / sigma^2, so a last VP retry scales Canny by what such a line keeps
     vp_sharp_blur_frac: float = 0.0027   # edge blur (sigma / width) of sharp footage: blurrier frames get lower Canny thresholds
     vp_min_angle_deg: float = 15.0       # flatter segments (horizon, car edges) are not road lines
     vp_max_angle_deg: float = 80.0       # near-vertical ones are poles and trees

@@ -25,7 +25,7 @@ from .config import LaneConfig
 from .geometry.road import RoadGeometry, line_image_xy
 from .geometry.state import RoadView
 from .io.frames import as_frame
-from .lines.detect import measure_lane
+from .lines.detect import measure_lane, road_blur_px
 from .markings.threshold import denoise_share, denoised_frame
 from .markings.width import marking_lane_width
 from .result import FrameResult, FrameStatus, Line, LineMeasurement
@@ -51,7 +51,7 @@ class LanePipeline:
         self._tracker = LaneTracker(self.config.tracking)
         self._view = RoadView(
             self.config,
-            measure=functools.partial(measure_lane, config=self.config),
+            measure=self._measure,
             measure_width=functools.partial(marking_lane_width, cfg=self.config.geometry, tcfg=self.config.threshold),
         )
         self._ahead = AheadTracker(self.config)   # issue 12: vehicle ahead, ego speed, far field
@@ -70,6 +70,7 @@ class LanePipeline:
         """Forget the geometry and the tracking state (new video)."""
         self._index = 0
         self._denoise = 0.0   # the share of the frame denoise, re-measured every few frames
+        self._blur = None     # the frame's edge blur (frame px) the paint test follows, likewise (None: due)
         self._view.reset()
         self._tracker.reset()
         self._ahead.reset()
@@ -106,11 +107,15 @@ class LanePipeline:
         if changed or index % max(1, self.config.threshold.frame_denoise_every) == 0:
             self._denoise = denoise_share(raw, cfg=self.config.threshold)
         frame = denoised_frame(raw, cfg=self.config.threshold, share=self._denoise)
+        if changed or index % max(1, self.config.threshold.frame_denoise_every) == 0:
+            # defocus follows the lens and the focus, not the frame: measured as the noise is, by
+            # the first view this frame is measured in (above its hood: ``_measure``)
+            self._blur = None
         # 1. road geometry
         geometry = self._view.update(frame, index=index, tracking=self._tracker.is_tracking)
         # 2.-3. marking mask and line search (around the prediction, mapped into this view)
         prior = self._tracker.predicted_fits(geometry)
-        meas = measure_lane(frame, geometry, config=self.config, prior=prior, debug=self.config.search.debug)
+        meas = self._measure(frame, geometry, prior=prior, debug=self.config.search.debug)
         if prior[0] is None and prior[1] is None:
             geometry, meas = self._view.fresh_start(frame, geometry, meas)
         # 4.-5. tracking and the decisions (direction, departure, line types)
@@ -124,6 +129,12 @@ class LanePipeline:
         scale = lane.m_per_px / geometry.m_per_px if lane.m_per_px else 1.0
         # (6., drawing, is the caller's: lane.render.hud)
         return self._ahead.update(raw, geometry, result, dt_s=dt, far=far, scale=scale)
+
+    def _measure(self, frame, geometry: RoadGeometry, *, prior=None, debug: bool = False):
+        """``measure_lane`` with this video's config and its frame blur (``road_blur_px``)."""
+        if self._blur is None:
+            self._blur = road_blur_px(frame, geometry.bottom_y, config=self.config)
+        return measure_lane(frame, geometry, config=self.config, prior=prior, debug=debug, blur_px=self._blur)
 
     def _result(
         self, index, size, geometry, meas_left: LineMeasurement | None, meas_right, lane: TrackedLane, debug

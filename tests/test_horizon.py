@@ -157,3 +157,37 @@ def test_a_smear_along_the_rows_reads_as_blur_across_the_lines(size):
     smeared = road_gray(parse_condition("motion:length=0.012").apply(frame, key="synthetic"))
     assert edge_blur_px(smeared) <= 1.25 * edge_blur_px(clean)      # measured 1.13-1.15x
     assert line_blur_px(smeared) >= 1.4 * line_blur_px(clean)       # measured 1.5-1.75x
+
+
+@pytest.mark.parametrize("size", [(960, 540), (1640, 590)])
+def test_a_heavily_defocused_road_still_gives_its_vanishing_point(size):
+    # Defocus of 0.008 of the width: the far lines, a few px wide, are thinner than the blur,
+    # and their edges fall as 1 / sigma^2, faster than the 1 / sigma the blur retry scales
+    # Canny by (no VP before: the default geometry). The last retry scales by what such a line keeps.
+    import cv2
+
+    spec = SyntheticRoad(width_px=size[0], height_px=size[1], supersample=1, seed=3)
+    soft = cv2.GaussianBlur(draw_road(spec), (0, 0), 0.008 * size[0])
+    g = estimate_geometry(soft, cfg=CFG)
+    assert g.source == "auto"
+    vx, vy = spec.vanishing_point()
+    assert math.hypot(g.vanishing_point[0] - vx, g.vanishing_point[1] - vy) <= 0.01 * size[0]   # measured 0.002-0.007
+
+
+def test_a_defocused_noise_frame_gives_no_vanishing_point():
+    # The blur's lower thresholds must not turn texture into a road.
+    import cv2
+
+    rng = np.random.default_rng(5)
+    noise = np.clip(rng.normal(110, 25, (540, 960, 3)), 0, 255).astype(np.uint8)
+    for sigma in (3.0, 6.0, 9.0):
+        assert estimate_geometry(cv2.GaussianBlur(noise, (0, 0), sigma), cfg=CFG).source == "default"
+
+
+def test_a_thin_bar_loses_its_gradient_faster_than_a_step():
+    from lane.geometry.horizon import bar_gradient_keep
+
+    assert bar_gradient_keep(3.0, 1.0, 1.5) == 1.0                   # sharper than the reference
+    wide, thin = bar_gradient_keep(60.0, 4.0, 2.0), bar_gradient_keep(2.0, 4.0, 2.0)
+    assert wide == pytest.approx(0.5, abs=0.01)                       # a step: 1 / sigma
+    assert thin < 0.35                                                # thinner than the blur: ~ 1 / sigma^2

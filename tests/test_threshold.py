@@ -301,3 +301,32 @@ def test_night_share_tells_a_lit_road_in_the_dark_from_daylight():
         hazed = (0.55 * night + 0.45 * 217).astype(np.uint8)
         for frame, want in ((day, 0.0), (night, 1.0), (hazed, 1.0), ((day * 0.35).astype(np.uint8), 0.0)):
             assert night_share(coarse_gray(as_frame(frame), 4), 1.0, cfg=CFG) == want
+
+
+@pytest.mark.parametrize("foot_px", [1.0, 2.0])
+def test_a_blurred_line_is_found_when_its_spread_is_sampled_past(foot_px):
+    """A 15 cm line blurred by 3 view px (a far row of a defocused frame: the frame's blur
+    ``3 * foot_px`` px over ``foot_px`` frame px per view px) is a wide, low ridge whose
+    sides the sharp test samples on the ridge itself; told the blur's spread
+    (``paint_spread_px``), the test samples the road beyond it and finds the line, and
+    nothing beside it."""
+    import cv2
+
+    from lane.io.yuv import colour_features
+    from lane.markings.threshold import marking_mask, paint_spread_px
+
+    rng = np.random.default_rng(3)
+    img = np.full((200, 180), 90, np.float32) + rng.normal(0, 3, (200, 180))
+    img[:, 90:93] += 60
+    img = cv2.GaussianBlur(img, (0, 0), sigmaX=3.0, sigmaY=0.5)
+    bgr = cv2.cvtColor(np.clip(img, 0, 255).astype(np.uint8), cv2.COLOR_GRAY2BGR)
+    light, yel = colour_features(bgr)
+    sharp_px = 1.5 * foot_px
+    spread = paint_spread_px(np.full(200, foot_px), float(np.hypot(3.0 * foot_px, sharp_px)), sharp_px)
+    assert paint_spread_px(np.full(200, foot_px), sharp_px, sharp_px) is None      # a sharp frame: as before
+    plain = marking_mask(light, yel, cfg=CFG, m_per_px=M_PER_PX)
+    told = marking_mask(light, yel, cfg=CFG, m_per_px=M_PER_PX, spread_px=spread)
+    on = (slice(None), slice(85, 98))
+    assert (plain[on] > 0).any(axis=1).mean() < 0.1                 # measured 0
+    assert (told[on] > 0).any(axis=1).mean() > 0.9                  # measured 1
+    assert (told[:, :75] > 0).mean() < 0.01 and (told[:, 110:] > 0).mean() < 0.01

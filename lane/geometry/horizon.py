@@ -431,7 +431,23 @@ def _unlit_hood_row(sub: np.ndarray, row_edge: np.ndarray, m: int, *, sky_level:
     return None
 
 
-def _vote_with_retries(gray: np.ndarray, bottom: float, blur_scale: float, *, cfg: GeometryConfig):
+def bar_gradient_keep(width_px: float, blur_px: float, sharp_px: float) -> float:
+    """How much of its steepest gradient a bright bar ``width_px`` wide keeps under blur
+    ``blur_px`` against a sharp frame's ``sharp_px`` (Gaussian sigmas): a bar's edge under
+    sigma s peaks at about (1 - exp(-w^2 / 2 s^2)) / s of its contrast, so a wide bar (a
+    step) falls as 1 / s, a bar thinner than the blur as w / s^2: both its edges flatten
+    and meet. 1 for a frame as sharp as the reference or sharper."""
+    if blur_px <= sharp_px or width_px <= 0:
+        return 1.0
+
+    def peak(s: float) -> float:
+        return (1.0 - math.exp(-width_px * width_px / (2.0 * s * s))) / s
+
+    return peak(blur_px) / max(peak(max(sharp_px, 1e-3)), 1e-9)
+
+
+def _vote_with_retries(gray: np.ndarray, bottom: float, blur_scale: float, line_scale: float | None = None, *,
+                       cfg: GeometryConfig):
     """The VP (work px) and the segments it was voted from, or (None, None).
 
     Low-contrast frames (concrete, haze) give too few edges at the normal thresholds: one
@@ -451,7 +467,10 @@ def _vote_with_retries(gray: np.ndarray, bottom: float, blur_scale: float, *, cf
     sh, sw = gray.shape
     top = int(cfg.vp_search_top_frac * sh)
     black = haze_black_level(gray[top:max(top + 8, int(bottom))], cfg=cfg)
-    scales = (1.0, blur_scale * cfg.vp_retry_edge_scale)
+    retry = (blur_scale * cfg.vp_retry_edge_scale, 1.0)
+    passes = [((1.0, 1.0), retry)]
+    if line_scale is not None and line_scale < blur_scale:
+        passes.append(((line_scale * cfg.vp_retry_edge_scale, 1.0),))
 
     def vote(edge_scale: float, blk: float, floor_scale: float = 1.0, road_end: float | None = None,
              need: float = 1.0):
@@ -462,29 +481,32 @@ def _vote_with_retries(gray: np.ndarray, bottom: float, blur_scale: float, *, cf
             return None, seg
         return vp, seg
 
-    def confirmed(vp, edge_scale: float, blk: float, margin: float, road_end: float | None = None) -> bool:
+    def confirmed(vp, edge_scale: float, blk: float, margin: float, road_end: float | None = None,
+                  floor_scale: float = 1.0) -> bool:
         """Thresholds (floors too) ``margin`` times higher vote for the same VP."""
         check, _ = _vote_vanishing_point(_segments(gray, cfg=cfg, bottom_y=bottom, edge_scale=margin * edge_scale,
-                                                   black=blk, floor_scale=margin), (sw, sh), cfg=cfg, bottom_y=road_end)
+                                                   black=blk, floor_scale=margin * floor_scale), (sw, sh), cfg=cfg,
+                                         bottom_y=road_end)
         return check is not None and math.hypot(vp[0] - check[0], vp[1] - check[1]) <= 2 * cfg.vp_tolerance_frac * sw
 
-    for edge_scale in scales:
-        vp, seg = vote(edge_scale, 0.0)
-        if vp is not None:
-            return vp, seg
-    if bottom < sh - 1:
-        # a hood: the road's lines can only fill the rows above it (``_road_support``)
-        m = cfg.vp_hood_margin
-        for edge_scale in scales:
-            vp, seg = vote(edge_scale, 0.0, road_end=bottom, need=m)
-            if vp is not None and confirmed(vp, edge_scale, 0.0, m, road_end=bottom):
+    for scales in passes:
+        for edge_scale, floor_scale in scales:
+            vp, seg = vote(edge_scale, 0.0, floor_scale)
+            if vp is not None:
                 return vp, seg
-    if black <= 0:
-        return None, None
-    for edge_scale in scales:
-        vp, seg = vote(edge_scale, black)
-        if vp is not None and confirmed(vp, edge_scale, black, cfg.vp_haze_margin):
-            return vp, seg
+        if bottom < sh - 1:
+            # a hood: the road's lines can only fill the rows above it (``_road_support``)
+            m = cfg.vp_hood_margin
+            for edge_scale, floor_scale in scales:
+                vp, seg = vote(edge_scale, 0.0, floor_scale, road_end=bottom, need=m)
+                if vp is not None and confirmed(vp, edge_scale, 0.0, m, road_end=bottom, floor_scale=floor_scale):
+                    return vp, seg
+        if black <= 0:
+            continue
+        for edge_scale, floor_scale in scales:
+            vp, seg = vote(edge_scale, black, floor_scale)
+            if vp is not None and confirmed(vp, edge_scale, black, cfg.vp_haze_margin, floor_scale=floor_scale):
+                return vp, seg
     return None, None
 
 
@@ -511,7 +533,8 @@ def _estimate_auto(frame_bgr: np.ndarray, *, cfg: GeometryConfig):
     blur = edge_blur_px(gray[top:max(top + 8, int(bottom))])
     sharp = cfg.vp_sharp_blur_frac * sw
     blur_scale = min(1.0, sharp / blur) if blur > 0 else 1.0
-    vp, seg = _vote_with_retries(gray, bottom, blur_scale, cfg=cfg)
+    line_scale = min(blur_scale, bar_gradient_keep(cfg.vp_far_line_frac * sw, blur, sharp))
+    vp, seg = _vote_with_retries(gray, bottom, blur_scale, line_scale, cfg=cfg)
     if vp is None:
         return None, bottom * h / sh, None
     width = _lane_width_from_segments(seg, vp, bottom, (sw, sh), cfg=cfg)

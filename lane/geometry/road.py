@@ -308,6 +308,20 @@ def mask_bev_valid(geometry: RoadGeometry) -> np.ndarray:
     return _bev_maps(geometry)[2]
 
 
+@functools.lru_cache(maxsize=16)
+def image_px_per_bev_px(geometry: RoadGeometry) -> np.ndarray:
+    """Frame px per bird's-eye px across the road, per bird's-eye row (float64, bev_h): the
+    view's scale in the frame, large near the car, small far ahead (the view is metric, the
+    frame is not). Read-only: it is cached per geometry."""
+    bw, bh = geometry.bev_size
+    rows = np.arange(bh, dtype=np.float64)
+    left = apply_homography(geometry.image_from_bev, np.column_stack([np.zeros_like(rows), rows]))
+    right = apply_homography(geometry.image_from_bev, np.column_stack([np.full_like(rows, bw - 1.0), rows]))
+    foot = np.abs(right[:, 0] - left[:, 0]) / max(bw - 1.0, 1.0)
+    foot.setflags(write=False)
+    return foot
+
+
 def image_from_bev_points(pts_bev: np.ndarray, geometry: RoadGeometry) -> np.ndarray:
     """Map bird's-eye px (N, 2) [x, y] to image px (N, 2) float64."""
     return apply_homography(geometry.image_from_bev, pts_bev)

@@ -10,10 +10,12 @@ import cv2
 import numpy as np
 
 from ..config import LaneConfig, ThresholdConfig
-from ..geometry.road import RoadGeometry, mask_bev_valid, warp_chroma_to_bev, warp_to_bev
+from ..geometry.horizon import frame_blur_px
+from ..geometry.road import (RoadGeometry, image_px_per_bev_px, mask_bev_valid, warp_chroma_to_bev,
+                             warp_to_bev)
 from ..io.frames import Frame, as_frame
 from ..markings.cues import sparse_cues_bev, view_black
-from ..markings.threshold import marking_half_width_px, marking_mask, night_view_config
+from ..markings.threshold import marking_half_width_px, marking_mask, night_view_config, paint_spread_px
 from ..result import LaneMeasurement, LineMeasurement, SearchDebug
 from .fit import eval_poly
 from .search import search_around, sliding_window_search
@@ -44,6 +46,7 @@ def measure_lane(
     config: LaneConfig,
     prior: tuple[Fit | None, Fit | None] | None = None,
     debug: bool = False,
+    blur_px: float | None = None,
 ) -> LaneMeasurement:
     """Measure the ego lane lines of one frame in bird's-eye px.
 
@@ -58,6 +61,9 @@ def measure_lane(
         without one gets a window search); without a prior, histogram + sliding windows.
     debug : bool
         Attach the bird's-eye mask and search windows (``SearchDebug``).
+    blur_px : float, optional
+        The frame's edge blur (``road_blur_px``, frame px), when the caller measured it
+        already; the paint test samples the road beyond a blurred line's spread.
 
     Returns
     -------
@@ -68,7 +74,7 @@ def measure_lane(
     # a night view's margins (markings.threshold.night_config) for the paint and the dots alike
     tcfg = night_view_config(config.threshold, frame, geometry.bottom_y / geometry.image_size[1])
     mask = marking_mask(*bev_features(frame, geometry), cfg=tcfg, m_per_px=geometry.m_per_px, valid=valid,
-                        black=view_black(frame, geometry, cfg=tcfg))
+                        black=view_black(frame, geometry, cfg=tcfg), spread_px=_paint_spread(frame, geometry, config, tcfg, blur_px))
     kw = {"cfg": config.search, "m_per_px": geometry.m_per_px, "camera_x_px": geometry.camera_x_px, "debug": debug}
     if cv2.countNonZero(mask) > tcfg.paint_max_fill * max(cv2.countNonZero(valid), 1):
         # Paint is a few thin lines; a view this full is noise or texture, not a road.
@@ -95,6 +101,27 @@ def measure_lane(
     if dbg is not None and extra.debug is not None:
         dbg = SearchDebug(bev_mask=cv2.bitwise_or(mask, joints), windows=dbg.windows + extra.debug.windows)
     return LaneMeasurement(left=left, right=right, debug=dbg)
+
+
+def road_blur_px(frame: Frame, bottom_y: float, *, config: LaneConfig) -> float:
+    """The frame's edge blur (``horizon.frame_blur_px``, frame px) on the rows the VP is looked
+    for in (``vp_search_top_frac`` of the height down), above ``bottom_y`` (a hood's top): the
+    blur the paint test follows (``measure_lane``), the frame's whichever view is tried on it."""
+    h = frame.size[1]
+    top = int(config.geometry.vp_search_top_frac * h)
+    bottom = int(min(max(bottom_y, top + 8), h))
+    return frame_blur_px(frame.gray(top)[:bottom - top])
+
+
+def _paint_spread(frame: Frame, geometry: RoadGeometry, config: LaneConfig, cfg: ThresholdConfig,
+                  blur_px: float | None) -> np.ndarray | None:
+    """``threshold.paint_spread_px`` of the frame's edge blur ``blur_px`` (None: measured here,
+    ``road_blur_px``) against sharp footage's (``cfg.cue_sharp_blur_frac`` of the width)."""
+    if not cfg.paint_follows_blur:
+        return None
+    blur = road_blur_px(frame, geometry.bottom_y, config=config) if blur_px is None else blur_px
+    return paint_spread_px(image_px_per_bev_px(geometry), blur, cfg.cue_sharp_blur_frac * geometry.image_size[0],
+                           sigmas=cfg.paint_spread_sigmas)
 
 
 def _without_lines(mask: np.ndarray, lines, *, half_width_px: float) -> np.ndarray:
@@ -130,4 +157,4 @@ def _choose_pair(lefts, rights, geometry: RoadGeometry, config: LaneConfig):
     return (lefts[0] if lefts[0] is not None else lefts[1]), (rights[0] if rights[0] is not None else rights[1])
 
 
-__all__ = ["bev_features", "measure_lane"]
+__all__ = ["bev_features", "measure_lane", "road_blur_px"]

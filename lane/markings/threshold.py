@@ -30,6 +30,7 @@ from ..geometry.horizon import lifted_black
 from ..io.frames import Frame, coarse_gray, gray_grid, smoothed
 from ..io.yuv import colour_features, darkest_channel
 
+_MAX_SPREAD_PX = 64   # the widest paint spread sampled (bird's-eye px): beyond the view's reach, no side left
 _STAT_STEP = 2    # frame statistics (texture, road level) from every other row and column: the same figures, 1/4 of the cost
 
 
@@ -45,6 +46,39 @@ def _side_contrast(channel: np.ndarray, d_px: int) -> np.ndarray:
     mid = channel[:, d_px:-d_px]
     out[:, d_px:-d_px] = cv2.min(cv2.subtract(mid, channel[:, : -2 * d_px]), cv2.subtract(mid, channel[:, 2 * d_px:]))
     return out
+
+
+def _side_contrast_rows(channel: np.ndarray, d_px: int, extra_px: np.ndarray | None = None) -> np.ndarray:
+    """``_side_contrast`` with the sides sampled ``extra_px[row]`` px further out on each
+    row (None or all 0: ``_side_contrast`` itself); rows that share a distance are done at once."""
+    if extra_px is None or not extra_px.any():
+        return _side_contrast(channel, d_px)
+    out = np.empty_like(channel)
+    edges = np.flatnonzero(np.diff(extra_px)) + 1
+    for start, stop in zip(np.concatenate([[0], edges]), np.concatenate([edges, [len(extra_px)]])):
+        out[start:stop] = _side_contrast(channel[start:stop], d_px + int(extra_px[start]))
+    return out
+
+
+def paint_spread_px(foot_px: np.ndarray, blur_px: float, sharp_px: float, *, sigmas: float = 1.0) -> np.ndarray | None:
+    """How much further out (bird's-eye px, per view row) the paint test samples the road
+    beside a line on a frame with edge blur ``blur_px`` against sharp footage's ``sharp_px``
+    (frame px, Gaussian sigmas); ``foot_px``: frame px per bird's-eye px on each row
+    (``geometry.road.image_px_per_bev_px``). None on a frame as sharp as the reference.
+
+    Blur spreads a line beyond its width by ``sigmas`` times the blur's sigma each side (that
+    sigma less the sharp one's, in quadrature), and one frame px covers more road the
+    farther it looks: sampled at the sharp width, both sides still sit on the spread line
+    and its contrast is lost with them. Sampled beyond the spread, the test is matched to
+    the wider, lower ridge a blurred line is (the margins are not lowered: the texture
+    floor, measured with the same sides, follows).
+    """
+    extra = math.sqrt(max(0.0, blur_px * blur_px - sharp_px * sharp_px))
+    if extra <= 0:
+        return None
+    spread = np.floor(sigmas * extra / np.maximum(foot_px, 1e-6))     # floor: no jump at the reference
+    spread = np.minimum(spread, _MAX_SPREAD_PX).astype(np.int32)
+    return spread if spread.any() else None
 
 
 def _road_level(light: np.ndarray, d_px: int) -> np.ndarray:
@@ -297,8 +331,10 @@ def _saturating_floor(light: np.ndarray, level: np.ndarray, floor: float, *, cfg
 
 def _bright_ridges(light: np.ndarray, level: np.ndarray, d_px: int, *, cfg: ThresholdConfig,
                    valid: np.ndarray | None = None, rel: float | None = None, black: float = 0.0,
-                   saturating: bool = False, raw: np.ndarray | Callable[[], np.ndarray] | None = None) -> np.ndarray:
-    """Pixels brighter than the road ``d_px`` to their left and right (paint, raised dots).
+                   saturating: bool = False, raw: np.ndarray | Callable[[], np.ndarray] | None = None,
+                   spread_px: np.ndarray | None = None) -> np.ndarray:
+    """Pixels brighter than the road ``d_px`` (plus ``spread_px[row]``, a blurred frame's
+    spread: ``paint_spread_px``) to their left and right (paint, raised dots).
 
     The contrast needed is relative to the road measured in this frame: a share of the
     local level (capped by the headroom to saturation) and a multiple of the texture on
@@ -308,7 +344,7 @@ def _bright_ridges(light: np.ndarray, level: np.ndarray, d_px: int, *, cfg: Thre
     any fixed grey level (TuSimple 14900 under haze 0.3/0.9, black 73: specks on the lifted
     dark body of the car beside the lane joined a "paint" line along its edge).
     """
-    contrast = _side_contrast(light, d_px)
+    contrast = _side_contrast_rows(light, d_px, spread_px)
     floor = _noise_floor(contrast, valid, cfg=cfg)
     if saturating:
         floor = _saturating_floor(light, level, floor, cfg=cfg, raw=raw)
@@ -475,6 +511,7 @@ def marking_mask(
     m_per_px: float | None = None,
     valid: np.ndarray | None = None,
     black: float = 0.0,
+    spread_px: np.ndarray | None = None,
 ) -> np.ndarray:
     """``lane_mask`` from the feature images (``io.yuv.colour_features`` /
     ``io.yuv.yuv_features``, or a frame's ``bev_features``). ``darkest``, the view's
@@ -485,18 +522,20 @@ def marking_mask(
     tells which paint has clipped (``_saturating_floor``); without it the smoothed gray does.
     ``black``, the frame's lifted black level (``haze_black``; 0 on a clear frame): haze
     scales every contrast down and lifts every level, so the gray's relative margin counts
-    from it, as the dots' and joints' do."""
+    from it, as the dots' and joints' do. ``spread_px`` (per view row, ``paint_spread_px``):
+    on a blurred frame, how much further out the gray and yellowness tests sample the road."""
     h, w = light.shape[:2]
     if m_per_px is None:
         m_per_px = cfg.marking_max_width_m / max(0.01 * w, 1.0)
     d = marking_half_width_px(m_per_px, cfg=cfg)
     level = _road_level(light, d)
-    white = _bright_ridges(light, level, d, cfg=cfg, valid=valid, black=black, saturating=True, raw=raw)
+    white = _bright_ridges(light, level, d, cfg=cfg, valid=valid, black=black, saturating=True, raw=raw,
+                           spread_px=spread_px)
     saturated = None if darkest is None else _saturated_ridges(level, darkest, d, cfg=cfg, valid=valid)
     if saturated is not None:
         white = cv2.bitwise_or(white, saturated)
     yellow = cv2.bitwise_and(
-        cv2.compare(_side_contrast(yel, d), float(cfg.yellow_min_b), cv2.CMP_GT),
+        cv2.compare(_side_contrast_rows(yel, d, spread_px), float(cfg.yellow_min_b), cv2.CMP_GT),
         cv2.compare(yel, float(cfg.yellow_abs_b), cv2.CMP_GT),
     )
     mask = cv2.bitwise_or(white, yellow)
@@ -511,4 +550,4 @@ def marking_mask(
 
 
 __all__ = ["as_mask", "denoise_share", "denoised_frame", "haze_black", "lane_mask", "marking_half_width_px", "marking_mask", "night_config", "night_share", "night_view_config",
-           "frame_noise_sigma", "noise_sigma", "percentile_u8", "thin_cues"]
+           "frame_noise_sigma", "paint_spread_px", "noise_sigma", "percentile_u8", "thin_cues"]
