@@ -60,3 +60,32 @@ def test_a_blank_road_has_no_lines_and_debug_shows_the_mask(scene):
     assert meas.left is None and meas.right is None
     assert meas.debug is not None and meas.debug.bev_mask.shape == geometry.bev_size[::-1]
     assert not meas.debug.bev_mask.any()
+
+
+@pytest.mark.parametrize("size", [(960, 540), (1640, 590)])
+def test_the_paint_blur_reads_defocus_but_not_shake_up_and_down(size):
+    # Bars across the rows (lines) and along them (car bodies, the horizon). Defocus blurs both;
+    # a vertical smear blurs only the edges along the rows and leaves the lines' x gradients
+    # sharp: the paint test, which reads across the lines, must not widen for it.
+    import cv2
+
+    from lane.evaluation.conditions import parse_condition
+    from lane.io.frames import as_frame
+    from lane.lines.detect import road_blur_px
+
+    w, h = size
+    img = np.full((h, w), 90, np.uint8)
+    for x0 in range(0, w, 48):
+        img[:, x0:x0 + 16] = 200
+    for y0 in range(int(0.3 * h), h, 40):
+        img[y0:y0 + 12, ::2] = 30
+    bgr = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+    cfg = LaneConfig()
+
+    def read(spec: str) -> float:
+        return road_blur_px(as_frame(parse_condition(spec).apply(bgr, key="bars")), h, config=cfg)
+
+    defocus = read("blur:sigma=0.004")
+    assert defocus > 0.5 * 0.004 * w                                  # measured 0.62-0.91 of it
+    assert read("motion:length=0.012,angle=90") < 0.3 * defocus        # measured 0
+    assert read("exposure:stops=0") < 0.3 * defocus                    # measured 0

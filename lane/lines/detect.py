@@ -104,13 +104,20 @@ def measure_lane(
 
 
 def road_blur_px(frame: Frame, bottom_y: float, *, config: LaneConfig) -> float:
-    """The frame's edge blur (``horizon.frame_blur_px``, frame px) on the rows the VP is looked
-    for in (``vp_search_top_frac`` of the height down), above ``bottom_y`` (a hood's top): the
-    blur the paint test follows (``measure_lane``), the frame's whichever view is tried on it."""
+    """The frame's defocus (frame px): the lesser of its edge blur and its blur across the lines
+    (``horizon.frame_blur_px``, either way) on the rows the VP is looked for in
+    (``vp_search_top_frac`` of the height down), above ``bottom_y`` (a hood's top): the blur the
+    paint test follows (``measure_lane``), the frame's whichever view is tried on it.
+
+    Defocus blurs both alike (the shared frames: within 15 %). A smear does not: along the rows
+    it leaves the edges sharp, and down the columns (shake up and down) it leaves the x gradients
+    sharp, which is what the paint test reads across the lines (TuSimple, vertical smear of 0.012
+    of the width, followed by the edge blur: 0.870 -> 0.834)."""
     h = frame.size[1]
     top = int(config.geometry.vp_search_top_frac * h)
     bottom = int(min(max(bottom_y, top + 8), h))
-    return frame_blur_px(frame.gray(top)[:bottom - top])
+    gray = frame.gray(top)[:bottom - top]
+    return min(frame_blur_px(gray), frame_blur_px(gray, across=True))
 
 
 def _paint_spread(frame: Frame, geometry: RoadGeometry, config: LaneConfig, cfg: ThresholdConfig,
