@@ -462,15 +462,17 @@ def _vote_with_retries(gray: np.ndarray, bottom: float, blur_scale: float, line_
     cone's texture and banding pass them the vote follows the threshold chaotically: a VP
     found there is kept only when the thresholds (floors too) raised by ``cfg.vp_haze_margin``
     vote for the same one (within twice the vote tolerance; with fewer edges, its support
-    need not reach ``cfg.vp_min_support_frac``).
+    need not reach ``cfg.vp_min_support_frac``). A blurred frame that gives none at all is
+    voted again the same three ways with Canny scaled by ``line_scale``, the share of its
+    gradient a far line keeps under the blur (``bar_gradient_keep``: thin lines fall as
+    1 / sigma^2, the retry's ``blur_scale`` follows steps, 1 / sigma); earlier VPs are kept.
     """
     sh, sw = gray.shape
     top = int(cfg.vp_search_top_frac * sh)
     black = haze_black_level(gray[top:max(top + 8, int(bottom))], cfg=cfg)
-    retry = (blur_scale * cfg.vp_retry_edge_scale, 1.0)
-    passes = [((1.0, 1.0), retry)]
+    passes = [(1.0, blur_scale * cfg.vp_retry_edge_scale)]
     if line_scale is not None and line_scale < blur_scale:
-        passes.append(((line_scale * cfg.vp_retry_edge_scale, 1.0),))
+        passes.append((line_scale * cfg.vp_retry_edge_scale,))   # the last: a far line's share (``bar_gradient_keep``)
 
     def vote(edge_scale: float, blk: float, floor_scale: float = 1.0, road_end: float | None = None,
              need: float = 1.0):
@@ -481,31 +483,29 @@ def _vote_with_retries(gray: np.ndarray, bottom: float, blur_scale: float, line_
             return None, seg
         return vp, seg
 
-    def confirmed(vp, edge_scale: float, blk: float, margin: float, road_end: float | None = None,
-                  floor_scale: float = 1.0) -> bool:
+    def confirmed(vp, edge_scale: float, blk: float, margin: float, road_end: float | None = None) -> bool:
         """Thresholds (floors too) ``margin`` times higher vote for the same VP."""
         check, _ = _vote_vanishing_point(_segments(gray, cfg=cfg, bottom_y=bottom, edge_scale=margin * edge_scale,
-                                                   black=blk, floor_scale=margin * floor_scale), (sw, sh), cfg=cfg,
-                                         bottom_y=road_end)
+                                                   black=blk, floor_scale=margin), (sw, sh), cfg=cfg, bottom_y=road_end)
         return check is not None and math.hypot(vp[0] - check[0], vp[1] - check[1]) <= 2 * cfg.vp_tolerance_frac * sw
 
     for scales in passes:
-        for edge_scale, floor_scale in scales:
-            vp, seg = vote(edge_scale, 0.0, floor_scale)
+        for edge_scale in scales:
+            vp, seg = vote(edge_scale, 0.0)
             if vp is not None:
                 return vp, seg
         if bottom < sh - 1:
             # a hood: the road's lines can only fill the rows above it (``_road_support``)
             m = cfg.vp_hood_margin
-            for edge_scale, floor_scale in scales:
-                vp, seg = vote(edge_scale, 0.0, floor_scale, road_end=bottom, need=m)
-                if vp is not None and confirmed(vp, edge_scale, 0.0, m, road_end=bottom, floor_scale=floor_scale):
+            for edge_scale in scales:
+                vp, seg = vote(edge_scale, 0.0, road_end=bottom, need=m)
+                if vp is not None and confirmed(vp, edge_scale, 0.0, m, road_end=bottom):
                     return vp, seg
         if black <= 0:
             continue
-        for edge_scale, floor_scale in scales:
-            vp, seg = vote(edge_scale, black, floor_scale)
-            if vp is not None and confirmed(vp, edge_scale, black, cfg.vp_haze_margin, floor_scale=floor_scale):
+        for edge_scale in scales:
+            vp, seg = vote(edge_scale, black)
+            if vp is not None and confirmed(vp, edge_scale, black, cfg.vp_haze_margin):
                 return vp, seg
     return None, None
 

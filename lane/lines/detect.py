@@ -62,8 +62,9 @@ def measure_lane(
     debug : bool
         Attach the bird's-eye mask and search windows (``SearchDebug``).
     blur_px : float, optional
-        The frame's edge blur (``road_blur_px``, frame px), when the caller measured it
-        already; the paint test samples the road beyond a blurred line's spread.
+        The frame's defocus (``road_blur_px``, frame px), when the caller measured it
+        already (else measured here); the paint test samples the road beyond a blurred
+        line's spread (``threshold.paint_spread_px``).
 
     Returns
     -------
@@ -74,7 +75,8 @@ def measure_lane(
     # a night view's margins (markings.threshold.night_config) for the paint and the dots alike
     tcfg = night_view_config(config.threshold, frame, geometry.bottom_y / geometry.image_size[1])
     mask = marking_mask(*bev_features(frame, geometry), cfg=tcfg, m_per_px=geometry.m_per_px, valid=valid,
-                        black=view_black(frame, geometry, cfg=tcfg), spread_px=_paint_spread(frame, geometry, config, tcfg, blur_px))
+                        black=view_black(frame, geometry, cfg=tcfg),
+                        spread_px=_paint_spread(frame, geometry, config, tcfg, blur_px))
     kw = {"cfg": config.search, "m_per_px": geometry.m_per_px, "camera_x_px": geometry.camera_x_px, "debug": debug}
     if cv2.countNonZero(mask) > tcfg.paint_max_fill * max(cv2.countNonZero(valid), 1):
         # Paint is a few thin lines; a view this full is noise or texture, not a road.
@@ -122,7 +124,7 @@ def road_blur_px(frame: Frame, bottom_y: float, *, config: LaneConfig) -> float:
 
 def _paint_spread(frame: Frame, geometry: RoadGeometry, config: LaneConfig, cfg: ThresholdConfig,
                   blur_px: float | None) -> np.ndarray | None:
-    """``threshold.paint_spread_px`` of the frame's edge blur ``blur_px`` (None: measured here,
+    """``threshold.paint_spread_px`` of the frame's defocus ``blur_px`` (None: measured here,
     ``road_blur_px``) against sharp footage's (``cfg.cue_sharp_blur_frac`` of the width)."""
     if not cfg.paint_follows_blur:
         return None
