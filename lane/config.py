@@ -162,6 +162,8 @@ class ThresholdConfig:
     deblock_max_step: float = 4.0        # ...of the steps across a grid line up to this many times that excess (larger ones are real edges): the staircase of a quantised dark gradient, not the picture
     clip_frame_share: tuple = (0.04, 0.08)  # share of the road rows' gray at ridge_clip_level or above (over-exposure) from which the frame is seen in its darkest channel min(B, G, R), ramped (TuSimple clean <= 0.006, +1 stops <= 0.02, +1.5: 0-0.15, +2: 0.005-0.5; CULane night +2 <= 0.035, its clipped headlight cone: a small share of the darkest channel there moved a night pair, 0.82 -> 0.78)
     clip_frame_top_frac: float = 0.4     # ...the road rows: those below this share of the frame's height (the sky above clips by day)
+    paint_follows_blur: bool = True      # a blurrier frame than cue_sharp_blur_frac: the paint test samples the road beyond the blur's spread (a wider, lower ridge)...
+    paint_spread_sigmas: float = 1.0     # ...this many of the blur's sigmas (beyond the sharp one's) further out each side: the sharp distance leaves a 15 cm line 12 cm of road already
     cue_sharp_blur_frac: float = 0.0029  # edge blur (sigma / width) of sharp footage: blurrier frames' dots/joints need less
     joint_max_width_m: float = 0.08      # joints are cuts a few cm wide: wider dark bands (tyre tracks) are not
     joint_min_length_m: float = 0.5      # joints are long straight cuts: shorter dark specks are texture
@@ -202,6 +204,7 @@ class GeometryConfig:
     vp_bright_quantile: float = 0.995    # the road region's bright end (paint, lamps)...
     vp_dim_bright_level: float = 128.0   # ...below this level the frame is under-exposed: Canny's floors scale down with it
     vp_retry_edge_scale: float = 0.66    # no VP found: retry once with Canny thresholds scaled by this
+    vp_far_line_frac: float = 0.004      # a far lane line's width / frame width (15 cm ~30 m ahead): on a blurred frame thinner than the blur, its edges fall as 1 / sigma^2, so a last VP retry scales Canny by what such a line keeps
     vp_sharp_blur_frac: float = 0.0027   # edge blur (sigma / width) of sharp footage: blurrier frames get lower Canny thresholds
     vp_min_angle_deg: float = 15.0       # flatter segments (horizon, car edges) are not road lines
     vp_max_angle_deg: float = 80.0       # near-vertical ones are poles and trees

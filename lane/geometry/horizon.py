@@ -435,7 +435,23 @@ def _unlit_hood_row(sub: np.ndarray, row_edge: np.ndarray, m: int, *, sky_level:
     return None
 
 
-def _vote_with_retries(gray: np.ndarray, bottom: float, blur_scale: float, *, cfg: GeometryConfig):
+def bar_gradient_keep(width_px: float, blur_px: float, sharp_px: float) -> float:
+    """How much of its steepest gradient a bright bar ``width_px`` wide keeps under blur
+    ``blur_px`` against a sharp frame's ``sharp_px`` (Gaussian sigmas): a bar's edge under
+    sigma s peaks at about (1 - exp(-w^2 / 2 s^2)) / s of its contrast, so a wide bar (a
+    step) falls as 1 / s, a bar thinner than the blur as w / s^2: both its edges flatten
+    and meet. 1 for a frame as sharp as the reference or sharper."""
+    if blur_px <= sharp_px or width_px <= 0:
+        return 1.0
+
+    def peak(s: float) -> float:
+        return (1.0 - math.exp(-width_px * width_px / (2.0 * s * s))) / s
+
+    return peak(blur_px) / max(peak(max(sharp_px, 1e-3)), 1e-9)
+
+
+def _vote_with_retries(gray: np.ndarray, bottom: float, blur_scale: float, line_scale: float | None = None, *,
+                       cfg: GeometryConfig):
     """The VP (work px) and the segments it was voted from, or (None, None).
 
     Low-contrast frames (concrete, haze) give too few edges at the normal thresholds: one
@@ -450,12 +466,17 @@ def _vote_with_retries(gray: np.ndarray, bottom: float, blur_scale: float, *, cf
     cone's texture and banding pass them the vote follows the threshold chaotically: a VP
     found there is kept only when the thresholds (floors too) raised by ``cfg.vp_haze_margin``
     vote for the same one (within twice the vote tolerance; with fewer edges, its support
-    need not reach ``cfg.vp_min_support_frac``).
+    need not reach ``cfg.vp_min_support_frac``). A blurred frame that gives none at all is
+    voted again the same three ways with Canny scaled by ``line_scale``, the share of its
+    gradient a far line keeps under the blur (``bar_gradient_keep``: thin lines fall as
+    1 / sigma^2, the retry's ``blur_scale`` follows steps, 1 / sigma); earlier VPs are kept.
     """
     sh, sw = gray.shape
     top = int(cfg.vp_search_top_frac * sh)
     black = haze_black_level(gray[top:max(top + 8, int(bottom))], cfg=cfg)
-    scales = (1.0, blur_scale * cfg.vp_retry_edge_scale)
+    passes = [(1.0, blur_scale * cfg.vp_retry_edge_scale)]
+    if line_scale is not None and line_scale < blur_scale:
+        passes.append((line_scale * cfg.vp_retry_edge_scale,))   # the last: a far line's share (``bar_gradient_keep``)
 
     def vote(edge_scale: float, blk: float, floor_scale: float = 1.0, road_end: float | None = None,
              need: float = 1.0):
@@ -472,23 +493,24 @@ def _vote_with_retries(gray: np.ndarray, bottom: float, blur_scale: float, *, cf
                                                    black=blk, floor_scale=margin), (sw, sh), cfg=cfg, bottom_y=road_end)
         return check is not None and math.hypot(vp[0] - check[0], vp[1] - check[1]) <= 2 * cfg.vp_tolerance_frac * sw
 
-    for edge_scale in scales:
-        vp, seg = vote(edge_scale, 0.0)
-        if vp is not None:
-            return vp, seg
-    if bottom < sh - 1:
-        # a hood: the road's lines can only fill the rows above it (``_road_support``)
-        m = cfg.vp_hood_margin
+    for scales in passes:
         for edge_scale in scales:
-            vp, seg = vote(edge_scale, 0.0, road_end=bottom, need=m)
-            if vp is not None and confirmed(vp, edge_scale, 0.0, m, road_end=bottom):
+            vp, seg = vote(edge_scale, 0.0)
+            if vp is not None:
                 return vp, seg
-    if black <= 0:
-        return None, None
-    for edge_scale in scales:
-        vp, seg = vote(edge_scale, black)
-        if vp is not None and confirmed(vp, edge_scale, black, cfg.vp_haze_margin):
-            return vp, seg
+        if bottom < sh - 1:
+            # a hood: the road's lines can only fill the rows above it (``_road_support``)
+            m = cfg.vp_hood_margin
+            for edge_scale in scales:
+                vp, seg = vote(edge_scale, 0.0, road_end=bottom, need=m)
+                if vp is not None and confirmed(vp, edge_scale, 0.0, m, road_end=bottom):
+                    return vp, seg
+        if black <= 0:
+            continue
+        for edge_scale in scales:
+            vp, seg = vote(edge_scale, black)
+            if vp is not None and confirmed(vp, edge_scale, black, cfg.vp_haze_margin):
+                return vp, seg
     return None, None
 
 
@@ -515,7 +537,8 @@ def _estimate_auto(frame_bgr: np.ndarray, *, cfg: GeometryConfig):
     blur = edge_blur_px(gray[top:max(top + 8, int(bottom))])
     sharp = cfg.vp_sharp_blur_frac * sw
     blur_scale = min(1.0, sharp / blur) if blur > 0 else 1.0
-    vp, seg = _vote_with_retries(gray, bottom, blur_scale, cfg=cfg)
+    line_scale = min(blur_scale, bar_gradient_keep(cfg.vp_far_line_frac * sw, blur, sharp))
+    vp, seg = _vote_with_retries(gray, bottom, blur_scale, line_scale, cfg=cfg)
     if vp is None:
         return None, bottom * h / sh, None
     width = _lane_width_from_segments(seg, vp, bottom, (sw, sh), cfg=cfg)
