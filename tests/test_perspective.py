@@ -183,3 +183,30 @@ def test_a_phase_shifted_view_is_the_same_view_moved_by_the_phase(w, h):
     assert np.allclose(b[:, 0] - a[:, 0], 1 / 3, atol=1e-6) and np.allclose(b[:, 1], a[:, 1], atol=1e-6)
     assert shifted.bev_size == plain.bev_size and shifted.m_per_px == plain.m_per_px
     assert shifted.camera_x_px == pytest.approx(plain.camera_x_px + 1 / 3)
+
+
+@pytest.mark.parametrize("w,h", SIZES)
+def test_nearest_warps_sample_as_remap_does_from_the_fixed_point_tables(w, h):
+    """The cached whole-px maps of the nearest warps (luma view, chroma planes) pick the very
+    samples cv2.remap picks from the fixed-point pair it was given before (rounding each
+    coordinate on every call), outside the frame included."""
+    import cv2
+
+    from lane.geometry import road
+
+    g = estimate_geometry(draw_road(spec(w, h)), cfg=CFG)
+    rng = np.random.default_rng(1)
+    image = rng.integers(0, 256, (h, w), dtype=np.uint8)
+    chroma = rng.integers(0, 256, (h // 2, w // 2), dtype=np.uint8)
+    m1, m2, _ = road._bev_maps(g)
+    kw = {"borderMode": cv2.BORDER_CONSTANT, "borderValue": 0}
+    assert np.array_equal(warp_to_bev(image, g, interpolation=cv2.INTER_NEAREST),
+                          cv2.remap(image, m1, m2, cv2.INTER_NEAREST, **kw))
+    map_x, map_y = road._bev_float_maps(g)
+    cx, cy = 0.5 * map_x - 0.25, 0.5 * map_y - 0.25
+    cx[map_x < 0] = cy[map_x < 0] = -1.0
+    c1, c2 = cv2.convertMaps(cx, cy, cv2.CV_16SC2)
+    assert np.array_equal(road.warp_chroma_to_bev(chroma, g), cv2.remap(chroma, c1, c2, cv2.INTER_NEAREST, **kw))
+    # one table each, made once per geometry (remap no longer rounds the pair on every call)
+    assert road._bev_chroma_map(g).shape == (g.bev_size[1], g.bev_size[0], 2)
+    assert road._bev_chroma_map(g) is road._bev_chroma_map(g)

@@ -301,3 +301,31 @@ def test_night_share_tells_a_lit_road_in_the_dark_from_daylight():
         hazed = (0.55 * night + 0.45 * 217).astype(np.uint8)
         for frame, want in ((day, 0.0), (night, 1.0), (hazed, 1.0), ((day * 0.35).astype(np.uint8), 0.0)):
             assert night_share(coarse_gray(as_frame(frame), 4), 1.0, cfg=CFG) == want
+
+
+def test_frame_statistics_from_one_histogram_match_numpy_and_the_clipped_floor_truncates():
+    """Several quantiles of one grid from one histogram (``quantiles_u8``), a masked grid's
+    and ``view_black``'s shared grid give numpy's figures; the capped texture floor sets
+    unclipped pixels to the floor as a uint8 array stores it (truncated)."""
+    import cv2
+
+    from lane.markings import threshold as th
+
+    rng = np.random.default_rng(3)
+    image = rng.integers(0, 256, (120, 90), dtype=np.uint8)
+    valid = rng.random((120, 90)) < 0.7
+    for step in (1, 2, 4):
+        grid, keep = image[::step, ::2] if step > 1 else image, valid[::step, ::2] if step > 1 else valid
+        for q in (0.02, 0.5, 0.95):
+            want = float(np.searchsorted(np.cumsum(np.bincount(grid[keep], minlength=256)), q * keep.sum()))
+            assert th.percentile_u8(image, q, valid, step=step) == want
+        assert th.quantiles_u8(image, (0.02, 0.5), step=step) == (th.percentile_u8(image, 0.02, step=step),
+                                                                  th.percentile_u8(image, 0.5, step=step))
+    cfg = ThresholdConfig()
+    level = np.full((40, 30), 250, np.uint8)
+    light = rng.integers(200, 256, (40, 30), dtype=np.uint8)
+    floor = 12.7
+    capped = th._saturating_floor(light, level, floor, cfg=cfg)
+    unclipped = light < cfg.ridge_clip_level
+    cap = cv2.max(cv2.convertScaleAbs(cv2.bitwise_not(level), alpha=cfg.ridge_headroom), float(cfg.ridge_min_contrast))
+    assert np.all(capped[unclipped] == 12) and np.array_equal(capped[~unclipped], cv2.min(cap, floor)[~unclipped])

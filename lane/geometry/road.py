@@ -265,15 +265,38 @@ def _bev_maps(geometry: RoadGeometry):
 
 
 @functools.lru_cache(maxsize=16)
-def _bev_chroma_maps(geometry: RoadGeometry):
-    """Remap tables into half-size chroma planes (each chroma sample centred on its 2x2
-    luma block, as OpenCV's I420 conversion treats it), at the full bird's-eye size."""
+def _bev_nearest_map(geometry: RoadGeometry) -> np.ndarray:
+    """``_bev_maps``' tables as the whole-px map of a nearest-neighbour warp (``_nearest_map``)."""
+    m1, m2, _ = _bev_maps(geometry)
+    return _nearest_map(m1, m2)
+
+
+@functools.lru_cache(maxsize=16)
+def _bev_chroma_map(geometry: RoadGeometry) -> np.ndarray:
+    """Nearest-neighbour remap table into half-size chroma planes (each chroma sample
+    centred on its 2x2 luma block, as OpenCV's I420 conversion treats it), at the full
+    bird's-eye size: whole sample indices (``_nearest_map``)."""
     map_x, map_y = _bev_float_maps(geometry)
     far = map_x < 0
     cx, cy = 0.5 * map_x - 0.25, 0.5 * map_y - 0.25
     cx[far] = -1.0
     cy[far] = -1.0
-    return cv2.convertMaps(cx, cy, cv2.CV_16SC2)
+    return _nearest_map(*cv2.convertMaps(cx, cy, cv2.CV_16SC2))
+
+
+def _nearest_map(m1: np.ndarray, m2: np.ndarray) -> np.ndarray:
+    """The whole-px CV_16SC2 map that ``cv2.remap`` reads for INTER_NEAREST from a
+    fixed-point pair (``convertMaps``' integer part ``m1`` and fractional index ``m2``):
+    each coordinate one px further where its fraction is half a px or more. remap makes
+    it from the pair on every call, row by row; made once here, the same samples at half
+    the cost."""
+    frac = m2.astype(np.int16)
+    half = cv2.INTER_TAB_SIZE // 2
+    out = m1.copy()
+    out[..., 0] += (frac & (cv2.INTER_TAB_SIZE - 1)) >= half
+    out[..., 1] += (frac >> cv2.INTER_BITS) >= half
+    out.setflags(write=False)
+    return out
 
 
 def warp_to_bev(image, geometry: RoadGeometry, *, interpolation: int = cv2.INTER_LINEAR) -> np.ndarray:
@@ -288,6 +311,9 @@ def warp_to_bev(image, geometry: RoadGeometry, *, interpolation: int = cv2.INTER
     -------
     ndarray (bev_h, bev_w[, C]) of the same dtype; outside the frame is 0.
     """
+    if interpolation == cv2.INTER_NEAREST:
+        return cv2.remap(image, _bev_nearest_map(geometry), None, interpolation, borderMode=cv2.BORDER_CONSTANT,
+                         borderValue=0)
     m1, m2, _ = _bev_maps(geometry)
     return cv2.remap(image, m1, m2, interpolation, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
 
@@ -299,8 +325,8 @@ def warp_chroma_to_bev(plane: np.ndarray, geometry: RoadGeometry) -> np.ndarray:
     detail, and nearest costs half as much (0.08 vs 0.18 ms at 720p). On the three shared
     videos every frame keeps its status; offsets move by 0.8 mm (median).
     """
-    c1, c2 = _bev_chroma_maps(geometry)
-    return cv2.remap(plane, c1, c2, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    return cv2.remap(plane, _bev_chroma_map(geometry), None, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
+                     borderValue=0)
 
 
 def mask_bev_valid(geometry: RoadGeometry) -> np.ndarray:

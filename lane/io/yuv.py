@@ -102,8 +102,9 @@ class I420Frame:
         before the smoothing (only over-exposed views ask)."""
         # yellowness at chroma size first: one plane to warp instead of two
         y = warp(self.y)
-        light, yel = yuv_features(y, warp_chroma(yellowness(self.u, self.v)))
-        return light, yel, lambda: yuv_darkest(y, warp_chroma(darkest_drop(self.u, self.v))), lambda: gray_from_luma(y)
+        gray = gray_from_luma(y)     # the unsmoothed gray: the lightness before its smoothing, and the raw gray
+        light, yel = _smoothed_features(gray, warp_chroma(yellowness(self.u, self.v)))
+        return light, yel, lambda: yuv_darkest(y, warp_chroma(darkest_drop(self.u, self.v))), lambda: gray
 
 
 def gray_from_luma(y: np.ndarray) -> np.ndarray:
@@ -159,7 +160,12 @@ def yuv_darkest(y: np.ndarray, drop: np.ndarray) -> np.ndarray:
 def yuv_features(y: np.ndarray, yel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``colour_features`` from a luma image and a yellowness image of one size (an I420
     frame's warped Y plane and its ``yellowness``, warped)."""
-    return cv2.blur(gray_from_luma(y), (3, 1)), cv2.blur(yel, (3, 1))
+    return _smoothed_features(gray_from_luma(y), yel)
+
+
+def _smoothed_features(gray: np.ndarray, yel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(lightness, yellowness) from a full-range gray and a yellowness image: ``colour_features``' 3-px smoothing."""
+    return cv2.blur(gray, (3, 1)), cv2.blur(yel, (3, 1))
 
 
 def yuv_colour(bgr) -> tuple[float, float, float]:

@@ -141,9 +141,11 @@ def _follow(plane, geometry: RoadGeometry, fits: list[Fit], ys, dist, bev_y, *, 
         e = e_pred + (uc - u) * m_per_u[:, sl]
         oks.append(ok)
         devs.append(e)
-        for j in range(len(fits)):
-            new = np.flatnonzero(ok[j])[-2:]
-            last[j] = (last[j] + [(float(z[i]), float(e[j, i])) for i in new])[-2:]
+        # a few values a block: plain lists cost less than a numpy call per line
+        z_list = z.tolist()
+        for j, (ok_j, e_j) in enumerate(zip(ok.tolist(), e.tolist())):
+            new = [i for i, hit in enumerate(ok_j) if hit][-2:]
+            last[j] = (last[j] + [(z_list[i], e_j[i]) for i in new])[-2:]
     if not oks:
         return [(np.empty(0), np.empty(0)) for _ in fits]
     ok, e = np.concatenate(oks, axis=1), np.concatenate(devs, axis=1)

@@ -62,6 +62,8 @@ class _Pixels:
         lit = (mask != 0).reshape(-1).nonzero()[0]
         self.ys, xs = np.divmod(lit, mask.shape[1])
         self.xs = xs.astype(np.float64)
+        # pixels a row: ys is sorted, so a per-row value repeated by these is its value at each pixel
+        self.per_row = np.bincount(self.ys, minlength=self.h)
 
     def around(self, fit, band_px: float):
         """Counts and x-sums per row (all rows) of pixels within ``band_px`` of ``fit``."""
@@ -69,7 +71,7 @@ class _Pixels:
 
     def near(self, x_pred: np.ndarray, band_px: float):
         """Counts and x-sums per row of pixels within ``band_px`` of ``x_pred`` (one x per row)."""
-        dist = x_pred[self.ys]
+        dist = np.repeat(x_pred, self.per_row)    # x_pred[self.ys], without the gather
         np.subtract(self.xs, dist, out=dist)
         sel = (np.abs(dist, out=dist) <= band_px).nonzero()[0]  # indices: cheaper to gather than a mask
         ys = self.ys[sel]

@@ -116,8 +116,11 @@ def view_black(frame, geometry: RoadGeometry, *, cfg: ThresholdConfig) -> float:
     (``threshold.marking_mask``), the one the dots and joints count from."""
     bands = _cue_bands(geometry)
     top = min((b[0] for b in bands), default=0)
-    gray = coarse_gray(as_frame(frame), 2)[top // 2:]
-    return _lifted_black(gray, percentile_u8(gray, cfg.bright_ref_quantile, step=2), cfg=cfg)
+    # percentile_u8's step-2 grid of the region's gray, once: its every other row is the
+    # step-4 grid _lifted_black reads (the same two statistics, one strided copy)
+    grid = np.ascontiguousarray(coarse_gray(as_frame(frame), 2)[top // 2::2, ::2])
+    bright = percentile_u8(grid, cfg.bright_ref_quantile)
+    return haze_black(percentile_u8(grid[::2], cfg.black_ref_quantile), bright, cfg=cfg)
 
 
 def sparse_cues_bev(

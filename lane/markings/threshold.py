@@ -39,11 +39,14 @@ def _side_contrast(channel: np.ndarray, d_px: int) -> np.ndarray:
     Saturating subtraction keeps it all in uint8 OpenCV calls: only positive contrast
     (brighter than both sides) matters.
     """
-    out = np.zeros_like(channel)
     if d_px <= 0 or channel.shape[1] <= 2 * d_px:
-        return out
-    mid = channel[:, d_px:-d_px]
-    out[:, d_px:-d_px] = cv2.min(cv2.subtract(mid, channel[:, : -2 * d_px]), cv2.subtract(mid, channel[:, 2 * d_px:]))
+        return np.zeros_like(channel)
+    out = np.empty_like(channel)
+    out[:, :d_px] = 0          # only the border columns need zeroing: the rest is written below
+    out[:, -d_px:] = 0
+    mid, inner = channel[:, d_px:-d_px], out[:, d_px:-d_px]     # written in place: no temporary to copy in
+    cv2.subtract(mid, channel[:, : -2 * d_px], dst=inner)
+    cv2.min(inner, cv2.subtract(mid, channel[:, 2 * d_px:]), dst=inner)
     return out
 
 
@@ -57,22 +60,33 @@ def percentile_u8(image: np.ndarray, q: float, mask: np.ndarray | None = None, *
     """Return the ``q`` quantile (0..1) of a uint8 image (over ``mask`` when given) from a
     256-bin histogram of every ``step``-th row and every other column when ``step`` > 1:
     a frame statistic, cheap enough for every frame."""
+    return quantiles_u8(image, (q,), mask, step=step)[0]
+
+
+def quantiles_u8(image: np.ndarray, qs: tuple[float, ...], mask: np.ndarray | None = None, *,
+                 step: int = 1) -> tuple[float, ...]:
+    """``percentile_u8`` of each quantile in ``qs``, all from one histogram."""
     if image.ndim != 2 or image.dtype != np.uint8 or image.size == 0:
-        return _percentile_values(image, q, mask, step=step)
-    if mask is not None:
-        # masked-out pixels counted as 0s, then taken off bin 0: OpenCV's histogram under
-        # a mask is ~10x slower than a full one, and a boolean-indexed copy slower still
-        image = cv2.bitwise_and(image, image, mask=as_mask(mask))
+        return tuple(_percentile_values(image, q, mask, step=step) for q in qs)
     if step > 1:
         image = image[::step, ::2]
         mask = None if mask is None else mask[::step, ::2]
-    counts = _histogram(image)
-    if mask is not None:
-        counts[0] -= _histogram(as_mask(mask))[0]
+    counts = _histogram(image) if mask is None else _masked_histogram(image, as_mask(mask))
     cumulative = np.cumsum(counts)
     if cumulative[-1] == 0:
-        return 0.0
-    return float(np.searchsorted(cumulative, q * cumulative[-1]))
+        return (0.0,) * len(qs)
+    return tuple(float(np.searchsorted(cumulative, q * cumulative[-1])) for q in qs)
+
+
+def _masked_histogram(image: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """``_histogram`` of the pixels of ``image`` where the uint8 ``mask`` is set (same shape).
+
+    Masked-out pixels are counted as 0s, then taken off bin 0: OpenCV's histogram under a
+    mask is ~10x slower than a full one, and a boolean-indexed copy slower still."""
+    image, mask = np.ascontiguousarray(image), np.ascontiguousarray(mask)   # a strided grid copied once, not per operand
+    counts = _histogram(cv2.bitwise_and(image, image, mask=mask))
+    counts[0] -= mask.size - cv2.countNonZero(mask)
+    return counts
 
 
 def _histogram(image: np.ndarray) -> np.ndarray:
@@ -180,12 +194,12 @@ def night_share(coarse: np.ndarray, bottom_frac: float, *, cfg: ThresholdConfig)
     band = coarse[max(0, bottom - max(2, round(0.1 * h))):bottom, int(0.3 * w):int(0.7 * w)]
     if band.size == 0:
         return 0.0
-    black = percentile_u8(coarse, cfg.black_ref_quantile)
+    black, median = quantiles_u8(coarse, (cfg.black_ref_quantile, 0.5))
     road = percentile_u8(band, 0.5) - black
     if road < cfg.ridge_min_contrast:
         return 0.0
     lo, hi = cfg.night_scene_ratio
-    ratio = (percentile_u8(coarse, 0.5) - black) / road
+    ratio = (median - black) / road
     return min(1.0, max(0.0, (hi - ratio) / max(hi - lo, 1e-6)))
 
 
@@ -291,8 +305,14 @@ def _saturating_floor(light: np.ndarray, level: np.ndarray, floor: float, *, cfg
     # only where the pixel itself has clipped: elsewhere a bright noisy road keeps its floor
     seen = light if raw is None else (raw() if callable(raw) else raw)
     unclipped = cv2.compare(seen, float(cfg.ridge_clip_level), cv2.CMP_LT)
-    capped[unclipped > 0] = floor
+    # OpenCV's masked copy: a numpy boolean-mask assignment costs ~20x more on a view this size
+    cv2.copyTo(np.full_like(capped, _stored_u8(floor)), unclipped, capped)
     return capped
+
+
+def _stored_u8(value: float) -> np.uint8:
+    """``value`` as numpy stores a float in a uint8 array (truncated, not rounded as OpenCV's scalars are)."""
+    return np.uint8(value)
 
 
 def _bright_ridges(light: np.ndarray, level: np.ndarray, d_px: int, *, cfg: ThresholdConfig,
@@ -511,4 +531,4 @@ def marking_mask(
 
 
 __all__ = ["as_mask", "denoise_share", "denoised_frame", "haze_black", "lane_mask", "marking_half_width_px", "marking_mask", "night_config", "night_share", "night_view_config",
-           "frame_noise_sigma", "noise_sigma", "percentile_u8", "thin_cues"]
+           "frame_noise_sigma", "noise_sigma", "percentile_u8", "quantiles_u8", "thin_cues"]
