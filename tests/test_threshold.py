@@ -364,3 +364,45 @@ def test_a_blurred_line_is_found_when_its_spread_is_sampled_past(foot_px):
     assert (plain[on] > 0).any(axis=1).mean() < 0.1                 # measured 0
     assert (told[on] > 0).any(axis=1).mean() > 0.9                  # measured 1
     assert (told[:, :75] > 0).mean() < 0.01 and (told[:, 110:] > 0).mean() < 0.01
+
+
+def test_frame_statistics_from_one_histogram_match_numpy_and_the_clipped_floor_truncates():
+    """Several quantiles of one grid from one histogram (``quantiles_u8``), a masked grid's
+    and ``view_black``'s shared grid give numpy's figures; the capped texture floor sets
+    unclipped pixels to the floor as a uint8 array stores it (truncated)."""
+    import cv2
+
+    from lane.markings import threshold as th
+
+    rng = np.random.default_rng(3)
+    image = rng.integers(0, 256, (120, 90), dtype=np.uint8)
+    valid = rng.random((120, 90)) < 0.7
+    for step in (1, 2, 4):
+        grid, keep = image[::step, ::2] if step > 1 else image, valid[::step, ::2] if step > 1 else valid
+        for q in (0.02, 0.5, 0.95):
+            want = float(np.searchsorted(np.cumsum(np.bincount(grid[keep], minlength=256)), q * keep.sum()))
+            assert th.percentile_u8(image, q, valid, step=step) == want
+        assert th.quantiles_u8(image, (0.02, 0.5), step=step) == (th.percentile_u8(image, 0.02, step=step),
+                                                                  th.percentile_u8(image, 0.5, step=step))
+    cfg = ThresholdConfig()
+    level = np.full((40, 30), 250, np.uint8)
+    light = rng.integers(200, 256, (40, 30), dtype=np.uint8)
+    floor = 12.7
+    capped = th._saturating_floor(light, level, floor, cfg=cfg)
+    unclipped = light < cfg.ridge_clip_level
+    cap = cv2.max(cv2.convertScaleAbs(cv2.bitwise_not(level), alpha=cfg.ridge_headroom), float(cfg.ridge_min_contrast))
+    assert np.all(capped[unclipped] == 12) and np.array_equal(capped[~unclipped], cv2.min(cap, floor)[~unclipped])
+
+
+def test_a_texture_floor_above_255_is_no_crash():
+    """A bright, very noisy view: the texture floor (4 x a texture of 64) passes 255 and the
+    capped floor holds it at 255 where the paint has not clipped (numpy refuses to store 256
+    in a uint8: this raised OverflowError)."""
+    from lane.markings import threshold as th
+
+    cfg = ThresholdConfig()
+    rng = np.random.default_rng(4)
+    level = np.full((40, 30), 250, np.uint8)
+    light = rng.integers(100, 256, (40, 30), dtype=np.uint8)
+    capped = th._saturating_floor(light, level, 256.0, cfg=cfg)
+    assert np.all(capped[light < cfg.ridge_clip_level] == 255)
