@@ -23,21 +23,32 @@ BLOCK_PX = 8          # JPEG's (and MPEG's intra) transform block
 _STAT_STEP = 2        # the excess from every other row (x steps) or column (y steps): the same figure, half the cost
 
 
-def _phase_steps(diff: np.ndarray) -> np.ndarray:
+def _phase_steps(step_sums: np.ndarray, count: int) -> np.ndarray:
     """Mean absolute step of each of the 8 phases of the grid: entry p is over the steps
-    between pixel ``8k + p - 1`` and ``8k + p`` (``diff`` taken along its last axis)."""
-    n = diff.shape[-1] // BLOCK_PX * BLOCK_PX
+    between pixel ``8k + p - 1`` and ``8k + p``, from ``step_sums[i]``, the sum of the
+    ``count`` steps between pixels i and i + 1 along the axis."""
+    n = step_sums.size // BLOCK_PX * BLOCK_PX
     if n == 0:
         return np.zeros(BLOCK_PX)
-    # diff[..., i] is the step between pixels i and i + 1: the step into phase (i + 1) % 8
-    per = diff[..., :n].reshape(-1, n // BLOCK_PX, BLOCK_PX).mean(axis=(0, 1))
+    # step i is between pixels i and i + 1: the step into phase (i + 1) % 8
+    per = step_sums[:n].reshape(n // BLOCK_PX, BLOCK_PX).sum(axis=0) / float(count * (n // BLOCK_PX))
     return np.roll(per, 1)
 
 
-def _axis_excess(diff: np.ndarray) -> tuple[int, float]:
+def _step_sums(gray: np.ndarray, axis: int) -> tuple[np.ndarray, int]:
+    """Sums of the absolute steps between neighbours along ``axis`` (1: between columns,
+    over every ``_STAT_STEP``-th row; 0: between rows, over every ``_STAT_STEP``-th column),
+    one per pixel pair, and how many steps each sums (integers: exact)."""
+    g = gray[::_STAT_STEP] if axis == 1 else gray[:, ::_STAT_STEP]
+    diff = cv2.absdiff(g[:, 1:], g[:, :-1]) if axis == 1 else cv2.absdiff(g[1:], g[:-1])
+    sums = cv2.reduce(diff, 1 - axis, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel()
+    return sums, g.shape[1 - axis]
+
+
+def _axis_excess(step_sums: np.ndarray, count: int) -> tuple[int, float]:
     """(phase, excess) of one axis: the phase whose steps are largest, and how far its mean
     step stands above the median of the other phases' (levels; ~0 without a grid)."""
-    per = _phase_steps(diff)
+    per = _phase_steps(step_sums, count)
     phase = int(np.argmax(per))
     others = np.delete(per, phase)
     return phase, float(per[phase] - np.median(others))
@@ -56,10 +67,7 @@ def block_excess(gray: np.ndarray) -> tuple[tuple[int, float], tuple[int, float]
     """
     if gray.shape[0] < 2 * BLOCK_PX or gray.shape[1] < 2 * BLOCK_PX:
         return (0, 0.0), (0, 0.0)
-    g = gray.astype(np.int16)
-    dx = np.abs(np.diff(g[::_STAT_STEP], axis=1))
-    dy = np.abs(np.diff(g[:, ::_STAT_STEP], axis=0)).T
-    return _axis_excess(dx), _axis_excess(dy)
+    return _axis_excess(*_step_sums(gray, 1)), _axis_excess(*_step_sums(gray, 0))
 
 
 def frame_block_excess(frame: Frame) -> tuple[tuple[int, float], tuple[int, float]]:
