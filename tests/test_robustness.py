@@ -64,6 +64,9 @@ def test_imperceptible_changes_keep_the_lanes(shared_data: Path, subset: str):
     # CULane 22/40 since the night margins and the VP above a deep hood (CULane clean 0.87 -> 0.90,
     # FP/FN 0.20 -> 0.10): that vote finds a VP on 01950 and 02250 clean but not under JPEG 80 or
     # noise 2, where the lines' horizon search places them instead (was 25/40).
+    # 2026-12-22: TuSimple 68/80, CULane 24/40 after the JPEG deblocking and the darkest-channel
+    # view (each moves a frame's segments: the VP's probabilistic Hough draws a different set of
+    # segments when a few % of its edge pixels change, docs/robustness.md).
     floor = {"tusimple": 0.85, "culane": 0.55}[subset]
     assert same / total >= floor, f"{same}/{total} lanes the same"
 
