@@ -140,7 +140,8 @@ class LanePipeline:
     def _measure(self, frame, geometry: RoadGeometry, *, prior=None, debug: bool = False):
         """``measure_lane`` with this video's config and its frame blur (``road_blur_px``)."""
         if self._blur is None:
-            self._blur = road_blur_px(frame, geometry.bottom_y, config=self.config)
+            sharp = self.config.threshold.cue_sharp_blur_frac * frame.size[0]   # the paint test's reference
+            self._blur = road_blur_px(frame, geometry.bottom_y, config=self.config, sharp_px=sharp)
         return measure_lane(frame, geometry, config=self.config, prior=prior, debug=debug, blur_px=self._blur)
 
     def _result(

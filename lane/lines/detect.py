@@ -105,7 +105,7 @@ def measure_lane(
     return LaneMeasurement(left=left, right=right, debug=dbg)
 
 
-def road_blur_px(frame: Frame, bottom_y: float, *, config: LaneConfig) -> float:
+def road_blur_px(frame: Frame, bottom_y: float, *, config: LaneConfig, sharp_px: float = 0.0) -> float:
     """The frame's defocus (frame px): the lesser of its edge blur and its blur across the lines
     (``horizon.frame_blur_px``, either way) on the rows the VP is looked for in
     (``vp_search_top_frac`` of the height down), above ``bottom_y`` (a hood's top): the blur the
@@ -114,12 +114,17 @@ def road_blur_px(frame: Frame, bottom_y: float, *, config: LaneConfig) -> float:
     Defocus blurs both alike (the shared frames: within 15 %). A smear does not: along the rows
     it leaves the edges sharp, and down the columns (shake up and down) it leaves the x gradients
     sharp, which is what the paint test reads across the lines (TuSimple, vertical smear of 0.012
-    of the width, followed by the edge blur: 0.870 -> 0.834)."""
+    of the width, followed by the edge blur: 0.870 -> 0.834).
+
+    A frame whose blur across the lines is no more than ``sharp_px`` (the paint test's sharp
+    reference) is as sharp as that whatever its edge blur: the across blur alone is returned
+    (the edge blur costs twice as much, and sharp footage is most footage)."""
     h = frame.size[1]
     top = int(config.geometry.vp_search_top_frac * h)
     bottom = int(min(max(bottom_y, top + 8), h))
     gray = frame.gray(top)[:bottom - top]
-    return min(frame_blur_px(gray), frame_blur_px(gray, across=True))
+    across = frame_blur_px(gray, across=True)
+    return across if across <= sharp_px else min(frame_blur_px(gray), across)
 
 
 def _paint_spread(frame: Frame, geometry: RoadGeometry, config: LaneConfig, cfg: ThresholdConfig,
@@ -128,9 +133,9 @@ def _paint_spread(frame: Frame, geometry: RoadGeometry, config: LaneConfig, cfg:
     ``road_blur_px``) against sharp footage's (``cfg.cue_sharp_blur_frac`` of the width)."""
     if not cfg.paint_follows_blur:
         return None
-    blur = road_blur_px(frame, geometry.bottom_y, config=config) if blur_px is None else blur_px
-    return paint_spread_px(image_px_per_bev_px(geometry), blur, cfg.cue_sharp_blur_frac * geometry.image_size[0],
-                           sigmas=cfg.paint_spread_sigmas)
+    sharp = cfg.cue_sharp_blur_frac * geometry.image_size[0]
+    blur = road_blur_px(frame, geometry.bottom_y, config=config, sharp_px=sharp) if blur_px is None else blur_px
+    return paint_spread_px(image_px_per_bev_px(geometry), blur, sharp, sigmas=cfg.paint_spread_sigmas)
 
 
 def _without_lines(mask: np.ndarray, lines, *, half_width_px: float) -> np.ndarray:
