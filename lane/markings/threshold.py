@@ -224,7 +224,8 @@ def clip_share(frame: Frame, *, cfg: ThresholdConfig) -> float:
     road = grid[int(cfg.clip_frame_top_frac * grid.shape[0]):]
     if road.size == 0:
         return 0.0
-    return cv2.countNonZero(cv2.compare(road, float(cfg.ridge_clip_level), cv2.CMP_GE)) / road.size
+    # numpy, not cv2.compare: OpenCV takes a grid of a few px (a tiny frame) for a scalar and refuses it
+    return float(np.count_nonzero(road >= cfg.ridge_clip_level)) / road.size
 
 
 def least_clipped_frame(frame: Frame, *, cfg: ThresholdConfig, share: float | None = None) -> Frame:
