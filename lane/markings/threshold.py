@@ -64,6 +64,12 @@ def _side_contrast_rows(channel: np.ndarray, d_px: int, extra_px: np.ndarray | N
     return out
 
 
+def _ramp(value: float, lo: float, hi: float) -> float:
+    """0 at or below ``lo``, 1 at or above ``hi``, linear between: how far a frame measure
+    has switched a correction on (no frame on an edge)."""
+    return min(1.0, max(0.0, (value - lo) / max(hi - lo, 1e-6)))
+
+
 def paint_spread_px(foot_px: np.ndarray, blur_px: float, sharp_px: float, *, sigmas: float = 1.0) -> np.ndarray | None:
     """How much further out (bird's-eye px, per view row) the paint test samples the road
     beside a line on a frame with edge blur ``blur_px`` against sharp footage's ``sharp_px``
@@ -176,7 +182,7 @@ def denoise_share(frame: Frame, *, cfg: ThresholdConfig) -> float:
     """How much of ``denoised_frame``'s smoothing a frame with this pixel noise gets: 0 below
     ``cfg.frame_denoise_sd``, 1 above, ramped between."""
     lo, hi = cfg.frame_denoise_sd
-    return min(1.0, max(0.0, (frame_noise_sigma(frame) - lo) / max(hi - lo, 1e-6)))
+    return _ramp(frame_noise_sigma(frame), lo, hi)
 
 
 def deblock_grid(frame: Frame, *, cfg: ThresholdConfig) -> tuple[tuple[tuple[int, float], tuple[int, float]],
@@ -194,7 +200,7 @@ def deblock_grid(frame: Frame, *, cfg: ThresholdConfig) -> tuple[tuple[tuple[int
     02250 under JPEG 50: the left line's far end grown by block-edge "paint")."""
     lo, hi = cfg.deblock_excess
     measured = frame_block_excess(frame)
-    grid = tuple((phase, min(1.0, max(0.0, (excess - lo) / max(hi - lo, 1e-6)))) for phase, excess in measured)
+    grid = tuple((phase, _ramp(excess, lo, hi)) for phase, excess in measured)
     return grid, tuple(cfg.deblock_max_step * excess for _, excess in measured)
 
 
@@ -248,7 +254,7 @@ def least_clipped_frame(frame: Frame, *, cfg: ThresholdConfig, share: float | No
     before."""
     lo, hi = cfg.clip_frame_share
     share = clip_share(frame, cfg=cfg) if share is None else share
-    weight = min(1.0, max(0.0, (share - lo) / max(hi - lo, 1e-6)))
+    weight = _ramp(share, lo, hi)
     if weight <= 0.0:
         return frame
     bgr = frame.to_bgr()
@@ -268,7 +274,7 @@ def _denoise_along(light: np.ndarray, noise_sd: float, *, cfg: ThresholdConfig) 
     by sqrt(3), which the texture floor (measured on the same image) then follows. A clean
     frame is left as it is: averaging rows shortens the far dots (1-2 rows)."""
     lo, hi = cfg.cue_denoise_sd
-    share = min(1.0, max(0.0, (noise_sd - lo) / max(hi - lo, 1e-6)))
+    share = _ramp(noise_sd, lo, hi)
     if share <= 0 or light.shape[0] < 3:
         return light
     along = cv2.blur(light, (1, 3))
