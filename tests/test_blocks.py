@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from lane.config import ThresholdConfig
-from lane.io.blocks import block_excess, deblocked
+from lane.io.blocks import block_excess, deblocked, deblocked_plane
 from lane.io.frames import BgrFrame
 from lane.io.yuv import I420Frame
 from lane.markings.threshold import deblock_grid
@@ -72,6 +72,53 @@ def test_deblocking_takes_the_grid_away_and_keeps_the_lines():
         assert ex < 0.5 * ex0 and ey < 0.5 * ey0
         row, row0 = (f.gray(0)[80].astype(np.float32) for f in (after, before))
         assert row.max() - np.median(row) > 0.9 * (row0.max() - np.median(row0))   # the 3 px lines kept
+
+
+def _whole_plane_reference(plane: np.ndarray, grid, max_step) -> np.ndarray:
+    """The deblock as first written: the whole plane in float32, the four pixels around each
+    vertical line, then around each horizontal one, changed in place, then rounded."""
+    out = plane.astype(np.float32)
+    for axis, (phase, share), top in ((1, grid[0], max_step[0]), (0, grid[1], max_step[1])):
+        if share <= 0:
+            continue
+        n = out.shape[axis]
+        first = phase if phase >= 2 else phase + 8
+        m = len(range(first, n - 1, 8))
+        if m == 0:
+            continue
+        idx = [slice(first + o, first + o + 8 * (m - 1) + 1, 8) for o in (-2, -1, 0, 1)]
+        p1, p0, q0, q1 = (out[:, i] if axis == 1 else out[i] for i in idx)
+        e = (q0 - p0) - 0.5 * ((q1 - q0) + (p0 - p1))
+        keep = (np.abs(e) <= top) & (np.minimum(np.minimum(p1, p0), np.minimum(q0, q1)) > 0.5) \
+            & (np.maximum(np.maximum(p1, p0), np.maximum(q0, q1)) < 254.5)
+        e = np.where(keep, e * np.float32(min(share, 1.0)), np.float32(0.0))
+        p1 += 0.125 * e
+        p0 += 0.375 * e
+        q0 -= 0.375 * e
+        q1 -= 0.125 * e
+    return cv2.convertScaleAbs(cv2.max(out, 0.0))
+
+
+@pytest.mark.parametrize("grid", [((3, 0.7), (5, 0.6)), ((0, 1.4), (1, 0.3)), ((7, 0.5), (0, 0.0)),
+                                  ((0, 0.0), (6, 0.9)), ((2, 1.0), (7, 1.0))])
+@pytest.mark.parametrize("shape", [(160, 320), (77, 93), (9, 12)])
+def test_deblocking_touches_only_the_lines_and_computes_what_the_whole_plane_does(grid, shape):
+    """Only the four pixels around each grid line are taken to float, and each gets the very
+    value (to the level) that deblocking the whole plane in float gives, crossings included;
+    a clipped pixel keeps its value."""
+    rng = np.random.default_rng(sum(shape))
+    plane = cv2.GaussianBlur(rng.integers(0, 256, shape, dtype=np.uint8), (0, 0), 2)
+    plane[::5] = 255
+    plane[:, ::7] = 0
+    coded = _gray(_jpeg(cv2.merge([plane] * 3), 30))
+    for img in (plane, coded):
+        want = _whole_plane_reference(img, grid, (3.0, 4.0))
+        got = deblocked_plane(img, grid, max_step=(3.0, 4.0))
+        assert np.array_equal(got, want)
+        h2, w2 = img.shape[0] // 2 * 2, img.shape[1] // 2 * 2
+        i420 = I420Frame(np.vstack([img[:h2, :w2], np.full((h2 // 2, w2), 128, np.uint8)]))
+        assert np.array_equal(deblocked(i420, grid, max_step=(3.0, 4.0)).y,
+                              _whole_plane_reference(i420.y, grid, (3.0, 4.0)))
 
 
 @pytest.mark.slow

@@ -75,26 +75,26 @@ def frame_block_excess(frame: Frame) -> tuple[tuple[int, float], tuple[int, floa
     return block_excess(gray_grid(frame, 1))
 
 
-def _remove_steps(plane: np.ndarray, axis: int, phase: int, share: float, max_step: float) -> None:
-    """Take the step excess across each grid line of one direction out of ``plane`` (2-D
-    float32, in place; ``axis`` 1: the vertical lines, between columns; 0: the horizontal
-    ones). At a line between pixels p0 | q0 (p1, q1 the next ones out) the excess is
-    ``e = (q0 - p0) - ((q1 - q0) + (p0 - p1)) / 2``, the step beyond what the gradient on
-    either side continues, and ``share`` of it is spread over the four pixels (1/8, 3/8
-    each side: the excess then vanishes). Excesses above ``max_step`` levels are real edges
-    and are kept, and so are the four pixels where one of them is clipped (0 or 255). Only
-    those four pixels of every 8 are read and written."""
-    n = plane.shape[axis]
+def _line_starts(n: int, phase: int) -> tuple[int, int]:
+    """(first q0 line, count) of the grid lines of one direction with two pixels either
+    side of them, along ``n`` px."""
     first = phase if phase >= 2 else phase + BLOCK_PX        # q0 lines with two pixels before them
-    m = len(range(first, n - 1, BLOCK_PX))
-    if m == 0:
-        return
+    return first, len(range(first, n - 1, BLOCK_PX))
 
-    def at(offset: int) -> tuple:   # the pixels ``offset`` from every q0, as one strided view
-        lines = slice(first + offset, first + offset + BLOCK_PX * (m - 1) + 1, BLOCK_PX)
-        return (slice(None), lines) if axis == 1 else (lines,)
 
-    p1, p0, q0, q1 = (plane[at(o)] for o in (-2, -1, 0, 1))
+def _line_sets(first: int, m: int) -> list[slice]:
+    """The pixels -2, -1, 0 and +1 from every q0 line (p1, p0, q0, q1), one strided slice each."""
+    return [slice(first + o, first + o + BLOCK_PX * (m - 1) + 1, BLOCK_PX) for o in (-2, -1, 0, 1)]
+
+
+def _remove_steps(p1, p0, q0, q1, share: float, max_step: float) -> None:
+    """Take the step excess across a set of grid lines out of the float32 pixels either side
+    of them (in place): p0 | q0 the pixels at each line, p1 and q1 the next ones out, four
+    arrays of one shape. At a line the excess is ``e = (q0 - p0) - ((q1 - q0) + (p0 - p1)) /
+    2``, the step beyond what the gradient on either side continues, and ``share`` of it is
+    spread over the four pixels (1/8, 3/8 each side: the excess then vanishes). Excesses
+    above ``max_step`` levels are real edges and are kept, and so are the four pixels where
+    one of them is clipped (0 or 255)."""
     e = (q0 - p0) - 0.5 * ((q1 - q0) + (p0 - p1))
     # a clipped pixel (0 or 255) keeps its value: its step is the clip's, not the coder's
     # (over-exposed paint and road stay at 255, where the saturation tests look for them)
@@ -107,6 +107,39 @@ def _remove_steps(plane: np.ndarray, axis: int, phase: int, share: float, max_st
     q1 -= 0.125 * e
 
 
+def _rounded(values: np.ndarray) -> np.ndarray:
+    """float32 levels rounded and saturated to uint8 (no negative left to fold)."""
+    return cv2.convertScaleAbs(cv2.max(values, 0.0))
+
+
+def _deblock_lines(out: np.ndarray, plane: np.ndarray, grid, max_step: tuple[float, float]) -> None:
+    """Write ``deblocked_plane(plane)``'s changed pixels into ``out`` (a copy of the 2-D uint8
+    ``plane``). Only the four pixels around each grid line change, so only those are taken to
+    float: the vertical lines' columns (read as rows of the transposed plane, contiguous),
+    then the horizontal lines' rows with the column pass's results where they cross, so every
+    value is the very float the whole-plane pass computes and rounds."""
+    (px, sx), (py, sy) = grid
+    h, w = plane.shape
+    fx, mx = _line_starts(w, px) if sx > 0 else (0, 0)
+    fy, my = _line_starts(h, py) if sy > 0 else (0, 0)
+    cols_done = []
+    if mx:
+        turned = cv2.transpose(plane)                      # (w, h): the columns as rows
+        cols = [turned[c].astype(np.float32) for c in _line_sets(fx, mx)]
+        _remove_steps(*cols, min(sx, 1.0), max_step[0])
+        cols_done = list(zip(_line_sets(fx, mx), cols))
+        for c, vals in cols_done:
+            out[:, c] = _rounded(vals).T
+    if my:
+        rows = [plane[r].astype(np.float32) for r in _line_sets(fy, my)]
+        for r, vals in zip(_line_sets(fy, my), rows):
+            for c, col_vals in cols_done:                 # where a column line crosses: its new value
+                vals[:, c] = col_vals[:, r].T
+        _remove_steps(*rows, min(sy, 1.0), max_step[1])
+        for r, vals in zip(_line_sets(fy, my), rows):
+            out[r] = _rounded(vals)
+
+
 def deblocked_plane(plane: np.ndarray, grid: tuple[tuple[int, float], tuple[int, float]], *,
                     max_step: tuple[float, float]) -> np.ndarray:
     """``plane`` (uint8, 2-D or with channels) with the step excess across its block grid's
@@ -117,13 +150,9 @@ def deblocked_plane(plane: np.ndarray, grid: tuple[tuple[int, float], tuple[int,
     contrast (its sides' steps cancel). A new array."""
     if plane.ndim == 3:   # channel by channel: strided columns of an interleaved plane are ~10x slower
         return cv2.merge([deblocked_plane(c, grid, max_step=max_step) for c in cv2.split(plane)])
-    (px, sx), (py, sy) = grid
-    out = plane.astype(np.float32)
-    if sx > 0:
-        _remove_steps(out, 1, px, min(sx, 1.0), max_step[0])
-    if sy > 0:
-        _remove_steps(out, 0, py, min(sy, 1.0), max_step[1])
-    return cv2.convertScaleAbs(cv2.max(out, 0.0))   # rounded and saturated (no negative left to fold)
+    out = plane.copy()
+    _deblock_lines(out, plane, grid, max_step)
+    return out
 
 
 def deblocked(frame: Frame, grid: tuple[tuple[int, float], tuple[int, float]], *,
@@ -137,7 +166,7 @@ def deblocked(frame: Frame, grid: tuple[tuple[int, float], tuple[int, float]], *
         return frame
     if isinstance(frame, I420Frame):
         out = I420Frame(frame.data.copy())
-        out.y[...] = deblocked_plane(frame.y, grid, max_step=max_step)
+        _deblock_lines(out.y, frame.y, grid, max_step)
         return out
     return BgrFrame(deblocked_plane(frame.data, grid, max_step=max_step))
 
