@@ -226,8 +226,9 @@ def clip_share(frame: Frame, *, cfg: ThresholdConfig) -> float:
     whose gray is clipped (``cfg.ridge_clip_level`` or above), on a grid of every 4th row and
     column: a frame statistic, cheap enough for every frame."""
     step = 2 * _STAT_STEP
-    grid = gray_grid(frame, step)
-    road = grid[int(cfg.clip_frame_top_frac * grid.shape[0]):]
+    # the road rows of the grid only (the rows of every step-th row from the first road one)
+    top = int(cfg.clip_frame_top_frac * len(range(0, frame.size[1], step)))
+    road = gray_grid(frame, step, top * step)
     if road.size == 0:
         return 0.0
     # numpy, not cv2.compare: OpenCV takes a grid of a few px (a tiny frame) for a scalar and refuses it
