@@ -284,6 +284,7 @@ class VehicleConfig:
     """The vehicle ahead (lane/vehicles/): dark contact band, side edges, its tracker."""
 
     enabled: bool = True                 # off: no vehicle search (the feature's cost can be measured)
+    search_every: int = 2                # a video's frames searched: every this many (1: all); the tracker predicts its tracks between (a car moves ~1 m in 0.04 s; the search is ~0.8 ms of a 720p frame)
     min_distance_m: float = 6.0          # nearer, a car's contact row is under the hood / frame edge
     max_distance_m: float = 80.0         # farther, a 1.8 m car is < 26 px at 720p: too few rows to place it
     default_lane_width_m: float = 3.7    # lanes straight ahead of the camera this wide when no lane is tracked
@@ -349,6 +350,7 @@ class FarFieldConfig:
     """Lines beyond the bird's-eye view, straight then bending (lane/lines/farfield.py)."""
 
     enabled: bool = True                 # off: direction from the near field alone
+    every: int = 2                       # a video's far field measured on every this many frames (1: all), the last one carried between (it moves the vote of a direction held over ~10 frames; ~0.5 ms of a 720p frame)
     max_distance_m: float = 90.0         # markings are followed up to here (15 cm paint is ~2 px at 720p)
     search_m: float = 0.9                # each row searched this far beside the followed line
     min_contrast: float = 12.0           # a marking is this many grey levels above the road beside it

@@ -79,3 +79,28 @@ def test_the_bend_grid_is_the_joint_least_squares():
     # a straight far field keeps no bend
     flat = [(zl, 0.1 + 0.01 * (zl - z_edge) + rng.normal(0, 0.03, len(zl))) for zl, _ in lines]
     assert _fit(flat, z_edge, cfg=CFG.far_field)[1] is None
+
+
+def test_a_video_measures_the_far_field_every_other_frame_and_carries_it(monkeypatch):
+    """With ``far_field.every`` 2 the far field is measured on every other frame with lines
+    (the last result carried between), from the first frame again after a frame without."""
+    import dataclasses
+
+    import lane.tracking.ahead as ahead
+
+    calls = []
+
+    def fake(frame, geometry, fits, *, cfg, stop_m):
+        calls.append(frame)
+        return ("far", frame)
+
+    monkeypatch.setattr(ahead, "far_field", fake)
+    config = dataclasses.replace(CFG, far_field=dataclasses.replace(CFG.far_field, every=2))
+    tracker = ahead.AheadTracker(config)
+    fits = ((0.0, 0.0, 10.0), (0.0, 0.0, 20.0))
+    got = [tracker.far_curvature(i, None, fits) for i in range(5)]
+    assert calls == [0, 2, 4] and got == [("far", 0), ("far", 0), ("far", 2), ("far", 2), ("far", 4)]
+    assert tracker.far_curvature(5, None, (None, None)) is None              # no lines: nothing carried
+    assert tracker.far_curvature(6, None, fits) == ("far", 6) and calls[-1] == 6
+    tracker.reset()
+    assert tracker.far_curvature(7, None, fits) == ("far", 7)

@@ -170,3 +170,36 @@ def test_box_is_the_body_not_its_cast_shadow(lane, shadow, distance):
     assert found[0].box[0] == pytest.approx(x0, abs=0.2 * ppm)
     assert found[0].box[2] == pytest.approx(x1, abs=0.2 * ppm)
     assert found[0].width_m == pytest.approx(car.width_m, abs=0.3)
+
+
+def test_tracker_searches_every_other_frame_and_predicts_between():
+    """With ``search_every`` 2 the tracker asks for a search on every other frame; a held
+    frame gives no track a hit or a miss, and reports each confirmed track at now: its
+    distance on the line through its measured history once it has one (before: the last
+    measured distance), its last box."""
+    from lane.vehicles.detect import VehicleCandidate
+    from lane.vehicles.track import VehicleTracker
+
+    cfg = dataclasses.replace(CFG.vehicles, search_every=2)
+    tracker = VehicleTracker(cfg)
+    dt, closing = 0.04, 8.0
+    due, reports = [], []
+    for i in range(40):
+        due.append(tracker.search_due())
+        distance = 50.0 - closing * dt * i
+        if due[-1]:
+            seen = VehicleCandidate(lane="ego", distance_m=distance, lateral_m=0.0, width_m=1.8,
+                                    box=(600.0, 300.0, 680.0, 360.0 + i), score=0.8)
+            reports.append((distance, tracker.update((seen,), dt_s=dt)))
+        else:
+            reports.append((distance, tracker.hold(dt_s=dt)))
+    assert due == [i % 2 == 0 for i in range(40)]
+    assert not any(r for _, r in reports[:4])                 # three searched frames confirm: frame 4
+    for i, (distance, report) in enumerate(reports[4:], start=4):
+        (car,) = report
+        want = distance if car.closing_mps is not None else reports[i - i % 2][0]
+        assert car.measured and abs(car.distance_m - want) < 0.05, (i, car.distance_m, want)
+        assert car.box[3] == 360.0 + (i - i % 2)             # the last searched frame's box
+    assert abs(reports[-1][1][0].closing_mps - closing) < 0.05
+    tracker.reset()
+    assert tracker.search_due()

@@ -37,12 +37,20 @@ class AheadTracker:
         self._speed.reset()
         self._following.reset()
         self._ego_distance_m: float | None = None
+        self._far: FarField | None = None   # the last far field measured, carried to the frames between
+        self._far_frames = 0
 
     def far_curvature(self, frame, geometry: RoadGeometry, fits) -> FarField | None:
-        """The far field from this frame's far rows along the predicted lines (or None)."""
-        if not self.config.far_field.enabled or fits is None or all(f is None for f in fits):
+        """The far field from this frame's far rows along the predicted lines (or None), measured
+        on every ``far_field.every``-th frame with lines and carried between."""
+        cfg = self.config.far_field
+        if not cfg.enabled or fits is None or all(f is None for f in fits):
+            self._far, self._far_frames = None, 0    # nothing to carry: the next frame with lines measures
             return None
-        return far_field(frame, geometry, fits, cfg=self.config.far_field, stop_m=self._ego_distance_m)
+        if self._far_frames % max(1, cfg.every) == 0:
+            self._far = far_field(frame, geometry, fits, cfg=cfg, stop_m=self._ego_distance_m)
+        self._far_frames += 1
+        return self._far
         # (curvature is per metre of the geometry's scale: the class thresholds are coarse
         # enough that the tracker's few-per-cent scale refinement does not matter there)
 
@@ -56,7 +64,9 @@ class AheadTracker:
         """
         cfg = self.config
         vehicles = ()
-        if cfg.vehicles.enabled:
+        if cfg.vehicles.enabled and not self._vehicles.search_due():
+            vehicles = self._vehicles.hold(dt_s=dt_s)    # not searched this frame: the tracks predicted
+        elif cfg.vehicles.enabled:
             fits = (result.left.bev_fit, result.right.bev_fit) if result.left and result.right else None
             # beyond a solid line is a shoulder or a barrier more often than a lane
             lanes = tuple(name for name, line in (("left", result.left), ("ego", None), ("right", result.right))

@@ -52,6 +52,7 @@ class VehicleTracker:
         """Forget every track (new video)."""
         self._tracks: list[_Track] = []
         self._time = 0.0
+        self._frames = 0
         self._fcw = False
         self._fcw_run = 0
         self._fcw_clear = 0
@@ -71,10 +72,24 @@ class VehicleTracker:
             return tr.last[1]
         return d_now
 
+    def search_due(self) -> bool:
+        """Whether the next frame is searched (every ``cfg.search_every``-th from the first):
+        ``update`` with its detections then, ``hold`` otherwise."""
+        return self._frames % max(1, self.cfg.search_every) == 0
+
+    def hold(self, *, dt_s: float) -> tuple[VehicleAhead, ...]:
+        """A frame that was not searched: time moves on, no track gains a hit or a miss, and
+        the report is each track at now (its distance on the line through its history, its
+        last box)."""
+        self._time += max(float(dt_s), 1e-6)
+        self._frames += 1
+        return self._report()
+
     def update(self, candidates: tuple[VehicleCandidate, ...], *, dt_s: float) -> tuple[VehicleAhead, ...]:
         """Fold in one frame's detections; return the reported vehicles, nearest first."""
         cfg = self.cfg
         self._time += max(float(dt_s), 1e-6)
+        self._frames += 1
         free = list(candidates)
         for tr in sorted(self._tracks, key=lambda t: -t.hits):
             pred = self._predict(tr)
