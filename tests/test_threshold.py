@@ -406,3 +406,23 @@ def test_a_texture_floor_above_255_is_no_crash():
     light = rng.integers(100, 256, (40, 30), dtype=np.uint8)
     capped = th._saturating_floor(light, level, 256.0, cfg=cfg)
     assert np.all(capped[light < cfg.ridge_clip_level] == 255)
+
+
+def test_frame_statistic_grids_are_the_gray_of_the_grid_pixels():
+    """``coarse_gray`` / ``gray_grid`` of a BGR frame (a still) are the frame's gray at the grid's
+    pixels, contiguous, for odd sizes and offsets too: the grid is converted from whole rows,
+    so the columns it skips must not shift or blend the ones it keeps."""
+    import cv2
+
+    from lane.io.frames import BgrFrame, coarse_gray, gray_grid
+
+    rng = np.random.default_rng(0)
+    for h, w in ((37, 53), (590, 1640)):
+        bgr = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+        full = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
+        for step in (1, 2, 3, 4, 8):
+            got = coarse_gray(BgrFrame(bgr), step)
+            assert got.flags.c_contiguous and np.array_equal(got, full[::step, ::step])
+            for row0 in (0, 1, step - 1):
+                grid = gray_grid(BgrFrame(bgr), step, row0)
+                assert grid.flags.c_contiguous and np.array_equal(grid, full[row0::step, ::step])

@@ -149,8 +149,16 @@ def coarse_gray(frame, step: int) -> np.ndarray:
     if isinstance(frame, I420Frame):
         return frame.y[::step, ::step]
     data = frame.data if isinstance(frame, BgrFrame) else frame
-    sub = np.ascontiguousarray(data[::step, ::step])
-    return cv2.cvtColor(sub, cv2.COLOR_BGR2GRAY) if sub.ndim == 3 else sub
+    return _bgr_grid_gray(data, step) if data.ndim == 3 else data[::step, ::step]
+
+
+def _bgr_grid_gray(data: np.ndarray, step: int, row0: int = 0) -> np.ndarray:
+    """The gray of a BGR array's grid of rows ``row0::step``, columns ``::step`` (contiguous).
+
+    Whole rows first: OpenCV converts row-strided rows without a copy, where numpy's copy of a
+    3-channel grid strided both ways is ~7x the conversion (a 1640x590 still: 4.1 vs 0.6 ms, and
+    a still reads the grid once per candidate view); the gray is the same, pixel by pixel."""
+    return np.ascontiguousarray(cv2.cvtColor(data[row0::step], cv2.COLOR_BGR2GRAY)[:, ::step])
 
 
 def gray_grid(frame, step: int, row0: int = 0) -> np.ndarray:
@@ -160,8 +168,7 @@ def gray_grid(frame, step: int, row0: int = 0) -> np.ndarray:
     if isinstance(frame, I420Frame):
         return gray_from_luma(np.ascontiguousarray(frame.y[row0::step, ::step]))
     data = frame.data if isinstance(frame, BgrFrame) else frame
-    rows = data[row0::step]           # whole rows first: OpenCV converts strided rows without a copy
-    return np.ascontiguousarray((cv2.cvtColor(rows, cv2.COLOR_BGR2GRAY) if rows.ndim == 3 else rows)[:, ::step])
+    return _bgr_grid_gray(data, step, row0) if data.ndim == 3 else np.ascontiguousarray(data[row0::step, ::step])
 
 
 def gray_plane(frame) -> np.ndarray:
