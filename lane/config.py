@@ -350,7 +350,7 @@ class FarFieldConfig:
     """Lines beyond the bird's-eye view, straight then bending (lane/lines/farfield.py)."""
 
     enabled: bool = True                 # off: direction from the near field alone
-    every: int = 2                       # a video's far field measured on every this many frames (1: all), the last one carried between (it moves the vote of a direction held over ~10 frames; ~0.5 ms of a 720p frame)
+    every: int = 1                       # a video's far field measured on every this many frames (1: all), the last one carried between: 2 saves ~0.3 ms of a 720p frame but moves the direction vote (challenge clip: a 9-frame "Right Curve" episode gone, 12 of 251 frames differ)
     max_distance_m: float = 90.0         # markings are followed up to here (15 cm paint is ~2 px at 720p)
     search_m: float = 0.9                # each row searched this far beside the followed line
     min_contrast: float = 12.0           # a marking is this many grey levels above the road beside it
