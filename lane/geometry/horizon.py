@@ -19,6 +19,7 @@ import numpy as np
 
 from ..config import GeometryConfig
 from ..io.frames import as_frame
+from .smear import frame_smear, lane_edge_blur_px
 from .road import RoadGeometry, apply_homography, build_geometry, config_geometry, default_geometry, lane_width_px_for_height
 
 # VP estimation and hood detection run on a copy of this width: the Hough and edge
@@ -534,7 +535,10 @@ def _estimate_auto(frame_bgr: np.ndarray, *, cfg: GeometryConfig):
     # A blurred frame's edges are as long but less steep (gradient ~ 1 / sigma): the Canny
     # thresholds follow the blur measured on the road region, never above their sharp value.
     top = int(cfg.vp_search_top_frac * sh)
-    blur = edge_blur_px(gray[top:max(top + 8, int(bottom))])
+    region = gray[top:max(top + 8, int(bottom))]
+    blur = edge_blur_px(region)
+    if cfg.vp_follows_smear:   # a smear blurs the lane lines' edges that the strongest edges need not show
+        blur = max(blur, lane_edge_blur_px(frame_smear(region, sharp_anisotropy_frac=cfg.vp_smear_sharp_frac)))
     sharp = cfg.vp_sharp_blur_frac * sw
     blur_scale = min(1.0, sharp / blur) if blur > 0 else 1.0
     line_scale = min(blur_scale, bar_gradient_keep(cfg.vp_far_line_frac * sw, blur, sharp))

@@ -1,0 +1,136 @@
+"""The direction and length of a frame's motion blur (camera shake, a long exposure).
+
+Defocus blurs every edge alike; a smear blurs only the edges whose normal runs along it,
+and a lane line by how far the smear moves it across its own direction. Per direction
+``phi`` the blur an edge of normal ``phi`` sees (``directional_blur_px``) of a smear of
+sigma ``s`` along ``theta`` over a defocus ``d`` is ``d^2 + s^2 cos^2(phi - theta)``:
+four directions (0, 45, 90, 135 degrees) fit ``a + b cos 2 phi + c sin 2 phi``, whose
+phase is the smear's direction and amplitude its sigma (``frame_smear``).
+
+A line of image direction ``psi`` moved by ``t`` along ``theta`` sits
+``t sin(theta - psi) / sin(psi)`` further along the row, which is what the paint test,
+sampling the road beside a line along the rows, sees (``row_smear_px``): a smear along the
+rows spreads every line by its full length, one up and down spreads the ego lines (about
+45 degrees) as much and a vertical line not at all.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+_PROBE_PX = 2.0          # the known extra blur (sigma, work px) each direction is measured against
+_TOP_SHARE = 0.02        # the strongest 2 % of each direction's gradients: edges, not the road's texture
+_WORK_WIDTH_PX = 640     # measured on a copy this wide (the units of the sharp references)
+_DIRECTIONS = (0.0, 0.25 * math.pi, 0.5 * math.pi, 0.75 * math.pi)
+
+
+@dataclass(frozen=True)
+class Smear:
+    """A frame's motion blur: ``sigma_px`` (frame px, a Gaussian sigma; a box of length L
+    has L / sqrt(12)) along the image direction ``angle_rad`` (0 along the rows, pi / 2 down
+    the columns; x right, y down), beyond the blur every direction sees (``defocus_px``).
+    ``sigma_px`` 0: no smear."""
+
+    angle_rad: float = 0.0
+    sigma_px: float = 0.0
+    defocus_px: float = 0.0
+
+
+NO_SMEAR = Smear()
+
+
+def _line_kernel(angle_rad: float, sigma: float) -> np.ndarray:
+    """A 1-D Gaussian of ``sigma`` px laid along ``angle_rad`` in a square kernel (bilinear splats)."""
+    r = int(math.ceil(3.0 * sigma))
+    n = 2 * r + 1
+    t = np.linspace(-r, r, 8 * n)
+    x, y = r + t * math.cos(angle_rad), r + t * math.sin(angle_rad)
+    wgt = np.exp(-0.5 * (t / sigma) ** 2)
+    x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)
+    fx, fy = x - x0, y - y0
+    k = np.zeros((n + 1, n + 1), np.float64)
+    for dx, dy, share in ((0, 0, (1 - fx) * (1 - fy)), (1, 0, fx * (1 - fy)), (0, 1, (1 - fx) * fy), (1, 1, fx * fy)):
+        np.add.at(k, (y0 + dy, x0 + dx), wgt * share)
+    k = k[:n, :n]
+    return (k / k.sum()).astype(np.float32)
+
+
+def directional_blur_px(gray: np.ndarray, angle_rad: float) -> float:
+    """The blur (Gaussian sigma, px) of a gray image's edges whose normal runs along
+    ``angle_rad``: each of its strongest directional gradients (``_TOP_SHARE``) is blurred
+    again by ``_PROBE_PX`` along that direction, and the median ratio of the two gives
+    sigma (as ``horizon.edge_blur_px`` does for the strongest edges of any direction)."""
+    if gray.size < 64 or min(gray.shape[:2]) < 8:
+        return 0.0
+    src = cv2.GaussianBlur(gray, (5, 5), 0).astype(np.float32)
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+
+    def grad(image: np.ndarray) -> np.ndarray:
+        return np.abs(c * cv2.Sobel(image, cv2.CV_32F, 1, 0) + s * cv2.Sobel(image, cv2.CV_32F, 0, 1))
+
+    first = grad(src)
+    again = grad(cv2.filter2D(src, -1, _line_kernel(angle_rad, _PROBE_PX), borderType=cv2.BORDER_REPLICATE))
+    flat = first[::2].ravel()
+    k = int((1.0 - _TOP_SHARE) * (flat.size - 1))
+    strong = first >= max(float(np.partition(flat, k)[k]), 1e-3)
+    if not strong.any():
+        return 0.0
+    ratio = min(float(np.median(again[strong] / first[strong])), 0.99)
+    return _PROBE_PX * ratio / math.sqrt(1.0 - ratio * ratio)
+
+
+def smear_from_blurs(blurs: tuple[float, float, float, float], *, sharp_anisotropy_px: float) -> Smear:
+    """The ``Smear`` whose ``d^2 + s^2 cos^2(phi - theta)`` fits the blurs measured at 0, 45,
+    90 and 135 degrees; ``s`` less ``sharp_anisotropy_px`` (quadrature: sharp footage's edges
+    are not alike in every direction either) and 0 when no more."""
+    v = np.square(np.asarray(blurs, np.float64))
+    a = float(v.mean())
+    b = 0.5 * float(v[0] - v[2])
+    c = 0.5 * float(v[1] - v[3])
+    amp = math.hypot(b, c)             # s^2 / 2
+    theta = 0.5 * math.atan2(c, b) % math.pi
+    s2 = 2.0 * amp - sharp_anisotropy_px ** 2
+    defocus = math.sqrt(max(0.0, a - amp))
+    return Smear(theta, math.sqrt(s2), defocus) if s2 > 0 else Smear(theta, 0.0, defocus)
+
+
+def frame_smear(gray: np.ndarray, *, sharp_anisotropy_frac: float) -> Smear:
+    """The ``Smear`` of a gray frame region (its px), measured on its ``_WORK_WIDTH_PX`` copy;
+    ``sharp_anisotropy_frac``: the smear sharp footage reads (sigma / width)."""
+    h, w = gray.shape[:2]
+    scale = 1.0
+    if w > _WORK_WIDTH_PX:
+        scale = w / _WORK_WIDTH_PX
+        gray = cv2.resize(gray, (_WORK_WIDTH_PX, max(8, round(h / scale))), interpolation=cv2.INTER_AREA)
+    blurs = tuple(directional_blur_px(gray, a) for a in _DIRECTIONS)
+    sm = smear_from_blurs(blurs, sharp_anisotropy_px=sharp_anisotropy_frac * min(w, _WORK_WIDTH_PX))
+    return Smear(sm.angle_rad, sm.sigma_px * scale, sm.defocus_px * scale)
+
+
+def row_smear_px(smear: Smear, line_angle_rad: float) -> float:
+    """How far (sigma, frame px) ``smear`` spreads a line of image direction ``line_angle_rad``
+    along the rows: ``s |sin(theta - psi) / sin(psi)|``; a near-horizontal line (whose row
+    offset is unbounded) is capped at 4 ``s``."""
+    if smear.sigma_px <= 0:
+        return 0.0
+    sin_psi = abs(math.sin(line_angle_rad))
+    return smear.sigma_px * min(4.0, abs(math.sin(smear.angle_rad - line_angle_rad)) / max(sin_psi, 1e-6))
+
+
+def lane_edge_blur_px(smear: Smear, line_angles_rad: tuple[float, ...] = (0.25 * math.pi, 0.75 * math.pi)) -> float:
+    """The blur (sigma, px) ``smear`` leaves on the edges of lines of the image directions
+    ``line_angles_rad`` (default: the ego lines' usual 45 degrees each way), the mean over them:
+    a line's edge normal is across it, so the smear blurs it by ``s |sin(theta - psi)|`` over
+    the defocus. The segment VP votes on such edges while the strongest edges of a frame shaken
+    up and down are its sharp vertical ones (poles, the smeared lights' sides)."""
+    if smear.sigma_px <= 0:
+        return smear.defocus_px
+    return float(np.mean([math.hypot(smear.defocus_px, smear.sigma_px * math.sin(smear.angle_rad - a))
+                          for a in line_angles_rad]))
+
+
+__all__ = ["lane_edge_blur_px", "NO_SMEAR", "Smear", "directional_blur_px", "frame_smear", "row_smear_px", "smear_from_blurs"]
