@@ -164,9 +164,6 @@ class ThresholdConfig:
     clip_frame_top_frac: float = 0.4     # ...the road rows: those below this share of the frame's height (the sky above clips by day)
     paint_follows_blur: bool = True      # a blurrier frame than cue_sharp_blur_frac: the paint test samples the road beyond the blur's spread (a wider, lower ridge)...
     paint_spread_sigmas: float = 1.0     # ...this many of the blur's sigmas (beyond the sharp one's) further out each side: the sharp distance leaves a 15 cm line 12 cm of road already
-    paint_follows_smear: bool = False    # ...and its smear (geometry.smear: shake's direction and length), by how far it moves the ego lines along the rows (a smear up and down spreads ~45 degree lines as much as one along the rows; the blur across the lines reads vertical edges and misses it)...
-    smear_sharp_frac: float = 0.0025     # ...beyond the smear sharp footage reads (sigma / width, quadrature; shared frames clean 0.0011-0.0018, defocus 0.003 up to 0.0031, a smear of 0.012 of the width 0.0037-0.0050)
-    smear_spread_share: float = 0.5      # ...this share of the smear's spread followed
     cue_sharp_blur_frac: float = 0.0029  # edge blur (sigma / width) of sharp footage: blurrier frames' dots/joints need less
     joint_max_width_m: float = 0.08      # joints are cuts a few cm wide: wider dark bands (tyre tracks) are not
     joint_min_length_m: float = 0.5      # joints are long straight cuts: shorter dark specks are texture
@@ -208,8 +205,8 @@ class GeometryConfig:
     vp_dim_bright_level: float = 128.0   # ...below this level the frame is under-exposed: Canny's floors scale down with it
     vp_retry_edge_scale: float = 0.66    # no VP found: retry once with Canny thresholds scaled by this
     vp_far_line_frac: float = 0.004      # a far lane line's width / frame width (15 cm ~30 m ahead): on a blurred frame thinner than the blur, its edges fall as 1 / sigma^2, so a last VP retry scales Canny by what such a line keeps
-    vp_follows_smear: bool = True        # the VP's Canny thresholds also follow the blur a smear leaves on ~45 degree lines' edges (geometry.smear.lane_edge_blur_px): shaken up and down, a frame's strongest edges (poles, smeared lights) stay sharp while the lines' edges blur
-    vp_smear_sharp_frac: float = 0.0025  # ...beyond the smear sharp footage reads (sigma / width, quadrature: clean 0.0011-0.0018)
+    vp_follows_smear: bool = True        # a frame that gives no VP and is smeared (geometry.smear) is voted again with Canny following the blur the smear leaves on ~45 degree lines' edges (geometry.smear.lane_edge_blur_px): shaken up and down, a frame's strongest edges (poles, smeared lights) stay sharp while the lines' edges blur
+    vp_smear_sharp_frac: float = 0.0025  # ...a smear beyond the one sharp footage reads (sigma / width, quadrature; shared frames clean 0.0011-0.0018, defocus 0.003 up to 0.0031, a smear of 0.012 of the width 0.0037-0.0050)
     vp_sharp_blur_frac: float = 0.0027   # edge blur (sigma / width) of sharp footage: blurrier frames get lower Canny thresholds
     vp_min_angle_deg: float = 15.0       # flatter segments (horizon, car edges) are not road lines
     vp_max_angle_deg: float = 80.0       # near-vertical ones are poles and trees

@@ -26,7 +26,7 @@ from .geometry.road import RoadGeometry, line_image_xy
 from .geometry.state import RoadView
 from .io.blocks import deblocked
 from .io.frames import as_frame
-from .lines.detect import frame_blur, measure_lane
+from .lines.detect import measure_lane, road_blur_px
 from .markings.threshold import deblock_grid, denoise_share, denoised_frame, least_clipped_frame
 from .markings.width import marking_lane_width
 from .result import FrameResult, FrameStatus, Line, LineMeasurement
@@ -138,10 +138,10 @@ class LanePipeline:
         return self._ahead.update(raw, geometry, result, dt_s=dt, far=far, scale=scale)
 
     def _measure(self, frame, geometry: RoadGeometry, *, prior=None, debug: bool = False):
-        """``measure_lane`` with this video's config and its frame blur (``frame_blur``: defocus and smear)."""
+        """``measure_lane`` with this video's config and its frame blur (``road_blur_px``)."""
         if self._blur is None:
             sharp = self.config.threshold.cue_sharp_blur_frac * frame.size[0]   # the paint test's reference
-            self._blur = frame_blur(frame, geometry.bottom_y, config=self.config, sharp_px=sharp)
+            self._blur = road_blur_px(frame, geometry.bottom_y, config=self.config, sharp_px=sharp)
         return measure_lane(frame, geometry, config=self.config, prior=prior, debug=debug, blur_px=self._blur)
 
     def _result(

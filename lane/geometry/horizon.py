@@ -515,6 +515,13 @@ def _vote_with_retries(gray: np.ndarray, bottom: float, blur_scale: float, line_
     return None, None
 
 
+def _canny_scales(blur: float, sharp: float, width: float, *, cfg: GeometryConfig) -> tuple[float, float]:
+    """(step, far line) Canny scales of a frame with edge blur ``blur`` against sharp footage's
+    ``sharp``: an edge's gradient falls as 1 / sigma, a far line's as ``bar_gradient_keep``."""
+    blur_scale = min(1.0, sharp / blur) if blur > 0 else 1.0
+    return blur_scale, min(blur_scale, bar_gradient_keep(cfg.vp_far_line_frac * width, blur, sharp))
+
+
 def _estimate_auto(frame_bgr: np.ndarray, *, cfg: GeometryConfig):
     """Return (vp, bottom_y, lane_width_px) in frame px; vp None when no VP is found (the
     hood is still reported); None when the frame shows nothing to estimate from."""
@@ -537,12 +544,14 @@ def _estimate_auto(frame_bgr: np.ndarray, *, cfg: GeometryConfig):
     top = int(cfg.vp_search_top_frac * sh)
     region = gray[top:max(top + 8, int(bottom))]
     blur = edge_blur_px(region)
-    if cfg.vp_follows_smear:   # a smear blurs the lane lines' edges that the strongest edges need not show
-        blur = max(blur, lane_edge_blur_px(frame_smear(region, sharp_anisotropy_frac=cfg.vp_smear_sharp_frac)))
     sharp = cfg.vp_sharp_blur_frac * sw
-    blur_scale = min(1.0, sharp / blur) if blur > 0 else 1.0
-    line_scale = min(blur_scale, bar_gradient_keep(cfg.vp_far_line_frac * sw, blur, sharp))
-    vp, seg = _vote_with_retries(gray, bottom, blur_scale, line_scale, cfg=cfg)
+    vp, seg = _vote_with_retries(gray, bottom, *_canny_scales(blur, sharp, sw, cfg=cfg), cfg=cfg)
+    if vp is None and cfg.vp_follows_smear:
+        # a smear blurs the lane lines' edges, which the strongest edges (a frame shaken up and
+        # down: its poles, its lights' sides) need not show: voted again at the lines' blur
+        smeared = lane_edge_blur_px(frame_smear(region, sharp_anisotropy_frac=cfg.vp_smear_sharp_frac))
+        if smeared > blur:
+            vp, seg = _vote_with_retries(gray, bottom, *_canny_scales(smeared, sharp, sw, cfg=cfg), cfg=cfg)
     if vp is None:
         return None, bottom * h / sh, None
     width = _lane_width_from_segments(seg, vp, bottom, (sw, sh), cfg=cfg)

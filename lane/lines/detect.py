@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import math
 from collections.abc import Callable
 
 import cv2
@@ -12,26 +11,16 @@ import numpy as np
 
 from ..config import LaneConfig, ThresholdConfig
 from ..geometry.horizon import frame_blur_px
-from ..geometry.road import (RoadGeometry, image_from_bev_points, image_px_per_bev_px, mask_bev_valid,
-                             warp_chroma_to_bev, warp_to_bev)
+from ..geometry.road import (RoadGeometry, image_px_per_bev_px, mask_bev_valid, warp_chroma_to_bev,
+                             warp_to_bev)
 from ..io.frames import Frame, as_frame
 from ..markings.cues import sparse_cues_bev, view_black
-from ..geometry.smear import NO_SMEAR, Smear, frame_smear, row_smear_px
 from ..markings.threshold import marking_half_width_px, marking_mask, night_view_config, paint_spread_px
 from ..result import LaneMeasurement, LineMeasurement, SearchDebug
 from .fit import eval_poly
 from .search import search_around, sliding_window_search
 
 Fit = tuple[float, float, float]
-
-
-@dataclasses.dataclass(frozen=True)
-class FrameBlur:
-    """What the paint test follows of a frame's blur: its defocus (``road_blur_px``, frame px)
-    and its smear (``geometry.smear.frame_smear``: the shake's direction and sigma)."""
-
-    defocus_px: float = 0.0
-    smear: Smear = NO_SMEAR
 
 
 @functools.lru_cache(maxsize=16)
@@ -57,7 +46,7 @@ def measure_lane(
     config: LaneConfig,
     prior: tuple[Fit | None, Fit | None] | None = None,
     debug: bool = False,
-    blur_px: float | FrameBlur | None = None,
+    blur_px: float | None = None,
 ) -> LaneMeasurement:
     """Measure the ego lane lines of one frame in bird's-eye px.
 
@@ -72,10 +61,10 @@ def measure_lane(
         without one gets a window search); without a prior, histogram + sliding windows.
     debug : bool
         Attach the bird's-eye mask and search windows (``SearchDebug``).
-    blur_px : float or FrameBlur, optional
-        The frame's defocus (``road_blur_px``, frame px) or its defocus and smear
-        (``frame_blur``), when the caller measured it already (else measured here); the
-        paint test samples the road beyond a blurred line's spread (``threshold.paint_spread_px``).
+    blur_px : float, optional
+        The frame's defocus (``road_blur_px``, frame px), when the caller measured it
+        already (else measured here); the paint test samples the road beyond a blurred
+        line's spread (``threshold.paint_spread_px``).
 
     Returns
     -------
@@ -85,7 +74,9 @@ def measure_lane(
     valid = valid_core(geometry, config.threshold)
     # a night view's margins (markings.threshold.night_config) for the paint and the dots alike
     tcfg = night_view_config(config.threshold, frame, geometry.bottom_y / geometry.image_size[1])
-    mask = _paint_mask(frame, geometry, config, tcfg, valid, blur_px)
+    mask = marking_mask(*bev_features(frame, geometry), cfg=tcfg, m_per_px=geometry.m_per_px, valid=valid,
+                        black=view_black(frame, geometry, cfg=tcfg),
+                        spread_px=_paint_spread(frame, geometry, config, tcfg, blur_px))
     kw = {"cfg": config.search, "m_per_px": geometry.m_per_px, "camera_x_px": geometry.camera_x_px, "debug": debug}
     if cv2.countNonZero(mask) > tcfg.paint_max_fill * max(cv2.countNonZero(valid), 1):
         # Paint is a few thin lines; a view this full is noise or texture, not a road.
@@ -136,73 +127,15 @@ def road_blur_px(frame: Frame, bottom_y: float, *, config: LaneConfig, sharp_px:
     return across if across <= sharp_px else min(frame_blur_px(gray), across)
 
 
-def frame_blur(frame: Frame, bottom_y: float, *, config: LaneConfig, sharp_px: float = 0.0) -> FrameBlur:
-    """The frame's defocus (``road_blur_px``) and, when ``threshold.paint_follows_smear``, its smear
-    (``geometry.smear.frame_smear``) on the same rows: what ``measure_lane`` follows."""
-    defocus = road_blur_px(frame, bottom_y, config=config, sharp_px=sharp_px)
-    cfg = config.threshold
-    if not cfg.paint_follows_smear:
-        return FrameBlur(defocus)
-    h = frame.size[1]
-    top = int(config.geometry.vp_search_top_frac * h)
-    bottom = int(min(max(bottom_y, top + 8), h))
-    return FrameBlur(defocus, frame_smear(frame.gray(top)[:bottom - top], sharp_anisotropy_frac=cfg.smear_sharp_frac))
-
-
-def ego_line_angles(geometry: RoadGeometry) -> tuple[float, float]:
-    """The image directions (rad, x right, y down) of the ego lane's lines this view expects:
-    from the VP to where the view puts them at its nearest row."""
-    bw, bh = geometry.bev_size
-    half = 0.5 * geometry.lane_width_px if geometry.lane_width_px > 0 else 0.25 * geometry.image_size[0]
-    vx, vy = geometry.vanishing_point
-    base = image_from_bev_points(np.array([[geometry.camera_x_px, bh - 1.0]]), geometry)[0]
-    return tuple(math.atan2(max(geometry.bottom_y - vy, 1.0), float(base[0]) + dx - vx) for dx in (-half, half))
-
-
-def paint_blur_px(blur: FrameBlur, geometry: RoadGeometry, *, share: float = 1.0) -> tuple[float, float]:
-    """The blur (sigma, frame px) the (left, right) ego lines show along the rows: the
-    defocus, or where more, the smear's spread of the line this view expects there
-    (``share`` of ``row_smear_px``) over the blur every direction sees. A smear along one
-    line's direction leaves that line sharp and spreads the other one."""
-    if blur.smear.sigma_px <= 0:
-        return blur.defocus_px, blur.defocus_px
-    rows = (share * row_smear_px(blur.smear, a) for a in ego_line_angles(geometry))
-    return tuple(max(blur.defocus_px, math.hypot(blur.smear.defocus_px, r)) for r in rows)
-
-
-def _paint_mask(frame: Frame, geometry: RoadGeometry, config: LaneConfig, cfg: ThresholdConfig, valid: np.ndarray,
-                blur_px: float | FrameBlur | None) -> np.ndarray:
-    """``threshold.marking_mask`` of the view, its paint test matched to the frame's blur
-    (``_paint_spreads``): left of the camera's column with the left line's spread, right of
-    it with the right line's (one test when the two are alike)."""
-    feats = bev_features(frame, geometry)
-    kw = {"cfg": cfg, "m_per_px": geometry.m_per_px, "valid": valid, "black": view_black(frame, geometry, cfg=cfg)}
-    left, right = _paint_spreads(frame, geometry, config, cfg, blur_px)
-    mask = marking_mask(*feats, spread_px=left, **kw)
-    if left is right or (left is not None and right is not None and np.array_equal(left, right)):
-        return mask
-    other = marking_mask(*feats, spread_px=right, **kw)
-    cx = int(np.clip(round(geometry.camera_x_px), 0, mask.shape[1]))
-    mask[:, cx:] = other[:, cx:]
-    return mask
-
-
-def _paint_spreads(frame: Frame, geometry: RoadGeometry, config: LaneConfig, cfg: ThresholdConfig,
-                   blur_px: float | FrameBlur | None) -> tuple[np.ndarray | None, np.ndarray | None]:
-    """``threshold.paint_spread_px`` (left, right) of the frame's blur ``blur_px`` (None:
-    measured here, ``frame_blur``; a FrameBlur: ``paint_blur_px`` in this view) against
-    sharp footage's (``cfg.cue_sharp_blur_frac`` of the width)."""
+def _paint_spread(frame: Frame, geometry: RoadGeometry, config: LaneConfig, cfg: ThresholdConfig,
+                  blur_px: float | None) -> np.ndarray | None:
+    """``threshold.paint_spread_px`` of the frame's defocus ``blur_px`` (None: measured here,
+    ``road_blur_px``) against sharp footage's (``cfg.cue_sharp_blur_frac`` of the width)."""
     if not cfg.paint_follows_blur:
-        return None, None
+        return None
     sharp = cfg.cue_sharp_blur_frac * geometry.image_size[0]
-    if blur_px is None:
-        blur_px = frame_blur(frame, geometry.bottom_y, config=config, sharp_px=sharp)
-    if not isinstance(blur_px, FrameBlur):
-        blur_px = FrameBlur(float(blur_px))
-    foot = image_px_per_bev_px(geometry)
-    bl, br = paint_blur_px(blur_px, geometry, share=cfg.smear_spread_share)
-    left = paint_spread_px(foot, bl, sharp, sigmas=cfg.paint_spread_sigmas)
-    return (left, left) if br == bl else (left, paint_spread_px(foot, br, sharp, sigmas=cfg.paint_spread_sigmas))
+    blur = road_blur_px(frame, geometry.bottom_y, config=config, sharp_px=sharp) if blur_px is None else blur_px
+    return paint_spread_px(image_px_per_bev_px(geometry), blur, sharp, sigmas=cfg.paint_spread_sigmas)
 
 
 def _without_lines(mask: np.ndarray, lines, *, half_width_px: float) -> np.ndarray:
@@ -238,4 +171,4 @@ def _choose_pair(lefts, rights, geometry: RoadGeometry, config: LaneConfig):
     return (lefts[0] if lefts[0] is not None else lefts[1]), (rights[0] if rights[0] is not None else rights[1])
 
 
-__all__ = ["FrameBlur", "bev_features", "ego_line_angles", "frame_blur", "measure_lane", "paint_blur_px", "road_blur_px"]
+__all__ = ["bev_features", "measure_lane", "road_blur_px"]
