@@ -78,3 +78,43 @@ def test_what_a_smear_does_to_lines():
     assert lane_edge_blur_px(up_down) == pytest.approx(lane_edge_blur_px(along_rows))
     assert lane_edge_blur_px(Smear(math.radians(45), 2.0, 1.0)) < lane_edge_blur_px(up_down)
     assert lane_edge_blur_px(Smear(0.0, 0.0, 1.0)) == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("size,length", [((960, 540), 0.012), ((1280, 720), 0.016)])
+def test_a_smeared_faint_road_still_gives_its_vanishing_point(size, length):
+    # Pale concrete with white lines, smeared along the rows: the frame's strongest edges (the
+    # horizon, the lines' far ends) read no blurrier than sharp footage, so the vote's Canny
+    # thresholds stayed sharp and the smeared lines gave no VP. The retry at the lines' blur
+    # (vp_follows_smear) finds it within a few px (measured 2 px at both sizes).
+    import dataclasses
+
+    from lane.config import LaneConfig
+    from lane.geometry.horizon import estimate_geometry
+    from tests.synthetic import SyntheticRoad, draw_road
+
+    w, h = size
+    spec = SyntheticRoad(width_px=w, height_px=h, road_bgr=(195, 197, 197))
+    frame = parse_condition(f"motion:length={length},angle=0").apply(draw_road(spec), key="syn")
+    cfg = LaneConfig().geometry
+    found = estimate_geometry(frame, cfg=cfg)
+    assert found.source == "auto"
+    vx, vy = spec.vanishing_point()
+    assert math.hypot(found.vanishing_point[0] - vx, found.vanishing_point[1] - vy) < 0.01 * w
+    assert estimate_geometry(frame, cfg=dataclasses.replace(cfg, vp_follows_smear=False)).source == "default"
+
+
+@pytest.mark.parametrize("spec", ["exposure:stops=0", "blur:sigma=0.003"])
+def test_an_unsmeared_frame_votes_as_before(spec):
+    # no smear, no second vote: the sharp pale road gives no VP and keeps none, the defocused one
+    # keeps the VP it gives
+    import dataclasses
+
+    from lane.config import LaneConfig
+    from lane.geometry.horizon import estimate_geometry
+    from tests.synthetic import SyntheticRoad, draw_road
+
+    road = SyntheticRoad(width_px=960, height_px=540, road_bgr=(195, 197, 197))
+    frame = parse_condition(spec).apply(draw_road(road), key="syn")
+    cfg = LaneConfig().geometry
+    on, off = estimate_geometry(frame, cfg=cfg), estimate_geometry(frame, cfg=dataclasses.replace(cfg, vp_follows_smear=False))
+    assert (on.source, on.vanishing_point) == (off.source, off.vanishing_point)

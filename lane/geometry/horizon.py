@@ -550,7 +550,7 @@ def _estimate_auto(frame_bgr: np.ndarray, *, cfg: GeometryConfig):
         # a smear blurs the lane lines' edges, which the strongest edges (a frame shaken up and
         # down: its poles, its lights' sides) need not show: voted again at the lines' blur
         smeared = lane_edge_blur_px(frame_smear(region, sharp_anisotropy_frac=cfg.vp_smear_sharp_frac))
-        if smeared > blur:
+        if smeared > max(blur, sharp):   # (as sharp as the reference: the same thresholds, the same vote)
             vp, seg = _vote_with_retries(gray, bottom, *_canny_scales(smeared, sharp, sw, cfg=cfg), cfg=cfg)
     if vp is None:
         return None, bottom * h / sh, None
