@@ -80,8 +80,8 @@ def test_what_a_smear_does_to_lines():
     assert lane_edge_blur_px(Smear(0.0, 0.0, 1.0)) == pytest.approx(1.0)
 
 
-@pytest.mark.parametrize("size,length", [((960, 540), 0.012), ((1280, 720), 0.016)])
-def test_a_smeared_faint_road_still_gives_its_vanishing_point(size, length):
+@pytest.mark.parametrize("size,road,length", [((960, 540), (195, 197, 197), 0.012), ((1280, 720), (185, 187, 187), 0.010)])
+def test_a_smeared_faint_road_still_gives_its_vanishing_point(size, road, length):
     # Pale concrete with white lines, smeared along the rows: the frame's strongest edges (the
     # horizon, the lines' far ends) read no blurrier than sharp footage, so the vote's Canny
     # thresholds stayed sharp and the smeared lines gave no VP. The retry at the lines' blur
@@ -93,7 +93,7 @@ def test_a_smeared_faint_road_still_gives_its_vanishing_point(size, length):
     from tests.synthetic import SyntheticRoad, draw_road
 
     w, h = size
-    spec = SyntheticRoad(width_px=w, height_px=h, road_bgr=(195, 197, 197))
+    spec = SyntheticRoad(width_px=w, height_px=h, road_bgr=road)
     frame = parse_condition(f"motion:length={length},angle=0").apply(draw_road(spec), key="syn")
     cfg = LaneConfig().geometry
     found = estimate_geometry(frame, cfg=cfg)

@@ -43,40 +43,44 @@ class Smear:
 NO_SMEAR = Smear()
 
 
-def _line_kernel(angle_rad: float, sigma: float) -> np.ndarray:
-    """A 1-D Gaussian of ``sigma`` px laid along ``angle_rad`` in a square kernel (bilinear splats)."""
-    r = int(math.ceil(3.0 * sigma))
-    n = 2 * r + 1
-    t = np.linspace(-r, r, 8 * n)
-    x, y = r + t * math.cos(angle_rad), r + t * math.sin(angle_rad)
-    wgt = np.exp(-0.5 * (t / sigma) ** 2)
-    x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)
-    fx, fy = x - x0, y - y0
-    k = np.zeros((n + 1, n + 1), np.float64)
-    for dx, dy, share in ((0, 0, (1 - fx) * (1 - fy)), (1, 0, fx * (1 - fy)), (0, 1, (1 - fx) * fy), (1, 1, fx * fy)):
-        np.add.at(k, (y0 + dy, x0 + dx), wgt * share)
-    k = k[:n, :n]
-    return (k / k.sum()).astype(np.float32)
+def _probe(src: np.ndarray, k: int) -> np.ndarray:
+    """``src`` blurred by a Gaussian of ``_PROBE_PX`` along direction ``_DIRECTIONS[k]`` only:
+    separable along the rows and columns, a weighted sum of diagonal shifts (px steps of
+    sqrt 2) along the diagonals (a dense rotated kernel cost ~3 ms a direction at 640 px)."""
+    if k % 2 == 0:
+        ksize = (int(6 * _PROBE_PX) | 1, 1) if k == 0 else (1, int(6 * _PROBE_PX) | 1)
+        return cv2.GaussianBlur(src, ksize, _PROBE_PX, sigmaY=_PROBE_PX)
+    step = _PROBE_PX / math.sqrt(2.0)          # the sigma in diagonal steps
+    r = int(math.ceil(3.0 * step))
+    wgt = np.exp(-0.5 * (np.arange(-r, r + 1) / step) ** 2)
+    wgt /= wgt.sum()
+    h, w = src.shape
+    pad = cv2.copyMakeBorder(src, r, r, r, r, cv2.BORDER_REPLICATE)
+    sx = 1 if _DIRECTIONS[k] < 0.5 * math.pi else -1
+    out = np.zeros_like(src)
+    for i, t in enumerate(range(-r, r + 1)):
+        out += np.float32(wgt[i]) * pad[r + t:r + t + h, r + sx * t:r + sx * t + w]
+    return out
 
 
-def directional_blur_px(gray: np.ndarray, angle_rad: float) -> float:
+def directional_blur_px(gray: np.ndarray, k: int) -> float:
     """The blur (Gaussian sigma, px) of a gray image's edges whose normal runs along
-    ``angle_rad``: each of its strongest directional gradients (``_TOP_SHARE``) is blurred
-    again by ``_PROBE_PX`` along that direction, and the median ratio of the two gives
-    sigma (as ``horizon.edge_blur_px`` does for the strongest edges of any direction)."""
+    ``_DIRECTIONS[k]``: each of its strongest directional gradients (``_TOP_SHARE``) is blurred
+    again by ``_PROBE_PX`` along that direction (``_probe``), and the median ratio of the two
+    gives sigma (as ``horizon.edge_blur_px`` does for the strongest edges of any direction)."""
     if gray.size < 64 or min(gray.shape[:2]) < 8:
         return 0.0
     src = cv2.GaussianBlur(gray, (5, 5), 0).astype(np.float32)
-    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    c, s = math.cos(_DIRECTIONS[k]), math.sin(_DIRECTIONS[k])
 
     def grad(image: np.ndarray) -> np.ndarray:
         return np.abs(c * cv2.Sobel(image, cv2.CV_32F, 1, 0) + s * cv2.Sobel(image, cv2.CV_32F, 0, 1))
 
     first = grad(src)
-    again = grad(cv2.filter2D(src, -1, _line_kernel(angle_rad, _PROBE_PX), borderType=cv2.BORDER_REPLICATE))
+    again = grad(_probe(src, k))
     flat = first[::2].ravel()
-    k = int((1.0 - _TOP_SHARE) * (flat.size - 1))
-    strong = first >= max(float(np.partition(flat, k)[k]), 1e-3)
+    q = int((1.0 - _TOP_SHARE) * (flat.size - 1))
+    strong = first >= max(float(np.partition(flat, q)[q]), 1e-3)
     if not strong.any():
         return 0.0
     ratio = min(float(np.median(again[strong] / first[strong])), 0.99)
@@ -106,7 +110,7 @@ def frame_smear(gray: np.ndarray, *, sharp_anisotropy_frac: float) -> Smear:
     if w > _WORK_WIDTH_PX:
         scale = w / _WORK_WIDTH_PX
         gray = cv2.resize(gray, (_WORK_WIDTH_PX, max(8, round(h / scale))), interpolation=cv2.INTER_AREA)
-    blurs = tuple(directional_blur_px(gray, a) for a in _DIRECTIONS)
+    blurs = tuple(directional_blur_px(gray, k) for k in range(len(_DIRECTIONS)))
     sm = smear_from_blurs(blurs, sharp_anisotropy_px=sharp_anisotropy_frac * min(w, _WORK_WIDTH_PX))
     return Smear(sm.angle_rad, sm.sigma_px * scale, sm.defocus_px * scale)
 
