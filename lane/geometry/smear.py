@@ -2,7 +2,7 @@
 
 Defocus blurs every edge alike; a smear blurs only the edges whose normal runs along it,
 and a lane line by how far the smear moves it across its own direction. Per direction
-``phi`` the blur an edge of normal ``phi`` sees (``directional_blur_px``) of a smear of
+``phi`` the blur an edge of normal ``phi`` sees (``directional_blurs_px``) of a smear of
 sigma ``s`` along ``theta`` over a defocus ``d`` is ``d^2 + s^2 cos^2(phi - theta)``:
 four directions (0, 45, 90, 135 degrees) fit ``a + b cos 2 phi + c sin 2 phi``, whose
 phase is the smear's direction and amplitude its sigma (``frame_smear``).
@@ -63,28 +63,30 @@ def _probe(src: np.ndarray, k: int) -> np.ndarray:
     return out
 
 
-def directional_blur_px(gray: np.ndarray, k: int) -> float:
-    """The blur (Gaussian sigma, px) of a gray image's edges whose normal runs along
-    ``_DIRECTIONS[k]``: each of its strongest directional gradients (``_TOP_SHARE``) is blurred
-    again by ``_PROBE_PX`` along that direction (``_probe``), and the median ratio of the two
-    gives sigma (as ``horizon.edge_blur_px`` does for the strongest edges of any direction)."""
+def directional_blurs_px(gray: np.ndarray) -> tuple[float, ...]:
+    """The blur (Gaussian sigma, px) of a gray image's edges whose normal runs along each of
+    ``_DIRECTIONS``: each direction's strongest gradients (``_TOP_SHARE``) are blurred again by
+    ``_PROBE_PX`` along it (``_probe``), and the median ratio of the two gives sigma (as
+    ``horizon.edge_blur_px`` does for the strongest edges of any direction)."""
     if gray.size < 64 or min(gray.shape[:2]) < 8:
-        return 0.0
+        return (0.0,) * len(_DIRECTIONS)
     src = cv2.GaussianBlur(gray, (5, 5), 0).astype(np.float32)
-    c, s = math.cos(_DIRECTIONS[k]), math.sin(_DIRECTIONS[k])
-
-    def grad(image: np.ndarray) -> np.ndarray:
-        return np.abs(c * cv2.Sobel(image, cv2.CV_32F, 1, 0) + s * cv2.Sobel(image, cv2.CV_32F, 0, 1))
-
-    first = grad(src)
-    again = grad(_probe(src, k))
-    flat = first[::2].ravel()
-    q = int((1.0 - _TOP_SHARE) * (flat.size - 1))
-    strong = first >= max(float(np.partition(flat, q)[q]), 1e-3)
-    if not strong.any():
-        return 0.0
-    ratio = min(float(np.median(again[strong] / first[strong])), 0.99)
-    return _PROBE_PX * ratio / math.sqrt(1.0 - ratio * ratio)
+    gx, gy = cv2.Sobel(src, cv2.CV_32F, 1, 0), cv2.Sobel(src, cv2.CV_32F, 0, 1)
+    out = []
+    for k, angle in enumerate(_DIRECTIONS):
+        c, s = np.float32(math.cos(angle)), np.float32(math.sin(angle))
+        first = np.abs(c * gx + s * gy)
+        probe = _probe(src, k)
+        again = np.abs(c * cv2.Sobel(probe, cv2.CV_32F, 1, 0) + s * cv2.Sobel(probe, cv2.CV_32F, 0, 1))
+        flat = first[::2].ravel()
+        q = int((1.0 - _TOP_SHARE) * (flat.size - 1))
+        strong = first >= max(float(np.partition(flat, q)[q]), 1e-3)
+        if not strong.any():
+            out.append(0.0)
+            continue
+        ratio = min(float(np.median(again[strong] / first[strong])), 0.99)
+        out.append(_PROBE_PX * ratio / math.sqrt(1.0 - ratio * ratio))
+    return tuple(out)
 
 
 def smear_from_blurs(blurs: tuple[float, float, float, float], *, sharp_anisotropy_px: float) -> Smear:
@@ -110,7 +112,7 @@ def frame_smear(gray: np.ndarray, *, sharp_anisotropy_frac: float) -> Smear:
     if w > _WORK_WIDTH_PX:
         scale = w / _WORK_WIDTH_PX
         gray = cv2.resize(gray, (_WORK_WIDTH_PX, max(8, round(h / scale))), interpolation=cv2.INTER_AREA)
-    blurs = tuple(directional_blur_px(gray, k) for k in range(len(_DIRECTIONS)))
+    blurs = directional_blurs_px(gray)
     sm = smear_from_blurs(blurs, sharp_anisotropy_px=sharp_anisotropy_frac * min(w, _WORK_WIDTH_PX))
     return Smear(sm.angle_rad, sm.sigma_px * scale, sm.defocus_px * scale)
 
@@ -137,4 +139,4 @@ def lane_edge_blur_px(smear: Smear, line_angles_rad: tuple[float, ...] = (0.25 *
                           for a in line_angles_rad]))
 
 
-__all__ = ["lane_edge_blur_px", "NO_SMEAR", "Smear", "directional_blur_px", "frame_smear", "row_smear_px", "smear_from_blurs"]
+__all__ = ["lane_edge_blur_px", "NO_SMEAR", "Smear", "directional_blurs_px", "frame_smear", "row_smear_px", "smear_from_blurs"]
