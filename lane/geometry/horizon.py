@@ -64,15 +64,141 @@ def _segments(gray: np.ndarray, *, cfg: GeometryConfig, bottom_y: float, edge_sc
     edges = cv2.Canny(roi, max(10.0 * floor, edge_scale * cfg.vp_canny_low * med),
                       max(20.0 * floor, edge_scale * cfg.vp_canny_high * med))
     min_len = max(4, int(cfg.vp_min_segment_frac * w))
-    found = cv2.HoughLinesP(edges, 1, np.pi / 180, threshold=max(8, min_len // 2), minLineLength=min_len,
-                            maxLineGap=max(2, int(cfg.vp_max_gap_frac * w)))
-    if found is None:  # OpenCV hands back None, not an empty array
+    seg = line_segments(edges, min_len, max(2, int(cfg.vp_max_gap_frac * w)), cfg=cfg, gray=roi,
+                        straight_px=cfg.vp_chain_tolerance_frac * w)
+    if len(seg) == 0:
         return np.zeros((0, 4))
-    seg = found.reshape(-1, 4).astype(np.float64)
     seg[:, [1, 3]] += top
     ang = np.degrees(np.arctan2(np.abs(seg[:, 3] - seg[:, 1]), np.abs(seg[:, 2] - seg[:, 0])))
     keep = (ang >= cfg.vp_min_angle_deg) & (ang <= cfg.vp_max_angle_deg)
     return seg[keep]
+
+
+def line_segments(edges: np.ndarray, min_len: int, max_gap: int, *, cfg: GeometryConfig,
+                  gray: np.ndarray | None = None, straight_px: float = 1.0) -> np.ndarray:
+    """The straight segments (N, 4) float64 [x0, y0, x1, y1] of a binary edge image, at least
+    ``min_len`` px long: ``cfg.vp_segment_finder`` "hough_p" (OpenCV's probabilistic Hough,
+    joining collinear pieces over gaps up to ``max_gap`` px) or "chains" (``chain_segments``
+    on the gradient directions of ``gray``, the image the edges were found on; pieces straight
+    within ``straight_px``)."""
+    if cfg.vp_segment_finder == "chains" and gray is not None:
+        return chain_segments(edges, gray, min_len, straight_px)
+    found = cv2.HoughLinesP(edges, 1, np.pi / 180, threshold=max(8, min_len // 2), minLineLength=min_len,
+                            maxLineGap=max_gap)
+    if found is None:  # OpenCV hands back None, not an empty array
+        return np.zeros((0, 4))
+    return found.reshape(-1, 4).astype(np.float64)
+
+
+# Gradient-direction windows of ``chain_segments``: 16 windows 45 deg wide, 22.5 deg apart, their
+# edges at 11.25 + k * 22.5 deg (a set the flips and the transpose map onto itself, and no
+# integer Sobel gradient lies on: tan 11.25 deg is irrational), so every edge pixel is in two.
+_DIR_BINS = 16
+_DIR_OFFSET_DEG = 11.25
+_SPLIT_ROUNDS = 4
+
+
+def chain_segments(edges: np.ndarray, gray: np.ndarray, min_len: int, straight_px: float) -> np.ndarray:
+    """The straight segments (N, 4) float64 of a binary edge image, a function of the set of
+    edge pixels and their gradient directions (Sobel on ``gray``) alone: the same segments,
+    mapped back, on the image flipped or transposed; no visiting order, no random draw.
+
+    The pixels of an 8-connected edge chain whose gradient directions lie in one 45 deg window
+    (``_DIR_BINS``; a dark-to-bright and a bright-to-dark edge are different directions: the
+    two sides of a dash part) are one piece; a piece is fitted by its principal axis and split at its
+    centroid while any pixel lies further than ``straight_px`` off it (``_SPLIT_ROUNDS`` times at most); pieces of at least ``min_len`` px and
+    ``max(8, min_len // 2)`` pixels are segments, from the pixels' extreme projections. Each
+    pixel is in two overlapping windows, so a line is found whole in one of them: a piece
+    most of whose pixels lie in a larger piece of the other window set is left out, and
+    identical pieces are counted once."""
+    h, w = edges.shape
+    ys, xs = np.nonzero(edges)
+    if len(xs) < 2:
+        return np.zeros((0, 4))
+    gx = cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3)[ys, xs].astype(np.float64) + 0.0   # no -0.0
+    gy = cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=3)[ys, xs].astype(np.float64) + 0.0
+    has_dir = (gx != 0) | (gy != 0)                   # Canny's own border may mark a flat corner
+    ys, xs, gx, gy = ys[has_dir], xs[has_dir], gx[has_dir], gy[has_dir]
+    if len(xs) < 2:
+        return np.zeros((0, 4))
+    step = 360.0 / _DIR_BINS
+    base = np.floor((np.degrees(np.arctan2(gy, gx)) - _DIR_OFFSET_DEG) / step).astype(np.int64) % _DIR_BINS
+    _, chain = cv2.connectedComponents(edges, connectivity=8, ltype=cv2.CV_32S)
+    chain = chain[ys, xs].astype(np.int64)
+    pix, lab, layer = [], [], []
+    for parity in (0, 1):
+        # the window of this parity each pixel is in: base bins 2k-1 and 2k (even), 2k and 2k+1 (odd)
+        win = (base + ((base + parity) & 1)) % _DIR_BINS
+        pix.append(np.arange(len(xs)))
+        lab.append((2 * chain + parity) * _DIR_BINS + win)
+        layer.append(np.full(len(xs), parity))
+    pix, lab, layer = np.concatenate(pix), np.concatenate(lab), np.concatenate(layer)
+    min_count = max(8, min_len // 2)
+    big = np.bincount(lab) >= min_count               # pieces too small for a segment are done
+    pix, lab, layer = pix[big[lab]], lab[big[lab]], layer[big[lab]]
+    tol = max(1.0, straight_px)
+    done = []                                         # (segments, sizes, entry pixels, layers, entry piece)
+    n_done = 0
+    for rnd in range(_SPLIT_ROUNDS + 1):
+        if len(lab) == 0:
+            break
+        lab = (np.cumsum(np.bincount(lab) > 0) - 1)[lab]
+        # centred coordinates: a flip negates them exactly, and every sum with them
+        x, y = xs[pix] - 0.5 * (w - 1), ys[pix] - 0.5 * (h - 1)
+        count, mx, my, c, s = _principal_axes(x, y, lab)
+        t = (x - mx[lab]) * c[lab] + (y - my[lab]) * s[lab]
+        r = np.abs((y - my[lab]) * c[lab] - (x - mx[lab]) * s[lab])
+        m = len(count)
+        worst, lo, hi = np.zeros(m), np.full(m, np.inf), np.full(m, -np.inf)
+        np.maximum.at(worst, lab, r)
+        np.minimum.at(lo, lab, t)
+        np.maximum.at(hi, lab, t)
+        big = (count >= min_count) & (hi - lo >= min_len)
+        straight = big & (worst <= tol)
+        if straight.any():
+            idx = np.nonzero(straight)[0]
+            cx, cy = mx[idx] + 0.5 * (w - 1), my[idx] + 0.5 * (h - 1)
+            seg = np.column_stack([cx + lo[idx] * c[idx], cy + lo[idx] * s[idx],
+                                   cx + hi[idx] * c[idx], cy + hi[idx] * s[idx]])
+            renum = np.cumsum(straight) - 1 + n_done
+            sel = straight[lab]
+            done.append((seg, count[idx], pix[sel], layer[sel], renum[lab[sel]]))
+            n_done += len(idx)
+        split = big & ~straight
+        if rnd == _SPLIT_ROUNDS or not split.any():
+            break
+        # split at the centroid (pixels on it go to both halves: no side is preferred)
+        sp = split[lab]
+        first = np.nonzero(sp & (t <= 1e-9))[0]
+        second = np.nonzero(sp & (t >= -1e-9))[0]
+        idx = np.concatenate([first, second])
+        lab = np.concatenate([2 * lab[first], 2 * lab[second] + 1])
+        pix, layer = pix[idx], layer[idx]
+    if not done:
+        return np.zeros((0, 4))
+    seg, size, p, ly, piece = (np.concatenate(parts) for parts in zip(*done))
+    # a piece most of whose pixels lie in a larger piece of the other window set is a part
+    # of the line that piece holds whole
+    entry_size = size[piece]
+    largest = np.zeros((2, len(xs)))
+    np.maximum.at(largest, (ly, p), entry_size)
+    covered = np.bincount(piece, weights=largest[1 - ly, p] > entry_size, minlength=len(size))
+    seg = seg[covered <= 0.5 * size]
+    return np.unique(seg, axis=0) if len(seg) else np.zeros((0, 4))
+
+
+def _principal_axes(x: np.ndarray, y: np.ndarray, lab: np.ndarray):
+    """Per label: (count, mean x, mean y, cos, sin) of its pixels' principal axis, from sums
+    of (half-)integer coordinates (exact: the same whatever order the pixels come in)."""
+    m = int(lab.max()) + 1
+    count = np.bincount(lab, minlength=m).astype(np.float64)
+    n = np.maximum(count, 1.0)
+    sx, sy = np.bincount(lab, x, m), np.bincount(lab, y, m)
+    sxx, syy, sxy = np.bincount(lab, x * x, m), np.bincount(lab, y * y, m), np.bincount(lab, x * y, m)
+    mx, my = sx / n, sy / n
+    cxx, cyy, cxy = sxx - sx * mx, syy - sy * my, sxy - sx * my
+    ang = 0.5 * np.arctan2(2.0 * cxy, cxx - cyy)
+    return count, mx, my, np.cos(ang), np.sin(ang)
 
 
 def _dim_share(roi: np.ndarray, black: float, *, cfg: GeometryConfig) -> float:
