@@ -8,7 +8,8 @@ Runs ``lane eval LABELS --conditions --no-time-limit`` in-process (``lane.evalua
 evaluate_conditions``) once per variant with ``lane.geometry.horizon.line_segments`` (the edge
 image -> segments step of the VP vote) wrapped: the finder sees the edge image flipped
 left-right (``lr``), up-down (``ud``), transposed (``t``) or rotated 180 degrees (``r180``), and
-its segments are mapped back to the original coordinates. The edges are the same pixels:
+its segments are mapped back to the original coordinates (the gray image it is handed for
+gradient directions is transformed alike). The edges are the same pixels:
 only the order a finder visits them in changes (OpenCV's probabilistic Hough draws its
 visiting order from a fixed-seed RNG over the raster-ordered point list). ``identity``
 calls the finder on the same array and must reproduce the plain evaluation exactly.
@@ -74,6 +75,8 @@ def wrapped_finder(finder, variant: str):
     def run(edges, *args, **kwargs):
         if variant == "identity":
             return finder(edges, *args, **kwargs)
+        if kwargs.get("gray") is not None:   # the image the edges were found on (gradient directions)
+            kwargs["gray"] = transformed(kwargs["gray"], variant)
         return mapped_back(finder(transformed(edges, variant), *args, **kwargs), edges.shape, variant)
     return run
 
