@@ -42,10 +42,12 @@ def plausible_width(width_px, vp, image_size, bottom_y, *, cfg: GeometryConfig) 
 
 
 def _segments(gray: np.ndarray, *, cfg: GeometryConfig, bottom_y: float, edge_scale: float = 1.0,
-              black: float = 0.0, floor_scale: float = 1.0) -> np.ndarray:
+              black: float = 0.0, floor_scale: float = 1.0, memo: dict | None = None) -> np.ndarray:
     """Return road-like line segments (N, 4) float64 [x0, y0, x1, y1], work px; Canny's
     thresholds are ``edge_scale`` times the median's multiples above ``black``, their
-    minimums ``floor_scale`` times the fixed ones, scaled to the levels above ``black``."""
+    minimums ``floor_scale`` times the fixed ones, scaled to the levels above ``black``.
+    ``memo`` (a dict the caller keeps for one ``gray`` and ``bottom_y``) holds the segments
+    per Canny threshold pair: the retries often meet the same pair (the floors bind)."""
     h, w = gray.shape
     top = int(cfg.vp_search_top_frac * h)
     bottom = int(min(h, bottom_y))
@@ -61,17 +63,21 @@ def _segments(gray: np.ndarray, *, cfg: GeometryConfig, bottom_y: float, edge_sc
     med = float(np.median(roi)) - black
     med = min(med, cfg.vp_canny_headroom * (255.0 - black - med))
     floor = floor_scale * (1.0 - black / 255.0) * _dim_share(roi, black, cfg=cfg)
-    edges = cv2.Canny(roi, max(10.0 * floor, edge_scale * cfg.vp_canny_low * med),
-                      max(20.0 * floor, edge_scale * cfg.vp_canny_high * med))
+    thresholds = (max(10.0 * floor, edge_scale * cfg.vp_canny_low * med), max(20.0 * floor, edge_scale * cfg.vp_canny_high * med))
+    if memo is not None and thresholds in memo:
+        return memo[thresholds].copy()
+    edges = cv2.Canny(roi, *thresholds)
     min_len = max(4, int(cfg.vp_min_segment_frac * w))
     seg = line_segments(edges, min_len, max(2, int(cfg.vp_max_gap_frac * w)), cfg=cfg, gray=roi,
                         straight_px=cfg.vp_chain_tolerance_frac * w)
     if len(seg) == 0:
-        return np.zeros((0, 4))
+        seg = np.zeros((0, 4))
     seg[:, [1, 3]] += top
     ang = np.degrees(np.arctan2(np.abs(seg[:, 3] - seg[:, 1]), np.abs(seg[:, 2] - seg[:, 0])))
-    keep = (ang >= cfg.vp_min_angle_deg) & (ang <= cfg.vp_max_angle_deg)
-    return seg[keep]
+    seg = seg[(ang >= cfg.vp_min_angle_deg) & (ang <= cfg.vp_max_angle_deg)]
+    if memo is not None:
+        memo[thresholds] = seg.copy()
+    return seg
 
 
 def line_segments(edges: np.ndarray, min_len: int, max_gap: int, *, cfg: GeometryConfig,
@@ -600,13 +606,15 @@ def _vote_with_retries(gray: np.ndarray, bottom: float, blur_scale: float, line_
     sh, sw = gray.shape
     top = int(cfg.vp_search_top_frac * sh)
     black = haze_black_level(gray[top:max(top + 8, int(bottom))], cfg=cfg)
+    memo: dict = {}   # segments per Canny threshold pair, for this frame's region
     passes = [(1.0, blur_scale * cfg.vp_retry_edge_scale)]
     if line_scale is not None and line_scale < blur_scale:
         passes.append((line_scale * cfg.vp_retry_edge_scale,))   # the last: a far line's share (``bar_gradient_keep``)
 
     def vote(edge_scale: float, blk: float, floor_scale: float = 1.0, road_end: float | None = None,
              need: float = 1.0):
-        seg = _segments(gray, cfg=cfg, bottom_y=bottom, edge_scale=edge_scale, black=blk, floor_scale=floor_scale)
+        seg = _segments(gray, cfg=cfg, bottom_y=bottom, edge_scale=edge_scale, black=blk, floor_scale=floor_scale,
+                        memo=memo)
         vp, support = _vote_vanishing_point(seg, (sw, sh), cfg=cfg, bottom_y=road_end)
         if vp is None or support < need * cfg.vp_min_support_frac * support_unit_px((sw, sh), cfg=cfg) \
                 or vp[1] >= bottom - 0.1 * sh:
@@ -616,7 +624,8 @@ def _vote_with_retries(gray: np.ndarray, bottom: float, blur_scale: float, line_
     def confirmed(vp, edge_scale: float, blk: float, margin: float, road_end: float | None = None) -> bool:
         """Thresholds (floors too) ``margin`` times higher vote for the same VP."""
         check, _ = _vote_vanishing_point(_segments(gray, cfg=cfg, bottom_y=bottom, edge_scale=margin * edge_scale,
-                                                   black=blk, floor_scale=margin), (sw, sh), cfg=cfg, bottom_y=road_end)
+                                                   black=blk, floor_scale=margin, memo=memo), (sw, sh), cfg=cfg,
+                                         bottom_y=road_end)
         return check is not None and math.hypot(vp[0] - check[0], vp[1] - check[1]) <= 2 * cfg.vp_tolerance_frac * sw
 
     for scales in passes:
