@@ -16,6 +16,15 @@ calls the finder on the same array and must reproduce the plain evaluation exact
 
 Prints per condition row the ego accuracy per variant, their mean and spread (max - min),
 then the sums. ``--finder`` sets ``geometry.vp_segment_finder`` (over ``--config``).
+
+    .venv/bin/python tools/hough_draws.py --frames VIDEO_OR_IMAGE ... [--step N] [--finder NAME]
+
+instead measures the VP alone (``_estimate_auto``, no earlier frames) on every N-th frame of
+unlabelled videos (or on stills), per variant: how many frames give one, its median / 90th
+percentile distance from the video's median VP (a fixed camera: the spread is the error
+plus the road's own curves), the jitter between neighbouring samples, and how far it moves,
+or how often it appears / vanishes, under a JPEG 95 re-save and sensor noise sd 2 (changes
+no one sees). Distances in thousandths of the frame width.
 """
 
 from __future__ import annotations
@@ -104,9 +113,90 @@ def config_with_finder(config: str | None, finder: str | None) -> str | None:
     return fh.name
 
 
+def frame_sets(paths: list[str], step: int):
+    """(name, frames) per video (every ``step``-th frame) or one set of all the stills given."""
+    stills = []
+    for p in paths:
+        cap = cv2.VideoCapture(p)
+        frames, k = [], 0
+        while cap.isOpened():
+            ok, frame = cap.read()
+            if not ok:
+                break
+            if k % step == 0:
+                frames.append(frame)
+            k += 1
+        cap.release()
+        if len(frames) > 1:
+            yield Path(p).name, frames
+        elif frames or cv2.imread(p) is not None:
+            stills.append(frames[0] if frames else cv2.imread(p))
+    if stills:
+        yield "stills", stills
+
+
+def vp_frames(sets, cfg, variant: str) -> dict:
+    """Summary of the VP (work-independent: thousandths of the width) per frame under ``variant``."""
+    from lane.geometry.horizon import _estimate_auto
+
+    changes = [parse_condition("jpeg:quality=95"), parse_condition("noise:sigma=2")]
+    original = horizon.line_segments
+    horizon.line_segments = wrapped_finder(original, variant)
+    found = total = flips = pairs = 0
+    dev, jitter, moved = [], [], []
+    try:
+        for name, frames in sets:
+            vps = []
+            for i, frame in enumerate(frames):
+                row = []
+                for im in [frame] + [c.apply(frame, seed=0, key=f"{name}/{i}") for c in changes]:
+                    r = _estimate_auto(im, cfg=cfg)
+                    row.append(None if r is None or r[0] is None else np.asarray(r[0]) * 1000.0 / frame.shape[1])
+                vps.append(row)
+            seen = [r[0] for r in vps if r[0] is not None]
+            found, total = found + len(seen), total + len(vps)
+            if seen:
+                med = np.median(seen, axis=0)
+                dev += [float(np.hypot(*(v - med))) for v in seen]
+            jitter += [float(np.hypot(*(a[0] - b[0]))) for a, b in zip(vps, vps[1:])
+                       if a[0] is not None and b[0] is not None]
+            for r in vps:
+                for alt in r[1:]:
+                    pairs += 1
+                    if (r[0] is None) != (alt is None):
+                        flips += 1
+                    elif alt is not None:
+                        moved.append(float(np.hypot(*(r[0] - alt))))
+    finally:
+        horizon.line_segments = original
+
+    def pct(a, q):
+        return float(np.percentile(a, q)) if a else float("nan")
+    return {"found": f"{found}/{total}", "dev": (pct(dev, 50), pct(dev, 90)), "jitter": (pct(jitter, 50), pct(jitter, 90)),
+            "moved": (pct(moved, 50), pct(moved, 90)), "appear/vanish": f"{flips}/{pairs}"}
+
+
+def main_frames(args) -> int:
+    import dataclasses
+
+    from lane.config import LaneConfig
+
+    config = LaneConfig.from_file(args.config) if args.config else LaneConfig()
+    cfg = config.geometry if args.finder is None else dataclasses.replace(config.geometry, vp_segment_finder=args.finder)
+    sets = list(frame_sets(args.frames, args.step))
+    print(f"{'variant':9s} {'found':>9s} {'dev med/p90':>13s} {'jitter med/p90':>15s} {'moved med/p90':>14s} {'appear/vanish':>14s}")
+    for v in [v for v in args.variants.split(",") if v]:
+        s = vp_frames(sets, cfg, v)
+        print(f"{v:9s} {s['found']:>9s} {s['dev'][0]:6.1f} {s['dev'][1]:6.1f} {s['jitter'][0]:7.1f} {s['jitter'][1]:7.1f} "
+              f"{s['moved'][0]:6.1f} {s['moved'][1]:7.1f} {s['appear/vanish']:>14s}", flush=True)
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("labels")
+    ap.add_argument("labels", nargs="?")
+    ap.add_argument("--frames", nargs="+", metavar="VIDEO", help="measure the VP alone on these videos / stills")
+    ap.add_argument("--step", type=int, default=4, help="--frames: every N-th video frame (default 4)")
     ap.add_argument("--root")
     ap.add_argument("--config")
     ap.add_argument("--finder", help="geometry.vp_segment_finder for this run")
@@ -114,6 +204,10 @@ def main(argv=None) -> int:
     ap.add_argument("--conditions", nargs="*", metavar="SPEC", help="default: the documented suite")
     ap.add_argument("--json", metavar="OUT", help="also write the per-variant rows as JSON")
     args = ap.parse_args(argv)
+    if args.frames:
+        return main_frames(args)
+    if not args.labels:
+        ap.error("LABELS or --frames is needed")
     root = Path(args.root) if args.root else default_root(args.labels)
     truth = read_ground_truth(args.labels, root)
     conds = [parse_condition(s) for s in args.conditions] if args.conditions else list(DEFAULT_SUITE)
