@@ -78,6 +78,64 @@ def test_a_few_changed_edge_pixels_change_the_chain_segments_only_near_them(text
     assert np.array_equal(far(plain), far(after))
 
 
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_joined_chain_segments_are_the_same_on_the_flipped_or_transposed_image(textured_road, variant):
+    # the joining step is a function of the pieces (a symmetric relation, its components, exact
+    # sums): no order in which pieces meet, so the flips map the joined set onto itself too
+    edges, roi = work_edges(textured_road)
+    plain = chain_segments(edges, roi, 16, 1.6, max_gap=19.0, join_min_len=4.0)
+    assert len(plain) >= 4
+    seen = hough_draws.mapped_back(chain_segments(hough_draws.transformed(edges, variant),
+                                                  hough_draws.transformed(roi, variant), 16, 1.6,
+                                                  max_gap=19.0, join_min_len=4.0),
+                                   edges.shape, variant)
+    a, b = canonical(plain), canonical(seen)
+    assert a.shape == b.shape
+    assert np.allclose(a, b, rtol=0, atol=1e-9)
+
+
+def broken_line(gap_px: int, piece_px: int = 10) -> tuple[np.ndarray, np.ndarray]:
+    """(edges, gray) of one dark-to-bright straight edge drawn in pieces ``piece_px`` long with
+    ``gap_px`` gaps (a dashed or noisy line's edge): every piece is shorter than 16 px."""
+    h, w = 120, 200
+    yy, xx = np.mgrid[0:h, 0:w]
+    p, q = np.array([30.0, 100.0]), np.array([150.0, 20.0])
+    normal = np.array([-(q - p)[1], (q - p)[0]]) / np.hypot(*(q - p))
+    gray = np.where((xx - p[0]) * normal[0] + (yy - p[1]) * normal[1] > 0, 160, 60).astype(np.uint8)
+    full = cv2.Canny(cv2.GaussianBlur(gray, (5, 5), 0), 50, 100)
+    along = ((xx - p[0]) * (q - p)[0] + (yy - p[1]) * (q - p)[1]) / np.hypot(*(q - p))
+    keep = (along >= 0) & (along <= np.hypot(*(q - p))) & (np.mod(along, piece_px + gap_px) < piece_px)
+    return np.where(keep, full, 0).astype(np.uint8), cv2.GaussianBlur(gray, (5, 5), 0)
+
+
+def test_chain_pieces_on_one_line_are_joined_across_gaps_up_to_the_gap():
+    edges, gray = broken_line(gap_px=4)
+    assert len(chain_segments(edges, gray, 16, 1.6)) == 0            # no piece is long enough alone
+    joined = chain_segments(edges, gray, 16, 1.6, max_gap=6.0, join_min_len=4.0)
+    length = np.hypot(joined[:, 2] - joined[:, 0], joined[:, 3] - joined[:, 1])
+    assert len(joined) == 1 and length[0] >= 0.9 * np.hypot(120, 80)
+    wide, gray = broken_line(gap_px=9)                                # gaps beyond the gap: apart
+    assert len(chain_segments(wide, gray, 16, 1.6, max_gap=6.0, join_min_len=4.0)) == 0
+
+
+def test_parallel_chain_pieces_further_apart_than_the_tolerance_are_not_joined():
+    edges, gray = broken_line(gap_px=4)
+    shifted = np.zeros_like(edges)
+    shifted[4:, :] = edges[:-4, :]                                    # every other piece 4 px lower
+    ys, xs = np.nonzero(edges)
+    along = (xs - 30.0) * 120 / np.hypot(120, 80) - (ys - 100.0) * 80 / np.hypot(120, 80)
+    odd = (np.floor(along / 14).astype(int) % 2) == 1
+    mixed = edges.copy()
+    mixed[ys[odd], xs[odd]] = 0
+    sy, sx = np.nonzero(shifted)
+    salong = (sx - 30.0) * 120 / np.hypot(120, 80) - (sy - 4 - 100.0) * 80 / np.hypot(120, 80)
+    sodd = (np.floor(salong / 14).astype(int) % 2) == 1
+    mixed[sy[sodd], sx[sodd]] = 255
+    gray2 = np.maximum(gray, np.roll(gray, 4, axis=0))
+    seg = chain_segments(mixed, gray2, 16, 1.6, max_gap=6.0, join_min_len=4.0)
+    assert len(seg) == 0                                              # a staircase is no line
+
+
 def test_the_line_a_finder_sees_flipped_maps_back_to_where_it_is():
     edges = np.zeros((120, 200), np.uint8)
     cv2.line(edges, (30, 100), (150, 20), 255, 1)

@@ -89,7 +89,10 @@ def line_segments(edges: np.ndarray, min_len: int, max_gap: int, *, cfg: Geometr
     on the gradient directions of ``gray``, the image the edges were found on; pieces straight
     within ``straight_px``)."""
     if cfg.vp_segment_finder == "chains" and gray is not None:
-        return chain_segments(edges, gray, min_len, straight_px)
+        join = cfg.vp_chain_join
+        gap = cfg.vp_chain_join_gap_frac * edges.shape[1] if join else 0.0
+        return chain_segments(edges, gray, min_len, straight_px, max_gap=gap,
+                              join_min_len=cfg.vp_chain_join_min_frac * edges.shape[1])
     found = cv2.HoughLinesP(edges, 1, np.pi / 180, threshold=max(8, min_len // 2), minLineLength=min_len,
                             maxLineGap=max_gap)
     if found is None:  # OpenCV hands back None, not an empty array
@@ -105,7 +108,8 @@ _DIR_OFFSET_DEG = 11.25
 _SPLIT_ROUNDS = 4
 
 
-def chain_segments(edges: np.ndarray, gray: np.ndarray, min_len: int, straight_px: float) -> np.ndarray:
+def chain_segments(edges: np.ndarray, gray: np.ndarray, min_len: int, straight_px: float,
+                   max_gap: float = 0.0, join_min_len: float | None = None) -> np.ndarray:
     """The straight segments (N, 4) float64 of a binary edge image, a function of the set of
     edge pixels and their gradient directions (Sobel on ``gray``) alone: the same segments,
     mapped back, on the image flipped or transposed; no visiting order, no random draw.
@@ -117,7 +121,11 @@ def chain_segments(edges: np.ndarray, gray: np.ndarray, min_len: int, straight_p
     ``max(8, min_len // 2)`` pixels are segments, from the pixels' extreme projections. Each
     pixel is in two overlapping windows, so a line is found whole in one of them: a piece
     most of whose pixels lie in a larger piece of the other window set is left out, and
-    identical pieces are counted once."""
+    identical pieces are counted once.
+
+    With ``max_gap`` > 0 the straight pieces (down to ``join_min_len`` px and 3 pixels) that lie
+    on one line are joined first (``_joined_pieces``: a broken or noisy edge is one segment, as
+    the probabilistic Hough joins it over gaps), and the lengths are asked of the joined ones."""
     h, w = edges.shape
     ys, xs = np.nonzero(edges)
     if len(xs) < 2:
@@ -141,7 +149,10 @@ def chain_segments(edges: np.ndarray, gray: np.ndarray, min_len: int, straight_p
         layer.append(np.full(len(xs), parity))
     pix, lab, layer = np.concatenate(pix), np.concatenate(lab), np.concatenate(layer)
     min_count = max(8, min_len // 2)
-    big = np.bincount(lab) >= min_count               # pieces too small for a segment are done
+    joining = max_gap > 0
+    keep_len = min_len if not joining else max(2.0, min(min_len, join_min_len if join_min_len is not None else min_len))
+    keep_count = min_count if not joining else 3
+    big = np.bincount(lab) >= keep_count               # pieces too small for a segment are done
     pix, lab, layer = pix[big[lab]], lab[big[lab]], layer[big[lab]]
     tol = max(1.0, straight_px)
     done = []                                         # (segments, sizes, entry pixels, layers, entry piece)
@@ -160,7 +171,7 @@ def chain_segments(edges: np.ndarray, gray: np.ndarray, min_len: int, straight_p
         np.maximum.at(worst, lab, r)
         np.minimum.at(lo, lab, t)
         np.maximum.at(hi, lab, t)
-        big = (count >= min_count) & (hi - lo >= min_len)
+        big = (count >= keep_count) & (hi - lo >= keep_len)
         straight = big & (worst <= tol)
         if straight.any():
             idx = np.nonzero(straight)[0]
@@ -190,8 +201,87 @@ def chain_segments(edges: np.ndarray, gray: np.ndarray, min_len: int, straight_p
     largest = np.zeros((2, len(xs)))
     np.maximum.at(largest, (ly, p), entry_size)
     covered = np.bincount(piece, weights=largest[1 - ly, p] > entry_size, minlength=len(size))
-    seg = seg[covered <= 0.5 * size]
+    kept = covered <= 0.5 * size
+    if joining:
+        seg = _joined_pieces(seg, kept, p, piece, xs, ys, (w, h), max_gap, tol, min_len, min_count)
+    else:
+        seg = seg[kept]
     return np.unique(seg, axis=0) if len(seg) else np.zeros((0, 4))
+
+
+def _joined_pieces(seg: np.ndarray, kept: np.ndarray, p: np.ndarray, piece: np.ndarray, xs: np.ndarray,
+                   ys: np.ndarray, size: tuple[int, int], max_gap: float, tol: float, min_len: float,
+                   min_count: int) -> np.ndarray:
+    """The kept pieces ``seg`` (their pixels: ``xs[p], ys[p]`` of ``piece``) joined where they lie on
+    one line: two pieces are joinable when each one's ends lie within ``tol`` of the other's axis
+    and the gap between them along it is at most ``max_gap``; the connected components of that
+    (symmetric) relation are refitted from their pixels' exact sums (no order matters) and taken
+    when straight within ``tol``, else their pieces stay apart. Segments of at least ``min_len``
+    px and ``min_count`` pixels are returned."""
+    w, h = size
+    idx = np.nonzero(kept)[0]
+    out = []
+    if len(idx) == 0:
+        return np.zeros((0, 4))
+    s = seg[idx]
+    n = len(s)
+    # centred coordinates (a flip negates them exactly)
+    ox, oy = 0.5 * (w - 1), 0.5 * (h - 1)
+    a = s[:, 0:2] - (ox, oy)
+    b = s[:, 2:4] - (ox, oy)
+    d = b - a
+    ln = np.hypot(d[:, 0], d[:, 1])
+    u = d / np.maximum(ln, 1e-12)[:, None]
+    # ends of j in i's frame: along (t) and across (r) i's axis from i's first end
+    def frame(pt):
+        rel = pt[None, :, :] - a[:, None, :]
+        t = rel[..., 0] * u[:, None, 0] + rel[..., 1] * u[:, None, 1]
+        r = np.abs(rel[..., 1] * u[:, None, 0] - rel[..., 0] * u[:, None, 1])
+        return t, r
+    ta, ra = frame(a)
+    tb, rb = frame(b)
+    across = np.maximum(ra, rb)
+    lo_t, hi_t = np.minimum(ta, tb), np.maximum(ta, tb)
+    gap = np.maximum(lo_t - ln[:, None], -hi_t)          # > 0: j lies beyond i's ends by this much
+    ok = (across <= tol) & (gap <= max_gap)
+    ok = ok & ok.T                                        # symmetric: both ways
+    np.fill_diagonal(ok, True)
+    comp = np.arange(n)
+    while True:                                           # connected components: the least index reached
+        nxt = np.where(ok, comp[None, :], n).min(axis=1)
+        if np.array_equal(nxt, comp):
+            break
+        comp = nxt
+    comp = np.unique(comp, return_inverse=True)[1]
+    # the components' pixels (each pixel once)
+    where = np.full(len(seg), -1)
+    where[idx] = comp
+    sel = where[piece] >= 0
+    pairs = np.unique(np.column_stack([where[piece[sel]], p[sel]]), axis=0)
+    lab, px = pairs[:, 0], pairs[:, 1]
+    x, y = xs[px] - ox, ys[px] - oy
+    count, mx, my, c, sn = _principal_axes(x, y, lab)
+    t = (x - mx[lab]) * c[lab] + (y - my[lab]) * sn[lab]
+    r = np.abs((y - my[lab]) * c[lab] - (x - mx[lab]) * sn[lab])
+    m = len(count)
+    worst, lo, hi = np.zeros(m), np.full(m, np.inf), np.full(m, -np.inf)
+    np.maximum.at(worst, lab, r)
+    np.minimum.at(lo, lab, t)
+    np.maximum.at(hi, lab, t)
+    members = np.bincount(comp, minlength=m)
+    straight = (worst <= tol) | (members == 1)
+    good = straight & (count >= min_count) & (hi - lo >= min_len)
+    gi = np.nonzero(good)[0]
+    cx, cy = mx[gi] + ox, my[gi] + oy
+    out.append(np.column_stack([cx + lo[gi] * c[gi], cy + lo[gi] * sn[gi], cx + hi[gi] * c[gi], cy + hi[gi] * sn[gi]]))
+    # a bent component: its pieces stay apart, with the lengths asked of each
+    apart = ~straight[comp]
+    if apart.any():
+        one = s[apart]
+        pc = np.bincount(piece, minlength=len(seg))[idx][apart]
+        one = one[(np.hypot(one[:, 2] - one[:, 0], one[:, 3] - one[:, 1]) >= min_len) & (pc >= min_count)]
+        out.append(one)
+    return np.concatenate(out)
 
 
 def _principal_axes(x: np.ndarray, y: np.ndarray, lab: np.ndarray):
