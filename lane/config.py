@@ -199,9 +199,9 @@ class GeometryConfig:
     vp_max_gap_frac: float = 0.008       # Hough joins collinear edge pieces this close (width frac)
     vp_segment_finder: str = "hough_p"   # VP segments: "hough_p" (OpenCV's probabilistic Hough: visits the edges in a seeded random order, so a few changed pixels redraw the set) or "chains" (straight pieces of same-direction edge chains: a function of the edge set)
     vp_chain_tolerance_frac: float = 0.0025  # "chains": a piece is straight while no pixel lies further than this (width frac) off its axis
-    vp_chain_join: bool = True           # "chains": pieces on one line with gaps up to vp_chain_join_gap_frac are joined before the length need (a noisy or broken edge is one segment, as HoughLinesP joins it)
-    vp_chain_join_gap_frac: float = 0.03  # "chains" joining: the largest gap (width frac) along the line between two pieces joined (a dashed line's short gaps, a noisy edge's breaks; HoughLinesP's is vp_max_gap_frac): suite 18.993 at 0.008, 19.048 at 0.03, 18.994 at 0.06
-    vp_chain_join_min_frac: float = 0.006  # "chains" joining: straight pieces this long (width frac) take part; the length need is asked of the joined segment
+    vp_chain_join_gap_frac: float = 0.03  # "chains" joining: the largest gap (width frac) along the line between two joined pieces (a dashed line's short gaps, a noisy edge's breaks; HoughLinesP's vp_max_gap_frac is 0.008)
+    vp_chain_join_gap_frac: float = 0.03  # "chains" joining: the largest gap (width frac) along the line between two joined pieces (a dashed line's short gaps, a noisy edge's breaks; HoughLinesP's vp_max_gap_frac is 0.008)
+    vp_chain_join_min_frac: float = 0.012  # "chains" joining: straight pieces this long (width frac, 7.7 px at 640; shorter ones are noise's) take part, the length need is asked of the joined segment
     vp_black_quantile: float = 0.005     # no VP on a hazed frame: Canny thresholds counted from the road region's black level (this quantile)...
     vp_haze_black_ratio: tuple = (0.25, 0.35)  # ...once haze lifts it to this share of the bright end (clear <= 0.21), ramped
     vp_haze_margin: float = 1.25         # ...and that VP kept only if thresholds this much higher find it too (no knife edge)
