@@ -199,7 +199,7 @@ class GeometryConfig:
     vp_max_gap_frac: float = 0.008       # Hough joins collinear edge pieces this close (width frac)
     vp_segment_finder: str = "hough_p"   # VP segments: "hough_p" (OpenCV's probabilistic Hough: visits the edges in a seeded random order, so a few changed pixels redraw the set) or "chains" (straight pieces of same-direction edge chains: a function of the edge set)
     vp_chain_tolerance_frac: float = 0.0025  # "chains": a piece is straight while no pixel lies further than this (width frac) off its axis
-    vp_chain_join_gap_frac: float = 0.03  # "chains" joining: the largest gap (width frac) along the line between two joined pieces (a dashed line's short gaps, a noisy edge's breaks; HoughLinesP's vp_max_gap_frac is 0.008)
+    vp_chain_join: bool = True           # "chains": straight pieces on one line with gaps up to vp_chain_join_gap_frac are joined before the length need (a noisy or broken edge is one segment, as HoughLinesP joins it)
     vp_chain_join_gap_frac: float = 0.03  # "chains" joining: the largest gap (width frac) along the line between two joined pieces (a dashed line's short gaps, a noisy edge's breaks; HoughLinesP's vp_max_gap_frac is 0.008)
     vp_chain_join_min_frac: float = 0.012  # "chains" joining: straight pieces this long (width frac, 7.7 px at 640; shorter ones are noise's) take part, the length need is asked of the joined segment
     vp_black_quantile: float = 0.005     # no VP on a hazed frame: Canny thresholds counted from the road region's black level (this quantile)...
