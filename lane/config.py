@@ -197,6 +197,11 @@ class GeometryConfig:
     vp_canny_high: float = 1.2           # ...dark and bright footage give similar edge density
     vp_canny_headroom: float = 3.0       # ...that grey capped at this many times the levels left above it (binds from 191: over-exposed roads, whose edges clip at 255; TuSimple clean medians ~125-130, +1 stop ~170-176)
     vp_max_gap_frac: float = 0.008       # Hough joins collinear edge pieces this close (width frac)
+    vp_segment_finder: str = "hough_p"   # VP segments: "hough_p" (OpenCV's probabilistic Hough: visits the edges in a seeded random order, so a few changed pixels redraw the set) or "chains" (straight pieces of same-direction edge chains: a function of the edge set)
+    vp_chain_tolerance_frac: float = 0.0025  # "chains": a piece is straight while no pixel lies further than this (width frac) off its axis
+    vp_chain_join: bool = True           # "chains": straight pieces on one line with gaps up to vp_chain_join_gap_frac are joined before the length need (a noisy or broken edge is one segment, as HoughLinesP joins it)
+    vp_chain_join_gap_frac: float = 0.03  # "chains" joining: the largest gap (width frac) along the line between two joined pieces (a dashed line's short gaps, a noisy edge's breaks; HoughLinesP's vp_max_gap_frac is 0.008)
+    vp_chain_join_min_frac: float = 0.012  # "chains" joining: straight pieces this long (width frac, 7.7 px at 640; shorter ones are noise's) take part, the length need is asked of the joined segment
     vp_black_quantile: float = 0.005     # no VP on a hazed frame: Canny thresholds counted from the road region's black level (this quantile)...
     vp_haze_black_ratio: tuple = (0.25, 0.35)  # ...once haze lifts it to this share of the bright end (clear <= 0.21), ramped
     vp_haze_margin: float = 1.25         # ...and that VP kept only if thresholds this much higher find it too (no knife edge)
@@ -205,6 +210,8 @@ class GeometryConfig:
     vp_dim_bright_level: float = 128.0   # ...below this level the frame is under-exposed: Canny's floors scale down with it
     vp_retry_edge_scale: float = 0.66    # no VP found: retry once with Canny thresholds scaled by this
     vp_far_line_frac: float = 0.004      # a far lane line's width / frame width (15 cm ~30 m ahead): on a blurred frame thinner than the blur, its edges fall as 1 / sigma^2, so a last VP retry scales Canny by what such a line keeps
+    vp_follows_smear: bool = True        # a frame that gives no VP and is smeared (geometry.smear) is voted again with Canny following the blur the smear leaves on ~45 degree lines' edges (geometry.smear.lane_edge_blur_px): shaken up and down, a frame's strongest edges (poles, smeared lights) stay sharp while the lines' edges blur
+    vp_smear_sharp_frac: float = 0.0025  # ...a smear beyond the one sharp footage reads (sigma / width, quadrature; shared frames clean 0.0011-0.0018, defocus 0.003 up to 0.0031, a smear of 0.012 of the width 0.0037-0.0050)
     vp_sharp_blur_frac: float = 0.0027   # edge blur (sigma / width) of sharp footage: blurrier frames get lower Canny thresholds
     vp_min_angle_deg: float = 15.0       # flatter segments (horizon, car edges) are not road lines
     vp_max_angle_deg: float = 80.0       # near-vertical ones are poles and trees
