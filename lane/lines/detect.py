@@ -150,22 +150,46 @@ def _without_lines(mask: np.ndarray, lines, *, half_width_px: float) -> np.ndarr
     return out
 
 
-def _plausible_pair(left: LineMeasurement, right: LineMeasurement, geometry: RoadGeometry, config: LaneConfig) -> bool:
-    """Whether two lines can bound one lane: their distance at the nearest row (metres)
-    and their directions there (lane lines are parallel; a car's edge is not)."""
+def _pair_shape(left: LineMeasurement, right: LineMeasurement, geometry: RoadGeometry) -> tuple[float, float]:
+    """(width m, spread rad) of two lines at the view's nearest row: their distance and the
+    difference of their directions (lane lines are parallel; a car's edge is not)."""
     y = np.array([geometry.bev_size[1] - 1.0])
     width_m = float(eval_poly(right.bev_fit, y)[0] - eval_poly(left.bev_fit, y)[0]) * geometry.m_per_px
-    spread = (2 * right.bev_fit[0] - 2 * left.bev_fit[0]) * y[0] + right.bev_fit[1] - left.bev_fit[1]
+    spread = float((2 * right.bev_fit[0] - 2 * left.bev_fit[0]) * y[0] + right.bev_fit[1] - left.bev_fit[1])
+    return width_m, spread
+
+
+def _plausible_pair(left: LineMeasurement, right: LineMeasurement, geometry: RoadGeometry, config: LaneConfig) -> bool:
+    """Whether two lines can bound one lane: their distance at the nearest row (metres)
+    and their directions there."""
+    width_m, spread = _pair_shape(left, right, geometry)
     return (config.tracking.width_min_m <= width_m <= config.tracking.width_max_m
             and abs(spread) <= config.tracking.parallel_max_rad)
 
 
+def _lane_unlikeness(left: LineMeasurement, right: LineMeasurement, geometry: RoadGeometry, config: LaneConfig) -> float:
+    """How unlike a typical lane two lines are, in squared sigmas of the lane priors
+    (``nominal_width_m`` give or take ``width_prior_sd_m``, parallel give or take
+    ``spread_prior_rad``): the tracker's ``lane_cost`` of the pair as measured."""
+    tcfg = config.tracking
+    width_m, spread = _pair_shape(left, right, geometry)
+    return ((width_m - tcfg.nominal_width_m) / tcfg.width_prior_sd_m) ** 2 + (spread / tcfg.spread_prior_rad) ** 2
+
+
 def _choose_pair(lefts, rights, geometry: RoadGeometry, config: LaneConfig):
-    """Pick (left, right) from (paint, sparse) candidates per side: the first plausible
-    lane with paint preferred; else paint where found, sparse cues where not."""
-    for left, right in ((lefts[0], rights[1]), (lefts[1], rights[0]), (lefts[1], rights[1])):
-        if left is not None and right is not None and _plausible_pair(left, right, geometry, config):
-            return left, right
+    """Pick (left, right) from (paint, sparse) candidates per side: of the plausible lanes
+    that take the sparse cues on a side, the most lane-like (``_lane_unlikeness``); else
+    paint where found, sparse cues where not.
+
+    A side's paint candidate may be clutter the paint test let through (the bright edge of a
+    car beside the lane, a smeared streak) and still make a plausible, if wide, lane with the
+    other side's sparse line: taking paint first, such a pair won over the two sparse lines
+    that bound the lane (TuSimple 14900 at low-res 0.25 with the weak joints: paint 23 px +
+    sparse 126 px, a 5 m "lane", over sparse 61 + 126 px)."""
+    plausible = [(left, right) for left, right in ((lefts[0], rights[1]), (lefts[1], rights[0]), (lefts[1], rights[1]))
+                 if left is not None and right is not None and _plausible_pair(left, right, geometry, config)]
+    if plausible:   # min keeps the first of equals: paint first, as before
+        return min(plausible, key=lambda pair: _lane_unlikeness(pair[0], pair[1], geometry, config))
     if lefts[0] is not None and rights[0] is not None:
         return lefts[0], rights[0]          # paint on both sides: the tracker judges the pair
     return (lefts[0] if lefts[0] is not None else lefts[1]), (rights[0] if rights[0] is not None else rights[1])
