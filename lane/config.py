@@ -167,6 +167,9 @@ class ThresholdConfig:
     cue_sharp_blur_frac: float = 0.0029  # edge blur (sigma / width) of sharp footage: blurrier frames' dots/joints need less
     joint_max_width_m: float = 0.08      # joints are cuts a few cm wide: wider dark bands (tyre tracks) are not
     joint_min_length_m: float = 0.5      # joints are long straight cuts: shorter dark specks are texture
+    joint_weak_share: float = 0.5        # blurred across the lines: joints with this share of every joint margin (1: off)...
+    joint_weak_run_m: float = 1.0        # ...count where they run this far along the road (texture specks do not line up)...
+    joint_weak_ramp: tuple = (1.0, 1.5)  # ...the share ramped in between these multiples of the sharp across blur (no frame on an edge)
     dark_floor_l: float = 40.0           # markings are never this dark: shadows and night noise out...
     dark_floor_rel: float = 0.4          # ...nor darker than this share of the road's median (dark frames)
     min_length_m: float = 0.15           # paint runs along the road: shorter vertical specks are noise (0: off)

@@ -14,7 +14,7 @@ from ..config import ThresholdConfig
 from ..geometry.horizon import frame_blur_px
 from ..geometry.road import RoadGeometry, apply_homography, warp_to_bev
 from ..io.frames import as_frame, coarse_gray
-from .threshold import as_mask, haze_black, noise_sigma, percentile_u8, thin_cues
+from .threshold import _ramp, as_mask, haze_black, noise_sigma, percentile_u8, thin_cues
 
 
 @functools.lru_cache(maxsize=16)
@@ -60,6 +60,27 @@ def _without_paint(bev_dots: np.ndarray, *, cfg: ThresholdConfig, m_per_px: floa
     if paint_px > 1 and bev_dots.shape[0] > paint_px:
         return cv2.subtract(bev_dots, cv2.morphologyEx(bev_dots, cv2.MORPH_OPEN, np.ones((paint_px, 1), np.uint8)))
     return bev_dots
+
+
+def _runs(bev_mask: np.ndarray, length_px: int) -> np.ndarray:
+    """The parts of a bird's-eye mask that run ``length_px`` rows along the road in one column."""
+    if length_px > 1 and bev_mask.shape[0] > length_px:
+        return cv2.morphologyEx(bev_mask, cv2.MORPH_OPEN, np.ones((length_px, 1), np.uint8))
+    return bev_mask
+
+
+def weak_joint_share(across_px: float, sharp_px: float, *, cfg: ThresholdConfig) -> float:
+    """The share of every joint margin the weak joint test asks on a frame blurred across its
+    lines by ``across_px`` (``horizon.line_blur_px``'s across part) against sharp footage's
+    ``sharp_px``: 1 (no weak test) up to ``cfg.joint_weak_ramp[0]`` times the reference,
+    ``cfg.joint_weak_share`` from ``cfg.joint_weak_ramp[1]`` times it, linear between.
+
+    A slab joint is a cut 1-3 cm wide: blur across it flattens it below the joint test's
+    margins long before it flattens paint (TuSimple 8260: 7-17 levels sharp; a smear of 0.012
+    of the width leaves ~10 spread over 15 px). Only the blur across the lines counts: shake up
+    and down leaves the joints as they are and draws the road's texture into runs along them."""
+    lo, hi = cfg.joint_weak_ramp
+    return 1.0 - (1.0 - cfg.joint_weak_share) * _ramp(across_px / max(sharp_px, 1e-6), lo, hi)
 
 
 def _in_rows(bev_dots: np.ndarray, *, cfg: ThresholdConfig, m_per_px: float) -> np.ndarray:
@@ -140,7 +161,9 @@ def sparse_cues_bev(
     ``cfg.dot_max_length_m`` are paint, not dots, and are left out. On a frame blurrier than
     sharp footage, dots that keep only ``cfg.dot_weak_share`` of the contrast needed are
     added where they line up along the road (``_in_rows``): blur flattens the far dots most,
-    and a row of them survives where single ones cannot be told from texture. The mask is returned
+    and a row of them survives where single ones cannot be told from texture. Likewise on a frame
+    blurred across its lines, joints that keep ``weak_joint_share`` of every joint margin are
+    added where they run ``cfg.joint_weak_run_m`` along the road (not on a night view). The mask is returned
     empty when it lights more than ``cfg.sparse_max_fill`` of the view: such cues are
     trusted only where they are sparse (road texture, noise and gravel light up everywhere).
 
@@ -171,13 +194,22 @@ def sparse_cues_bev(
     # them (``blur``: across the lines too, where a smear along the rows leaves other edges sharp:
     # ``horizon.line_blur_px``, its edge part measured once)
     spread = frame_blur_px(gray)
-    blur = max(spread, frame_blur_px(gray, across=True))
+    across = frame_blur_px(gray, across=True)
+    blur = max(spread, across)
     sharp = cfg.cue_sharp_blur_frac * w
     noise = noise_sigma(gray)                                            # sensor noise: strips averaged along rows
     # blurred: a second, weaker dot test whose dots count only in rows of dots (below)
     weak_cfg = dataclasses.replace(cfg, ridge_rel_contrast=cfg.ridge_rel_contrast * cfg.dot_weak_share) \
         if blur > sharp and cfg.dot_weak_share < 1.0 else None
     weak = np.zeros_like(dots) if weak_cfg is not None else None
+    # blurred across the lines: a second, weaker joint test whose joints count only in long runs
+    # (below); never below a night view's relative margin (night_config relieved that one already)
+    share = weak_joint_share(across, sharp, cfg=cfg)
+    joint_cfg = dataclasses.replace(cfg, ridge_rel_contrast=cfg.ridge_rel_contrast * share,
+                                    joint_min_contrast=cfg.joint_min_contrast * share,
+                                    joint_noise_share=cfg.joint_noise_share * share) \
+        if share < 1.0 and cfg.ridge_rel_contrast * cfg.joint_weak_share >= cfg.night_rel_contrast - 1e-9 else None
+    weak_joints = np.zeros_like(dots) if joint_cfg is not None else None
     for y0, y1, x0, x1, foot in bands:
         strip = gray[y0 - top:y1 - top, x0:x1]
         kw = {"px_per_m": foot / s, "bright_ref": bright_ref, "black_ref": black_ref, "blur_px": blur, "sharp_px": sharp, "spread_blur_px": spread,
@@ -187,6 +219,8 @@ def sparse_cues_bev(
             # only where the dots are small against the blur: larger ones keep their contrast
             small = cfg.dot_size_m * foot / s < _WEAK_DOT_BLURS * blur
             found.append(thin_cues(strip, cfg=weak_cfg, **kw)[0] if small else np.zeros_like(found[0]))
+        if weak_joints is not None:
+            found.append(thin_cues(strip, cfg=joint_cfg, **kw)[1])
         k = math.ceil(foot)
         if k > 1:   # one bird's-eye px wide: a nearest-neighbour warp cannot miss it
             kernel = np.ones((1, k), np.uint8)
@@ -195,10 +229,13 @@ def sparse_cues_bev(
         joints[y0:y1, x0:x1] = found[1]
         if weak is not None:
             weak[y0:y1, x0:x1] = found[2]
-    bev_joints = warp_to_bev(joints, geometry, interpolation=cv2.INTER_NEAREST)
-    run_px = round(cfg.joint_min_length_m / max(s, 1e-6))
-    if run_px > 1 and bev_joints.shape[0] > run_px:
-        bev_joints = cv2.morphologyEx(bev_joints, cv2.MORPH_OPEN, np.ones((run_px, 1), np.uint8))
+        if weak_joints is not None:
+            weak_joints[y0:y1, x0:x1] = found[-1]
+    bev_joints = _runs(warp_to_bev(joints, geometry, interpolation=cv2.INTER_NEAREST),
+                       round(cfg.joint_min_length_m / max(s, 1e-6)))
+    if weak_joints is not None:
+        bev_joints = cv2.bitwise_or(bev_joints, _runs(warp_to_bev(weak_joints, geometry, interpolation=cv2.INTER_NEAREST),
+                                                      round(cfg.joint_weak_run_m / max(s, 1e-6))))
     bev_dots = _without_paint(warp_to_bev(dots, geometry, interpolation=cv2.INTER_NEAREST), cfg=cfg, m_per_px=s)
     area = bev_dots.size if valid is None else int(np.count_nonzero(valid))
     if weak is not None:
@@ -216,4 +253,4 @@ def sparse_cues_bev(
 
 
 
-__all__ = ["sparse_cues_bev", "view_black"]
+__all__ = ["sparse_cues_bev", "view_black", "weak_joint_share"]
