@@ -226,6 +226,7 @@ class GeometryConfig:
     fallback_clear_spread: float = 0.08  # ...or this parallel, when every other row's lane is...
     fallback_clear_margin: float = 2.0   # ...this many times less parallel (the clearly best row)
     fallback_clear_agree_frac: float = 0.05  # ...and its lines meet within this of its horizon row (height frac)
+    aim_min_pixel_share: float = 0.5     # ...and its weaker line must keep this share of the first pair's weaker line's pixels: half the evidence is another pick (152 re-aims, shared stills x 14 conditions: median 1.0, 0.57-3.5; 0.41 / 0.47 refused)
     aim_max_spread_gain: float = 0.05    # a fresh pair re-aimed at its own VP may come out this much less parallel (fit noise); more is other lines (0.072-0.17 measured)
     still_dither_phases: tuple = (1 / 3, 2 / 3)  # a fresh start's pair is measured again on grids shifted by these bev px
     dither_same_line_m: float = 0.3      # ...a phase's line further than this from the first is another line: not averaged

@@ -325,3 +325,33 @@ def test_a_re_aimed_view_is_kept_only_when_its_pair_is_about_as_parallel():
         assert v._is_lane(again, g)                      # every candidate is a lane by width and spread
         aimed, meas = v._aim_at_measured_lines(None, g, first)
         assert (aimed is g and meas is first) == kept
+
+
+def test_a_re_aimed_view_is_kept_only_when_its_pair_is_about_as_well_seen():
+    """A re-aimed pair whose weaker line holds less than half (``aim_min_pixel_share``) of the
+    first pair's weaker line's pixels is another, thinner pick (CULane 00810 under JPEG 95:
+    276 / 131 px -> 298 / 54 px of specks): the first view and pair stay. One above the share
+    (00810 clean: 284 / 203 -> 393 / 115 px, 0.57) is kept, and so is one that gained paint."""
+    from lane.geometry.road import build_geometry
+    from lane.geometry.state import RoadView
+    from lane.result import LaneMeasurement, LineMeasurement
+
+    for w, h in ((1280, 720), (640, 360)):                      # two resolutions
+        g = build_geometry((w, h), (0.5 * w, 0.45 * h), cfg=CFG.geometry, bottom_y=h - 0.5)
+        cx, px, y = g.camera_x_px, 1.0 / g.m_per_px, g.bev_size[1] - 1.0
+
+        def pair(n_left, n_right, slope=0.0):
+            def line(x, b, n):
+                return LineMeasurement(bev_fit=(0.0, b, x - b * y), n_pixels=n, y_range=(0.0, y), coverage=1.0)
+            return LaneMeasurement(left=line(cx - 1.85 * px, slope, n_left), right=line(cx + 1.85 * px, -slope, n_right))
+
+        cases = ((pair(276, 131, 0.02), pair(298, 54), True),    # 0.41 of the weaker line: other specks
+                 (pair(131, 276, 0.02), pair(54, 298), True),    # whichever side is the weaker one
+                 (pair(190, 167, 0.02), pair(214, 79), True),    # 0.47 (00810 at -1.5 stops)
+                 (pair(284, 203, 0.02), pair(393, 115), False),  # 0.57: the re-aim stands
+                 (pair(284, 203, 0.02), pair(400, 260), False))  # more paint than the first
+        for first, again, kept in cases:
+            v = RoadView(CFG, measure=lambda *a, again=again, **k: again)
+            assert v._is_lane(again, g) and v._as_parallel(again, g, first, g)   # only the evidence differs
+            aimed, meas = v._aim_at_measured_lines(None, g, first)
+            assert (aimed is g and meas is first) == kept, (w, again.left.n_pixels, again.right.n_pixels)

@@ -450,13 +450,27 @@ class RoadView:
         gain = abs(pair_width_m(again, aimed)[1]) - abs(pair_width_m(meas, geometry)[1])
         return gain <= self.config.geometry.aim_max_spread_gain
 
+    def _as_well_seen(self, again, meas) -> bool:
+        """Whether the pair measured in the re-aimed view rests on at least
+        ``aim_min_pixel_share`` of the evidence the first pair did: its weaker line's pixels
+        against the first pair's weaker line's. Aimed at where its own two lines meet, the view
+        straightens them and the windows keep their paint (152 re-aims on the shared stills
+        under 14 conditions: median 1.0 of it, 0.57 the least but two); a pair whose weaker
+        line holds less than half is another, thinner pick the new view made (CULane 00810
+        under JPEG 95: a 131 px night line gave way to 54 px of specks fitted 300 px off at
+        the bottom row), and the first view and pair, the better supported hypothesis, stay."""
+        first = min(meas.left.n_pixels, meas.right.n_pixels)
+        return min(again.left.n_pixels, again.right.n_pixels) >= self.config.geometry.aim_min_pixel_share * first
+
     def _aim_at_measured_lines(self, frame, geometry: RoadGeometry, meas):
         """On a fresh start, re-aim the view at the VP of the two lines just measured.
 
         A single still has no track to learn from; its own two lines are the best VP
         evidence (segment votes are easily pulled by clutter). The frame is measured once
-        more in the re-aimed view, which is kept when its pair is a lane too (``_is_lane``):
-        a re-aim that turns a lane into a 2 m pair was pulled by clutter.
+        more in the re-aimed view, which is kept when its pair is a lane too (``_is_lane``),
+        about as parallel (``_as_parallel``) and about as well seen (``_as_well_seen``): a
+        re-aim that turns a lane into a 2 m pair, or into a pair on half the paint, was
+        pulled by clutter.
         """
         if not self._is_lane(meas, geometry):
             return geometry, meas   # no lane: its lines say nothing about the road's direction
@@ -475,7 +489,8 @@ class RoadView:
         except ValueError:
             return geometry, meas
         again = self._measure(frame, aimed, prior=None, debug=self.config.search.debug)
-        if not self._is_lane(again, aimed) or not self._as_parallel(again, aimed, meas, geometry):
+        if not self._is_lane(again, aimed) or not self._as_parallel(again, aimed, meas, geometry) \
+                or not self._as_well_seen(again, meas):
             return geometry, meas   # the lane measured here is kept unless the re-aimed view has one too
         self._geometry = aimed
         return aimed, again
