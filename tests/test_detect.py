@@ -89,3 +89,27 @@ def test_the_paint_blur_reads_defocus_but_not_shake_up_and_down(size):
     assert defocus > 0.5 * 0.004 * w                                  # measured 0.62-0.91 of it
     assert read("motion:length=0.012,angle=90") < 0.3 * defocus        # measured 0
     assert read("exposure:stops=0") < 0.3 * defocus                    # measured 0
+
+
+@pytest.mark.parametrize("size", [(640, 360), (1280, 720)])
+def test_the_pair_choice_takes_the_most_lane_like_of_the_plausible_pairs(size):
+    """Paint on the left that is clutter 2.9 m out (a car's bright edge) still makes a plausible,
+    wide lane (4.75 m) with the sparse right line; the two sparse lines 3.7 m apart are the lane.
+    With no sparse line on the left, the paint pair is kept."""
+    from lane.lines.detect import _choose_pair
+    from lane.result import LineMeasurement
+
+    w, h = size
+    g = build_geometry(size, (0.5 * w, 0.45 * h), cfg=CFG.geometry, bottom_y=h - 1.0)
+
+    def line(x_m: float, slope: float = 0.0) -> LineMeasurement:
+        y0 = g.bev_size[1] - 1.0
+        return LineMeasurement(bev_fit=(0.0, slope, g.camera_x_px + x_m / g.m_per_px - slope * y0), n_pixels=200,
+                               y_range=(0.0, y0), coverage=0.5)
+
+    clutter, left, right = line(-2.9), line(-1.85), line(1.85)
+    assert _choose_pair((clutter, left), (None, right), g, CFG) == (left, right)
+    assert _choose_pair((clutter, None), (None, right), g, CFG) == (clutter, right)
+    # a sparse left line that is no lane with the right one (not parallel) does not replace the paint pair
+    skew = line(-1.85, slope=0.3)
+    assert _choose_pair((clutter, skew), (None, right), g, CFG) == (clutter, right)

@@ -426,3 +426,70 @@ def test_frame_statistic_grids_are_the_gray_of_the_grid_pixels():
             for row0 in (0, 1, step - 1):
                 grid = gray_grid(BgrFrame(bgr), step, row0)
                 assert grid.flags.c_contiguous and np.array_equal(grid, full[row0::step, ::step])
+
+
+def test_weak_joint_share_ramps_with_the_blur_across_the_lines():
+    from lane.markings.cues import weak_joint_share
+
+    sharp = 3.7
+    assert weak_joint_share(0.8 * sharp, sharp, cfg=CFG) == 1.0          # sharp: no weak test
+    assert weak_joint_share(sharp, sharp, cfg=CFG) == 1.0
+    lo, hi = CFG.joint_weak_ramp
+    mid = weak_joint_share(0.5 * (lo + hi) * sharp, sharp, cfg=CFG)
+    assert abs(mid - 0.5 * (1.0 + CFG.joint_weak_share)) < 1e-9          # linear in between
+    assert weak_joint_share(3.0 * sharp, sharp, cfg=CFG) == CFG.joint_weak_share
+    off = ThresholdConfig(joint_weak_share=1.0)
+    assert weak_joint_share(3.0 * sharp, sharp, cfg=off) == 1.0
+
+
+def _concrete_with_joints(w: int, h: int, contrast: float, *, joints: bool = True):
+    """A concrete road (seed 0) whose ego lines are 3 cm slab joints ``contrast`` levels darker,
+    defocused by 0.004 of the width, and its geometry."""
+    import cv2
+
+    from lane.config import GeometryConfig
+    from lane.geometry.road import build_geometry
+    from tests.synthetic import SyntheticRoad, draw_road
+
+    spec = SyntheticRoad(width_px=w, height_px=h, left_style="none", right_style="none", road_bgr=(150, 155, 155),
+                         supersample=1, noise_sigma=3.0)
+    frame = draw_road(spec).astype(np.int16)
+    if joints:
+        rows = np.arange(int(spec.vanishing_point()[1] + 0.08 * h), h)
+        lx, rx = spec.line_x_at_rows(rows.astype(np.float64))
+        px_per_m = (rx - lx) / spec.lane_width_m
+        for xs in (lx, rx):
+            for y, x, k in zip(rows, xs, px_per_m):
+                half = max(0.5, 0.015 * k)
+                frame[y, max(0, round(x - half)):round(x + half) + 1] -= int(contrast)
+    frame = cv2.GaussianBlur(np.clip(frame, 0, 255).astype(np.uint8), (0, 0), 0.004 * w)
+    g = build_geometry((w, h), spec.vanishing_point(), cfg=GeometryConfig(), bottom_y=h - 1.0,
+                       lane_width_px=spec.bottom_lane_width_px())
+    return frame, g, spec
+
+
+@pytest.mark.parametrize("w,h", [(960, 540), (1920, 1080)])
+def test_blurred_joints_count_in_long_runs_and_plain_concrete_stays_dark(w, h):
+    """Defocus (0.004 of the width) flattens 3 cm joints 60 levels deep below the joint test's
+    margins: the weak joint test finds them again along both ego lines, and nothing else; on the
+    same concrete without joints it finds nothing (texture specks make no 1 m runs)."""
+    import dataclasses
+
+    from lane.markings.cues import sparse_cues_bev
+
+    frame, g, spec = _concrete_with_joints(w, h, 60)
+    half = 0.5 * spec.lane_width_m / g.m_per_px
+    near = [slice(round(x) - 6, round(x) + 7) for x in (g.camera_x_px - half, g.camera_x_px + half)]
+
+    def on_lines(mask):
+        return sum(int((mask[:, cols] > 0).any(axis=1).sum()) for cols in near)
+
+    weak = sparse_cues_bev(frame, g, cfg=CFG)
+    strong = sparse_cues_bev(frame, g, cfg=dataclasses.replace(CFG, joint_weak_share=1.0))
+    assert on_lines(weak) >= 60 and on_lines(strong) <= on_lines(weak) // 3
+    beside = weak.copy()
+    for cols in near:
+        beside[:, cols] = 0
+    assert not beside.any()
+    plain, g, _ = _concrete_with_joints(w, h, 60, joints=False)
+    assert not sparse_cues_bev(plain, g, cfg=CFG).any()
