@@ -80,6 +80,9 @@ def test_conditions_that_hold_on_tusimple(shared_data: Path):
                                           "fog=haze:amount=0.45,airlight=0.6",
                                           "cool cast=cast:r=0.85,g=1,b=1.2", "jpeg:quality=40",
                                           "lowres:scale=0.5", "blur:sigma=0.0015",
+                                          # 0.887 before the weak joint test on frames blurred
+                                          # across their lines (14900 0.37 -> 0.77): 0.928
+                                          "blur=blur:sigma=0.0025",
                                           # 0.86 before a width its own view does not confirm was
                                           # refused as the scale (14900: 1706 px, then 2697)
                                           "colour cast=cast:r=1.15,g=1,b=0.75", "cast:r=1.25,g=1,b=0.65",
@@ -94,8 +97,8 @@ def test_conditions_that_hold_on_tusimple(shared_data: Path):
     for r in rows:
         # goal >= 0.90 on every condition; these reach it (0.95-0.96; haze 0.66 before the dots
         # and joints counted contrast from the black level haze lifts). Not yet: haze 0.3 0.89,
-        # haze 0.6 0.76, noise sd 15 0.85, blur 0.70, motion
-        # blur 0.62, over-exposure 0.64: see the closing note of issue 10
+        # haze 0.6 0.86, noise sd 20 0.76, blur 0.004 0.71, motion
+        # blur 0.76, over-exposure +2 0.52: see the closing note of issue 10
         assert r["ego"]["accuracy"] >= 0.90, r
 
 
