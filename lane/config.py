@@ -158,6 +158,10 @@ class ThresholdConfig:
     frame_denoise_sd: tuple = (3.0, 4.5)  # whole frame smoothed from this pixel-noise sd (clean <= 1.2, +1.5 stops <= 2.4, noise 6: 3.6-4.8, noise 10: 5.4-7.3), ramped
     frame_denoise_every: int = 10        # ...its share re-measured every this many frames of a video (the noise follows the light)
     frame_denoise_px: float = 1.0        # ...by a Gaussian this wide (sigma, px: the noise is per px): noise / 3.5, a 3 px far line keeps its peak
+    desmear: bool = True                 # a frame smeared by a streak (geometry.smear.frame_box_smear) has it inverted along its direction (io.desmear) before the lane stages
+    desmear_max_frac: float = 0.04       # ...streaks up to this long (width frac) are looked for (the suite's 0.008-0.02)
+    desmear_agree: tuple = (0.5, 2.0)    # ...the cepstrum's length (as a sigma, L / sqrt 12) must lie within these times the gradient measure's (motion 0.012: 0.8-1.6; defocus: 3+)
+    desmear_reg: float = 0.02            # ...the inverse regularised by this (gain at most 1 / (2 sqrt(reg)), 3.5x: 0.01 and 0.005 ring on the far field)
     deblock_excess: tuple = (0.5, 1.0)   # frame's 8x8 JPEG grid steps taken out from this step excess each way (levels, io.blocks.block_excess: none ~0, stills as saved 0.1-0.3, TuSimple 0601 ~1, re-encoded at 80 0.6-1, at 50-20 1.1-3.7), ramped...
     deblock_max_step: float = 4.0        # ...of the steps across a grid line up to this many times that excess (larger ones are real edges): the staircase of a quantised dark gradient, not the picture
     clip_frame_share: tuple = (0.04, 0.08)  # share of the road rows' gray at ridge_clip_level or above (over-exposure) from which the frame is seen in its darkest channel min(B, G, R), ramped (TuSimple clean <= 0.006, +1 stops <= 0.02, +1.5: 0-0.15, +2: 0.005-0.5; CULane night +2 <= 0.035, its clipped headlight cone: a small share of the darkest channel there moved a night pair, 0.82 -> 0.78)

@@ -23,8 +23,10 @@ import numpy as np
 
 from .config import LaneConfig
 from .geometry.road import RoadGeometry, line_image_xy
+from .geometry.smear import frame_box_smear
 from .geometry.state import RoadView
 from .io.blocks import deblocked
+from .io.desmear import desmeared
 from .io.frames import as_frame
 from .lines.detect import measure_lane, road_blur_px
 from .markings.threshold import deblock_grid, denoise_share, denoised_frame, least_clipped_frame
@@ -73,6 +75,7 @@ class LanePipeline:
         self._denoise = 0.0   # the share of the frame denoise, re-measured every few frames
         self._blocks = (((0, 0.0), (0, 0.0)), (0.0, 0.0))   # the block grid's deblock (deblock_grid), likewise
         self._blur = None     # the frame's edge blur (frame px) the paint test follows, likewise (None: due)
+        self._streak = (0.0, 0.0)   # the streak (length px, direction rad) taken out of the frames, likewise
         self._view.reset()
         self._tracker.reset()
         self._ahead.reset()
@@ -110,12 +113,15 @@ class LanePipeline:
         if changed or index % max(1, self.config.threshold.frame_denoise_every) == 0:
             self._denoise = denoise_share(raw, cfg=self.config.threshold)
             self._blocks = deblock_grid(raw, cfg=self.config.threshold)
+            self._streak = self._frame_streak(raw)
             # defocus follows the lens and the focus, not the frame: measured as the noise is, by
             # the first view this frame is measured in (above its hood: ``_measure``)
             self._blur = None
         # the block-grid steps out first (io.blocks): they are the coder's, not the road's
         frame = deblocked(raw, self._blocks[0], max_step=self._blocks[1])
         frame = denoised_frame(frame, cfg=self.config.threshold, share=self._denoise)
+        # a streak (motion blur, shake) taken out along its direction, where one is measured
+        frame = desmeared(frame, *self._streak, reg=self.config.threshold.desmear_reg)
         # an over-exposed frame's lane stages see its least-clipped channel (a frame not clipped as it is)
         frame = least_clipped_frame(frame, cfg=self.config.threshold)
         # 1. road geometry
@@ -136,6 +142,16 @@ class LanePipeline:
         scale = lane.m_per_px / geometry.m_per_px if lane.m_per_px else 1.0
         # (6., drawing, is the caller's: lane.render.hud)
         return self._ahead.update(raw, geometry, result, dt_s=dt, far=far, scale=scale)
+
+    def _frame_streak(self, frame) -> tuple[float, float]:
+        """(length px, image direction rad) of the streak ``frame``'s road rows are smeared by
+        (``geometry.smear.frame_box_smear``, on the rows the VP is looked for in), (0, 0): none."""
+        tcfg = self.config.threshold
+        if not tcfg.desmear:
+            return 0.0, 0.0
+        top = int(self.config.geometry.vp_search_top_frac * frame.size[1])
+        return frame_box_smear(frame.gray(top), sharp_anisotropy_frac=self.config.geometry.vp_smear_sharp_frac,
+                               max_frac=tcfg.desmear_max_frac, agree=tuple(tcfg.desmear_agree))
 
     def _measure(self, frame, geometry: RoadGeometry, *, prior=None, debug: bool = False):
         """``measure_lane`` with this video's config and its frame blur (``road_blur_px``)."""

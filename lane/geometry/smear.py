@@ -12,6 +12,11 @@ A line of image direction ``psi`` moved by ``t`` along ``theta`` sits
 sampling the road beside a line along the rows, sees (``row_smear_px``): a smear along the
 rows spreads every line by its full length, one up and down spreads the ego lines (about
 45 degrees) as much and a vertical line not at all.
+
+A uniform streak of length L (the camera moving during the exposure) is also read as a box:
+its spectrum along ``theta`` has zeros every 1 / L, a negative peak at L in the power cepstrum
+of the region's profiles along ``theta`` (``box_length_px``), taken when the gradient measure
+confirms it (``frame_box_smear``); ``io.desmear`` inverts it.
 """
 
 from __future__ import annotations
@@ -117,6 +122,67 @@ def frame_smear(gray: np.ndarray, *, sharp_anisotropy_frac: float) -> Smear:
     return Smear(sm.angle_rad, sm.sigma_px * scale, sm.defocus_px * scale)
 
 
+def _lines_along(gray: np.ndarray, angle_rad: float, *, max_len: int = 512, max_lines: int = 400) -> np.ndarray:
+    """Gray profiles (lines x samples, float32) along the image direction ``angle_rad``, each
+    wholly inside the region (no border filled in): as long as the region allows, up to
+    ``max_len`` px, their starts on an even grid, at most ``max_lines``."""
+    h, w = gray.shape[:2]
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    n = int(min(max_len, (w - 1) / max(abs(c), 1e-6), (h - 1) / max(abs(s), 1e-6)))
+    if n < 16:
+        return np.zeros((0, 0), np.float32)
+    dx, dy = (n - 1) * c, (n - 1) * s          # a line's extent
+    x_lo, x_hi = max(0.0, -dx), min(w - 1.0, w - 1.0 - dx)
+    y_lo, y_hi = max(0.0, -dy), min(h - 1.0, h - 1.0 - dy)
+    area = max((x_hi - x_lo + 1) * (y_hi - y_lo + 1), 1.0)
+    step = max(1.0, math.sqrt(area / max_lines))
+    xs, ys = np.meshgrid(np.arange(x_lo, x_hi + 1e-6, step), np.arange(y_lo, y_hi + 1e-6, step))
+    t = np.arange(n, dtype=np.float64)
+    map_x = (xs.reshape(-1, 1) + t * c).astype(np.float32)
+    map_y = (ys.reshape(-1, 1) + t * s).astype(np.float32)
+    return cv2.remap(gray.astype(np.float32), map_x, map_y, cv2.INTER_LINEAR)
+
+
+def box_length_px(gray: np.ndarray, angle_rad: float, *, max_px: float, min_px: float = 3.0) -> float:
+    """The length (px) of a box smear along the image direction ``angle_rad`` of a gray
+    region, from its cepstrum, or 0 when none lies in ``min_px``..``max_px``.
+
+    A streak of length L multiplies the spectrum along its direction by sinc(L f), whose zeros
+    repeat every 1 / L: the mean log power spectrum of the region's lines along the smear
+    (``_lines_along``, each windowed) has a ripple of that period, and its inverse transform a
+    negative peak at L (the power cepstrum). The scene's own spectrum is smooth and adds no
+    such peak; texture that repeats does (an upscaled frame's resampling grid, a few px), so
+    the length is only a candidate the gradient measure must confirm (``frame_box_smear``)."""
+    lines = _lines_along(gray, angle_rad)
+    if lines.size == 0:
+        return 0.0
+    lines = lines - lines.mean(axis=1, keepdims=True)
+    power = np.abs(np.fft.rfft(lines * np.hanning(lines.shape[1]).astype(np.float32)[None, :], axis=1)) ** 2
+    log_power = np.log(power.mean(axis=0) + 1e-6)
+    cepstrum = np.fft.irfft(log_power - log_power.mean())
+    lo, hi = max(2, math.ceil(min_px)), min(int(max_px), len(cepstrum) // 2 - 1)
+    if hi <= lo:
+        return 0.0
+    return float(lo + int(np.argmin(cepstrum[lo:hi + 1])))
+
+
+def frame_box_smear(gray: np.ndarray, *, sharp_anisotropy_frac: float, max_frac: float,
+                    agree: tuple[float, float]) -> tuple[float, float]:
+    """(length px, image direction rad) of a gray frame region's motion blur as a box (a
+    uniform streak), or (0, 0): the direction from ``frame_smear``, the length from the
+    cepstrum along it (``box_length_px``, up to ``max_frac`` of the width), taken only when
+    its sigma (L / sqrt 12) lies within ``agree`` times the gradient measure's. Both must
+    see the smear: defocus gives the cepstrum no peak of its own (its pick, tens of px, is
+    far from the small anisotropy the gradients read) and an upscaled frame's resampling
+    grid gives a peak the gradients do not confirm (they read no smear)."""
+    sm = frame_smear(gray, sharp_anisotropy_frac=sharp_anisotropy_frac)
+    if sm.sigma_px <= 0:
+        return 0.0, 0.0
+    length = box_length_px(gray, sm.angle_rad, max_px=max_frac * gray.shape[1])
+    ratio = length / math.sqrt(12.0) / sm.sigma_px
+    return (length, sm.angle_rad) if agree[0] <= ratio <= agree[1] else (0.0, 0.0)
+
+
 def row_smear_px(smear: Smear, line_angle_rad: float) -> float:
     """How far (sigma, frame px) ``smear`` spreads a line of image direction ``line_angle_rad``
     along the rows: ``s |sin(theta - psi) / sin(psi)|``; a near-horizontal line (whose row
@@ -139,4 +205,4 @@ def lane_edge_blur_px(smear: Smear, line_angles_rad: tuple[float, ...] = (0.25 *
                           for a in line_angles_rad]))
 
 
-__all__ = ["lane_edge_blur_px", "NO_SMEAR", "Smear", "directional_blurs_px", "frame_smear", "row_smear_px", "smear_from_blurs"]
+__all__ = ["box_length_px", "frame_box_smear", "lane_edge_blur_px", "NO_SMEAR", "Smear", "directional_blurs_px", "frame_smear", "row_smear_px", "smear_from_blurs"]
