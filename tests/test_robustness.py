@@ -98,7 +98,7 @@ def test_conditions_that_hold_on_tusimple(shared_data: Path):
         # goal >= 0.90 on every condition; these reach it (0.95-0.96; haze 0.66 before the dots
         # and joints counted contrast from the black level haze lifts). Not yet: haze 0.3 0.89,
         # haze 0.6 0.86, noise sd 20 0.76, blur 0.004 0.71, motion
-        # blur 0.76, over-exposure +2 0.52: see the closing note of issue 10
+        # blur 0.76, over-exposure +2 0.51: see the closing note of issue 10
         assert r["ego"]["accuracy"] >= 0.90, r
 
 
