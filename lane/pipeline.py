@@ -151,7 +151,8 @@ class LanePipeline:
             return 0.0, 0.0
         top = int(self.config.geometry.vp_search_top_frac * frame.size[1])
         return frame_box_smear(frame.gray(top), sharp_anisotropy_frac=self.config.geometry.vp_smear_sharp_frac,
-                               max_frac=tcfg.desmear_max_frac, agree=tuple(tcfg.desmear_agree))
+                               max_frac=tcfg.desmear_max_frac, agree=tuple(tcfg.desmear_agree),
+                               min_prominence=tcfg.desmear_min_prominence)
 
     def _measure(self, frame, geometry: RoadGeometry, *, prior=None, debug: bool = False):
         """``measure_lane`` with this video's config and its frame blur (``road_blur_px``)."""

@@ -143,9 +143,12 @@ def _lines_along(gray: np.ndarray, angle_rad: float, *, max_len: int = 512, max_
     return cv2.remap(gray.astype(np.float32), map_x, map_y, cv2.INTER_LINEAR)
 
 
-def box_length_px(gray: np.ndarray, angle_rad: float, *, max_px: float, min_px: float = 3.0) -> float:
+def box_length_px(gray: np.ndarray, angle_rad: float, *, max_px: float, min_px: float = 3.0,
+                  min_prominence: float = 0.0) -> float:
     """The length (px) of a box smear along the image direction ``angle_rad`` of a gray
-    region, from its cepstrum, or 0 when none lies in ``min_px``..``max_px``.
+    region, from its cepstrum, or 0 when none lies in ``min_px``..``max_px`` (a peak whose
+    depth below the range's median is under ``min_prominence`` times the range's median
+    absolute deviation is none).
 
     A streak of length L multiplies the spectrum along its direction by sinc(L f), whose zeros
     repeat every 1 / L: the mean log power spectrum of the region's lines along the smear
@@ -163,22 +166,31 @@ def box_length_px(gray: np.ndarray, angle_rad: float, *, max_px: float, min_px: 
     lo, hi = max(2, math.ceil(min_px)), min(int(max_px), len(cepstrum) // 2 - 1)
     if hi <= lo:
         return 0.0
-    return float(lo + int(np.argmin(cepstrum[lo:hi + 1])))
+    part = cepstrum[lo:hi + 1]
+    k = int(np.argmin(part))
+    mid = float(np.median(part))
+    if mid - float(part[k]) < min_prominence * float(np.median(np.abs(part - mid))):
+        return 0.0
+    return float(lo + k)
 
 
 def frame_box_smear(gray: np.ndarray, *, sharp_anisotropy_frac: float, max_frac: float,
-                    agree: tuple[float, float]) -> tuple[float, float]:
+                    agree: tuple[float, float], min_prominence: float) -> tuple[float, float]:
     """(length px, image direction rad) of a gray frame region's motion blur as a box (a
     uniform streak), or (0, 0): the direction from ``frame_smear``, the length from the
     cepstrum along it (``box_length_px``, up to ``max_frac`` of the width), taken only when
-    its sigma (L / sqrt 12) lies within ``agree`` times the gradient measure's. Both must
-    see the smear: defocus gives the cepstrum no peak of its own (its pick, tens of px, is
-    far from the small anisotropy the gradients read) and an upscaled frame's resampling
-    grid gives a peak the gradients do not confirm (they read no smear)."""
+    its cepstral peak stands ``min_prominence`` deviations out and its sigma (L / sqrt 12)
+    lies within ``agree`` times the gradient measure's. Both must see the smear: defocus gives the cepstrum no peak of its own (its pick, tens of px, is
+    far from the small anisotropy the gradients read), an upscaled frame's resampling grid
+    gives a peak the gradients do not confirm (they read no smear), and a sharp drawn road
+    whose few edge directions read as a smear gives no clear peak (1.0-2.1 deviations; the
+    shared frames' streaks 2-20, most 3.3 and more)."""
     sm = frame_smear(gray, sharp_anisotropy_frac=sharp_anisotropy_frac)
     if sm.sigma_px <= 0:
         return 0.0, 0.0
-    length = box_length_px(gray, sm.angle_rad, max_px=max_frac * gray.shape[1])
+    length = box_length_px(gray, sm.angle_rad, max_px=max_frac * gray.shape[1], min_prominence=min_prominence)
+    if length <= 0:
+        return 0.0, 0.0
     ratio = length / math.sqrt(12.0) / sm.sigma_px
     return (length, sm.angle_rad) if agree[0] <= ratio <= agree[1] else (0.0, 0.0)
 
