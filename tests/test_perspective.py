@@ -210,3 +210,43 @@ def test_nearest_warps_sample_as_remap_does_from_the_fixed_point_tables(w, h):
     # one table each, made once per geometry (remap no longer rounds the pair on every call)
     assert road._bev_chroma_map(g).shape == (g.bev_size[1], g.bev_size[0], 2)
     assert road._bev_chroma_map(g) is road._bev_chroma_map(g)
+
+
+@pytest.mark.parametrize("w,h", SIZES)
+def test_chroma_rows_warp_samples_what_the_whole_plane_remap_does(w, h):
+    """``warp_chroma_rows_to_bev`` makes the chroma plane only on the rows the view reaches and
+    gathers by index: the same bird's-eye image as remapping the whole plane, outside the frame
+    (0) included; its table is one per (geometry, plane shape), so a re-aimed view (a new
+    geometry) samples its own rows, not the last view's."""
+    from lane.geometry import road
+
+    rng = np.random.default_rng(2)
+    chroma = rng.integers(0, 256, (h // 2, w // 2), dtype=np.uint8)
+    asked = []
+
+    def make(rows):
+        asked.append(rows)
+        return chroma[rows] ^ np.uint8(0)     # a per-pixel function of the rows
+
+    views = [estimate_geometry(draw_road(spec(w, h, pitch_rad=p)), cfg=CFG) for p in (-0.04, 0.05)]
+    views.append(build_geometry((w, h), (0.3 * w, 0.3 * h), cfg=CFG, bottom_y=h - 0.5))   # aimed aside: sees outside the frame
+    for g in views:
+        ref = road.warp_chroma_to_bev(chroma, g)
+        got = road.warp_chroma_rows_to_bev(make, chroma.shape, g)
+        assert got.shape == ref.shape and got.dtype == np.uint8
+        assert np.array_equal(got, ref)
+        first, last, _ = road._bev_chroma_take(g, chroma.shape)
+        assert asked[-1] == slice(first, last) and 0 <= first < last <= h // 2
+    # the two estimated views reach different rows: each geometry has its own table
+    assert road._bev_chroma_take(views[0], chroma.shape)[:2] != road._bev_chroma_take(views[1], chroma.shape)[:2]
+    assert road._bev_chroma_take(views[0], chroma.shape) is road._bev_chroma_take(views[0], chroma.shape)
+
+
+def test_chroma_rows_warp_of_a_plane_it_never_reaches_is_black():
+    """Where no sample falls inside the plane, no row is made and the view is all 0 (the remap's border)."""
+    from lane.geometry import road
+
+    w, h = SIZES[0]
+    g = estimate_geometry(draw_road(spec(w, h)), cfg=CFG)
+    got = road.warp_chroma_rows_to_bev(lambda rows: pytest.fail("no rows to make"), (0, 0), g)
+    assert got.shape == (g.bev_size[1], g.bev_size[0]) and not got.any()

@@ -18,6 +18,7 @@ along the road. See ``lane/result.py`` for the other frames and the signs.
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
@@ -329,6 +330,47 @@ def warp_chroma_to_bev(plane: np.ndarray, geometry: RoadGeometry) -> np.ndarray:
                      borderValue=0)
 
 
+@functools.lru_cache(maxsize=16)
+def _bev_chroma_take(geometry: RoadGeometry, plane_shape: tuple[int, int]) -> tuple[int, int, np.ndarray]:
+    """``warp_chroma_to_bev``'s samples of a ``plane_shape`` chroma plane as flat indices
+    (``bev_h, bev_w``, read-only) into its rows ``first:last`` followed by one row of zeros (where the
+    view sees nothing, the remap's constant border): ``(first, last, indices)``."""
+    h, w = plane_shape
+    cmap = _bev_chroma_map(geometry)
+    xs, ys = cmap[..., 0].astype(np.intp), cmap[..., 1].astype(np.intp)
+    inside = (xs >= 0) & (xs < w) & (ys >= 0) & (ys < h)
+    first, last = (int(ys[inside].min()), int(ys[inside].max()) + 1) if inside.any() else (0, 0)
+    idx = np.where(inside, (ys - first) * w + xs, (last - first) * w)
+    idx.setflags(write=False)
+    return first, last, idx
+
+
+def warp_chroma_rows_to_bev(make: Callable[[slice], np.ndarray], plane_shape: tuple[int, int],
+                            geometry: RoadGeometry) -> np.ndarray:
+    """``warp_chroma_to_bev`` of a chroma-size plane that ``make(rows)`` makes pixel by pixel
+    (rows ``rows`` of it, ``(n, W)`` uint8): made only on the rows the view samples, and
+    gathered by index (the same samples: a quarter to a third of a 720p frame's chroma rows
+    reach the view, and ``np.take`` reads them in ~half the time of remap's nearest loop).
+
+    Parameters
+    ----------
+    make : callable ``make(rows: slice) -> ndarray (n, W) uint8``
+    plane_shape : (H, W) of the whole chroma plane
+    geometry : RoadGeometry
+
+    Returns
+    -------
+    ndarray (bev_h, bev_w) uint8; outside the frame is 0.
+    """
+    first, last, idx = _bev_chroma_take(geometry, tuple(plane_shape))
+    if last <= first:
+        return np.zeros(idx.shape, np.uint8)
+    rows = np.empty((last - first + 1, plane_shape[1]), np.uint8)
+    rows[:-1] = make(slice(first, last))
+    rows[-1] = 0
+    return np.take(rows.reshape(-1), idx)
+
+
 def mask_bev_valid(geometry: RoadGeometry) -> np.ndarray:
     """Return (bev_h, bev_w) bool: bird's-eye px that see the frame (not outside it)."""
     return _bev_maps(geometry)[2]
@@ -412,6 +454,7 @@ __all__ = [
     "lane_width_px_for_height",
     "line_image_xy",
     "mask_bev_valid",
+    "warp_chroma_rows_to_bev",
     "warp_chroma_to_bev",
     "warp_to_bev",
 ]

@@ -97,14 +97,18 @@ class I420Frame:
     def bev_features(self, warp, warp_chroma) -> tuple[np.ndarray, np.ndarray, Callable[[], np.ndarray],
                                                         Callable[[], np.ndarray]]:
         """The bird's-eye (lightness, yellowness, darkest channel, unsmoothed gray) under
-        ``warp`` (full-size planes) and ``warp_chroma`` (half-size planes): ``yuv_features``
-        of the warped planes, and functions that make ``yuv_darkest`` of them and their gray
-        before the smoothing (only over-exposed views ask)."""
-        # yellowness at chroma size first: one plane to warp instead of two
+        ``warp`` (full-size planes) and ``warp_chroma`` (half-size planes, made row by row:
+        ``warp_chroma(make, shape)``, ``make(rows)`` the rows of a chroma-size plane, as
+        ``geometry.road.warp_chroma_rows_to_bev``): ``yuv_features`` of the warped planes, and
+        functions that make ``yuv_darkest`` of them and their gray before the smoothing (only
+        over-exposed views ask)."""
+        # yellowness at chroma size first: one plane to warp instead of two, on the rows the view sees
+        u, v = self.u, self.v
         y = warp(self.y)
         gray = gray_from_luma(y)     # the unsmoothed gray: the lightness before its smoothing, and the raw gray
-        light, yel = _smoothed_features(gray, warp_chroma(yellowness(self.u, self.v)))
-        return light, yel, lambda: yuv_darkest(y, warp_chroma(darkest_drop(self.u, self.v))), lambda: gray
+        light, yel = _smoothed_features(gray, warp_chroma(lambda rows: yellowness(u[rows], v[rows]), u.shape))
+        return light, yel, lambda: yuv_darkest(y, warp_chroma(lambda rows: darkest_drop(u[rows], v[rows]),
+                                                              u.shape)), lambda: gray
 
 
 def gray_from_luma(y: np.ndarray) -> np.ndarray:

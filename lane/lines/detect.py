@@ -11,7 +11,7 @@ import numpy as np
 
 from ..config import LaneConfig, ThresholdConfig
 from ..geometry.horizon import frame_blur_px
-from ..geometry.road import (RoadGeometry, image_px_per_bev_px, mask_bev_valid, warp_chroma_to_bev,
+from ..geometry.road import (RoadGeometry, image_px_per_bev_px, mask_bev_valid, warp_chroma_rows_to_bev,
                              warp_to_bev)
 from ..io.frames import Frame, as_frame
 from ..markings.cues import sparse_cues_bev, view_black
@@ -36,7 +36,7 @@ def bev_features(frame: Frame, geometry: RoadGeometry) -> tuple[np.ndarray, np.n
     """The bird's-eye (lightness, yellowness, darkest-channel maker, unsmoothed-gray maker) of a frame, in its own
     colour space (``threshold.marking_mask`` takes them in this order)."""
     return frame.bev_features(functools.partial(warp_to_bev, geometry=geometry),
-                              functools.partial(warp_chroma_to_bev, geometry=geometry))
+                              functools.partial(warp_chroma_rows_to_bev, geometry=geometry))
 
 
 def measure_lane(
