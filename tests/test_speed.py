@@ -50,6 +50,42 @@ def test_known_shift_is_measured_to_a_tenth_of_a_px(shift):
         assert refine_shift(pa, pb, start, CFG.window_taper) == pytest.approx(shift, abs=0.1)
 
 
+def _refine_every_pass(pa, pb, along_px, taper):
+    """refine_shift as it was: every pass aligns again, the same whole shift too."""
+    from lane.motion import speed
+
+    est = along_px
+    for i in range(speed._REFINE_PASSES):
+        k = int(round(est))
+        rest = speed._aligned_rest(pa, pb, k, taper)
+        if rest is None:
+            return None if i == 0 else est
+        new = k + rest
+        if abs(new - est) < 0.25:
+            return new
+        est = new
+    return est
+
+
+@pytest.mark.parametrize("shift", [6.4, 17.3, 25.6])
+def test_refinement_never_aligns_twice_at_one_shift_and_answers_the_same(shift, monkeypatch):
+    """A pass that rounds to the whole shift the last pass aligned at would measure the same
+    rest again (the same answer): refine_shift stops there instead, with the very same answer."""
+    from lane.motion import speed
+
+    pa, pb = _strips(shift)
+    starts = [shift - 1.5, float(round(shift)), shift, shift + 1.5]
+    expected = [_refine_every_pass(pa, pb, s, CFG.window_taper) for s in starts]
+    aligned = []
+    real = speed._aligned_rest
+    monkeypatch.setattr(speed, "_aligned_rest", lambda a, b, k, t: aligned.append(k) or real(a, b, k, t))
+    for start, want in zip(starts, expected):
+        aligned.clear()
+        assert refine_shift(pa, pb, start, CFG.window_taper) == want
+        assert all(a != b for a, b in zip(aligned, aligned[1:]))
+        assert aligned
+
+
 def test_window_is_flat_across_and_tapers_along():
     w = _window(200, 50, 0.4)
     assert np.all(w == w[:, :1])                      # columns weigh alike: a dash at the side counts

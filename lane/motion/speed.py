@@ -191,8 +191,13 @@ def refine_shift(pa: np.ndarray, pb: np.ndarray, along_px: float, taper: float) 
     pass 4.7 % closing on a lead, 4.4 % on a 20 -> 28 m/s ramp; three 4.0 % and 4.0 %).
     """
     est = along_px
+    k_before = None
     for i in range(_REFINE_PASSES):
         k = int(round(est))
+        if k == k_before:
+            # the same alignment again gives the same rest, so this very answer: it has settled
+            return est
+        k_before = k
         rest = _aligned_rest(pa, pb, k, taper)
         if rest is None:
             return None if i == 0 else est     # no peak in reach: the first answer stands
