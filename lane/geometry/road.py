@@ -350,7 +350,8 @@ def warp_chroma_rows_to_bev(make: Callable[[slice], np.ndarray], plane_shape: tu
     """``warp_chroma_to_bev`` of a chroma-size plane that ``make(rows)`` makes pixel by pixel
     (rows ``rows`` of it, ``(n, W)`` uint8): made only on the rows the view samples, and
     gathered by index (the same samples: a quarter to a third of a 720p frame's chroma rows
-    reach the view, and ``np.take`` reads them in ~half the time of remap's nearest loop).
+    reach the view, and a fancy-index gather reads them in ~half the time of remap's nearest
+    loop).
 
     Parameters
     ----------
@@ -368,7 +369,7 @@ def warp_chroma_rows_to_bev(make: Callable[[slice], np.ndarray], plane_shape: tu
     rows = np.empty((last - first + 1, plane_shape[1]), np.uint8)
     rows[:-1] = make(slice(first, last))
     rows[-1] = 0
-    return np.take(rows.reshape(-1), idx)
+    return rows.reshape(-1)[idx]     # fancy indexing: a tight gather (np.take copies item by item)
 
 
 def mask_bev_valid(geometry: RoadGeometry) -> np.ndarray:
