@@ -91,15 +91,13 @@ def _block_centres(pixels, w: int, row_starts, u, width: int, min_contrast: floa
     # (np.minimum / np.maximum: np.clip costs ~10 us a call on arrays this small)
     first = np.minimum(np.maximum(cols, 0), max(0, w - width))
     inside = first == cols if w >= width else np.zeros(cols.shape, bool)
-    seg = pixels[(first + row_starts[None, :])[..., None] + np.arange(min(width, w))]
+    seg = pixels[(first + row_starts[None, :])[..., None] + np.arange(min(width, w))].astype(np.float32)
     flat = seg.reshape(-1, seg.shape[-1])
-    # the median and the peak of the plane's own values (uint8: a float copy of every window
-    # would give the same levels); only the 3 taps are made float
-    road = np.partition(flat, half, axis=1)[:, half, None].astype(np.float32)     # the median, cheaply
+    road = np.partition(flat, half, axis=1)[:, half, None]     # the median, cheaply
     k = np.argmax(flat, axis=1)
     # centroid of 3 px around the peak, above the road level
     taps = np.minimum(np.maximum(k[:, None] + _TAPS, 0), flat.shape[1] - 1)
-    wts = flat[np.arange(len(flat))[:, None], taps].astype(np.float32) - road
+    wts = flat[np.arange(len(flat))[:, None], taps] - road
     np.maximum(wts, 0.0, out=wts)
     ok = inside.reshape(-1) & (wts[:, 1] >= min_contrast)
     centre = cols.reshape(-1) + (taps * wts).sum(axis=1) / np.maximum(wts.sum(axis=1), 1e-6)
