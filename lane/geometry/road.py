@@ -337,10 +337,18 @@ def _bev_chroma_take(geometry: RoadGeometry, plane_shape: tuple[int, int]) -> tu
     view sees nothing, the remap's constant border): ``(first, last, indices)``."""
     h, w = plane_shape
     cmap = _bev_chroma_map(geometry)
-    xs, ys = cmap[..., 0].astype(np.intp), cmap[..., 1].astype(np.intp)
-    inside = (xs >= 0) & (xs < w) & (ys >= 0) & (ys < h)
-    first, last = (int(ys[inside].min()), int(ys[inside].max()) + 1) if inside.any() else (0, 0)
-    idx = np.where(inside, (ys - first) * w + xs, (last - first) * w)
+    xs, ys = cmap[..., 0], cmap[..., 1]
+    # read as unsigned, a negative (outside) coordinate is above any plane size (int16 maps)
+    inside = (xs.view(np.uint16) < w) & (ys.view(np.uint16) < h)
+    first = last = 0
+    if inside.any():
+        lo, hi, _, _ = cv2.minMaxLoc(np.ascontiguousarray(ys), inside.view(np.uint8))
+        first, last = int(lo), int(hi) + 1
+    idx = ys.astype(np.intp)
+    idx -= first
+    idx *= w
+    idx += xs
+    idx[~inside] = (last - first) * w
     idx.setflags(write=False)
     return first, last, idx
 
