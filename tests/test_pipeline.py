@@ -194,3 +194,30 @@ def test_a_video_s_noise_is_measured_every_few_frames_and_its_smoothing_kept_bet
     assert len(shares) == len(frames) and min(shares) == 1.0
     pipe.process(np.ascontiguousarray(frames[0][:352, :624]))   # another camera: measured at once
     assert len(measured) == 4
+
+
+def test_a_video_s_streak_is_measured_every_desmear_every_frames_and_its_inverse_kept_between(monkeypatch):
+    # The streak measure costs ~10 ms at 720p: on every frame of a video it would cost the lane
+    # stage more than all its other work, so it is measured on the first frame, every
+    # ``desmear_every`` frames and on a new camera, and the streak measured last is taken out
+    # of the frames between.
+    import lane.pipeline as pipeline_module
+    from lane.config import ThresholdConfig
+
+    every = ThresholdConfig().desmear_every
+    assert every > ThresholdConfig().frame_denoise_every     # rarer than the cheap measures
+    measured, applied = [], []
+    desmear = pipeline_module.desmeared
+    monkeypatch.setattr(LanePipeline, "_frame_streak",
+                        lambda self, f: measured.append(1) or (4.0, 0.0))   # a 4 px streak along the rows
+    monkeypatch.setattr(pipeline_module, "desmeared",
+                        lambda f, length, angle, reg: applied.append(length) or desmear(f, length, angle, reg=reg))
+    spec = SyntheticRoad(width_px=320, height_px=180, supersample=1)
+    pipe = LanePipeline()
+    frames = list(road_sequence(spec, 2 * every + 1))
+    for frame in frames:
+        pipe.process(frame)
+    assert len(measured) == 3                      # frames 0, every, 2 * every
+    assert applied == [4.0] * len(frames)          # the last streak taken out of every frame
+    pipe.process(np.ascontiguousarray(frames[0][:176, :312]))   # another camera: measured at once
+    assert len(measured) == 4
