@@ -113,11 +113,11 @@ class LanePipeline:
         if changed or index % max(1, self.config.threshold.frame_denoise_every) == 0:
             self._denoise = denoise_share(raw, cfg=self.config.threshold)
             self._blocks = deblock_grid(raw, cfg=self.config.threshold)
-        if changed or index % max(1, self.config.threshold.desmear_every) == 0:
-            self._streak = self._frame_streak(raw)
             # defocus follows the lens and the focus, not the frame: measured as the noise is, by
             # the first view this frame is measured in (above its hood: ``_measure``)
             self._blur = None
+        if changed or index % max(1, self.config.threshold.desmear_every) == 0:
+            self._streak = self._frame_streak(raw)
         # the block-grid steps out first (io.blocks): they are the coder's, not the road's
         frame = deblocked(raw, self._blocks[0], max_step=self._blocks[1])
         frame = denoised_frame(frame, cfg=self.config.threshold, share=self._denoise)

@@ -221,3 +221,22 @@ def test_a_video_s_streak_is_measured_every_desmear_every_frames_and_its_inverse
     assert applied == [4.0] * len(frames)          # the last streak taken out of every frame
     pipe.process(np.ascontiguousarray(frames[0][:176, :312]))   # another camera: measured at once
     assert len(measured) == 4
+
+
+def test_a_video_s_blur_is_measured_at_the_denoise_cadence_not_the_streak_s(monkeypatch):
+    # the paint test's frame blur follows the lens and the focus: re-measured every
+    # ``frame_denoise_every`` frames, whatever the (rarer) streak cadence is
+    import lane.pipeline as pipeline_module
+    from lane.config import ThresholdConfig
+
+    every = ThresholdConfig().frame_denoise_every
+    assert ThresholdConfig().desmear_every != every
+    calls = []
+    blur_of = pipeline_module.road_blur_px
+    monkeypatch.setattr(pipeline_module, "road_blur_px", lambda *a, **kw: calls.append(1) or blur_of(*a, **kw))
+    spec = SyntheticRoad(width_px=320, height_px=180, supersample=1)
+    pipe = LanePipeline()
+    frames = list(road_sequence(spec, 2 * every + 1))
+    for frame in frames:
+        pipe.process(frame)
+    assert len(calls) == 3                         # frames 0, every, 2 * every
