@@ -163,14 +163,7 @@ def chain_segments(edges: np.ndarray, gray: np.ndarray, min_len: int, straight_p
         lab = (np.cumsum(np.bincount(lab) > 0) - 1)[lab]
         # centred coordinates: a flip negates them exactly, and every sum with them
         x, y = xs[pix] - 0.5 * (w - 1), ys[pix] - 0.5 * (h - 1)
-        count, mx, my, c, s = _principal_axes(x, y, lab)
-        t = (x - mx[lab]) * c[lab] + (y - my[lab]) * s[lab]
-        r = np.abs((y - my[lab]) * c[lab] - (x - mx[lab]) * s[lab])
-        m = len(count)
-        worst, lo, hi = np.zeros(m), np.full(m, np.inf), np.full(m, -np.inf)
-        np.maximum.at(worst, lab, r)
-        np.minimum.at(lo, lab, t)
-        np.maximum.at(hi, lab, t)
+        count, mx, my, c, s, t, worst, lo, hi = _axis_spans(x, y, lab)
         big = (count >= keep_count) & (hi - lo >= keep_len)
         straight = big & (worst <= tol)
         if straight.any():
@@ -260,15 +253,8 @@ def _joined_pieces(seg: np.ndarray, kept: np.ndarray, p: np.ndarray, piece: np.n
     pairs = np.unique(np.column_stack([where[piece[sel]], p[sel]]), axis=0)
     lab, px = pairs[:, 0], pairs[:, 1]
     x, y = xs[px] - ox, ys[px] - oy
-    count, mx, my, c, sn = _principal_axes(x, y, lab)
-    t = (x - mx[lab]) * c[lab] + (y - my[lab]) * sn[lab]
-    r = np.abs((y - my[lab]) * c[lab] - (x - mx[lab]) * sn[lab])
-    m = len(count)
-    worst, lo, hi = np.zeros(m), np.full(m, np.inf), np.full(m, -np.inf)
-    np.maximum.at(worst, lab, r)
-    np.minimum.at(lo, lab, t)
-    np.maximum.at(hi, lab, t)
-    members = np.bincount(comp, minlength=m)
+    count, mx, my, c, sn, _, worst, lo, hi = _axis_spans(x, y, lab)
+    members = np.bincount(comp, minlength=len(count))
     straight = (worst <= tol) | (members == 1)
     good = straight & (count >= min_count) & (hi - lo >= min_len)
     gi = np.nonzero(good)[0]
@@ -296,6 +282,21 @@ def _principal_axes(x: np.ndarray, y: np.ndarray, lab: np.ndarray):
     cxx, cyy, cxy = sxx - sx * mx, syy - sy * my, sxy - sx * my
     ang = 0.5 * np.arctan2(2.0 * cxy, cxx - cyy)
     return count, mx, my, np.cos(ang), np.sin(ang)
+
+
+def _axis_spans(x: np.ndarray, y: np.ndarray, lab: np.ndarray):
+    """Per label: ``_principal_axes``, each pixel's place along its label's axis, and per label
+    its pixels' farthest distance off the axis and extent along it: (count, mean x, mean y,
+    cos, sin, t per pixel, worst, lo, hi)."""
+    count, mx, my, c, s = _principal_axes(x, y, lab)
+    t = (x - mx[lab]) * c[lab] + (y - my[lab]) * s[lab]
+    r = np.abs((y - my[lab]) * c[lab] - (x - mx[lab]) * s[lab])
+    m = len(count)
+    worst, lo, hi = np.zeros(m), np.full(m, np.inf), np.full(m, -np.inf)
+    np.maximum.at(worst, lab, r)
+    np.minimum.at(lo, lab, t)
+    np.maximum.at(hi, lab, t)
+    return count, mx, my, c, s, t, worst, lo, hi
 
 
 def _dim_share(roi: np.ndarray, black: float, *, cfg: GeometryConfig) -> float:
