@@ -170,6 +170,8 @@ class ThresholdConfig:
     clip_frame_top_frac: float = 0.4     # ...the road rows: those below this share of the frame's height (the sky above clips by day)
     paint_follows_blur: bool = True      # a blurrier frame than cue_sharp_blur_frac: the paint test samples the road beyond the blur's spread (a wider, lower ridge)...
     paint_spread_sigmas: float = 1.0     # ...this many of the blur's sigmas (beyond the sharp one's) further out each side: the sharp distance leaves a 15 cm line 12 cm of road already
+    paint_blur_power: float = 1.0        # blurrier than cue_sharp_blur_frac: the paint test's fixed margins scaled by (sharp / blur) ** this (a step's gradient: 1 / sigma; 0: off)...
+    paint_blur_min_keep: float = 0.5     # ...never below this share (the texture floor, measured in the blurred frame, is kept)
     cue_sharp_blur_frac: float = 0.0029  # edge blur (sigma / width) of sharp footage: blurrier frames' dots/joints need less
     joint_max_width_m: float = 0.08      # joints are cuts a few cm wide: wider dark bands (tyre tracks) are not
     joint_min_length_m: float = 0.5      # joints are long straight cuts: shorter dark specks are texture
@@ -218,6 +220,7 @@ class GeometryConfig:
     vp_bright_quantile: float = 0.995    # the road region's bright end (paint, lamps)...
     vp_dim_bright_level: float = 128.0   # ...below this level the frame is under-exposed: Canny's floors scale down with it
     vp_retry_edge_scale: float = 0.66    # no VP found: retry once with Canny thresholds scaled by this
+    vp_floor_follows_blur: bool = True   # the blurred retries scale Canny's fixed floors by sharp / blur too (a dark night road's edges sit under the floors, whatever the median's multiples: the retries found the same edges)
     vp_far_line_frac: float = 0.004      # a far lane line's width / frame width (15 cm ~30 m ahead): on a blurred frame thinner than the blur, its edges fall as 1 / sigma^2, so a last VP retry scales Canny by what such a line keeps
     vp_follows_smear: bool = True        # a frame that gives no VP and is smeared (geometry.smear) is voted again with Canny following the blur the smear leaves on ~45 degree lines' edges (geometry.smear.lane_edge_blur_px): shaken up and down, a frame's strongest edges (poles, smeared lights) stay sharp while the lines' edges blur
     vp_smear_sharp_frac: float = 0.0025  # ...a smear beyond the one sharp footage reads (sigma / width, quadrature; shared frames clean 0.0011-0.0018, defocus 0.003 up to 0.0031, a smear of 0.012 of the width 0.0037-0.0050)

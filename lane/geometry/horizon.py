@@ -699,46 +699,67 @@ def _vote_with_retries(gray: np.ndarray, bottom: float, blur_scale: float, line_
     top = int(cfg.vp_search_top_frac * sh)
     black = haze_black_level(gray[top:max(top + 8, int(bottom))], cfg=cfg)
     memo: dict = {}   # segments per Canny threshold pair, for this frame's region
-    passes = [(1.0, blur_scale * cfg.vp_retry_edge_scale)]
+    # (edge scale, floor scale) pairs
+    passes = [((1.0, 1.0), (blur_scale * cfg.vp_retry_edge_scale, 1.0))]
     if line_scale is not None and line_scale < blur_scale:
-        passes.append((line_scale * cfg.vp_retry_edge_scale,))   # the last: a far line's share (``bar_gradient_keep``)
+        passes.append(((line_scale * cfg.vp_retry_edge_scale, 1.0),))   # a far line's share (``bar_gradient_keep``)
+    floor = blurred_floor_scale(blur_scale, cfg=cfg)
+    if floor < 1.0:   # the last: the blurred retries with Canny's floors lowered as the edges are
+        retries = [passes[0][1]] + [pair for extra in passes[1:] for pair in extra]
+        passes.append(tuple((edge, floor) for edge, _ in retries))
 
-    def vote(edge_scale: float, blk: float, floor_scale: float = 1.0, road_end: float | None = None,
+    def vote(scales: tuple[float, float], blk: float, margin: float = 1.0, road_end: float | None = None,
              need: float = 1.0):
-        seg = _segments(gray, cfg=cfg, bottom_y=bottom, edge_scale=edge_scale, black=blk, floor_scale=floor_scale,
-                        memo=memo)
+        edge_scale, floor_scale = scales
+        seg = _segments(gray, cfg=cfg, bottom_y=bottom, edge_scale=edge_scale, black=blk,
+                        floor_scale=margin * floor_scale, memo=memo)
         vp, support = _vote_vanishing_point(seg, (sw, sh), cfg=cfg, bottom_y=road_end)
         if vp is None or support < need * cfg.vp_min_support_frac * support_unit_px((sw, sh), cfg=cfg) \
                 or vp[1] >= bottom - 0.1 * sh:
             return None, seg
         return vp, seg
 
-    def confirmed(vp, edge_scale: float, blk: float, margin: float, road_end: float | None = None) -> bool:
+    def confirmed(vp, scales: tuple[float, float], blk: float, margin: float, road_end: float | None = None) -> bool:
         """Thresholds (floors too) ``margin`` times higher vote for the same VP."""
-        check, _ = _vote_vanishing_point(_segments(gray, cfg=cfg, bottom_y=bottom, edge_scale=margin * edge_scale,
-                                                   black=blk, floor_scale=margin, memo=memo), (sw, sh), cfg=cfg,
-                                         bottom_y=road_end)
+        check, _ = _vote_vanishing_point(_segments(gray, cfg=cfg, bottom_y=bottom, edge_scale=margin * scales[0],
+                                                   black=blk, floor_scale=margin * scales[1], memo=memo), (sw, sh),
+                                         cfg=cfg, bottom_y=road_end)
         return check is not None and math.hypot(vp[0] - check[0], vp[1] - check[1]) <= 2 * cfg.vp_tolerance_frac * sw
 
-    for scales in passes:
-        for edge_scale in scales:
-            vp, seg = vote(edge_scale, 0.0)
+    for pairs in passes:
+        for scales in pairs:
+            vp, seg = vote(scales, 0.0)
             if vp is not None:
                 return vp, seg
         if bottom < sh - 1:
             # a hood: the road's lines can only fill the rows above it (``_road_support``)
             m = cfg.vp_hood_margin
-            for edge_scale in scales:
-                vp, seg = vote(edge_scale, 0.0, road_end=bottom, need=m)
-                if vp is not None and confirmed(vp, edge_scale, 0.0, m, road_end=bottom):
+            for scales in pairs:
+                vp, seg = vote(scales, 0.0, road_end=bottom, need=m)
+                if vp is not None and confirmed(vp, scales, 0.0, m, road_end=bottom):
                     return vp, seg
         if black <= 0:
             continue
-        for edge_scale in scales:
-            vp, seg = vote(edge_scale, black)
-            if vp is not None and confirmed(vp, edge_scale, black, cfg.vp_haze_margin):
+        for scales in pairs:
+            vp, seg = vote(scales, black)
+            if vp is not None and confirmed(vp, scales, black, cfg.vp_haze_margin):
                 return vp, seg
     return None, None
+
+
+def blurred_floor_scale(blur_scale: float, *, cfg: GeometryConfig) -> float:
+    """The share of Canny's fixed floors a blurred frame's retries keep: ``blur_scale`` (the
+    ``sharp / blur`` a step's gradient keeps, ``_canny_scales``) when ``cfg.vp_floor_follows_blur``,
+    else 1 (the floors as they are).
+
+    The floors are grey levels for a sharp frame's noise and JPEG steps; on a dark frame
+    (a night road's median 12-18 levels) they, not the median's multiples, set both
+    thresholds, so a retry that lowers only the multiples meets the same floors and finds
+    the same edges (CULane night frames at blur 0.004 of the width: 7-10 segments in every
+    pass, no VP). Blur lowers the noise's gradients more than an edge's (a pixel's noise
+    spreads over sigma^2 px, an edge's step over sigma), so floors lowered as the edges are
+    keep the same margin over it."""
+    return min(1.0, blur_scale) if cfg.vp_floor_follows_blur else 1.0
 
 
 def _canny_scales(blur: float, sharp: float, width: float, *, cfg: GeometryConfig) -> tuple[float, float]:

@@ -15,7 +15,8 @@ from ..geometry.road import (RoadGeometry, image_px_per_bev_px, mask_bev_valid, 
                              warp_to_bev)
 from ..io.frames import Frame, as_frame
 from ..markings.cues import sparse_cues_bev, view_black
-from ..markings.threshold import marking_half_width_px, marking_mask, night_view_config, paint_spread_px
+from ..markings.threshold import (blurred_paint_config, marking_half_width_px, marking_mask, night_view_config,
+                                  paint_spread_px)
 from ..result import LaneMeasurement, LineMeasurement, SearchDebug
 from .fit import eval_poly
 from .search import search_around, sliding_window_search
@@ -74,8 +75,13 @@ def measure_lane(
     valid = valid_core(geometry, config.threshold)
     # a night view's margins (markings.threshold.night_config) for the paint and the dots alike
     tcfg = night_view_config(config.threshold, frame, geometry.bottom_y / geometry.image_size[1])
-    mask = marking_mask(*bev_features(frame, geometry), cfg=tcfg, m_per_px=geometry.m_per_px, valid=valid,
-                        black=view_black(frame, geometry, cfg=tcfg),
+    sharp = tcfg.cue_sharp_blur_frac * geometry.image_size[0]
+    if blur_px is None and (tcfg.paint_follows_blur or tcfg.paint_blur_power > 0):
+        blur_px = road_blur_px(frame, geometry.bottom_y, config=config, sharp_px=sharp)
+    # a blurred frame's paint is a wider, lower ridge: sampled beyond its spread, against the
+    # fixed margins lowered as its contrast is (the texture floor, measured, is kept)
+    mask = marking_mask(*bev_features(frame, geometry), cfg=blurred_paint_config(tcfg, blur_px or 0.0, sharp),
+                        m_per_px=geometry.m_per_px, valid=valid, black=view_black(frame, geometry, cfg=tcfg),
                         spread_px=_paint_spread(frame, geometry, config, tcfg, blur_px))
     kw = {"cfg": config.search, "m_per_px": geometry.m_per_px, "camera_x_px": geometry.camera_x_px, "debug": debug}
     if cv2.countNonZero(mask) > tcfg.paint_max_fill * max(cv2.countNonZero(valid), 1):

@@ -325,6 +325,27 @@ def night_config(cfg: ThresholdConfig, night: float) -> ThresholdConfig:
     return dataclasses.replace(cfg, ridge_rel_contrast=rel)
 
 
+def blurred_paint_config(cfg: ThresholdConfig, blur_px: float, sharp_px: float) -> ThresholdConfig:
+    """``cfg`` with the paint test's fixed margins (``ridge_min_contrast``, ``ridge_rel_contrast``)
+    scaled by the contrast a line keeps on a frame of edge blur ``blur_px`` against sharp
+    footage's ``sharp_px`` (Gaussian sigmas, frame px): ``sharp / blur`` to the power
+    ``cfg.paint_blur_power`` (a step's gradient falls as 1 / sigma, a line thinner than the
+    blur as 1 / sigma^2), never below ``cfg.paint_blur_min_keep``; ``cfg`` itself on a frame
+    as sharp as the reference or with ``paint_blur_power`` 0.
+
+    Defocus spreads a 10-15 px line into a wider, lower ridge (``paint_spread_px`` samples
+    the road beyond it) whose peak falls below margins set for sharp paint: CULane night
+    04800 at blur 0.004 of the width, its ego line 5-8 levels over the road against the 8 of
+    ``ridge_min_contrast``. Those margins guard against a sharp frame's JPEG ringing and sunlit
+    texture, both blurred as much as the paint; the texture floor (``_noise_floor``), measured
+    in the same blurred frame, is kept, so a rough or noisy blurred road needs as much as before."""
+    if cfg.paint_blur_power <= 0 or blur_px <= sharp_px or sharp_px <= 0:
+        return cfg
+    keep = max(cfg.paint_blur_min_keep, (sharp_px / blur_px) ** cfg.paint_blur_power)
+    return dataclasses.replace(cfg, ridge_min_contrast=keep * cfg.ridge_min_contrast,
+                               ridge_rel_contrast=keep * cfg.ridge_rel_contrast)
+
+
 _NIGHT_STAT_GRID = 4   # the night test's frame statistics from every 4th row and column: the same levels, 1/16 of the cost
 
 
@@ -642,5 +663,5 @@ def marking_mask(
     return mask
 
 
-__all__ = ["as_mask", "clip_share", "deblock_grid", "denoise_share", "denoised_frame", "haze_black", "lane_mask", "least_clipped_frame", "marking_half_width_px", "marking_mask", "night_config", "night_share", "night_view_config",
+__all__ = ["as_mask", "blurred_paint_config", "clip_share", "deblock_grid", "denoise_share", "denoised_frame", "haze_black", "lane_mask", "least_clipped_frame", "marking_half_width_px", "marking_mask", "night_config", "night_share", "night_view_config",
            "frame_noise_sigma", "paint_spread_px", "noise_sigma", "percentile_u8", "quantiles_u8", "thin_cues"]
