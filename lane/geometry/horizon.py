@@ -703,10 +703,9 @@ def _vote_with_retries(gray: np.ndarray, bottom: float, blur_scale: float, line_
     passes = [((1.0, 1.0), (blur_scale * cfg.vp_retry_edge_scale, 1.0))]
     if line_scale is not None and line_scale < blur_scale:
         passes.append(((line_scale * cfg.vp_retry_edge_scale, 1.0),))   # a far line's share (``bar_gradient_keep``)
-    floor = blurred_floor_scale(blur_scale, cfg=cfg)
-    if floor < 1.0:   # the last: the blurred retries with Canny's floors lowered as the edges are
-        retries = [passes[0][1]] + [pair for extra in passes[1:] for pair in extra]
-        passes.append(tuple((edge, floor) for edge, _ in retries))
+    lowered = blurred_floor_passes(blur_scale, line_scale, cfg=cfg)
+    if lowered:   # the last: the blurred retries with Canny's floors lowered as the edges are
+        passes.append(lowered)
 
     def vote(scales: tuple[float, float], blk: float, margin: float = 1.0, road_end: float | None = None,
              need: float = 1.0):
@@ -747,19 +746,27 @@ def _vote_with_retries(gray: np.ndarray, bottom: float, blur_scale: float, line_
     return None, None
 
 
-def blurred_floor_scale(blur_scale: float, *, cfg: GeometryConfig) -> float:
-    """The share of Canny's fixed floors a blurred frame's retries keep: ``blur_scale`` (the
-    ``sharp / blur`` a step's gradient keeps, ``_canny_scales``) when ``cfg.vp_floor_follows_blur``,
-    else 1 (the floors as they are).
+def blurred_floor_passes(blur_scale: float, line_scale: float | None = None, *,
+                         cfg: GeometryConfig) -> tuple[tuple[float, float], ...]:
+    """The (edge scale, floor scale) pairs of a blurred frame's last VP retries: the step and
+    far-line retries (``cfg.vp_retry_edge_scale`` times ``blur_scale``, ``line_scale``) with
+    Canny's fixed floors scaled by the same share of the gradient the blur leaves; none on a
+    frame as sharp as the reference or without ``cfg.vp_floor_follows_blur``.
 
     The floors are grey levels for a sharp frame's noise and JPEG steps; on a dark frame
     (a night road's median 12-18 levels) they, not the median's multiples, set both
-    thresholds, so a retry that lowers only the multiples meets the same floors and finds
-    the same edges (CULane night frames at blur 0.004 of the width: 7-10 segments in every
-    pass, no VP). Blur lowers the noise's gradients more than an edge's (a pixel's noise
-    spreads over sigma^2 px, an edge's step over sigma), so floors lowered as the edges are
-    keep the same margin over it."""
-    return min(1.0, blur_scale) if cfg.vp_floor_follows_blur else 1.0
+    thresholds, so retries that lower only the multiples meet the same floors and find the
+    same edges (CULane night frames at blur 0.004 of the width: 7-10 segments in every pass,
+    no VP). Blur lowers the noise's gradients more than an edge's (a pixel's noise spreads
+    over sigma^2 px, an edge's step over sigma), and a noisy frame reads as sharp
+    (``edge_blur_px``): floors lowered as the edges are keep their margin over the noise."""
+    if not cfg.vp_floor_follows_blur or blur_scale >= 1.0:
+        return ()
+    r = cfg.vp_retry_edge_scale
+    out = [(blur_scale * r, blur_scale)]
+    if line_scale is not None and line_scale < blur_scale:
+        out.append((line_scale * r, line_scale))
+    return tuple(out)
 
 
 def _canny_scales(blur: float, sharp: float, width: float, *, cfg: GeometryConfig) -> tuple[float, float]:
