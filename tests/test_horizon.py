@@ -1,5 +1,6 @@
 """lane.geometry.horizon: the metre scale comes from the width measurement the caller hands in."""
 
+import dataclasses
 import functools
 import math
 
@@ -102,6 +103,45 @@ def test_a_dim_blurred_road_still_gives_its_vanishing_point(size):
     assert g.source == "auto"
     vx, vy = spec.vanishing_point()
     assert math.hypot(g.vanishing_point[0] - vx, g.vanishing_point[1] - vy) <= 0.01 * size[0]
+
+
+def test_blurred_retries_lower_canny_s_floors_by_the_share_of_the_gradient_the_blur_leaves():
+    from lane.geometry.horizon import blurred_floor_passes
+
+    r = CFG.vp_retry_edge_scale
+    assert blurred_floor_passes(1.0, 1.0, cfg=CFG) == ()                   # sharp: no extra pass
+    assert np.allclose(blurred_floor_passes(0.6, 0.3, cfg=CFG), ((0.6 * r, 0.6), (0.3 * r, 0.3)))
+    assert np.allclose(blurred_floor_passes(0.6, 0.6, cfg=CFG), ((0.6 * r, 0.6),))
+    assert blurred_floor_passes(0.6, 0.3, cfg=dataclasses.replace(CFG, vp_floor_follows_blur=False)) == ()
+
+
+@pytest.mark.parametrize("sigma", [0.003, 0.004])
+def test_a_defocused_night_frame_under_canny_s_floors_gives_its_vanishing_point(shared_data, sigma):
+    # CULane 02640 (night, road median ~12 levels in the work copy): Canny's fixed floors set
+    # both thresholds, so the blurred retries that lower only the median's multiples found the
+    # same 7 segments and no VP; the retries with the floors lowered as the edges find it
+    # within 1 % of the width of the labelled ego lines' crossing (measured 5-6 px at 1640).
+    import json
+
+    import cv2
+
+    name = "nightblur05312336_0004.MP4/02640.jpg"
+    frame = cv2.imread(str(shared_data / "culane" / name), cv2.IMREAD_COLOR)
+    label = next(rec for rec in map(json.loads, (shared_data / "culane" / "labels.json").read_text().splitlines())
+                 if rec["raw_file"] == name)
+    ys = np.asarray(label["h_samples"], float)
+    fits = [np.polyfit(ys[np.asarray(xs) >= 0], np.asarray(xs, float)[np.asarray(xs) >= 0], 1) for xs in label["lanes"]]
+    bottom = [np.polyval(f, ys[-1]) for f in fits]
+    mid = 0.5 * frame.shape[1]
+    (a1, b1), (a2, b2) = (fits[max((i for i in range(len(fits)) if bottom[i] < mid), key=lambda i: bottom[i])],
+                          fits[min((i for i in range(len(fits)) if bottom[i] >= mid), key=lambda i: bottom[i])])
+    vy = (b2 - b1) / (a1 - a2)
+    blurred = parse_condition(f"blur:sigma={sigma}").apply(frame, key=name)
+    off = dataclasses.replace(CFG, vp_floor_follows_blur=False)
+    assert estimate_geometry(blurred, cfg=off).source == "default"
+    g = estimate_geometry(blurred, cfg=CFG)
+    assert g.source == "auto"
+    assert math.hypot(g.vanishing_point[0] - (a1 * vy + b1), g.vanishing_point[1] - vy) <= 0.01 * frame.shape[1]
 
 
 def test_a_hazed_noise_frame_gives_no_vanishing_point():

@@ -428,6 +428,44 @@ def test_frame_statistic_grids_are_the_gray_of_the_grid_pixels():
                 assert grid.flags.c_contiguous and np.array_equal(grid, full[row0::step, ::step])
 
 
+@pytest.mark.parametrize("foot_px", [1.0, 2.0])
+def test_a_faint_blurred_night_line_passes_the_margins_lowered_with_the_blur_and_texture_stays_dark(foot_px):
+    """A 15 cm line 20 levels over a lit night road (100), blurred by 3 view px: its ridge,
+    sampled past the spread, stands ~8 levels out, no more than ``ridge_min_contrast``, so
+    the sharp margins miss it; with them scaled by sharp / blur (``blurred_paint_config``)
+    it is found, while a rough road blurred alike (texture sd up to 24, no line) stays dark:
+    its texture floor, measured in the blurred view, is kept."""
+    import cv2
+
+    from lane.io.yuv import colour_features
+    from lane.markings.threshold import blurred_paint_config, marking_mask, night_config, paint_spread_px
+
+    sharp_px = 1.5 * foot_px
+    blur_px = float(np.hypot(3.0 * foot_px, sharp_px))
+    assert blurred_paint_config(CFG, sharp_px, sharp_px) is CFG            # a sharp frame: as before
+    low = blurred_paint_config(CFG, 10.0 * sharp_px, sharp_px)
+    assert low.ridge_min_contrast == pytest.approx(CFG.paint_blur_min_keep * CFG.ridge_min_contrast)
+    spread = paint_spread_px(np.full(200, foot_px), blur_px, sharp_px)
+    cfg = night_config(CFG, 1.0)
+
+    def masks(line_levels: float, sd: float):
+        rng = np.random.default_rng(3)
+        img = np.full((200, 180), 100, np.float32) + rng.normal(0, sd, (200, 180))
+        img[:, 90:93] += line_levels
+        img = cv2.GaussianBlur(img, (0, 0), 3.0)
+        light, yel = colour_features(cv2.cvtColor(np.clip(np.round(img), 0, 255).astype(np.uint8), cv2.COLOR_GRAY2BGR))
+        return (marking_mask(light, yel, cfg=c, m_per_px=M_PER_PX, spread_px=spread)
+                for c in (cfg, blurred_paint_config(cfg, blur_px, sharp_px)))
+
+    sharp_test, blurred_test = masks(20.0, 3.0)
+    on = (slice(None), slice(85, 98))
+    assert (sharp_test[on] > 0).any(axis=1).mean() < 0.1                   # measured 0
+    assert (blurred_test[on] > 0).any(axis=1).mean() > 0.9                 # measured 1
+    assert (blurred_test[:, :75] > 0).mean() < 0.01 and (blurred_test[:, 110:] > 0).mean() < 0.01
+    for sd in (6.0, 12.0, 24.0):
+        assert all((m > 0).mean() < 0.01 for m in masks(0.0, sd))          # measured 0
+
+
 def test_weak_joint_share_ramps_with_the_blur_across_the_lines():
     from lane.markings.cues import weak_joint_share
 
