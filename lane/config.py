@@ -220,7 +220,7 @@ class GeometryConfig:
     vp_bright_quantile: float = 0.995    # the road region's bright end (paint, lamps)...
     vp_dim_bright_level: float = 128.0   # ...below this level the frame is under-exposed: Canny's floors scale down with it
     vp_retry_edge_scale: float = 0.66    # no VP found: retry once with Canny thresholds scaled by this
-    vp_floor_follows_blur: bool = True   # the blurred retries scale Canny's fixed floors by sharp / blur too (a dark night road's edges sit under the floors, whatever the median's multiples: the retries found the same edges)
+    vp_floor_follows_blur: bool = True   # a blurred frame's last VP retries scale Canny's fixed floors by each retry's share (sharp / blur, a far line's bar_gradient_keep): a dark night road's edges sit under the floors whatever the median's multiples (the retries found the same edges)
     vp_far_line_frac: float = 0.004      # a far lane line's width / frame width (15 cm ~30 m ahead): on a blurred frame thinner than the blur, its edges fall as 1 / sigma^2, so a last VP retry scales Canny by what such a line keeps
     vp_follows_smear: bool = True        # a frame that gives no VP and is smeared (geometry.smear) is voted again with Canny following the blur the smear leaves on ~45 degree lines' edges (geometry.smear.lane_edge_blur_px): shaken up and down, a frame's strongest edges (poles, smeared lights) stay sharp while the lines' edges blur
     vp_smear_sharp_frac: float = 0.0025  # ...a smear beyond the one sharp footage reads (sigma / width, quadrature; shared frames clean 0.0011-0.0018, defocus 0.003 up to 0.0031, a smear of 0.012 of the width 0.0037-0.0050)
