@@ -470,14 +470,46 @@ def test_weak_joint_share_ramps_with_the_blur_across_the_lines():
     from lane.markings.cues import weak_joint_share
 
     sharp = 3.7
-    assert weak_joint_share(0.8 * sharp, sharp, cfg=CFG) == 1.0          # sharp: no weak test
-    assert weak_joint_share(sharp, sharp, cfg=CFG) == 1.0
     lo, hi = CFG.joint_weak_ramp
+    assert weak_joint_share(0.9 * lo * sharp, sharp, cfg=CFG) == 1.0     # sharp: no weak test
+    assert weak_joint_share(lo * sharp, sharp, cfg=CFG) == 1.0
     mid = weak_joint_share(0.5 * (lo + hi) * sharp, sharp, cfg=CFG)
     assert abs(mid - 0.5 * (1.0 + CFG.joint_weak_share)) < 1e-9          # linear in between
     assert weak_joint_share(3.0 * sharp, sharp, cfg=CFG) == CFG.joint_weak_share
     off = ThresholdConfig(joint_weak_share=1.0)
     assert weak_joint_share(3.0 * sharp, sharp, cfg=off) == 1.0
+
+
+def test_weak_dot_share_ramps_with_the_blur():
+    from lane.markings.cues import weak_dot_share
+
+    sharp = 3.7
+    lo, hi = CFG.dot_weak_ramp
+    assert weak_dot_share(0.9 * lo * sharp, sharp, cfg=CFG) == 1.0      # sharp: no weak test
+    assert weak_dot_share(lo * sharp, sharp, cfg=CFG) == 1.0
+    mid = weak_dot_share(0.5 * (lo + hi) * sharp, sharp, cfg=CFG)
+    assert abs(mid - 0.5 * (1.0 + CFG.dot_weak_share)) < 1e-9            # linear in between
+    assert weak_dot_share(hi * sharp, sharp, cfg=CFG) == CFG.dot_weak_share
+    assert weak_dot_share(3.0 * sharp, sharp, cfg=CFG) == CFG.dot_weak_share
+    off = ThresholdConfig(dot_weak_share=1.0)
+    assert weak_dot_share(3.0 * sharp, sharp, cfg=off) == 1.0
+
+
+@pytest.mark.parametrize("which", ["dot", "joint"])
+def test_a_small_change_of_the_measured_blur_changes_the_weak_tests_by_little(which):
+    # No knife edge at the sharp reference (issue 10, decisions with margins): over blurs from
+    # half to three times the reference, a 2 % change of the measured blur moves either weak
+    # test's share by at most 2 % of the blur over its ramp's span (a step moved it by half).
+    from lane.markings.cues import weak_dot_share, weak_joint_share
+
+    share = weak_dot_share if which == "dot" else weak_joint_share
+    lo, hi = CFG.dot_weak_ramp if which == "dot" else CFG.joint_weak_ramp
+    weak = CFG.dot_weak_share if which == "dot" else CFG.joint_weak_share
+    sharp = 3.7
+    bound = (1.0 - weak) * 0.02 * 3.0 / (hi - lo) + 1e-9
+    for ratio in np.linspace(0.5, 3.0, 251):
+        b = ratio * sharp
+        assert abs(share(1.02 * b, sharp, cfg=CFG) - share(b, sharp, cfg=CFG)) <= bound
 
 
 def _concrete_with_joints(w: int, h: int, contrast: float, *, joints: bool = True):
@@ -531,3 +563,37 @@ def test_blurred_joints_count_in_long_runs_and_plain_concrete_stays_dark(w, h):
     assert not beside.any()
     plain, g, _ = _concrete_with_joints(w, h, 60, joints=False)
     assert not sparse_cues_bev(plain, g, cfg=CFG).any()
+
+
+def test_a_dotted_frame_reading_under_the_sharp_reference_keeps_its_weak_dots(shared_data):
+    # TuSimple 1755 (Botts' dots on concrete) defocused by 0.002 of the width reads 0.84x the
+    # dots' sharp reference: with the weak dot test switched on in a step at 1x its ego lines
+    # are lost up to 0.0021 and found from 0.00225; ramped (dot_weak_ramp) they are found at
+    # 0.002 too, within the benchmark's 20 px on >= 85 % of the labelled rows (measured 0.90).
+    import dataclasses
+    import json
+
+    import cv2
+
+    from lane.config import LaneConfig
+    from lane.evaluate import lanes_from_result
+    from lane.evaluation.conditions import parse_condition
+    from lane.evaluation.scoring import score_ego
+    from lane.pipeline import LanePipeline
+
+    name = "clips/0313-2/1755/20.jpg"
+    root = shared_data / "tusimple"
+    label = next(rec for rec in map(json.loads, (root / "labels.json").read_text().splitlines())
+                 if rec["raw_file"] == name)
+    frame = parse_condition("blur:sigma=0.002").apply(cv2.imread(str(root / name), cv2.IMREAD_COLOR), key=name)
+
+    def accuracy(cfg: LaneConfig) -> float:
+        res = LanePipeline(cfg).process(frame)
+        lanes = lanes_from_result(res, label["h_samples"], image_width=frame.shape[1])
+        return score_ego(lanes, label["lanes"], label["h_samples"], image_width=frame.shape[1],
+                         time_limit=False).accuracy
+
+    cfg = LaneConfig()
+    step = dataclasses.replace(cfg, threshold=dataclasses.replace(cfg.threshold, dot_weak_ramp=(1.0, 1.0 + 1e-6)))
+    assert accuracy(step) < 0.5
+    assert accuracy(cfg) >= 0.85

@@ -83,6 +83,20 @@ def weak_joint_share(across_px: float, sharp_px: float, *, cfg: ThresholdConfig)
     return 1.0 - (1.0 - cfg.joint_weak_share) * _ramp(across_px / max(sharp_px, 1e-6), lo, hi)
 
 
+def weak_dot_share(blur_px: float, sharp_px: float, *, cfg: ThresholdConfig) -> float:
+    """The share of the dot test's relative margin the weak dot test asks on a frame of blur
+    ``blur_px`` (the larger of the edge and across-line blurs) against sharp footage's
+    ``sharp_px``: 1 (no weak test) up to ``cfg.dot_weak_ramp[0]`` times the reference,
+    ``cfg.dot_weak_share`` from ``cfg.dot_weak_ramp[1]`` times it, linear between.
+
+    A step at the reference put a frame whose measured blur sits there on a knife edge
+    (TuSimple 1755 at a defocus of 0.002 of the width reads 3.1 px against 3.7 and keeps 47
+    cues near its lines, 0.00225 reads 3.8 and keeps 198): the margin follows the measured
+    blur, so a small change of the blur changes the test by little."""
+    lo, hi = cfg.dot_weak_ramp
+    return 1.0 - (1.0 - cfg.dot_weak_share) * _ramp(blur_px / max(sharp_px, 1e-6), lo, hi)
+
+
 def _in_rows(bev_dots: np.ndarray, *, cfg: ThresholdConfig, m_per_px: float) -> np.ndarray:
     """The dots of a bird's-eye mask that belong to a row of at least ``cfg.dot_row_min``
     dots along the road, each at most ``cfg.dot_row_gap_m`` from the next (end to end) and
@@ -199,8 +213,9 @@ def sparse_cues_bev(
     sharp = cfg.cue_sharp_blur_frac * w
     noise = noise_sigma(gray)                                            # sensor noise: strips averaged along rows
     # blurred: a second, weaker dot test whose dots count only in rows of dots (below)
-    weak_cfg = dataclasses.replace(cfg, ridge_rel_contrast=cfg.ridge_rel_contrast * cfg.dot_weak_share) \
-        if blur > sharp and cfg.dot_weak_share < 1.0 else None
+    dot_share = weak_dot_share(blur, sharp, cfg=cfg)
+    weak_cfg = dataclasses.replace(cfg, ridge_rel_contrast=cfg.ridge_rel_contrast * dot_share) \
+        if dot_share < 1.0 else None
     weak = np.zeros_like(dots) if weak_cfg is not None else None
     # blurred across the lines: a second, weaker joint test whose joints count only in long runs
     # (below); never below a night view's relative margin (night_config relieved that one already)
@@ -253,4 +268,4 @@ def sparse_cues_bev(
 
 
 
-__all__ = ["sparse_cues_bev", "view_black", "weak_joint_share"]
+__all__ = ["sparse_cues_bev", "view_black", "weak_dot_share", "weak_joint_share"]
