@@ -213,9 +213,10 @@ def sparse_cues_bev(
     sharp = cfg.cue_sharp_blur_frac * w
     noise = noise_sigma(gray)                                            # sensor noise: strips averaged along rows
     # blurred: a second, weaker dot test whose dots count only in rows of dots (below)
+    # (never below a night view's relative margin: night_config relieved that one already)
     dot_share = weak_dot_share(blur, sharp, cfg=cfg)
-    weak_cfg = dataclasses.replace(cfg, ridge_rel_contrast=cfg.ridge_rel_contrast * dot_share) \
-        if dot_share < 1.0 else None
+    weak_rel = max(cfg.ridge_rel_contrast * dot_share, min(cfg.ridge_rel_contrast, cfg.night_rel_contrast))
+    weak_cfg = dataclasses.replace(cfg, ridge_rel_contrast=weak_rel) if weak_rel < cfg.ridge_rel_contrast else None
     weak = np.zeros_like(dots) if weak_cfg is not None else None
     # blurred across the lines: a second, weaker joint test whose joints count only in long runs
     # (below); never below a night view's relative margin (night_config relieved that one already)
