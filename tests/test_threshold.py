@@ -495,6 +495,20 @@ def test_weak_dot_share_ramps_with_the_blur():
     assert weak_dot_share(3.0 * sharp, sharp, cfg=off) == 1.0
 
 
+def test_the_weak_dot_test_never_asks_less_than_a_night_view_s_margin():
+    import dataclasses
+
+    from lane.markings.cues import weak_dot_rel_contrast
+
+    sharp = 3.7
+    blurred = 2.0 * sharp
+    assert weak_dot_rel_contrast(0.5 * sharp, sharp, cfg=CFG) == CFG.ridge_rel_contrast      # sharp: none
+    assert weak_dot_rel_contrast(blurred, sharp, cfg=CFG) == max(CFG.ridge_rel_contrast * CFG.dot_weak_share,
+                                                                 CFG.night_rel_contrast)
+    night = dataclasses.replace(CFG, ridge_rel_contrast=CFG.night_rel_contrast)            # a night view
+    assert weak_dot_rel_contrast(blurred, sharp, cfg=night) == night.ridge_rel_contrast   # no weak test
+
+
 @pytest.mark.parametrize("which", ["dot", "joint"])
 def test_a_small_change_of_the_measured_blur_changes_the_weak_tests_by_little(which):
     # No knife edge at the sharp reference (issue 10, decisions with margins): over blurs from

@@ -97,6 +97,16 @@ def weak_dot_share(blur_px: float, sharp_px: float, *, cfg: ThresholdConfig) -> 
     return 1.0 - (1.0 - cfg.dot_weak_share) * _ramp(blur_px / max(sharp_px, 1e-6), lo, hi)
 
 
+def weak_dot_rel_contrast(blur_px: float, sharp_px: float, *, cfg: ThresholdConfig) -> float:
+    """The relative margin the weak dot test asks (``weak_dot_share`` of the view's), never
+    below a night view's (``cfg.night_rel_contrast``: ``night_config`` relieved that one
+    already, as the weak joint test): ``cfg.ridge_rel_contrast`` itself means no weak test.
+    Ramped in from 0.7x the sharp blur, the weak test flipped CULane 00810 (night, its left
+    line unlit) under low-res 0.5 to a wrong line."""
+    rel = cfg.ridge_rel_contrast
+    return max(rel * weak_dot_share(blur_px, sharp_px, cfg=cfg), min(rel, cfg.night_rel_contrast))
+
+
 def _in_rows(bev_dots: np.ndarray, *, cfg: ThresholdConfig, m_per_px: float) -> np.ndarray:
     """The dots of a bird's-eye mask that belong to a row of at least ``cfg.dot_row_min``
     dots along the road, each at most ``cfg.dot_row_gap_m`` from the next (end to end) and
@@ -213,9 +223,7 @@ def sparse_cues_bev(
     sharp = cfg.cue_sharp_blur_frac * w
     noise = noise_sigma(gray)                                            # sensor noise: strips averaged along rows
     # blurred: a second, weaker dot test whose dots count only in rows of dots (below)
-    # (never below a night view's relative margin: night_config relieved that one already)
-    dot_share = weak_dot_share(blur, sharp, cfg=cfg)
-    weak_rel = max(cfg.ridge_rel_contrast * dot_share, min(cfg.ridge_rel_contrast, cfg.night_rel_contrast))
+    weak_rel = weak_dot_rel_contrast(blur, sharp, cfg=cfg)
     weak_cfg = dataclasses.replace(cfg, ridge_rel_contrast=weak_rel) if weak_rel < cfg.ridge_rel_contrast else None
     weak = np.zeros_like(dots) if weak_cfg is not None else None
     # blurred across the lines: a second, weaker joint test whose joints count only in long runs
@@ -269,4 +277,4 @@ def sparse_cues_bev(
 
 
 
-__all__ = ["sparse_cues_bev", "view_black", "weak_dot_share", "weak_joint_share"]
+__all__ = ["sparse_cues_bev", "view_black", "weak_dot_rel_contrast", "weak_dot_share", "weak_joint_share"]
