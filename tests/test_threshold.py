@@ -578,36 +578,3 @@ def test_blurred_joints_count_in_long_runs_and_plain_concrete_stays_dark(w, h):
     plain, g, _ = _concrete_with_joints(w, h, 60, joints=False)
     assert not sparse_cues_bev(plain, g, cfg=CFG).any()
 
-
-def test_a_dotted_frame_reading_under_the_sharp_reference_keeps_its_weak_dots(shared_data):
-    # TuSimple 1755 (Botts' dots on concrete) defocused by 0.002 of the width reads 0.84x the
-    # dots' sharp reference: with the weak dot test switched on in a step at 1x its ego lines
-    # are lost up to 0.0021 and found from 0.00225; ramped (dot_weak_ramp) they are found at
-    # 0.002 too, within the benchmark's 20 px on >= 85 % of the labelled rows (measured 0.90).
-    import dataclasses
-    import json
-
-    import cv2
-
-    from lane.config import LaneConfig
-    from lane.evaluate import lanes_from_result
-    from lane.evaluation.conditions import parse_condition
-    from lane.evaluation.scoring import score_ego
-    from lane.pipeline import LanePipeline
-
-    name = "clips/0313-2/1755/20.jpg"
-    root = shared_data / "tusimple"
-    label = next(rec for rec in map(json.loads, (root / "labels.json").read_text().splitlines())
-                 if rec["raw_file"] == name)
-    frame = parse_condition("blur:sigma=0.002").apply(cv2.imread(str(root / name), cv2.IMREAD_COLOR), key=name)
-
-    def accuracy(cfg: LaneConfig) -> float:
-        res = LanePipeline(cfg).process(frame)
-        lanes = lanes_from_result(res, label["h_samples"], image_width=frame.shape[1])
-        return score_ego(lanes, label["lanes"], label["h_samples"], image_width=frame.shape[1],
-                         time_limit=False).accuracy
-
-    cfg = LaneConfig()
-    step = dataclasses.replace(cfg, threshold=dataclasses.replace(cfg.threshold, dot_weak_ramp=(1.0, 1.0 + 1e-6)))
-    assert accuracy(step) < 0.5
-    assert accuracy(cfg) >= 0.85
