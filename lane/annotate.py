@@ -15,6 +15,7 @@ This module is the job function the web worker calls; it knows nothing about HTT
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 import time
 from collections.abc import Callable
@@ -42,6 +43,14 @@ TRUNCATED_SHARE = 0.97
 # the cores busy, and OpenCV's pool splitting the pipeline's small per-frame operations only
 # adds wake-ups and spinning (~0.7 ms of CPU a 720p frame with the encoder running); the results are the same.
 VIDEO_OPENCV_THREADS = 1
+# glibc hands a freed block larger than its mmap threshold (128 kB at start, raised only as far as
+# the largest block freed so far) back to the kernel, and the next such block is faulted in and
+# zeroed afresh: a 720p frame's temporaries cost ~130 page faults (~0.2 ms of CPU under load). A
+# video job keeps them in the heap (blocks up to 32 MB, glibc's largest threshold; the heap's free
+# top trimmed only above 1 GB): ~45 faults a frame, the same output. The process keeps its peak
+# heap (tens of MB at 720p) once a video ran (process-wide, like every mallopt).
+VIDEO_MMAP_THRESHOLD_BYTES = 32 << 20
+VIDEO_TRIM_THRESHOLD_BYTES = 1 << 30
 
 __all__ = ["Cancelled", "VideoError", "EncoderError", "FrameSpan", "annotate_video", "annotate_clip", "annotate_image",
            "describe_camera"]
@@ -197,6 +206,7 @@ def _transcode(src: Path, dst: Path, info: VideoInfo, pipeline, *, preset: str, 
                              audio_copy=info.audio_codec == "aac", max_duration_s=max_duration_s,
                              on_written=reader.release, sar=info.sar)
         telemetry = TelemetryRecorder(fps=info.fps, json_path=telemetry_json, csv_path=telemetry_csv)
+        keep_freed_memory()
         with _opencv_threads(VIDEO_OPENCV_THREADS):
             done = _annotate_frames(reader, pipeline, writer, telemetry, fps=info.fps, span=span, **frame_kw)
         warnings = list(reader.warnings)
@@ -210,6 +220,28 @@ def _transcode(src: Path, dst: Path, info: VideoInfo, pipeline, *, preset: str, 
         raise
     reader.close()
     return done, telemetry, warnings
+
+
+# mallopt's parameter numbers (glibc's malloc.h)
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+
+
+@functools.lru_cache(maxsize=1)
+def keep_freed_memory() -> bool:
+    """Let glibc keep freed frame-sized blocks for reuse (``VIDEO_MMAP_THRESHOLD_BYTES``,
+    ``VIDEO_TRIM_THRESHOLD_BYTES``); once per process. False where the C library has no
+    ``mallopt`` (not glibc) or refuses the values: nothing changes there."""
+    import ctypes
+
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):
+        return False
+    mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
+    mallopt.restype = ctypes.c_int
+    # the mmap threshold first: setting either fixes both (glibc stops adapting them)
+    return (mallopt(_M_MMAP_THRESHOLD, VIDEO_MMAP_THRESHOLD_BYTES) == 1
+            and mallopt(_M_TRIM_THRESHOLD, VIDEO_TRIM_THRESHOLD_BYTES) == 1)
 
 
 @contextlib.contextmanager

@@ -54,3 +54,39 @@ def test_the_summary_is_the_head_of_the_telemetry_and_names_what_it_is_told(tmp_
     assert summary["input"]["name"] == "road30.mp4"          # the given name, not the stored one
     assert summary["processing"]["camera"] is None           # no camera: no label, whatever is passed
     assert summary["output"]["frames"] == summary["frames_total"] == 10
+
+
+_GROWING_BLOCKS = """
+import resource, sys
+import numpy as np
+if sys.argv[1] == "keep":
+    from lane.annotate import keep_freed_memory
+    assert keep_freed_memory()
+before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+for i in range(1, 21):           # each block larger than any freed before it (a frame's temporaries)
+    block = np.ones(i * 192 << 10, np.uint8)
+    del block
+print(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
+"""
+
+
+def _growing_block_faults(mode: str) -> int:
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    out = subprocess.run([sys.executable, "-c", _GROWING_BLOCKS, mode], check=True, capture_output=True, text=True,
+                         cwd=Path(__file__).resolve().parents[1])
+    return int(out.stdout.strip())
+
+
+@pytest.mark.skipif(not __import__("sys").platform.startswith("linux"), reason="glibc's mallopt")
+def test_a_video_job_keeps_freed_blocks_for_the_next_ones():
+    # 192 kB, 384 kB, ... 3.8 MB allocated and freed in turn (under the 4 MB from which numpy asks
+    # for huge pages): glibc's default maps every block larger than the last freed one afresh
+    # (~40 MB of pages faulted in); kept in the heap, each block reuses the last one's pages and
+    # only the growth is new (~4 MB)
+    plain, kept = _growing_block_faults("plain"), _growing_block_faults("keep")
+    pages_mb = (1 << 20) // 4096
+    assert plain > 30 * pages_mb
+    assert kept < 10 * pages_mb
