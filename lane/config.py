@@ -163,6 +163,7 @@ class ThresholdConfig:
     desmear_agree: tuple = (0.5, 2.0)    # ...the cepstrum's length (as a sigma, L / sqrt 12) must lie within these times the gradient measure's (motion 0.012: 0.8-1.6; defocus: 3+)
     desmear_min_prominence: float = 3.0  # ...and its cepstral peak must stand this many median deviations out (sharp synthetic roads 1.0-2.1, defocus <= 3.0 at lengths 3x+ off; streaks 2-20, most 3.3+)
     desmear_every: int = 25              # ...a video's streak re-measured every this many frames (a measurement ~10 ms at 720p: every 10 frames cost the lane stage 1 ms a frame, 320 -> 243 fps)
+    desmear_idle_every: int = 50         # ...and every this many after a measurement that found none (the common case: no frame of the shared videos has one; ~0.15 ms a 720p frame less, a streak that sets in is found within 2 s at 25 fps)
     desmear_reg: float = 0.02            # ...the inverse regularised by this (gain at most 1 / (2 sqrt(reg)), 3.5x: 0.01 and 0.005 ring on the far field)
     deblock_excess: tuple = (0.5, 1.0)   # frame's 8x8 JPEG grid steps taken out from this step excess each way (levels, io.blocks.block_excess: none ~0, stills as saved 0.1-0.3, TuSimple 0601 ~1, re-encoded at 80 0.6-1, at 50-20 1.1-3.7), ramped...
     deblock_max_step: float = 4.0        # ...of the steps across a grid line up to this many times that excess (larger ones are real edges): the staircase of a quantised dark gradient, not the picture

@@ -37,6 +37,12 @@ from .tracking.model import TrackedLane
 from .tracking.tracker import LaneTracker
 
 
+def _streak_cadence(streak: tuple[float, float], tcfg) -> int:
+    """Frames until a video's streak is measured again: ``desmear_every`` while one is taken
+    out, ``desmear_idle_every`` after a measurement found none."""
+    return max(1, tcfg.desmear_every if streak[0] > 0 else tcfg.desmear_idle_every)
+
+
 class LanePipeline:
     """Process the frames of one video in order; see the module docstring.
 
@@ -76,6 +82,7 @@ class LanePipeline:
         self._blocks = (((0, 0.0), (0, 0.0)), (0.0, 0.0))   # the block grid's deblock (deblock_grid), likewise
         self._blur = None     # the frame's edge blur (frame px) the paint test follows, likewise (None: due)
         self._streak = (0.0, 0.0)   # the streak (length px, direction rad) taken out of the frames, likewise
+        self._streak_due = 0  # the frame index the streak is next measured on (_streak_cadence)
         self._view.reset()
         self._tracker.reset()
         self._ahead.reset()
@@ -116,8 +123,9 @@ class LanePipeline:
             # defocus follows the lens and the focus, not the frame: measured as the noise is, by
             # the first view this frame is measured in (above its hood: ``_measure``)
             self._blur = None
-        if changed or index % max(1, self.config.threshold.desmear_every) == 0:
+        if changed or index >= self._streak_due:
             self._streak = self._frame_streak(raw)
+            self._streak_due = index + _streak_cadence(self._streak, self.config.threshold)
         # the block-grid steps out first (io.blocks): they are the coder's, not the road's
         frame = deblocked(raw, self._blocks[0], max_step=self._blocks[1])
         frame = denoised_frame(frame, cfg=self.config.threshold, share=self._denoise)

@@ -223,6 +223,27 @@ def test_a_video_s_streak_is_measured_every_desmear_every_frames_and_its_inverse
     assert len(measured) == 4
 
 
+def test_a_video_without_a_streak_measures_it_at_the_idle_cadence_until_one_sets_in(monkeypatch):
+    # most videos have no streak at all: after a measurement that found none the next one comes
+    # ``desmear_idle_every`` frames later; once one is found, every ``desmear_every`` frames again
+    from lane.config import ThresholdConfig
+
+    every, idle = ThresholdConfig().desmear_every, ThresholdConfig().desmear_idle_every
+    assert idle > every
+    measured = []
+
+    def streak(self, f):
+        measured.append(self._index - 1)
+        return (4.0, 0.0) if len(measured) >= 3 else (0.0, 0.0)   # none on the first two measures
+
+    monkeypatch.setattr(LanePipeline, "_frame_streak", streak)
+    spec = SyntheticRoad(width_px=320, height_px=180, supersample=1)
+    pipe = LanePipeline()
+    for frame in road_sequence(spec, 2 * idle + 2 * every + 1):
+        pipe.process(frame)
+    assert measured == [0, idle, 2 * idle, 2 * idle + every, 2 * idle + 2 * every]
+
+
 def test_a_video_s_blur_is_measured_at_the_denoise_cadence_not_the_streak_s(monkeypatch):
     # the paint test's frame blur follows the lens and the focus: re-measured every
     # ``frame_denoise_every`` frames, whatever the (rarer) streak cadence is
