@@ -135,6 +135,8 @@ class ThresholdConfig:
     night_scene_ratio: tuple = (0.35, 0.55)  # night: frame median over the near road, both from black, below this (CULane night <= 0.28 in every condition, day >= 0.67), ramped
     ridge_headroom: float = 0.5          # ...capped at this share of 255 - level: saturated paint on bright road
     ridge_clip_level: int = 250          # ...and that cap only on pixels this bright (the paint itself clipped)
+    clip_raw_contrast: bool = True       # ...and a clipped pixel's contrast read on the gray before the 3-px smoothing too: clipped paint keeps 1/3-1/2 of its contrast once smoothed (TuSimple 25440 at +1.75 stops: 16-20 against 27-41)
+    clip_paint_min_m: float = 0.10       # ...of clipped runs at least this wide across the road (the narrowest paint; 2 px of the 5 cm view): single clipped specks (JPEG, a night cone's noise) keep the smoothed test (CULane 01950 at +1.5 stops: 0.97 -> 0.73 without)
     clip_room_contrasts: float = 1.5     # ...and no paint where the road level leaves less than this many ridge_min_contrast below 255: JPEG specks on clipped concrete (0: off)
     yellow_min_b: float = 14.0           # yellowness (R+G)/2-B above both sides: yellow paint on concrete
     yellow_abs_b: float = 30.0           # yellowness of clearly yellow paint (grey and white are ~0)

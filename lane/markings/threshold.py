@@ -403,7 +403,7 @@ def _saturating_floor(light: np.ndarray, level: np.ndarray, floor: float, *, cfg
     dash at 255 on a view a few px per marking reads ~236 once smoothed, below
     ``cfg.ridge_clip_level`` (TuSimple 1521 at +1.5 stops); without it the smoothed
     ``light`` is tested."""
-    if cv2.minMaxLoc(level)[1] * cfg.ridge_headroom <= 255.0 * cfg.ridge_headroom - floor:
+    if not _cap_binds(level, floor, cfg=cfg):
         return floor                     # no road bright enough for the cap to bind
     cap = cv2.max(cv2.convertScaleAbs(cv2.bitwise_not(level), alpha=cfg.ridge_headroom), float(cfg.ridge_min_contrast))
     capped = cv2.min(cap, floor)
@@ -413,6 +413,36 @@ def _saturating_floor(light: np.ndarray, level: np.ndarray, floor: float, *, cfg
     # OpenCV's masked copy: a numpy boolean-mask assignment costs ~20x more on a view this size
     cv2.copyTo(np.full_like(capped, _stored_u8(floor)), unclipped, capped)
     return capped
+
+
+def _cap_binds(level: np.ndarray, floor: float, *, cfg: ThresholdConfig) -> bool:
+    """Whether any road ``level`` is bright enough for ``_saturating_floor``'s cap
+    (``cfg.ridge_headroom`` of the levels left to 255) to fall below the texture ``floor``."""
+    return cv2.minMaxLoc(level)[1] * cfg.ridge_headroom > 255.0 * cfg.ridge_headroom - floor
+
+
+def _clipped_contrast(contrast: np.ndarray, raw: np.ndarray, d_px: int, *, cfg: ThresholdConfig,
+                      spread_px: np.ndarray | None = None, run_px: int = 1) -> np.ndarray:
+    """``contrast`` (the two-sided test on the smoothed gray) where the pixel has not
+    clipped; where it has (``raw`` at ``cfg.ridge_clip_level`` or above), the larger of that
+    and the same test on ``raw``, the gray before ``colour_features``' 3-px smoothing.
+
+    Paint that clips reads 255 on a road that over-exposure has lifted to 200-240, and the
+    smoothing then averages its 2-3 px with the road beside: it keeps a third to a half of
+    the little contrast saturation left it, below the capped need (TuSimple 25440 at +1.75
+    stops, its left line's near dash: raw 255 on a road of 209, 16-20 levels once smoothed
+    against a need of 23; unsmoothed 27-41). A clipped pixel carries no sensor or JPEG noise
+    to smooth: its unsmoothed contrast is the paint's. Only clipped runs at least ``run_px``
+    wide along the row count (``cfg.clip_paint_min_m`` in view px, from ``marking_mask``):
+    a clipped speck one px wide is JPEG ringing or a night cone's noise, not paint, and
+    keeps the smoothed test."""
+    clipped = cv2.compare(raw, float(cfg.ridge_clip_level), cv2.CMP_GE)
+    if cv2.countNonZero(clipped) == 0:
+        return contrast
+    if run_px > 1:
+        clipped = cv2.morphologyEx(clipped, cv2.MORPH_OPEN, np.ones((1, run_px), np.uint8))
+    sharp = cv2.bitwise_and(_side_contrast_rows(raw, d_px, spread_px), clipped)
+    return cv2.max(contrast, sharp)
 
 
 def _stored_u8(value: float) -> np.uint8:
@@ -425,7 +455,7 @@ def _stored_u8(value: float) -> np.uint8:
 def _bright_ridges(light: np.ndarray, level: np.ndarray, d_px: int, *, cfg: ThresholdConfig,
                    valid: np.ndarray | None = None, rel: float | None = None, black: float = 0.0,
                    saturating: bool = False, raw: np.ndarray | Callable[[], np.ndarray] | None = None,
-                   spread_px: np.ndarray | None = None) -> np.ndarray:
+                   spread_px: np.ndarray | None = None, clip_run_px: int = 1) -> np.ndarray:
     """Pixels brighter than the road ``d_px`` (plus ``spread_px[row]``, a blurred frame's
     spread: ``paint_spread_px``) to their left and right (paint, raised dots).
 
@@ -436,11 +466,16 @@ def _bright_ridges(light: np.ndarray, level: np.ndarray, d_px: int, *, cfg: Thre
     need, count from the lifted black ``black``: haze lifts a dark car body or shadow above
     any fixed grey level (TuSimple 14900 under haze 0.3/0.9, black 73: specks on the lifted
     dark body of the car beside the lane joined a "paint" line along its edge).
+    Where ``saturating`` and the paint has clipped, its contrast is also read on ``raw``
+    (``_clipped_contrast``, runs of at least ``clip_run_px``).
     """
     contrast = _side_contrast_rows(light, d_px, spread_px)
     floor = _noise_floor(contrast, valid, cfg=cfg)
-    if saturating:
+    if saturating and _cap_binds(level, floor, cfg=cfg):
+        raw = raw() if callable(raw) else raw    # made once: the floor's cap and the clipped contrast both read it
         floor = _saturating_floor(light, level, floor, cfg=cfg, raw=raw)
+        if cfg.clip_raw_contrast and raw is not None:
+            contrast = _clipped_contrast(contrast, raw, d_px, cfg=cfg, spread_px=spread_px, run_px=clip_run_px)
     need = cv2.max(_relative_need(level, cfg.ridge_rel_contrast if rel is None else rel, cfg=cfg, black=black), floor)
     road = percentile_u8(light, 0.5, None if valid is None else as_mask(valid), step=_STAT_STEP)
     dark = black + min(float(cfg.dark_floor_l) * (1.0 - black / 255.0), cfg.dark_floor_rel * max(road - black, 0.0))
@@ -623,7 +658,7 @@ def marking_mask(
     d = marking_half_width_px(m_per_px, cfg=cfg)
     level = _road_level(light, d)
     white = _bright_ridges(light, level, d, cfg=cfg, valid=valid, black=black, saturating=True, raw=raw,
-                           spread_px=spread_px)
+                           spread_px=spread_px, clip_run_px=max(1, round(cfg.clip_paint_min_m / max(m_per_px, 1e-6))))
     saturated = None if darkest is None else _saturated_ridges(level, darkest, d, cfg=cfg, valid=valid)
     if saturated is not None:
         white = cv2.bitwise_or(white, saturated)
