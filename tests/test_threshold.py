@@ -493,3 +493,41 @@ def test_blurred_joints_count_in_long_runs_and_plain_concrete_stays_dark(w, h):
     assert not beside.any()
     plain, g, _ = _concrete_with_joints(w, h, 60, joints=False)
     assert not sparse_cues_bev(plain, g, cfg=CFG).any()
+
+
+def _clipped_line(width_px: int) -> np.ndarray:
+    """An over-exposed road (210, textured) with a paint line ``width_px`` wide clipped at 255
+    and a lighter strip (+20) along its right edge, as over-exposure leaves concrete beside
+    paint (TuSimple 25440 at +1.75 stops)."""
+    import cv2
+
+    rng = np.random.default_rng(11)
+    texture = cv2.GaussianBlur(rng.normal(0, 1, (200, 180)).astype(np.float32), (0, 0), 1.0)
+    img = 210 + 4 * texture / texture.std()
+    img[:, 50 + width_px:58] += 20
+    img[:, 50:50 + width_px] = 255
+    return np.repeat(np.clip(img, 0, 255).astype(np.uint8)[..., None], 3, axis=2)
+
+
+def test_clipped_paint_is_measured_before_the_smoothing():
+    """Clipped paint 2 px wide: the 3-px smoothing leaves it too little contrast against the
+    lighter strip beside it (found on about 1/3 of the rows without ``clip_raw_contrast``); read
+    unsmoothed where it has clipped, it is found on nearly every row, and nothing else is."""
+    import dataclasses
+
+    img = _clipped_line(2)
+    off = lane_mask(img, cfg=dataclasses.replace(CFG, clip_raw_contrast=False), m_per_px=M_PER_PX)
+    on = lane_mask(img, cfg=CFG, m_per_px=M_PER_PX)
+    assert _found(off) < 0.5
+    assert _found(on) > 0.9
+    assert (on[:, :40] > 0).mean() < 0.01 and (on[:, 60:] > 0).mean() < 0.01
+
+
+def test_a_clipped_speck_one_px_wide_keeps_the_smoothed_test():
+    """A clipped run narrower than ``clip_paint_min_m`` (1 px of the 5 cm view: JPEG ringing, a
+    night cone's noise) is not read unsmoothed; with the width requirement off it would pass."""
+    import dataclasses
+
+    img = _clipped_line(1)
+    assert _found(lane_mask(img, cfg=CFG, m_per_px=M_PER_PX)) < 0.05
+    assert _found(lane_mask(img, cfg=dataclasses.replace(CFG, clip_paint_min_m=0.01), m_per_px=M_PER_PX)) > 0.5

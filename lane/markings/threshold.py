@@ -471,12 +471,14 @@ def _bright_ridges(light: np.ndarray, level: np.ndarray, d_px: int, *, cfg: Thre
     """
     contrast = _side_contrast_rows(light, d_px, spread_px)
     floor = _noise_floor(contrast, valid, cfg=cfg)
-    if saturating and _cap_binds(level, floor, cfg=cfg):
+    rel = cfg.ridge_rel_contrast if rel is None else rel
+    if saturating and (_cap_binds(level, floor, cfg=cfg) or cv2.minMaxLoc(level)[1] > _headroom_level(rel, cfg=cfg)):
+        # a road bright enough for saturation to hold paint back (either cap binds)
         raw = raw() if callable(raw) else raw    # made once: the floor's cap and the clipped contrast both read it
         floor = _saturating_floor(light, level, floor, cfg=cfg, raw=raw)
         if cfg.clip_raw_contrast and raw is not None:
             contrast = _clipped_contrast(contrast, raw, d_px, cfg=cfg, spread_px=spread_px, run_px=clip_run_px)
-    need = cv2.max(_relative_need(level, cfg.ridge_rel_contrast if rel is None else rel, cfg=cfg, black=black), floor)
+    need = cv2.max(_relative_need(level, rel, cfg=cfg, black=black), floor)
     road = percentile_u8(light, 0.5, None if valid is None else as_mask(valid), step=_STAT_STEP)
     dark = black + min(float(cfg.dark_floor_l) * (1.0 - black / 255.0), cfg.dark_floor_rel * max(road - black, 0.0))
     found = cv2.bitwise_and(cv2.compare(contrast, need, cv2.CMP_GT), cv2.compare(light, dark, cv2.CMP_GT))
