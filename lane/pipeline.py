@@ -76,6 +76,7 @@ class LanePipeline:
         self._blocks = (((0, 0.0), (0, 0.0)), (0.0, 0.0))   # the block grid's deblock (deblock_grid), likewise
         self._blur = None     # the frame's edge blur (frame px) the paint test follows, likewise (None: due)
         self._streak = (0.0, 0.0)   # the streak (length px, direction rad) taken out of the frames, likewise
+        self._fresh = (None, {})    # this frame's prior-free measurements by view (``_measure``)
         self._view.reset()
         self._tracker.reset()
         self._ahead.reset()
@@ -125,6 +126,7 @@ class LanePipeline:
         frame = desmeared(frame, *self._streak, reg=self.config.threshold.desmear_reg)
         # an over-exposed frame's lane stages see its least-clipped channel (a frame not clipped as it is)
         frame = least_clipped_frame(frame, cfg=self.config.threshold)
+        self._fresh = (frame, {})   # measurements are kept for this frame only (a reused buffer is a new frame)
         # 1. road geometry
         geometry = self._view.update(frame, index=index, tracking=self._tracker.is_tracking)
         # 2.-3. marking mask and line search (around the prediction, mapped into this view)
@@ -156,11 +158,24 @@ class LanePipeline:
                                min_prominence=tcfg.desmear_min_prominence)
 
     def _measure(self, frame, geometry: RoadGeometry, *, prior=None, debug: bool = False):
-        """``measure_lane`` with this video's config and its frame blur (``road_blur_px``)."""
+        """``measure_lane`` with this video's config and its frame blur (``road_blur_px``).
+
+        A measurement without a prior is a function of the frame and the view alone, and a
+        still's searches ask for some views twice (the horizon search's winning row again by
+        the fresh start, the frame's own view after the search ran in ``RoadView.update``):
+        those of the frame being processed are kept by view and handed out again."""
         if self._blur is None:
             sharp = self.config.threshold.cue_sharp_blur_frac * frame.size[0]   # the paint test's reference
             self._blur = road_blur_px(frame, geometry.bottom_y, config=self.config, sharp_px=sharp)
-        return measure_lane(frame, geometry, config=self.config, prior=prior, debug=debug, blur_px=self._blur)
+        if prior is not None and (prior[0] is not None or prior[1] is not None):
+            return measure_lane(frame, geometry, config=self.config, prior=prior, debug=debug, blur_px=self._blur)
+        if self._fresh[0] is not frame:
+            self._fresh = (frame, {})
+        key = (geometry, bool(debug))       # a view is keyed by identity (RoadGeometry has eq=False)
+        seen = self._fresh[1]
+        if key not in seen:
+            seen[key] = measure_lane(frame, geometry, config=self.config, prior=None, debug=debug, blur_px=self._blur)
+        return seen[key]
 
     def _result(
         self, index, size, geometry, meas_left: LineMeasurement | None, meas_right, lane: TrackedLane, debug
