@@ -345,7 +345,16 @@ def edge_blur_px(gray: np.ndarray) -> float:
     """
     if gray.size < 64:
         return 0.0
-    src = cv2.GaussianBlur(gray, (5, 5), 0).astype(np.float32)     # what Canny is given
+    return _edge_blur_of(_canny_input(gray))
+
+
+def _canny_input(gray: np.ndarray) -> np.ndarray:
+    """The gray image as Canny is given it (5 x 5 Gaussian), float32: what both blur measures read."""
+    return cv2.GaussianBlur(gray, (5, 5), 0).astype(np.float32)
+
+
+def _edge_blur_of(src: np.ndarray) -> float:
+    """``edge_blur_px`` of an image already smoothed as Canny's input (``_canny_input``)."""
 
     def peak(image: np.ndarray) -> float:
         grad = cv2.add(cv2.absdiff(cv2.Sobel(image, cv2.CV_32F, 1, 0), 0), cv2.absdiff(cv2.Sobel(image, cv2.CV_32F, 0, 1), 0))
@@ -370,7 +379,11 @@ def across_blur_px(gray: np.ndarray) -> float:
     """
     if gray.size < 64:
         return 0.0
-    src = cv2.GaussianBlur(gray, (5, 5), 0).astype(np.float32)
+    return _across_blur_of(_canny_input(gray))
+
+
+def _across_blur_of(src: np.ndarray) -> float:
+    """``across_blur_px`` of an image already smoothed as Canny's input (``_canny_input``)."""
     first = cv2.absdiff(cv2.Sobel(src, cv2.CV_32F, 1, 0), 0)
     again = cv2.absdiff(cv2.Sobel(cv2.GaussianBlur(src, (int(6 * _BLUR_PROBE_PX) | 1, 1), _BLUR_PROBE_PX),
                                   cv2.CV_32F, 1, 0), 0)
@@ -398,7 +411,11 @@ def line_blur_px(gray: np.ndarray) -> float:
 
 def _across_line_blur_px(gray: np.ndarray) -> float:
     """``across_blur_px`` less its sharp-footage excess ``_ACROSS_SHARP_EXCESS_PX`` (quadrature)."""
-    across = across_blur_px(gray)
+    return _less_sharp_excess(across_blur_px(gray))
+
+
+def _less_sharp_excess(across: float) -> float:
+    """An ``across_blur_px`` less its sharp-footage excess ``_ACROSS_SHARP_EXCESS_PX`` (quadrature)."""
     return math.sqrt(max(0.0, across * across - _ACROSS_SHARP_EXCESS_PX ** 2))
 
 
@@ -413,6 +430,19 @@ def frame_blur_px(gray: np.ndarray, *, across: bool = False) -> float:
         return measure(gray)
     small = cv2.resize(gray, (_WORK_WIDTH_PX, max(8, round(h * _WORK_WIDTH_PX / w))), interpolation=cv2.INTER_AREA)
     return measure(small) * w / _WORK_WIDTH_PX
+
+
+def frame_blurs_px(gray: np.ndarray) -> tuple[float, float]:
+    """(``frame_blur_px(gray)``, ``frame_blur_px(gray, across=True)``), the two from one work
+    copy of the region and one smoothing of it (each alone makes both)."""
+    h, w = gray.shape[:2]
+    small = gray if w <= _WORK_WIDTH_PX else \
+        cv2.resize(gray, (_WORK_WIDTH_PX, max(8, round(h * _WORK_WIDTH_PX / w))), interpolation=cv2.INTER_AREA)
+    if small.size < 64:
+        return 0.0, 0.0
+    src = _canny_input(small)
+    edge, across = _edge_blur_of(src), _less_sharp_excess(_across_blur_of(src))
+    return (edge, across) if w <= _WORK_WIDTH_PX else (edge * w / _WORK_WIDTH_PX, across * w / _WORK_WIDTH_PX)
 
 
 def support_unit_px(size: tuple[int, int], *, cfg: GeometryConfig) -> float:

@@ -11,10 +11,10 @@ import cv2
 import numpy as np
 
 from ..config import ThresholdConfig
-from ..geometry.horizon import frame_blur_px
+from ..geometry.horizon import frame_blurs_px
 from ..geometry.road import RoadGeometry, apply_homography, warp_to_bev
 from ..io.frames import as_frame, coarse_gray
-from .threshold import _ramp, as_mask, haze_black, noise_sigma, percentile_u8, thin_cues
+from .threshold import _ramp, as_mask, haze_black, noise_sigma, percentile_u8, thin_cue_sets
 
 
 @functools.lru_cache(maxsize=16)
@@ -193,8 +193,7 @@ def sparse_cues_bev(
     # Defocus and shake spread thin cues (``spread``: the edges' blur, any direction) and flatten
     # them (``blur``: across the lines too, where a smear along the rows leaves other edges sharp:
     # ``horizon.line_blur_px``, its edge part measured once)
-    spread = frame_blur_px(gray)
-    across = frame_blur_px(gray, across=True)
+    spread, across = frame_blurs_px(gray)
     blur = max(spread, across)
     sharp = cfg.cue_sharp_blur_frac * w
     noise = noise_sigma(gray)                                            # sensor noise: strips averaged along rows
@@ -214,13 +213,15 @@ def sparse_cues_bev(
         strip = gray[y0 - top:y1 - top, x0:x1]
         kw = {"px_per_m": foot / s, "bright_ref": bright_ref, "black_ref": black_ref, "blur_px": blur, "sharp_px": sharp, "spread_blur_px": spread,
               "noise_sd": noise}
-        found = list(thin_cues(strip, cfg=cfg, **kw))
+        # the weak dots only where they are small against the blur: larger ones keep their contrast
+        small = weak is not None and cfg.dot_size_m * foot / s < _WEAK_DOT_BLURS * blur
+        sets = thin_cue_sets(strip, cfgs=(cfg, *((weak_cfg,) if small else ()),
+                                          *((joint_cfg,) if weak_joints is not None else ())), **kw)
+        found = list(sets[0])
         if weak is not None:
-            # only where the dots are small against the blur: larger ones keep their contrast
-            small = cfg.dot_size_m * foot / s < _WEAK_DOT_BLURS * blur
-            found.append(thin_cues(strip, cfg=weak_cfg, **kw)[0] if small else np.zeros_like(found[0]))
+            found.append(sets[1][0] if small else np.zeros_like(found[0]))
         if weak_joints is not None:
-            found.append(thin_cues(strip, cfg=joint_cfg, **kw)[1])
+            found.append(sets[-1][1])
         k = math.ceil(foot)
         if k > 1:   # one bird's-eye px wide: a nearest-neighbour warp cannot miss it
             kernel = np.ones((1, k), np.uint8)

@@ -536,6 +536,27 @@ def thin_cues(light: np.ndarray, *, cfg: ThresholdConfig, px_per_m: float,
     -------
     dots, joints : ndarray (H, W) uint8, 0 or 255
     """
+    return thin_cue_sets(light, cfgs=(cfg,), px_per_m=px_per_m, bright_ref=bright_ref, black_ref=black_ref,
+                         blur_px=blur_px, sharp_px=sharp_px, noise_sd=noise_sd, spread_blur_px=spread_blur_px)[0]
+
+
+CUE_MARGINS = ("ridge_rel_contrast", "joint_min_contrast", "joint_noise_share")
+"""The fields in which the configs ``thin_cue_sets`` is given may differ from the first."""
+
+
+def thin_cue_sets(light: np.ndarray, *, cfgs: tuple[ThresholdConfig, ...], px_per_m: float,
+                  bright_ref: float = 255.0, black_ref: float = 0.0, blur_px: float = 0.0,
+                  sharp_px: float = 0.0, noise_sd: float = 0.0,
+                  spread_blur_px: float | None = None) -> list[tuple[np.ndarray, np.ndarray]]:
+    """``thin_cues`` of one strip for each of ``cfgs`` (the first, and others that differ from
+    it in ``CUE_MARGINS`` only: the weaker tests of a blurred frame), the (dots, joints) of
+    each in their order.
+
+    What the margins are compared with (the strip smoothed and averaged along its rows, the
+    road level, both two-sided contrasts, their texture floors) does not depend on the
+    margins: it is made once for all of them, and each config only sets its thresholds (a
+    blurred frame asked for three configs per band, each making it all again)."""
+    cfg = cfgs[0]
     spread = _spread_px(blur_px if spread_blur_px is None else spread_blur_px, sharp_px)
     d = marking_half_width_px(1.0 / max(px_per_m, 1e-6), cfg=cfg) + spread
     light = cv2.blur(light, (3, 1)) if px_per_m * cfg.marking_max_width_m >= 6 else light
@@ -546,8 +567,25 @@ def thin_cues(light: np.ndarray, *, cfg: ThresholdConfig, px_per_m: float,
     d_joint = max(2, math.ceil(0.5 * cfg.joint_max_width_m * px_per_m) + 1) + spread
     dot_keep = _blur_loss(cfg.dot_size_m * px_per_m, blur_px, sharp_px)
     joint_keep = _blur_loss(cfg.joint_max_width_m * px_per_m, blur_px, sharp_px)
-    return (_bright_ridges(light, level, d, cfg=cfg, rel=cfg.ridge_rel_contrast * dot_keep, black=black_ref),
-            _dark_ridges(light, level, d_joint, cfg=cfg, bright_ref=bright_ref, keep=joint_keep, black=black_ref))
+    # bright dots (``_bright_ridges``, without a valid mask or a spread)
+    bright = _side_contrast(light, d)
+    bright_floor = _noise_floor(bright, None, cfg=cfg)
+    road = percentile_u8(light, 0.5, None, step=_STAT_STEP)
+    dark = black_ref + min(float(cfg.dark_floor_l) * (1.0 - black_ref / 255.0),
+                           cfg.dark_floor_rel * max(road - black_ref, 0.0))
+    lit = cv2.compare(light, dark, cv2.CMP_GT)
+    # dark joints (``_dark_ridges``) on concrete
+    cut = _side_contrast(cv2.bitwise_not(light), d_joint)
+    cut_texture = _noise_floor(cut, None, cfg=cfg)
+    concrete = cv2.compare(level, float(cfg.joint_min_level) * _exposure(bright_ref), cv2.CMP_GT)
+    out = []
+    for c in cfgs:
+        need = cv2.max(_relative_need(level, c.ridge_rel_contrast * dot_keep, cfg=c, black=black_ref), bright_floor)
+        dots = cv2.bitwise_and(cv2.compare(bright, need, cv2.CMP_GT), lit)
+        floor = max(float(c.joint_min_contrast), c.joint_noise_share * cut_texture)
+        need = cv2.max(_relative_need(level, 0.5 * c.ridge_rel_contrast * joint_keep, cfg=c, black=black_ref), floor)
+        out.append((dots, cv2.bitwise_and(cv2.compare(cut, need, cv2.CMP_GT), concrete)))
+    return out
 
 
 def as_mask(valid: np.ndarray) -> np.ndarray:
@@ -643,4 +681,4 @@ def marking_mask(
 
 
 __all__ = ["as_mask", "clip_share", "deblock_grid", "denoise_share", "denoised_frame", "haze_black", "lane_mask", "least_clipped_frame", "marking_half_width_px", "marking_mask", "night_config", "night_share", "night_view_config",
-           "frame_noise_sigma", "paint_spread_px", "noise_sigma", "percentile_u8", "quantiles_u8", "thin_cues"]
+           "frame_noise_sigma", "paint_spread_px", "noise_sigma", "percentile_u8", "quantiles_u8", "thin_cue_sets", "thin_cues", "CUE_MARGINS"]
