@@ -327,7 +327,17 @@ class RoadView:
 
         # A segment VP's row is the prior: a crossing next to it wins over one the coarse
         # walk finds further off (the spread is flat, with several zeros, over many rows).
-        best = self._crossing_near(signed, geometry.vanishing_point[1] / h, gcfg) if geometry.source == "auto" else None
+        best = None
+        if geometry.source == "auto":
+            best = self._crossing_near(signed, geometry.vanishing_point[1] / h, gcfg)
+            if best is None:
+                # no crossing near it, but a row there whose pair is parallel already: the walk
+                # further off would look for that row only to find it again as its best
+                # (TuSimple 14900 under 5 conditions: the winner among 13-16 rows, 2nd to 5th
+                # measured), and a crossing further off is less likely the road's
+                near = min(tried.values(), key=lambda t: t[0], default=(np.inf, None))
+                if near[0] <= gcfg.fallback_max_spread:
+                    best = near[1]
         if best is None:
             best = self._horizon_by_sign(signed, gcfg)
         if best is not None:
