@@ -58,21 +58,7 @@ def desmear_kernel(length_px: float, angle_rad: float, *, reg: float) -> np.ndar
         kernel[y0, x0 + 1] += wgt * fx * (1 - fy)
         kernel[y0 + 1, x0] += wgt * (1 - fx) * fy
         kernel[y0 + 1, x0 + 1] += wgt * fx * fy
-    return _trimmed((kernel / kernel.sum()).astype(np.float32))
-
-
-def _trimmed(kernel: np.ndarray) -> np.ndarray:
-    """``kernel`` without its all-zero outer rows and columns, cut evenly about its centre (so
-    the centre stays the anchor): a streak near the rows drawn in a square of its length
-    touches a few rows of it only, and ``cv2.filter2D`` costs by the kernel's area (a 5 x 63
-    kernel ~35 % less than the 63 x 63 one on a 1280 x 720 frame, the same output but for
-    the last bit of a few px in a million)."""
-    c = kernel.shape[0] // 2
-    rows = np.flatnonzero(np.abs(kernel).sum(axis=1))
-    cols = np.flatnonzero(np.abs(kernel).sum(axis=0))
-    ry = int(max(c - rows.min(), rows.max() - c))
-    rx = int(max(c - cols.min(), cols.max() - c))
-    return np.ascontiguousarray(kernel[c - ry:c + ry + 1, c - rx:c + rx + 1])
+    return (kernel / kernel.sum()).astype(np.float32)
 
 
 def desmeared(frame: Frame, length_px: float, angle_rad: float, *, reg: float) -> Frame:
