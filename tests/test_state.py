@@ -355,3 +355,65 @@ def test_a_re_aimed_view_is_kept_only_when_its_pair_is_about_as_well_seen():
             assert v._is_lane(again, g) and v._as_parallel(again, g, first, g)   # only the evidence differs
             aimed, meas = v._aim_at_measured_lines(None, g, first)
             assert (aimed is g and meas is first) == kept, (w, again.left.n_pixels, again.right.n_pixels)
+
+
+def test_the_coarse_walk_steps_past_rows_without_a_pair():
+    """No pair at the middle bracket's upper row nor half way to it (1755 under motion blur:
+    0.48 and 0.45 h): the walk goes on from the row with the pair and finds the crossing
+    further down the list (before, it stopped there and every coarse row was measured)."""
+    v = _still_view()
+
+    def signed(f):
+        if f >= 0.45 - 1e-9:
+            return np.nan, None
+        return 0.5 * (f - 0.33), f
+
+    assert v._horizon_by_sign(signed, CFG.geometry) == pytest.approx(0.33, abs=1e-6)
+
+
+def _pairs_at(rows_spread: dict, calls: list):
+    """A ``measure`` whose pair (3.5 m apart) is found only at the horizon rows (height
+    fractions) of ``rows_spread``, with that slope difference at the nearest row."""
+    from lane.result import LaneMeasurement, LineMeasurement
+
+    def measure(frame, g, **kw):
+        f = g.vanishing_point[1] / g.image_size[1]
+        calls.append(f)
+        s = next((v for r, v in rows_spread.items() if abs(r - f) < 1e-4), None)
+        if s is None:
+            return LaneMeasurement(left=None, right=None)
+        y0 = g.bev_size[1] - 1.0
+        x0, width = 0.5 * g.bev_size[0], 3.5 / g.m_per_px
+
+        def line(x, slope):
+            return LineMeasurement(bev_fit=(0.0, slope, x - slope * y0), n_pixels=500,
+                                   y_range=(0.0, y0), coverage=1.0)
+
+        return LaneMeasurement(left=line(x0 - 0.5 * width, 0.0), right=line(x0 + 0.5 * width, s))
+    return measure
+
+
+def test_a_parallel_row_next_to_the_segment_vp_wins_before_the_coarse_rows():
+    """No crossing next to the segment VP's row (its neighbours find no pair), but a row one
+    step from it whose pair is parallel: it is the search's answer, found without the coarse
+    rows (TuSimple 14900 under motion blur: the same row, 9 measurements instead of 17)."""
+    from lane.geometry.road import build_geometry
+    from lane.geometry.state import RoadView
+
+    for w, h in ((640, 360), (1280, 720)):
+        prior = 0.35
+        calls = []
+        v = RoadView(CFG, measure=_pairs_at({prior + CFG.geometry.pitch_prior_step: 0.01}, calls))
+        g0 = build_geometry((w, h), (0.5 * w, prior * h), cfg=CFG.geometry, bottom_y=h - 0.5, source="auto")
+        g = v._pitch_from_lines(None, g0)
+        assert g is not g0 and g.vanishing_point[1] / h == pytest.approx(prior + CFG.geometry.pitch_prior_step, abs=1e-4)
+        assert not any(abs(c - f) < 1e-4 for c in calls for f in CFG.geometry.fallback_horizon_fracs), calls
+        assert len(calls) <= 5
+        # two steps off, a parallel row is no answer by itself: the coarse rows are searched
+        # and the most parallel of all wins (CULane 00810 under JPEG 80)
+        far = prior - 2 * CFG.geometry.pitch_prior_step
+        calls.clear()
+        v = RoadView(CFG, measure=_pairs_at({far: 0.01, 0.3: 0.005}, calls))
+        g = v._pitch_from_lines(None, g0)
+        assert g.vanishing_point[1] / h == pytest.approx(0.3, abs=1e-4)
+        assert any(abs(c - 0.3) < 1e-4 for c in calls)

@@ -326,18 +326,14 @@ class RoadView:
             return tried[vy_frac][2], tried[vy_frac][1]
 
         # A segment VP's row is the prior: a crossing next to it wins over one the coarse
-        # walk finds further off (the spread is flat, with several zeros, over many rows).
+        # walk finds further off (the spread is flat, with several zeros, over many rows),
+        # and so does a row next to it whose pair is parallel already (``_parallel_next_to``).
         best = None
         if geometry.source == "auto":
-            best = self._crossing_near(signed, geometry.vanishing_point[1] / h, gcfg)
+            prior = geometry.vanishing_point[1] / h
+            best = self._crossing_near(signed, prior, gcfg)
             if best is None:
-                # no crossing near it, but a row there whose pair is parallel already: the walk
-                # further off would look for that row only to find it again as its best
-                # (TuSimple 14900 under 5 conditions: the winner among 13-16 rows, 2nd to 5th
-                # measured), and a crossing further off is less likely the road's
-                near = min(tried.values(), key=lambda t: t[0], default=(np.inf, None))
-                if near[0] <= gcfg.fallback_max_spread:
-                    best = near[1]
+                best = _parallel_next_to(tried, prior, gcfg)
         if best is None:
             best = self._horizon_by_sign(signed, gcfg)
         if best is not None:
@@ -433,15 +429,20 @@ class RoadView:
         while 0 <= i < len(fracs) - 1 and i not in visited:
             visited.add(i)
             (f0, s0), (f1, s1) = [(f, signed(f)[0]) for f in fracs[i:i + 2]]
+            toward = 0                     # the way to the end with a pair, when only one has
             if np.isfinite(s0) != np.isfinite(s1):
                 # no pair at one end (out of view, or no lane): halve the step once towards it
+                toward = -1 if np.isfinite(s0) else 1
                 fm = round(0.5 * (f0 + f1), 6)
                 if np.isfinite(s0):
                     f1, s1 = fm, signed(fm)[0]
                 else:
                     f0, s0 = fm, signed(fm)[0]
             if not (np.isfinite(s0) and np.isfinite(s1)):
-                break
+                if toward == 0:
+                    break
+                i += toward                # still none: walk on past the end with the pair
+                continue
             if s0 * s1 <= 0:
                 f = _zero_between(f0, s0, f1, s1)
                 spread_f, g = signed(round(f, 6))
@@ -519,6 +520,21 @@ def pair_width_m(meas, geometry: RoadGeometry) -> tuple[float, float]:
     (al, bl, cl), (ar, br, cr) = meas.left.bev_fit, meas.right.bev_fit
     width_px = (ar * y + br) * y + cr - ((al * y + bl) * y + cl)
     return width_px * geometry.m_per_px, (2 * ar * y + br) - (2 * al * y + bl)
+
+
+def _parallel_next_to(tried: dict, vy_frac: float, gcfg) -> RoadGeometry | None:
+    """The view of the most parallel pair (slopes within ``fallback_max_spread``) among the
+    rows ``tried`` (height fraction -> (|spread|, view, ...)) at most one ``pitch_prior_step``
+    from the segment VP's row ``vy_frac``, or None.
+
+    When no crossing lies next to the prior row, the coarse walk and the fallback would look
+    further off for the most parallel row and mostly find this one again (TuSimple 14900 under
+    4 conditions: the winner among 13-16 rows, measured 2nd or 3rd; the rows are not searched
+    after it). Two steps off, a row is as likely another pair's: CULane 00810 under JPEG 80
+    took the prior row 2 steps down (0.0103) for the top coarse row (0.0071) and lost 0.29."""
+    near = [t for f, t in tried.items() if abs(f - vy_frac) <= gcfg.pitch_prior_step + 1e-6]
+    score, g = min(((t[0], t[1]) for t in near), key=lambda t: t[0], default=(np.inf, None))
+    return g if score <= gcfg.fallback_max_spread else None
 
 
 def _zero_between(f0: float, s0: float, f1: float, s1: float) -> float:
