@@ -125,3 +125,4 @@ def test_a_sharp_drawn_road_is_no_streak(size):
     w, h = size
     frame = draw_road(SyntheticRoad(width_px=w, height_px=h))
     assert _box(_gray(frame)[int(0.25 * h):]) == (0.0, 0.0)
+

@@ -228,3 +228,19 @@ def test_a_thin_bar_loses_its_gradient_faster_than_a_step():
     wide, thin = bar_gradient_keep(60.0, 4.0, 2.0), bar_gradient_keep(2.0, 4.0, 2.0)
     assert wide == pytest.approx(0.5, abs=0.01)                       # a step: 1 / sigma
     assert thin < 0.35                                                # thinner than the blur: ~ 1 / sigma^2
+
+
+@pytest.mark.parametrize("w,h", [(480, 200), (1280, 400)])
+def test_both_blur_measures_of_a_region_are_each_alone(w, h):
+    """``frame_blurs_px`` shares the work copy and the smoothing of the two measures."""
+    import cv2
+
+    from lane.geometry.horizon import frame_blur_px, frame_blurs_px
+
+    rng = np.random.default_rng(2)
+    gray = np.clip(rng.normal(100, 20, (h, w)), 0, 255).astype(np.uint8)
+    for x in range(20, w - 20, 60):
+        cv2.line(gray, (x, 0), (x + h // 3, h - 1), 230, 3)
+    gray = cv2.GaussianBlur(gray, (0, 0), 1.5)
+    assert frame_blurs_px(gray) == (frame_blur_px(gray), frame_blur_px(gray, across=True))
+    assert frame_blurs_px(gray)[0] > 0

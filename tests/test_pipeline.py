@@ -240,3 +240,33 @@ def test_a_video_s_blur_is_measured_at_the_denoise_cadence_not_the_streak_s(monk
     for frame in frames:
         pipe.process(frame)
     assert len(calls) == 3                         # frames 0, every, 2 * every
+
+
+def test_a_view_is_measured_once_per_frame_without_a_prior(monkeypatch):
+    """The searches of a still ask for some views twice; a prior-free measurement of the
+    frame in process is handed out again, one with a prior (tracking) is not kept, and a new
+    frame is measured afresh."""
+    import lane.pipeline as lp
+    from lane.geometry.road import build_geometry
+    from lane.io.frames import BgrFrame
+
+    calls = []
+    real = lp.measure_lane
+
+    def counted(frame, geometry, **kw):
+        calls.append(geometry)
+        return real(frame, geometry, **kw)
+
+    monkeypatch.setattr(lp, "measure_lane", counted)
+    for w, h in ((640, 360), (1280, 720)):
+        spec = SyntheticRoad(width_px=w, height_px=h, supersample=1, seed=3)
+        pipe = LanePipeline()
+        g = build_geometry((w, h), spec.vanishing_point(), cfg=pipe.config.geometry, bottom_y=h - 0.5)
+        frame = BgrFrame(draw_road(spec))
+        calls.clear()
+        first = pipe._measure(frame, g)
+        assert pipe._measure(frame, g, prior=(None, None)) is first and len(calls) == 1
+        pipe._measure(frame, g, prior=(first.left.bev_fit, first.right.bev_fit))
+        assert len(calls) == 2
+        again = pipe._measure(BgrFrame(frame.data.copy()), g)
+        assert again is not first and len(calls) == 3

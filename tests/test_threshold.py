@@ -493,3 +493,31 @@ def test_blurred_joints_count_in_long_runs_and_plain_concrete_stays_dark(w, h):
     assert not beside.any()
     plain, g, _ = _concrete_with_joints(w, h, 60, joints=False)
     assert not sparse_cues_bev(plain, g, cfg=CFG).any()
+
+
+def test_the_weak_cue_tests_of_one_strip_are_the_tests_run_alone():
+    """``thin_cue_sets`` makes the strip's maps once for configs differing in the margins only;
+    each config's dots and joints are what ``thin_cues`` gives with it alone."""
+    import dataclasses
+
+    from lane.markings.threshold import thin_cue_sets, thin_cues
+
+    rng = np.random.default_rng(5)
+    found = 0
+    for _ in range(40):
+        h, w = int(rng.integers(4, 40)), int(rng.integers(30, 300))
+        strip = np.clip(rng.normal(rng.uniform(60, 200), rng.uniform(3, 30), (h, w)), 0, 255).astype(np.uint8)
+        strip[:, rng.integers(0, w, 4)] = 250                      # dots
+        strip[:, rng.integers(0, w, 2)] = 20                       # joints
+        share = float(rng.uniform(0.3, 1.0))
+        cfgs = (CFG, dataclasses.replace(CFG, ridge_rel_contrast=CFG.ridge_rel_contrast * 0.5),
+                dataclasses.replace(CFG, ridge_rel_contrast=CFG.ridge_rel_contrast * share,
+                                    joint_min_contrast=CFG.joint_min_contrast * share,
+                                    joint_noise_share=CFG.joint_noise_share * share))
+        kw = {"px_per_m": float(rng.uniform(10, 150)), "bright_ref": 240.0, "black_ref": float(rng.uniform(0, 40)),
+              "blur_px": float(rng.uniform(0, 4)), "sharp_px": 1.0, "noise_sd": float(rng.uniform(0, 6))}
+        for c, (dots, joints) in zip(cfgs, thin_cue_sets(strip, cfgs=cfgs, **kw)):
+            alone = thin_cues(strip, cfg=c, **kw)
+            assert np.array_equal(dots, alone[0]) and np.array_equal(joints, alone[1])
+            found += int(dots.any()) + int(joints.any())
+    assert found > 20                                              # the masks compared are not all empty
