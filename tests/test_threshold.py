@@ -533,9 +533,30 @@ def test_blurred_joints_count_in_long_runs_and_plain_concrete_stays_dark(w, h):
     assert not sparse_cues_bev(plain, g, cfg=CFG).any()
 
 
+def _cues_by_ridges(light, cfg, *, px_per_m, bright_ref, black_ref, blur_px, sharp_px, noise_sd):
+    """``thin_cues`` as the two ridge tests of ``threshold`` make it (``_bright_ridges``, ``_dark_ridges``)."""
+    import math
+
+    import cv2
+
+    from lane.markings import threshold as t
+
+    spread = t._spread_px(blur_px, sharp_px)
+    d = t.marking_half_width_px(1.0 / px_per_m, cfg=cfg) + spread
+    light = cv2.blur(light, (3, 1)) if px_per_m * cfg.marking_max_width_m >= 6 else light
+    light = t._denoise_along(light, noise_sd, cfg=cfg)
+    level = t._road_level(light, d)
+    d_joint = max(2, math.ceil(0.5 * cfg.joint_max_width_m * px_per_m) + 1) + spread
+    dot_keep = t._blur_loss(cfg.dot_size_m * px_per_m, blur_px, sharp_px)
+    joint_keep = t._blur_loss(cfg.joint_max_width_m * px_per_m, blur_px, sharp_px)
+    return (t._bright_ridges(light, level, d, cfg=cfg, rel=cfg.ridge_rel_contrast * dot_keep, black=black_ref),
+            t._dark_ridges(light, level, d_joint, cfg=cfg, bright_ref=bright_ref, keep=joint_keep, black=black_ref))
+
+
 def test_the_weak_cue_tests_of_one_strip_are_the_tests_run_alone():
     """``thin_cue_sets`` makes the strip's maps once for configs differing in the margins only;
-    each config's dots and joints are what ``thin_cues`` gives with it alone."""
+    each config's dots and joints are what ``thin_cues`` gives with it alone, and what the
+    paint test's two ridge functions make of the strip."""
     import dataclasses
 
     from lane.markings.threshold import thin_cue_sets, thin_cues
@@ -557,5 +578,44 @@ def test_the_weak_cue_tests_of_one_strip_are_the_tests_run_alone():
         for c, (dots, joints) in zip(cfgs, thin_cue_sets(strip, cfgs=cfgs, **kw)):
             alone = thin_cues(strip, cfg=c, **kw)
             assert np.array_equal(dots, alone[0]) and np.array_equal(joints, alone[1])
+            assert all(np.array_equal(a, b) for a, b in zip(alone, _cues_by_ridges(strip, c, **kw)))
             found += int(dots.any()) + int(joints.any())
     assert found > 20                                              # the masks compared are not all empty
+
+
+def _clipped_line(width_px: int) -> np.ndarray:
+    """An over-exposed road (210, textured) with a paint line ``width_px`` wide clipped at 255
+    and a lighter strip (+20) along its right edge, as over-exposure leaves concrete beside
+    paint (TuSimple 25440 at +1.75 stops)."""
+    import cv2
+
+    rng = np.random.default_rng(11)
+    texture = cv2.GaussianBlur(rng.normal(0, 1, (200, 180)).astype(np.float32), (0, 0), 1.0)
+    img = 210 + 4 * texture / texture.std()
+    img[:, 50 + width_px:58] += 20
+    img[:, 50:50 + width_px] = 255
+    return np.repeat(np.clip(img, 0, 255).astype(np.uint8)[..., None], 3, axis=2)
+
+
+def test_clipped_paint_is_measured_before_the_smoothing():
+    """Clipped paint 2 px wide: the 3-px smoothing leaves it too little contrast against the
+    lighter strip beside it (found on about 1/3 of the rows without ``clip_raw_contrast``); read
+    unsmoothed where it has clipped, it is found on nearly every row, and nothing else is."""
+    import dataclasses
+
+    img = _clipped_line(2)
+    off = lane_mask(img, cfg=dataclasses.replace(CFG, clip_raw_contrast=False), m_per_px=M_PER_PX)
+    on = lane_mask(img, cfg=CFG, m_per_px=M_PER_PX)
+    assert _found(off) < 0.5
+    assert _found(on) > 0.9
+    assert (on[:, :40] > 0).mean() < 0.01 and (on[:, 60:] > 0).mean() < 0.01
+
+
+def test_a_clipped_speck_one_px_wide_keeps_the_smoothed_test():
+    """A clipped run narrower than ``clip_paint_min_m`` (1 px of the 5 cm view: JPEG ringing, a
+    night cone's noise) is not read unsmoothed; with the width requirement off it would pass."""
+    import dataclasses
+
+    img = _clipped_line(1)
+    assert _found(lane_mask(img, cfg=CFG, m_per_px=M_PER_PX)) < 0.05
+    assert _found(lane_mask(img, cfg=dataclasses.replace(CFG, clip_paint_min_m=0.01), m_per_px=M_PER_PX)) > 0.5
