@@ -579,6 +579,56 @@ def test_blurred_joints_count_in_long_runs_and_plain_concrete_stays_dark(w, h):
     assert not sparse_cues_bev(plain, g, cfg=CFG).any()
 
 
+def _cues_by_ridges(light, cfg, *, px_per_m, bright_ref, black_ref, blur_px, sharp_px, noise_sd):
+    """``thin_cues`` as the two ridge tests of ``threshold`` make it (``_bright_ridges``, ``_dark_ridges``)."""
+    import math
+
+    import cv2
+
+    from lane.markings import threshold as t
+
+    spread = t._spread_px(blur_px, sharp_px)
+    d = t.marking_half_width_px(1.0 / px_per_m, cfg=cfg) + spread
+    light = cv2.blur(light, (3, 1)) if px_per_m * cfg.marking_max_width_m >= 6 else light
+    light = t._denoise_along(light, noise_sd, cfg=cfg)
+    level = t._road_level(light, d)
+    d_joint = max(2, math.ceil(0.5 * cfg.joint_max_width_m * px_per_m) + 1) + spread
+    dot_keep = t._blur_loss(cfg.dot_size_m * px_per_m, blur_px, sharp_px)
+    joint_keep = t._blur_loss(cfg.joint_max_width_m * px_per_m, blur_px, sharp_px)
+    return (t._bright_ridges(light, level, d, cfg=cfg, rel=cfg.ridge_rel_contrast * dot_keep, black=black_ref),
+            t._dark_ridges(light, level, d_joint, cfg=cfg, bright_ref=bright_ref, keep=joint_keep, black=black_ref))
+
+
+def test_the_weak_cue_tests_of_one_strip_are_the_tests_run_alone():
+    """``thin_cue_sets`` makes the strip's maps once for configs differing in the margins only;
+    each config's dots and joints are what ``thin_cues`` gives with it alone, and what the
+    paint test's two ridge functions make of the strip."""
+    import dataclasses
+
+    from lane.markings.threshold import thin_cue_sets, thin_cues
+
+    rng = np.random.default_rng(5)
+    found = 0
+    for _ in range(40):
+        h, w = int(rng.integers(4, 40)), int(rng.integers(30, 300))
+        strip = np.clip(rng.normal(rng.uniform(60, 200), rng.uniform(3, 30), (h, w)), 0, 255).astype(np.uint8)
+        strip[:, rng.integers(0, w, 4)] = 250                      # dots
+        strip[:, rng.integers(0, w, 2)] = 20                       # joints
+        share = float(rng.uniform(0.3, 1.0))
+        cfgs = (CFG, dataclasses.replace(CFG, ridge_rel_contrast=CFG.ridge_rel_contrast * 0.5),
+                dataclasses.replace(CFG, ridge_rel_contrast=CFG.ridge_rel_contrast * share,
+                                    joint_min_contrast=CFG.joint_min_contrast * share,
+                                    joint_noise_share=CFG.joint_noise_share * share))
+        kw = {"px_per_m": float(rng.uniform(10, 150)), "bright_ref": 240.0, "black_ref": float(rng.uniform(0, 40)),
+              "blur_px": float(rng.uniform(0, 4)), "sharp_px": 1.0, "noise_sd": float(rng.uniform(0, 6))}
+        for c, (dots, joints) in zip(cfgs, thin_cue_sets(strip, cfgs=cfgs, **kw)):
+            alone = thin_cues(strip, cfg=c, **kw)
+            assert np.array_equal(dots, alone[0]) and np.array_equal(joints, alone[1])
+            assert all(np.array_equal(a, b) for a, b in zip(alone, _cues_by_ridges(strip, c, **kw)))
+            found += int(dots.any()) + int(joints.any())
+    assert found > 20                                              # the masks compared are not all empty
+
+
 def _clipped_line(width_px: int) -> np.ndarray:
     """An over-exposed road (210, textured) with a paint line ``width_px`` wide clipped at 255
     and a lighter strip (+20) along its right edge, as over-exposure leaves concrete beside
