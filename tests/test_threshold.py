@@ -470,14 +470,60 @@ def test_weak_joint_share_ramps_with_the_blur_across_the_lines():
     from lane.markings.cues import weak_joint_share
 
     sharp = 3.7
-    assert weak_joint_share(0.8 * sharp, sharp, cfg=CFG) == 1.0          # sharp: no weak test
-    assert weak_joint_share(sharp, sharp, cfg=CFG) == 1.0
     lo, hi = CFG.joint_weak_ramp
+    assert weak_joint_share(0.9 * lo * sharp, sharp, cfg=CFG) == 1.0     # sharp: no weak test
+    assert weak_joint_share(lo * sharp, sharp, cfg=CFG) == 1.0
     mid = weak_joint_share(0.5 * (lo + hi) * sharp, sharp, cfg=CFG)
     assert abs(mid - 0.5 * (1.0 + CFG.joint_weak_share)) < 1e-9          # linear in between
     assert weak_joint_share(3.0 * sharp, sharp, cfg=CFG) == CFG.joint_weak_share
     off = ThresholdConfig(joint_weak_share=1.0)
     assert weak_joint_share(3.0 * sharp, sharp, cfg=off) == 1.0
+
+
+def test_weak_dot_share_ramps_with_the_blur():
+    from lane.markings.cues import weak_dot_share
+
+    sharp = 3.7
+    lo, hi = CFG.dot_weak_ramp
+    assert weak_dot_share(0.9 * lo * sharp, sharp, cfg=CFG) == 1.0      # sharp: no weak test
+    assert weak_dot_share(lo * sharp, sharp, cfg=CFG) == 1.0
+    mid = weak_dot_share(0.5 * (lo + hi) * sharp, sharp, cfg=CFG)
+    assert abs(mid - 0.5 * (1.0 + CFG.dot_weak_share)) < 1e-9            # linear in between
+    assert weak_dot_share(hi * sharp, sharp, cfg=CFG) == CFG.dot_weak_share
+    assert weak_dot_share(3.0 * sharp, sharp, cfg=CFG) == CFG.dot_weak_share
+    off = ThresholdConfig(dot_weak_share=1.0)
+    assert weak_dot_share(3.0 * sharp, sharp, cfg=off) == 1.0
+
+
+def test_the_weak_dot_test_never_asks_less_than_a_night_view_s_margin():
+    import dataclasses
+
+    from lane.markings.cues import weak_dot_rel_contrast
+
+    sharp = 3.7
+    blurred = 2.0 * sharp
+    assert weak_dot_rel_contrast(0.5 * sharp, sharp, cfg=CFG) == CFG.ridge_rel_contrast      # sharp: none
+    assert weak_dot_rel_contrast(blurred, sharp, cfg=CFG) == max(CFG.ridge_rel_contrast * CFG.dot_weak_share,
+                                                                 CFG.night_rel_contrast)
+    night = dataclasses.replace(CFG, ridge_rel_contrast=CFG.night_rel_contrast)            # a night view
+    assert weak_dot_rel_contrast(blurred, sharp, cfg=night) == night.ridge_rel_contrast   # no weak test
+
+
+@pytest.mark.parametrize("which", ["dot", "joint"])
+def test_a_small_change_of_the_measured_blur_changes_the_weak_tests_by_little(which):
+    # No knife edge at the sharp reference (issue 10, decisions with margins): over blurs from
+    # half to three times the reference, a 2 % change of the measured blur moves either weak
+    # test's share by at most 2 % of the blur over its ramp's span (a step moved it by half).
+    from lane.markings.cues import weak_dot_share, weak_joint_share
+
+    share = weak_dot_share if which == "dot" else weak_joint_share
+    lo, hi = CFG.dot_weak_ramp if which == "dot" else CFG.joint_weak_ramp
+    weak = CFG.dot_weak_share if which == "dot" else CFG.joint_weak_share
+    sharp = 3.7
+    bound = (1.0 - weak) * 0.02 * 3.0 / (hi - lo) + 1e-9
+    for ratio in np.linspace(0.5, 3.0, 251):
+        b = ratio * sharp
+        assert abs(share(1.02 * b, sharp, cfg=CFG) - share(b, sharp, cfg=CFG)) <= bound
 
 
 def _concrete_with_joints(w: int, h: int, contrast: float, *, joints: bool = True):
