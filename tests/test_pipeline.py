@@ -196,6 +196,15 @@ def test_a_video_s_noise_is_measured_every_few_frames_and_its_smoothing_kept_bet
     assert len(measured) == 4
 
 
+def _small_road_video(n: int) -> tuple[LanePipeline, list[np.ndarray]]:
+    """A fresh pipeline after processing ``n`` frames of a small (320x180) synthetic drive, and the frames."""
+    pipe = LanePipeline()
+    frames = list(road_sequence(SyntheticRoad(width_px=320, height_px=180, supersample=1), n))
+    for frame in frames:
+        pipe.process(frame)
+    return pipe, frames
+
+
 def test_a_video_s_streak_is_measured_every_desmear_every_frames_and_its_inverse_kept_between(monkeypatch):
     # The streak measure costs ~10 ms at 720p: on every frame of a video it would cost the lane
     # stage more than all its other work, so it is measured on the first frame, every
@@ -212,11 +221,7 @@ def test_a_video_s_streak_is_measured_every_desmear_every_frames_and_its_inverse
                         lambda self, f: measured.append(1) or (4.0, 0.0))   # a 4 px streak along the rows
     monkeypatch.setattr(pipeline_module, "desmeared",
                         lambda f, length, angle, reg: applied.append(length) or desmear(f, length, angle, reg=reg))
-    spec = SyntheticRoad(width_px=320, height_px=180, supersample=1)
-    pipe = LanePipeline()
-    frames = list(road_sequence(spec, 2 * every + 1))
-    for frame in frames:
-        pipe.process(frame)
+    pipe, frames = _small_road_video(2 * every + 1)
     assert len(measured) == 3                      # frames 0, every, 2 * every
     assert applied == [4.0] * len(frames)          # the last streak taken out of every frame
     pipe.process(np.ascontiguousarray(frames[0][:176, :312]))   # another camera: measured at once
@@ -237,10 +242,7 @@ def test_a_video_without_a_streak_measures_it_at_the_idle_cadence_until_one_sets
         return (4.0, 0.0) if len(measured) >= 3 else (0.0, 0.0)   # none on the first two measures
 
     monkeypatch.setattr(LanePipeline, "_frame_streak", streak)
-    spec = SyntheticRoad(width_px=320, height_px=180, supersample=1)
-    pipe = LanePipeline()
-    for frame in road_sequence(spec, 2 * idle + 2 * every + 1):
-        pipe.process(frame)
+    _small_road_video(2 * idle + 2 * every + 1)
     assert measured == [0, idle, 2 * idle, 2 * idle + every, 2 * idle + 2 * every]
 
 
@@ -255,11 +257,7 @@ def test_a_video_s_blur_is_measured_at_the_denoise_cadence_not_the_streak_s(monk
     calls = []
     blur_of = pipeline_module.road_blur_px
     monkeypatch.setattr(pipeline_module, "road_blur_px", lambda *a, **kw: calls.append(1) or blur_of(*a, **kw))
-    spec = SyntheticRoad(width_px=320, height_px=180, supersample=1)
-    pipe = LanePipeline()
-    frames = list(road_sequence(spec, 2 * every + 1))
-    for frame in frames:
-        pipe.process(frame)
+    pipe, frames = _small_road_video(2 * every + 1)
     assert len(calls) == 3                         # frames 0, every, 2 * every
 
 

@@ -466,33 +466,23 @@ def test_a_faint_blurred_night_line_passes_the_margins_lowered_with_the_blur_and
         assert all((m > 0).mean() < 0.01 for m in masks(0.0, sd))          # measured 0
 
 
-def test_weak_joint_share_ramps_with_the_blur_across_the_lines():
-    from lane.markings.cues import weak_joint_share
+@pytest.mark.parametrize("share_of, ramp, share", [("weak_joint_share", "joint_weak_ramp", "joint_weak_share"),
+                                                   ("weak_dot_share", "dot_weak_ramp", "dot_weak_share")])
+def test_a_weak_cue_test_s_share_ramps_with_the_blur(share_of, ramp, share):
+    # the weak joint test follows the blur across the lines, the weak dot test the larger blur
+    import lane.markings.cues as cues
 
-    sharp = 3.7
-    lo, hi = CFG.joint_weak_ramp
-    assert weak_joint_share(0.9 * lo * sharp, sharp, cfg=CFG) == 1.0     # sharp: no weak test
-    assert weak_joint_share(lo * sharp, sharp, cfg=CFG) == 1.0
-    mid = weak_joint_share(0.5 * (lo + hi) * sharp, sharp, cfg=CFG)
-    assert abs(mid - 0.5 * (1.0 + CFG.joint_weak_share)) < 1e-9          # linear in between
-    assert weak_joint_share(3.0 * sharp, sharp, cfg=CFG) == CFG.joint_weak_share
-    off = ThresholdConfig(joint_weak_share=1.0)
-    assert weak_joint_share(3.0 * sharp, sharp, cfg=off) == 1.0
-
-
-def test_weak_dot_share_ramps_with_the_blur():
-    from lane.markings.cues import weak_dot_share
-
-    sharp = 3.7
-    lo, hi = CFG.dot_weak_ramp
-    assert weak_dot_share(0.9 * lo * sharp, sharp, cfg=CFG) == 1.0      # sharp: no weak test
-    assert weak_dot_share(lo * sharp, sharp, cfg=CFG) == 1.0
-    mid = weak_dot_share(0.5 * (lo + hi) * sharp, sharp, cfg=CFG)
-    assert abs(mid - 0.5 * (1.0 + CFG.dot_weak_share)) < 1e-9            # linear in between
-    assert weak_dot_share(hi * sharp, sharp, cfg=CFG) == CFG.dot_weak_share
-    assert weak_dot_share(3.0 * sharp, sharp, cfg=CFG) == CFG.dot_weak_share
-    off = ThresholdConfig(dot_weak_share=1.0)
-    assert weak_dot_share(3.0 * sharp, sharp, cfg=off) == 1.0
+    fn, sharp = getattr(cues, share_of), 3.7
+    lo, hi = getattr(CFG, ramp)
+    weak = getattr(CFG, share)
+    assert fn(0.9 * lo * sharp, sharp, cfg=CFG) == 1.0        # sharp: no weak test
+    assert fn(lo * sharp, sharp, cfg=CFG) == 1.0
+    mid = fn(0.5 * (lo + hi) * sharp, sharp, cfg=CFG)
+    assert abs(mid - 0.5 * (1.0 + weak)) < 1e-9               # linear in between
+    assert fn(hi * sharp, sharp, cfg=CFG) == weak
+    assert fn(3.0 * sharp, sharp, cfg=CFG) == weak
+    off = ThresholdConfig(**{share: 1.0})
+    assert fn(3.0 * sharp, sharp, cfg=off) == 1.0
 
 
 def test_the_weak_dot_test_never_asks_less_than_a_night_view_s_margin():
@@ -580,7 +570,8 @@ def test_blurred_joints_count_in_long_runs_and_plain_concrete_stays_dark(w, h):
 
 
 def _cues_by_ridges(light, cfg, *, px_per_m, bright_ref, black_ref, blur_px, sharp_px, noise_sd):
-    """``thin_cues`` as the two ridge tests of ``threshold`` make it (``_bright_ridges``, ``_dark_ridges``)."""
+    """``thin_cues`` as the paint test's ridge function (``_bright_ridges``) and the joint test
+    (``_joint_cuts`` on the strip's own inverted contrast) make it, one config at a time."""
     import math
 
     import cv2
@@ -595,8 +586,10 @@ def _cues_by_ridges(light, cfg, *, px_per_m, bright_ref, black_ref, blur_px, sha
     d_joint = max(2, math.ceil(0.5 * cfg.joint_max_width_m * px_per_m) + 1) + spread
     dot_keep = t._blur_loss(cfg.dot_size_m * px_per_m, blur_px, sharp_px)
     joint_keep = t._blur_loss(cfg.joint_max_width_m * px_per_m, blur_px, sharp_px)
+    cut = t._side_contrast(cv2.bitwise_not(light), d_joint)
     return (t._bright_ridges(light, level, d, cfg=cfg, rel=cfg.ridge_rel_contrast * dot_keep, black=black_ref),
-            t._dark_ridges(light, level, d_joint, cfg=cfg, bright_ref=bright_ref, keep=joint_keep, black=black_ref))
+            t._joint_cuts(cut, t._noise_floor(cut, None, cfg=cfg), level, cfg=cfg, bright_ref=bright_ref,
+                          keep=joint_keep, black=black_ref))
 
 
 def test_the_weak_cue_tests_of_one_strip_are_the_tests_run_alone():

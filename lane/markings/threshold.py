@@ -500,9 +500,7 @@ def _bright_ridges(light: np.ndarray, level: np.ndarray, d_px: int, *, cfg: Thre
         if cfg.clip_raw_contrast and raw is not None:
             contrast = _clipped_contrast(contrast, raw, d_px, cfg=cfg, spread_px=spread_px, run_px=clip_run_px)
     need = cv2.max(_relative_need(level, rel, cfg=cfg, black=black), floor)
-    road = percentile_u8(light, 0.5, None if valid is None else as_mask(valid), step=_STAT_STEP)
-    dark = black + min(float(cfg.dark_floor_l) * (1.0 - black / 255.0), cfg.dark_floor_rel * max(road - black, 0.0))
-    found = cv2.bitwise_and(cv2.compare(contrast, need, cv2.CMP_GT), cv2.compare(light, dark, cv2.CMP_GT))
+    found = cv2.bitwise_and(cv2.compare(contrast, need, cv2.CMP_GT), _lit(light, black, valid, cfg=cfg))
     if saturating and cfg.clip_room_contrasts > 0:
         found = cv2.bitwise_and(found, _with_room(level, cfg=cfg))
     return found
@@ -521,16 +519,24 @@ def _with_room(level: np.ndarray, *, cfg: ThresholdConfig) -> np.ndarray:
     return cv2.compare(level, 255.0 - cfg.clip_room_contrasts * cfg.ridge_min_contrast, cv2.CMP_LE)
 
 
-def _dark_ridges(light: np.ndarray, level: np.ndarray, d_px: int, *, cfg: ThresholdConfig,
-                 bright_ref: float, keep: float = 1.0, black: float = 0.0) -> np.ndarray:
+def _lit(light: np.ndarray, black: float, valid: np.ndarray | None = None, *, cfg: ThresholdConfig) -> np.ndarray:
+    """Pixels of ``light`` above the dark floor (0/255): ``cfg.dark_floor_l`` over the lifted black
+    ``black``, at most ``cfg.dark_floor_rel`` of the road's (median, ``valid`` pixels) height over it."""
+    road = percentile_u8(light, 0.5, None if valid is None else as_mask(valid), step=_STAT_STEP)
+    dark = black + min(float(cfg.dark_floor_l) * (1.0 - black / 255.0), cfg.dark_floor_rel * max(road - black, 0.0))
+    return cv2.compare(light, dark, cv2.CMP_GT)
+
+
+def _joint_cuts(cut: np.ndarray, texture: float, level: np.ndarray, *, cfg: ThresholdConfig,
+                bright_ref: float, keep: float = 1.0, black: float = 0.0) -> np.ndarray:
     """Thin lines darker than the road on both sides, on bright (concrete) road only: slab
-    joints. "Bright" is relative to ``bright_ref`` (the frame's bright end: paint, sky), so
-    that it does not depend on exposure."""
-    contrast = _side_contrast(cv2.bitwise_not(light), d_px)
-    floor = max(float(cfg.joint_min_contrast), cfg.joint_noise_share * _noise_floor(contrast, None, cfg=cfg))
+    joints. ``cut`` is the two-sided contrast of the inverted strip, ``texture`` its noise
+    floor (``_noise_floor``). "Bright" is relative to ``bright_ref`` (the frame's bright end:
+    paint, sky), so that it does not depend on exposure."""
+    floor = max(float(cfg.joint_min_contrast), cfg.joint_noise_share * texture)
     need = cv2.max(_relative_need(level, 0.5 * cfg.ridge_rel_contrast * keep, cfg=cfg, black=black), floor)
     return cv2.bitwise_and(
-        cv2.compare(contrast, need, cv2.CMP_GT),
+        cv2.compare(cut, need, cv2.CMP_GT),
         cv2.compare(level, float(cfg.joint_min_level) * _exposure(bright_ref), cv2.CMP_GT),
     )
 
@@ -625,24 +631,17 @@ def thin_cue_sets(light: np.ndarray, *, cfgs: tuple[ThresholdConfig, ...], px_pe
     d_joint = max(2, math.ceil(0.5 * cfg.joint_max_width_m * px_per_m) + 1) + spread
     dot_keep = _blur_loss(cfg.dot_size_m * px_per_m, blur_px, sharp_px)
     joint_keep = _blur_loss(cfg.joint_max_width_m * px_per_m, blur_px, sharp_px)
-    # bright dots (``_bright_ridges``, without a valid mask or a spread)
+    # bright dots (``_bright_ridges``, without a valid mask or a spread) and dark joints (``_joint_cuts``)
     bright = _side_contrast(light, d)
     bright_floor = _noise_floor(bright, None, cfg=cfg)
-    road = percentile_u8(light, 0.5, None, step=_STAT_STEP)
-    dark = black_ref + min(float(cfg.dark_floor_l) * (1.0 - black_ref / 255.0),
-                           cfg.dark_floor_rel * max(road - black_ref, 0.0))
-    lit = cv2.compare(light, dark, cv2.CMP_GT)
-    # dark joints (``_dark_ridges``) on concrete
+    lit = _lit(light, black_ref, cfg=cfg)
     cut = _side_contrast(cv2.bitwise_not(light), d_joint)
     cut_texture = _noise_floor(cut, None, cfg=cfg)
-    concrete = cv2.compare(level, float(cfg.joint_min_level) * _exposure(bright_ref), cv2.CMP_GT)
     out = []
     for c in cfgs:
         need = cv2.max(_relative_need(level, c.ridge_rel_contrast * dot_keep, cfg=c, black=black_ref), bright_floor)
-        dots = cv2.bitwise_and(cv2.compare(bright, need, cv2.CMP_GT), lit)
-        floor = max(float(c.joint_min_contrast), c.joint_noise_share * cut_texture)
-        need = cv2.max(_relative_need(level, 0.5 * c.ridge_rel_contrast * joint_keep, cfg=c, black=black_ref), floor)
-        out.append((dots, cv2.bitwise_and(cv2.compare(cut, need, cv2.CMP_GT), concrete)))
+        out.append((cv2.bitwise_and(cv2.compare(bright, need, cv2.CMP_GT), lit),
+                    _joint_cuts(cut, cut_texture, level, cfg=c, bright_ref=bright_ref, keep=joint_keep, black=black_ref)))
     return out
 
 
