@@ -73,6 +73,7 @@ class RoadView:
         self._since_estimate = 0
         self._line_vps: deque[tuple[float, float]] = deque(maxlen=max(1, self.config.geometry.line_vp_samples))
         self._aimed_by_lines = False
+        self._unscaled = None   # (rescaled view, the horizon search's own view) while a rescale awaits its re-aim
 
     def camera_changed(self, size: tuple[int, int]) -> bool:
         """Forget the geometry and return True when frames of ``size`` come from a new camera."""
@@ -97,6 +98,7 @@ class RoadView:
         """
         g = self._geometry
         gcfg = self.config.geometry
+        self._unscaled = None
         # Once the tracked lines have aimed the view, they keep it aimed (see follow);
         # segment votes then only run when the track is lost for good.
         periodic = self._since_estimate >= gcfg.reestimate_every and not (self._aimed_by_lines and tracking)
@@ -147,7 +149,17 @@ class RoadView:
                     else:
                         self._geometry = kept
             if meas.found_both:
-                geometry, meas = self._aim_at_measured_lines(frame, geometry, meas)
+                aimed, again = self._aim_at_measured_lines(frame, geometry, meas)
+                unscaled = self._unscaled
+                if aimed is geometry and unscaled is not None and unscaled[0] is geometry:
+                    # the rescaled pick is neither as parallel as the horizon search's pair nor
+                    # confirmed by its own re-aim: the search's view and pair stay
+                    first = self._measure(frame, unscaled[1], prior=None, debug=self.config.search.debug)
+                    if self._is_lane(first, unscaled[1]):
+                        self._geometry = unscaled[1]
+                        aimed, again = self._aim_at_measured_lines(frame, unscaled[1], first)
+                geometry, meas = aimed, again
+            self._unscaled = None
             if lone is not None and not self._keeps_line(lone[1], lone[2], geometry, meas):
                 self._geometry, geometry, meas = lone
         return geometry, self._dithered(frame, geometry, meas) if self.just_estimated else meas
@@ -321,6 +333,9 @@ class RoadView:
         def pair_width_of(g: RoadGeometry) -> float:
             return next(t[3] for t in tried.values() if t[1] is g)
 
+        def row_of(g: RoadGeometry) -> float:
+            return next(f for f, t in tried.items() if t[1] is g)
+
         def signed(vy_frac: float) -> tuple[float, RoadGeometry | None]:
             spread(vy_frac)
             return tried[vy_frac][2], tried[vy_frac][1]
@@ -337,7 +352,7 @@ class RoadView:
         if best is None:
             best = self._horizon_by_sign(signed, gcfg)
         if best is not None:
-            best = self._with_measured_width(frame, best, pair_width_of(best))
+            best = self._with_measured_width(frame, best, pair_width_of(best), pairs[row_of(best)])
             self._geometry = best
             return best
         coarse = min(gcfg.fallback_horizon_fracs, key=spread)
@@ -350,7 +365,7 @@ class RoadView:
         row = next(f for f, t in tried.items() if t[1] is best)
         if not self._parallel_enough(score, best, pairs[row], [t[0] for f, t in tried.items() if f != row]):
             return geometry
-        best = self._with_measured_width(frame, best, width_m)
+        best = self._with_measured_width(frame, best, width_m, pairs[row])
         self._geometry = best
         return best
 
@@ -372,7 +387,7 @@ class RoadView:
         vp = vanishing_point_from_lines(meas.left.bev_fit, meas.right.bev_fit, view)
         return vp is not None and abs(vp[1] - view.vanishing_point[1]) <= gcfg.fallback_clear_agree_frac * view.image_size[1]
 
-    def _with_measured_width(self, frame, geometry: RoadGeometry, pair_m: float) -> RoadGeometry:
+    def _with_measured_width(self, frame, geometry: RoadGeometry, pair_m: float, pair=None) -> RoadGeometry:
         """The view with its scale from the lane width measured on marking pixels (as a
         segment-vote view gets it), when the config does not fix the scale and that scale
         makes the pair found in this view (``pair_m`` wide here) more like a nominal lane:
@@ -392,7 +407,14 @@ class RoadView:
         except ValueError:
             return geometry
         # the pair must still be found, and be a lane, in the rescaled view
-        return scaled if self._is_lane(self._measure(frame, scaled, debug=False), scaled) else geometry
+        again = self._measure(frame, scaled, debug=False)
+        if not self._is_lane(again, scaled):
+            return geometry
+        if pair is not None and not self._as_parallel(again, scaled, pair, geometry):
+            # a scale leaves the angle between two road lines alone: a pair much less parallel
+            # here is another pick, kept only if its own re-aim confirms it (``fresh_start``)
+            self._unscaled = (scaled, geometry)
+        return scaled
 
     @staticmethod
     def _crossing_near(signed, vy_frac: float, gcfg) -> RoadGeometry | None:
