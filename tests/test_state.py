@@ -417,3 +417,58 @@ def test_a_parallel_row_next_to_the_segment_vp_wins_before_the_coarse_rows():
         g = v._pitch_from_lines(None, g0)
         assert g.vanishing_point[1] / h == pytest.approx(0.3, abs=1e-4)
         assert any(abs(c - 0.3) < 1e-4 for c in calls)
+
+
+@pytest.mark.parametrize("w, h", [(1280, 720), (640, 360)])
+@pytest.mark.parametrize("confirmed", [False, True])
+def test_a_rescale_that_makes_the_horizon_pair_less_parallel_needs_its_re_aim(w, h, confirmed):
+    """The horizon search finds a parallel pair at the default scale; the marking width's
+    rescale of that view measures a pair much less parallel (a scale leaves the angle between
+    two road lines alone: another pick). That pick stays only when its own re-aim finds a lane
+    (CULane 01950 under a colour cast); when the re-aim finds none, the search's view and its
+    parallel pair stay (CULane 00810 under JPEG 95: the rescaled view's right line was a kerb's
+    edge 0.08 rad off; before, it was kept)."""
+    from lane.geometry.road import build_geometry, default_geometry
+    from lane.geometry.state import RoadView, pair_width_m
+    from lane.result import LaneMeasurement, LineMeasurement
+
+    row = 0.40                                  # the horizon (height frac) where the pair is parallel
+    f = BgrFrame(np.zeros((h, w, 3), np.uint8))   # flat: no segment VP, the lines choose the row
+    state = {}
+
+    def pair(g, width_m, spread):
+        y0, x0 = g.bev_size[1] - 1.0, g.camera_x_px
+
+        def line(x, b):
+            return LineMeasurement(bev_fit=(0.0, b, x - b * y0), n_pixels=500, y_range=(0.0, y0), coverage=1.0)
+        half = 0.5 * width_m / g.m_per_px
+        return LaneMeasurement(left=line(x0 - half, 0.0), right=line(x0 + half, spread))
+
+    def measure(frame, g, **_):
+        at_row = abs(g.vanishing_point[1] / h - row) < 1e-3 and abs(g.vanishing_point[0] - 0.5 * w) < 1e-3
+        scaled = abs(g.lane_width_px - state["scaled_px"]) < 1e-3
+        if at_row and scaled:
+            return pair(g, 3.7, 0.09)             # the rescaled view's pick: 0.09 less parallel
+        if at_row or not scaled:
+            if abs(g.vanishing_point[0] - 0.5 * w) < 1e-3:
+                return pair(g, 3.2, 0.5 * (g.vanishing_point[1] / h - row))   # the horizon search's pair
+        if confirmed:
+            return pair(g, 3.7, 0.0)              # the re-aimed view finds the lane
+        return LaneMeasurement(left=None, right=None)
+
+    def measure_width(frame_bgr, g):
+        return state["scaled_px"]
+
+    bottom = default_geometry((w, h), cfg=CFG.geometry).bottom_y
+    at_row = build_geometry((w, h), (0.5 * w, row * h), cfg=CFG.geometry, bottom_y=bottom)   # the default scale there
+    state["scaled_px"] = at_row.lane_width_px * 3.2 / 3.7   # the marking width: the pair as a 3.7 m lane
+    v = RoadView(CFG, measure=measure, measure_width=measure_width)
+    g = v.update(f, index=0, tracking=False)        # no VP from segments: the lines choose the row
+    assert g.lane_width_px == pytest.approx(state["scaled_px"])   # the search's view took the rescale
+    final, meas = v.fresh_start(f, g, measure(f, g))
+    if confirmed:
+        assert final.vanishing_point != pytest.approx(g.vanishing_point)   # re-aimed from the rescaled pick
+    else:
+        assert final.vanishing_point[1] / h == pytest.approx(row, abs=1e-3)
+        assert final.lane_width_px == pytest.approx(at_row.lane_width_px)
+        assert abs(pair_width_m(meas, final)[1]) < 0.01 and v.geometry is final
