@@ -125,7 +125,9 @@ class RoadView:
         wide, or not parallel, after ``_scale_to_measured_pair``), the lines choose the
         horizon (``_pitch_from_lines``); a pair that is no lane at this scale may set it
         (``_scale_to_measured_pair``); a pair that is a lane re-aims the view at its own VP
-        (``_aim_at_measured_lines``). On a frame whose view was just estimated (a still,
+        (``_aim_at_measured_lines``); a horizon view whose marking-width rescale made its pair
+        much less parallel goes back to the search's own view and pair when the rescaled
+        pick's re-aim finds no lane (``_with_measured_width``). On a frame whose view was just estimated (a still,
         the warm-up) the final pair is the mean over sub-pixel phases (``_dithered``; a
         configured geometry too). A no-op once the tracked lines aimed the view.
         """
@@ -392,7 +394,15 @@ class RoadView:
         segment-vote view gets it), when the config does not fix the scale and that scale
         makes the pair found in this view (``pair_m`` wide here) more like a nominal lane:
         of two scale hypotheses the more plausible one (a marking width taken across the
-        neighbour lane, as under haze, makes the pair too narrow and is not used)."""
+        neighbour lane, as under haze, makes the pair too narrow and is not used).
+
+        ``pair``, the search's pair in ``geometry``: a scale moves neither the VP nor the
+        angle between two road lines, so a rescaled pair less parallel than it by more than
+        the fit noise (``aim_max_spread_gain``) is another pick; the rescaled view is still
+        returned, and remembered with ``geometry`` for ``fresh_start``, which keeps it only
+        when its own re-aim confirms it (CULane 00810 under JPEG 95: -0.008 -> -0.084, a
+        kerb-side right line, its re-aim lost the left line; 01950 under a colour cast:
+        0.023 -> 0.073, re-aimed to -0.009 and kept)."""
         gcfg = self.config.geometry
         if gcfg.override_lane_width_frac > 0 or self._measure_width is None:
             return geometry
