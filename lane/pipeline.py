@@ -16,7 +16,6 @@
 
 from __future__ import annotations
 
-import functools
 from pathlib import Path
 
 import numpy as np
@@ -61,7 +60,7 @@ class LanePipeline:
         self._view = RoadView(
             self.config,
             measure=self._measure,
-            measure_width=functools.partial(marking_lane_width, cfg=self.config.geometry, tcfg=self.config.threshold),
+            measure_width=self._measure_width,
         )
         self._ahead = AheadTracker(self.config)   # issue 12: vehicle ahead, ego speed, far field
         self.reset()
@@ -81,6 +80,7 @@ class LanePipeline:
         self._denoise = 0.0   # the share of the frame denoise, re-measured every few frames
         self._blocks = (((0, 0.0), (0, 0.0)), (0.0, 0.0))   # the block grid's deblock (deblock_grid), likewise
         self._blur = None     # the frame's edge blur (frame px) the paint test follows, likewise (None: due)
+        self._unsmeared = None   # this frame before its streak was taken out (None: no streak)
         self._streak = (0.0, 0.0)   # the streak (length px, direction rad) taken out of the frames, likewise
         self._fresh = (None, {})    # this frame's prior-free measurements by view (``_measure``)
         self._streak_due = 0  # the frame index the streak is next measured on (_streak_cadence)
@@ -131,7 +131,11 @@ class LanePipeline:
         frame = deblocked(raw, self._blocks[0], max_step=self._blocks[1])
         frame = denoised_frame(frame, cfg=self.config.threshold, share=self._denoise)
         # a streak (motion blur, shake) taken out along its direction, where one is measured
+        smeared = frame
         frame = desmeared(frame, *self._streak, reg=self.config.threshold.desmear_reg)
+        # the inverse gives edges their steepness back, not a few-cm dot's contrast: the dot
+        # test reads the blur a dot suffered on the frame as it came (markings.cues._dot_blur_px)
+        self._unsmeared = smeared if frame is not smeared else None
         # an over-exposed frame's lane stages see its least-clipped channel (a frame not clipped as it is)
         frame = least_clipped_frame(frame, cfg=self.config.threshold)
         self._fresh = (frame, {})   # measurements are kept for this frame only (a reused buffer is a new frame)
@@ -176,14 +180,22 @@ class LanePipeline:
             sharp = self.config.threshold.cue_sharp_blur_frac * frame.size[0]   # the paint test's reference
             self._blur = road_blur_px(frame, geometry.bottom_y, config=self.config, sharp_px=sharp)
         if prior is not None and (prior[0] is not None or prior[1] is not None):
-            return measure_lane(frame, geometry, config=self.config, prior=prior, debug=debug, blur_px=self._blur)
+            return measure_lane(frame, geometry, config=self.config, prior=prior, debug=debug, blur_px=self._blur,
+                                unsmeared=self._unsmeared)
         if self._fresh[0] is not frame:
             self._fresh = (frame, {})
         key = (geometry, bool(debug))       # a view is keyed by identity (RoadGeometry has eq=False)
         seen = self._fresh[1]
         if key not in seen:
-            seen[key] = measure_lane(frame, geometry, config=self.config, prior=None, debug=debug, blur_px=self._blur)
+            seen[key] = measure_lane(frame, geometry, config=self.config, prior=None, debug=debug, blur_px=self._blur,
+                                     unsmeared=self._unsmeared)
         return seen[key]
+
+    def _measure_width(self, frame_bgr, geometry: RoadGeometry) -> float | None:
+        """``markings.width.marking_lane_width`` with this video's config (the frame's own
+        unsmeared copy for the dots' weak test, as ``_measure`` hands it on)."""
+        return marking_lane_width(frame_bgr, geometry, cfg=self.config.geometry, tcfg=self.config.threshold,
+                                  unsmeared=self._unsmeared)
 
     def _result(
         self, index, size, geometry, meas_left: LineMeasurement | None, meas_right, lane: TrackedLane, debug

@@ -85,7 +85,8 @@ def test_no_streak_no_change():
 
 def test_motion_blurred_shared_frames(shared_data: Path):
     """The suite's motion blur row: 0.756 on TuSimple, and CULane's longest streak 0.43, before
-    the streak was taken out (0.864 / 0.758 since; goal 0.90)."""
+    the streak was taken out (0.864 / 0.758 since; 0.888 with the weak dots ramped in, 0.8996 with
+    the dot test reading the blur before the inverse, goal 0.90)."""
     from lane.evaluate import evaluate_conditions
     from lane.evaluation.labels import read_ground_truth
 
@@ -93,12 +94,46 @@ def test_motion_blurred_shared_frames(shared_data: Path):
     rows = evaluate_conditions(read_ground_truth(ts / "labels.json", ts), ts,
                                [parse_condition("motion:length=0.012,angle=0"), parse_condition("motion:length=0.012,angle=45")],
                                seed=0, time_limit=False)
-    assert rows[0]["ego"]["accuracy"] >= 0.84, rows[0]
+    assert rows[0]["ego"]["accuracy"] >= 0.895, rows[0]
     assert rows[1]["ego"]["accuracy"] >= 0.90, rows[1]
     cu = shared_data / "culane"
     rows = evaluate_conditions(read_ground_truth(cu), cu, [parse_condition("motion:length=0.02,angle=0")],
                                seed=0, time_limit=False)
     assert rows[0]["ego"]["accuracy"] >= 0.70, rows[0]
+
+
+@pytest.mark.parametrize("size", [(960, 300), (1280, 720)])
+def test_the_dot_test_reads_the_blur_of_the_frame_before_its_streak_was_taken_out(size, monkeypatch):
+    # The inverse gives the edges their steepness back, so the desmeared frame reads about as
+    # sharp as the sharp reference (0.89-0.99x here; TuSimple 8260 0.96-0.98x) and would get no
+    # weak dot test; a dot a few px across lost most of its contrast to the streak all the same.
+    # The pipeline hands every lane measurement the frame as it came (after the deblock and
+    # denoise, before the inverse), and the dot test's blur read on it is the streak's (1.6-1.7x).
+    import lane.pipeline as pipeline_module
+    from lane.markings.cues import _dot_blur_px, weak_dot_share
+    from lane.pipeline import LanePipeline
+
+    w, h = size
+    sharp = _scene(w, h, seed=2)
+    streaked = parse_condition("motion:length=0.012,angle=0").apply(sharp, key="scene")
+    seen = []
+    real = pipeline_module.measure_lane
+
+    def spy(frame, geometry, **kw):
+        seen.append((frame, kw.get("unsmeared")))
+        return real(frame, geometry, **kw)
+
+    monkeypatch.setattr(pipeline_module, "measure_lane", spy)
+    LanePipeline(LaneConfig()).process(streaked)
+    assert seen and all(un is not None and np.array_equal(un.to_bgr(), streaked) for _, un in seen)
+    ref = CFG.cue_sharp_blur_frac * w
+    desmeared_frame = seen[0][0]
+    assert weak_dot_share(_dot_blur_px(desmeared_frame, 0), ref, cfg=CFG) > CFG.dot_weak_share + 0.1
+    assert weak_dot_share(_dot_blur_px(seen[0][1], 0), ref, cfg=CFG) == pytest.approx(CFG.dot_weak_share)
+    # a frame with no streak is measured as it is, and its dot test reads its own blur
+    seen.clear()
+    LanePipeline(LaneConfig()).process(sharp)
+    assert seen and all(un is None for _, un in seen)
 
 
 def test_a_video_frame_stays_a_video_frame():

@@ -48,6 +48,7 @@ def measure_lane(
     prior: tuple[Fit | None, Fit | None] | None = None,
     debug: bool = False,
     blur_px: float | None = None,
+    unsmeared=None,
 ) -> LaneMeasurement:
     """Measure the ego lane lines of one frame in bird's-eye px.
 
@@ -66,6 +67,9 @@ def measure_lane(
         The frame's defocus (``road_blur_px``, frame px), when the caller measured it
         already (else measured here); the paint test samples the road beyond a blurred
         line's spread (``threshold.paint_spread_px``).
+    unsmeared : BgrFrame or I420Frame, optional
+        ``frame`` before a motion streak was taken out of it, when one was
+        (``markings.cues.sparse_cues_bev``: the weak dot test follows its blur).
 
     Returns
     -------
@@ -94,7 +98,7 @@ def measure_lane(
     # A side without paint, or a pair of "paint" lines that cannot be one lane (a car's
     # bright edge, a kerb), may be a concrete road marked only by dots along the slab
     # joints: search those cues too, and keep paint wherever it makes a plausible lane.
-    joints = sparse_cues_bev(frame, geometry, cfg=tcfg, valid=valid)
+    joints = sparse_cues_bev(frame, geometry, cfg=tcfg, valid=valid, unsmeared=unsmeared)
     if cv2.countNonZero(joints) == 0:
         return meas
     # The paint lines found are candidates already: the cues must offer other lines.

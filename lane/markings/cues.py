@@ -168,12 +168,27 @@ def view_black(frame, geometry: RoadGeometry, *, cfg: ThresholdConfig) -> float:
     return haze_black(percentile_u8(grid[::2], cfg.black_ref_quantile), bright, cfg=cfg)
 
 
+def _dot_blur_px(unsmeared, top: int) -> float:
+    """The blur (px, the larger of the edge and across-line blurs, ``horizon.frame_blurs_px``) of
+    a frame before its motion streak was taken out, on the cue region's rows from ``top``.
+
+    The inverse filter (``io.desmear``) gives the strongest edges their steepness back, and the
+    blur measures read those: a desmeared frame reads as sharp (TuSimple 8260 under a smear of
+    0.012 of the width: 0.96-0.98x the sharp reference, so no weak dot test). A raised dot a few
+    px across is narrower than the streak: most of its contrast lay beyond the first zero of the
+    streak's spectrum, which a regularised inverse cannot give back (its far dots stay near the
+    road's texture). How much blur a dot has suffered is read where it happened, on the frame
+    as it came."""
+    return max(frame_blurs_px(as_frame(unsmeared).gray(top)))
+
+
 def sparse_cues_bev(
     frame,
     geometry: RoadGeometry,
     *,
     cfg: ThresholdConfig,
     valid: np.ndarray | None = None,
+    unsmeared=None,
 ) -> np.ndarray:
     """Return the bird's-eye mask of raised dots and slab joints, found in the frame.
 
@@ -198,6 +213,9 @@ def sparse_cues_bev(
     geometry : RoadGeometry
     cfg : ThresholdConfig
     valid : ndarray (bev_h, bev_w) bool or uint8 0/255, optional
+    unsmeared : BgrFrame or I420Frame (or an array), optional
+        ``frame`` before a motion streak was taken out of it (``io.desmear``), when one was:
+        the weak dot test follows this frame's blur (``_dot_blur_px``).
 
     Returns
     -------
@@ -222,7 +240,7 @@ def sparse_cues_bev(
     sharp = cfg.cue_sharp_blur_frac * w
     noise = noise_sigma(gray)                                            # sensor noise: strips averaged along rows
     # blurred: a second, weaker dot test whose dots count only in rows of dots (below)
-    weak_rel = weak_dot_rel_contrast(blur, sharp, cfg=cfg)
+    weak_rel = weak_dot_rel_contrast(blur if unsmeared is None else _dot_blur_px(unsmeared, top), sharp, cfg=cfg)
     weak_cfg = dataclasses.replace(cfg, ridge_rel_contrast=weak_rel) if weak_rel < cfg.ridge_rel_contrast else None
     weak = np.zeros_like(dots) if weak_cfg is not None else None
     # blurred across the lines: a second, weaker joint test whose joints count only in long runs

@@ -16,13 +16,16 @@ from .threshold import lane_mask, night_view_config
 
 
 def marking_lane_width(
-    frame_bgr: np.ndarray, geometry: RoadGeometry, *, cfg: GeometryConfig, tcfg: ThresholdConfig
+    frame_bgr: np.ndarray, geometry: RoadGeometry, *, cfg: GeometryConfig, tcfg: ThresholdConfig,
+    unsmeared=None,
 ) -> float | None:
     """Rescale ``geometry.lane_width_px`` so the two ego marking peaks are one lane apart.
 
     The marking mask of the bird's-eye view is summed over its lower 60 % per column; the
     strongest peak each side of the camera (favouring one half lane out) gives the lane
     width in metres under the current scale. Returns the corrected image-px width, or None.
+    ``unsmeared``: the frame before a motion streak was taken out of it, as ``measure_lane``
+    gets it (the dots' weak test follows its blur).
     """
     bw, bh = geometry.bev_size
     s = geometry.m_per_px
@@ -50,7 +53,8 @@ def marking_lane_width(
                 if not tcfg.use_joints:
                     break
                 if len(hists) == 1:   # the sparse cues (dots, joints) only when paint is missing
-                    hists.append(column_hist(sparse_cues_bev(frame_bgr, geometry, cfg=tcfg, valid=valid)))
+                    hists.append(column_hist(sparse_cues_bev(frame_bgr, geometry, cfg=tcfg, valid=valid,
+                                                                unsmeared=unsmeared)))
             score = np.where(side & (hists[i] >= min_px), hists[i] / (1.0 + ((xs - expected) / half) ** 2), 0.0)
             if score.max() > 0:
                 peak = float(np.argmax(score))
