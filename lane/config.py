@@ -160,6 +160,8 @@ class ThresholdConfig:
     cue_denoise_sd: tuple = (3.0, 4.5)   # dots/joints strips averaged over 3 rows from this pixel-noise sd (clean <= 1.8, +1.5 stops 3, noise 10: 5-7), ramped
     frame_denoise_sd: tuple = (3.0, 4.5)  # whole frame smoothed from this pixel-noise sd (clean <= 1.2, +1.5 stops <= 2.4, noise 6: 3.6-4.8, noise 10: 5.4-7.3), ramped
     frame_denoise_every: int = 10        # ...its share re-measured every this many frames of a video (the noise follows the light)
+    blur_idle_below: float = 0.8         # ...a video's frame blur (the paint test's, lines.detect.road_blur_px) measured under this share of the sharp reference (cue_sharp_blur_frac) changes nothing (the paint test follows only a blur above it)...
+    blur_idle_every: int = 50            # ...so it is re-measured every this many frames instead of every frame_denoise_every (a 720p measure ~3 ms: ~0.3 ms a frame less; a focus that blurs sets in within 2 s at 25 fps)
     frame_denoise_px: float = 1.0        # ...by a Gaussian this wide (sigma, px: the noise is per px): noise / 3.5, a 3 px far line keeps its peak
     desmear: bool = True                 # a frame smeared by a streak (geometry.smear.frame_box_smear) has it inverted along its direction (io.desmear) before the lane stages
     desmear_max_frac: float = 0.04       # ...streaks up to this long (width frac) are looked for (the suite's 0.008-0.02)

@@ -37,6 +37,15 @@ from .tracking.model import TrackedLane
 from .tracking.tracker import LaneTracker
 
 
+def _blur_cadence(blur_px: float, sharp_px: float, tcfg) -> int:
+    """Frames until a video's frame blur is measured again: ``frame_denoise_every`` from
+    ``blur_idle_below`` of the paint test's sharp reference up, ``blur_idle_every`` below
+    (such a blur changes nothing: ``markings.threshold.blurred_paint_config`` and
+    ``paint_spread_px`` follow only a blur above the reference)."""
+    idle = blur_px < tcfg.blur_idle_below * sharp_px
+    return max(1, tcfg.blur_idle_every if idle else tcfg.frame_denoise_every)
+
+
 def _streak_cadence(streak: tuple[float, float], tcfg) -> int:
     """Frames until a video's streak is measured again: ``desmear_every`` while one is taken
     out, ``desmear_idle_every`` after a measurement found none."""
@@ -81,6 +90,7 @@ class LanePipeline:
         self._denoise = 0.0   # the share of the frame denoise, re-measured every few frames
         self._blocks = (((0, 0.0), (0, 0.0)), (0.0, 0.0))   # the block grid's deblock (deblock_grid), likewise
         self._blur = None     # the frame's edge blur (frame px) the paint test follows, likewise (None: due)
+        self._blur_due = 0    # the frame index the blur is next measured on (_blur_cadence)
         self._streak = (0.0, 0.0)   # the streak (length px, direction rad) taken out of the frames, likewise
         self._fresh = (None, {})    # this frame's prior-free measurements by view (``_measure``)
         self._streak_due = 0  # the frame index the streak is next measured on (_streak_cadence)
@@ -122,8 +132,10 @@ class LanePipeline:
             self._denoise = denoise_share(raw, cfg=self.config.threshold)
             self._blocks = deblock_grid(raw, cfg=self.config.threshold)
             # defocus follows the lens and the focus, not the frame: measured as the noise is, by
-            # the first view this frame is measured in (above its hood: ``_measure``)
-            self._blur = None
+            # the first view this frame is measured in (above its hood: ``_measure``), less often
+            # while it is well below the blur the paint test follows (``_blur_cadence``)
+            if changed or index >= self._blur_due:
+                self._blur = None
         if changed or index >= self._streak_due:
             self._streak = self._frame_streak(raw)
             self._streak_due = index + _streak_cadence(self._streak, self.config.threshold)
@@ -175,6 +187,7 @@ class LanePipeline:
         if self._blur is None:
             sharp = self.config.threshold.cue_sharp_blur_frac * frame.size[0]   # the paint test's reference
             self._blur = road_blur_px(frame, geometry.bottom_y, config=self.config, sharp_px=sharp)
+            self._blur_due = self._index - 1 + _blur_cadence(self._blur, sharp, self.config.threshold)
         if prior is not None and (prior[0] is not None or prior[1] is not None):
             return measure_lane(frame, geometry, config=self.config, prior=prior, debug=debug, blur_px=self._blur)
         if self._fresh[0] is not frame:

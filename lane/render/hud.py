@@ -77,28 +77,38 @@ def _fill_lane(frame, poly: np.ndarray, colour, alpha: float) -> None:
     """Tint the polygon towards ``colour``, touching only its bounding box.
 
     ``x + alpha * (colour - x)`` is approximated by ``x + alpha * (colour - ROAD_GREY)``:
-    saturating masked adds instead of a float blend (~3x cheaper, looks the same).
+    saturating adds instead of a float blend (~3x cheaper, looks the same).
     """
     grey = (ROAD_GREY,) * 3
-    masks: dict[int, tuple] = {}     # U and V share theirs
     (lo_x, lo_y), (hi_x, hi_y) = poly.min(axis=0).tolist(), poly.max(axis=0).tolist()
+    masks: dict[int, tuple] = {}     # a BGR frame's 0/255 mask
     for plane, shift, ch in frame.planes:
-        if shift not in masks:
-            h, w = plane.shape[:2]
-            x0, y0 = max(lo_x >> shift, 0), max(lo_y >> shift, 0)
-            x1, y1 = min((hi_x >> shift) + 1, w), min((hi_y >> shift) + 1, h)
-            if x1 <= x0 or y1 <= y0:
-                return
-            mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
-            # full-size points with `shift` fractional bits: OpenCV halves them for chroma
-            cv2.fillPoly(mask, [poly - (np.array([x0, y0], np.int32) << shift)], 255, shift=shift)
-            masks[shift] = (slice(y0, y1), slice(x0, x1), mask)
-        rows, cols, mask = masks[shift]
-        roi = plane[rows, cols]
+        h, w = plane.shape[:2]
+        x0, y0 = max(lo_x >> shift, 0), max(lo_y >> shift, 0)
+        x1, y1 = min((hi_x >> shift) + 1, w), min((hi_y >> shift) + 1, h)
+        if x1 <= x0 or y1 <= y0:
+            return
+        roi = plane[y0:y1, x0:x1]
+        # full-size points with `shift` fractional bits: OpenCV halves them for chroma
+        pts = [poly - (np.array([x0, y0], np.int32) << shift)]
         c, g = _plane_colour(colour, ch), _plane_colour(grey, ch)
         # whole grey levels: round(x + d) of an integer x is x + round(d), and OpenCV adds
         # an integer scalar ~3.5x faster than a fractional one (which it adds in float)
-        delta = [round(alpha * (a - b)) for a, b in zip(c, g)] if ch is None else [round(alpha * (c - g))]
+        if ch is not None:
+            # one plane, one step: the polygon filled with |step| (0 outside) and added or
+            # subtracted unmasked, saturating as a masked scalar add does (~2x cheaper)
+            d = round(alpha * (c - g))
+            if d:
+                step = np.zeros((y1 - y0, x1 - x0), np.uint8)
+                cv2.fillPoly(step, pts, abs(d), shift=shift)
+                (cv2.add if d > 0 else cv2.subtract)(roi, step, dst=roi)
+            continue
+        if shift not in masks:
+            mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
+            cv2.fillPoly(mask, pts, 255, shift=shift)
+            masks[shift] = mask
+        mask = masks[shift]
+        delta = [round(alpha * (a - b)) for a, b in zip(c, g)]
         up, down = [max(0, d) for d in delta], [max(0, -d) for d in delta]
         if any(up):
             cv2.add(roi, (*up, 0), dst=roi, mask=mask)
