@@ -349,10 +349,10 @@ def _inset_ink(result: FrameResult, mask_shape, iw: int, ih: int):
     mh, mw = mask_shape
     fx, fy = iw / mw, ih / mh
     one = 1 << _SUB
-    windows = []
-    if result.debug.windows:   # all search windows in one call (~20 a frame)
+    windows = None
+    if result.debug.windows:   # all search windows in one call (~20 a frame), one (n, 4, 2) array
         box = np.round(np.asarray(result.debug.windows, np.float64) * (fx, fy, fx, fy)).astype(np.int32)
-        windows = list(box[:, [0, 1, 2, 1, 2, 3, 0, 3]].reshape(-1, 4, 2) * one)
+        windows = box[:, [0, 1, 2, 1, 2, 3, 0, 3]].reshape(-1, 4, 2) * one
     ys = _inset_rows(mh)
     fits = []
     for ln, colour in ((result.left, (80, 80, 255)), (result.right, (255, 140, 60))):
@@ -412,7 +412,7 @@ def _draw_inset(frame, result: FrameResult, sc: _Scale, frac: float) -> None:
         else:
             cv2.LUT(small, _mask_levels(ch), dst=roi)   # straight into the frame: no copy
         bits = _SUB + shift
-        if windows:
+        if windows is not None:
             # a 1-px outline covers half of each 2x2 chroma sample it crosses: half its chroma
             c = _plane_colour(_WINDOW, ch)
             c = (c + 128) / 2 if shift else c
