@@ -246,19 +246,51 @@ def test_a_video_without_a_streak_measures_it_at_the_idle_cadence_until_one_sets
     assert measured == [0, idle, 2 * idle, 2 * idle + every, 2 * idle + 2 * every]
 
 
+def _blur_measures(monkeypatch, blur_at, n: int) -> list[int]:
+    """The frame indices ``road_blur_px`` is called on over ``n`` frames of ``_small_road_video``,
+    with the k-th measure reading ``blur_at(k, sharp_px)``."""
+    import lane.pipeline as pipeline_module
+
+    frames_in, measured = [], []
+    process = LanePipeline.process
+
+    def counted(self, frame, **kw):
+        frames_in.append(1)
+        return process(self, frame, **kw)
+
+    def blur(*_a, sharp_px, **_kw):
+        measured.append(len(frames_in) - 1)
+        return blur_at(len(measured) - 1, sharp_px)
+
+    monkeypatch.setattr(LanePipeline, "process", counted)
+    monkeypatch.setattr(pipeline_module, "road_blur_px", blur)
+    _small_road_video(n)
+    return measured
+
+
 def test_a_video_s_blur_is_measured_at_the_denoise_cadence_not_the_streak_s(monkeypatch):
     # the paint test's frame blur follows the lens and the focus: re-measured every
-    # ``frame_denoise_every`` frames, whatever the (rarer) streak cadence is
-    import lane.pipeline as pipeline_module
+    # ``frame_denoise_every`` frames, whatever the (rarer) streak cadence is, while it is near
+    # or above the paint test's sharp reference (where the test follows it)
     from lane.config import ThresholdConfig
 
     every = ThresholdConfig().frame_denoise_every
     assert ThresholdConfig().desmear_every != every
-    calls = []
-    blur_of = pipeline_module.road_blur_px
-    monkeypatch.setattr(pipeline_module, "road_blur_px", lambda *a, **kw: calls.append(1) or blur_of(*a, **kw))
-    pipe, frames = _small_road_video(2 * every + 1)
-    assert len(calls) == 3                         # frames 0, every, 2 * every
+    measured = _blur_measures(monkeypatch, lambda k, sharp: sharp, 2 * every + 1)
+    assert measured == [0, every, 2 * every]
+
+
+def test_a_blur_well_below_the_sharp_reference_is_measured_at_the_idle_cadence_until_it_rises(monkeypatch):
+    # below the reference the blur changes nothing: measured ``blur_idle_every`` frames apart
+    # while under ``blur_idle_below`` of it, every ``frame_denoise_every`` again once it is not
+    from lane.config import ThresholdConfig
+
+    tcfg = ThresholdConfig()
+    every, idle = tcfg.frame_denoise_every, tcfg.blur_idle_every
+    assert idle > every and idle % every == 0 and 0 < tcfg.blur_idle_below <= 1
+    low = 0.9 * tcfg.blur_idle_below
+    measured = _blur_measures(monkeypatch, lambda k, sharp: (low if k < 2 else 1.0) * sharp, 2 * idle + 2 * every + 1)
+    assert measured == [0, idle, 2 * idle, 2 * idle + every, 2 * idle + 2 * every]
 
 
 def test_a_view_is_measured_once_per_frame_without_a_prior(monkeypatch):
