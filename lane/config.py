@@ -60,8 +60,8 @@ class TrackingConfig:
     # prior_scale_ratio). CULane 0.67 -> 0.87 with it; the inferred line follows the still's
     # segment VP, which moves ~10 px under JPEG 95 (tests/test_robustness, CULane 04800).
     single_prior_scale: bool = True
-    single_min_coverage: float = 0.6     # a lone starting line must be solid-like: chessboards, cracks are patchy
-    single_min_extent: float = 0.35      # ...and span this fraction of the view height (~10 m; short bits are clutter)
+    single_min_coverage: float = 0.5     # a lone starting line must be line-like: cracks, chessboards ~0.3; blurred dots 0.5
+    single_min_extent: float = 0.2       # ...and span this fraction of the view height (~6 m: blurred dots light the near 6-7 m)
     lane_change_offset_frac: float = 0.3 # lane-change re-labelling only when |offset| > this * width
     lane_change_margin_m: float = 0.1    # the car centre this far past a line puts it in the next lane (no toggling)
     # --- Kalman noise (1-sigma); state is offset, offset rate, heading, curvature, width, spread

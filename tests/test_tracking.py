@@ -549,6 +549,18 @@ def test_patchy_lone_line_does_not_start_a_track(geom):
     assert LaneTracker().update(LaneMeasurement(None, far), geometry=geom, dt_s=DT).status == "lost"
 
 
+def test_a_blurred_row_of_dots_alone_starts_a_track(geom):
+    """A row of raised dots, blurred, is lit over the near 6-7 m only and about half of its
+    rows there (TuSimple 8260 under blur 0.003: coverage 0.50-0.57, extent 0.24): alone on a
+    still it is still the best evidence of the lane, and starts a track one nominal lane from
+    it. A crack's or a chessboard's coverage (0.3 above) stays out."""
+    y0 = geom.bev_size[1] - 1.0
+    dots = LineMeasurement(line_fit(geom, 1.4, 0.0, 0.0), 120, (y0 * 0.74, y0), 0.52)
+    out = LaneTracker().update(LaneMeasurement(None, dots), geometry=geom, dt_s=DT)
+    assert out.status == "partial" and out.right_measured, out.rejected
+    assert abs(out.offset_m) == pytest.approx(0.5 * TrackingConfig().nominal_width_m - 1.4, abs=0.05)
+
+
 def test_implausible_pair_falls_back_to_its_good_line(geom):
     """A start with a solid line and a wild partner keeps the solid line alone."""
     good = lane(geom, offset=0.1)
