@@ -417,3 +417,38 @@ def test_a_parallel_row_next_to_the_segment_vp_wins_before_the_coarse_rows():
         g = v._pitch_from_lines(None, g0)
         assert g.vanishing_point[1] / h == pytest.approx(0.3, abs=1e-4)
         assert any(abs(c - 0.3) < 1e-4 for c in calls)
+
+
+@pytest.mark.parametrize("w, h", [(1280, 720), (640, 360)])
+def test_a_fresh_start_re_aims_at_its_lines_vp_however_close_the_first_view_was(w, h):
+    """On a fresh start the view is re-aimed at its own pair's VP at any distance: with a
+    minimum shift (0.004 w, 5 px at 1280) a view 4.9 px off kept its VP and one 5.2 px off was
+    re-aimed, so a JPEG 95 re-save or noise of sd 2 moved the far ends by 9-15 px (TuSimple
+    8260). The final view is the same for every first view near it."""
+    from lane.geometry.road import bev_from_image_points, build_geometry
+    from lane.geometry.state import RoadView
+    from lane.result import LaneMeasurement, LineMeasurement
+
+    true_vp = (0.51 * w, 0.33 * h)
+    bottom = h - 0.5
+    base = build_geometry((w, h), true_vp, cfg=CFG.geometry, bottom_y=bottom)
+    half = 0.5 * base.lane_width_px
+    feet = (0.5 * w - half, 0.5 * w + half)       # the lines' image x on the bottom row
+
+    def measure(frame, g, **_):   # the same two road lines, fitted in view ``g``
+        lines = []
+        for x0 in feet:
+            t = np.linspace(0.05, 0.6, 40)
+            pts = np.column_stack([x0 + t * (true_vp[0] - x0), bottom + t * (true_vp[1] - bottom)])
+            bev = bev_from_image_points(pts, g)
+            b, c = np.polyfit(bev[:, 1], bev[:, 0], 1)
+            lines.append(LineMeasurement(bev_fit=(0.0, float(b), float(c)), n_pixels=500,
+                                         y_range=(0.0, g.bev_size[1] - 1.0), coverage=1.0))
+        return LaneMeasurement(left=lines[0], right=lines[1])
+
+    for dx_frac in (0.0015, 0.003, 0.0045, 0.007):
+        first = build_geometry((w, h), (true_vp[0] + dx_frac * w, true_vp[1]), cfg=CFG.geometry,
+                               bottom_y=bottom, lane_width_px=base.lane_width_px, source="auto")
+        v = RoadView(CFG, measure=measure)
+        aimed, _ = v._aim_at_measured_lines(None, first, measure(None, first))
+        assert aimed.vanishing_point == pytest.approx(true_vp, abs=0.002 * w), dx_frac

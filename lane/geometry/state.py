@@ -490,7 +490,7 @@ class RoadView:
             return geometry, meas
         w = geometry.image_size[0]
         shift = float(np.hypot(vp[0] - geometry.vanishing_point[0], vp[1] - geometry.vanishing_point[1]))
-        if shift < self.config.geometry.line_vp_min_shift_frac * w:
+        if shift < self.config.geometry.aim_min_shift_frac * w:
             return geometry, meas
         try:
             aimed = build_geometry(
