@@ -253,6 +253,7 @@ class GeometryConfig:
     vp_jump_frac: float = 0.04           # a new VP further than this (width frac) from the settled one is ignored
     line_vp_samples: int = 15            # measured frames whose lane-line VPs (median) re-aim the view
     line_vp_min_shift_frac: float = 0.004  # ...only when the median moved this much (width frac): no churn
+    tangent_beyond_measured: bool = True  # a still's line goes on along its tangent past its farthest measured row: no extrapolated bend
     aim_min_shift_frac: float = 0.0      # a fresh start re-aims at its pair's VP when it moved this much (0: always; 0.004 was a knife edge)
     hood_search_frac: float = 0.15       # the hood edge is searched in this bottom fraction (CarND: 8 %)
     hood_min_edge: float = 40.0          # median |d gray/dy| along the hood edge row (CarND ~120; shadows less)

@@ -148,7 +148,8 @@ class LanePipeline:
         lane = self._tracker.update(meas, geometry=geometry, dt_s=dt,
                                     ahead_curvature_per_m=None if far is None else far.curvature_per_m)
         self._view.follow(lane, geometry)   # the tracked lines aim the next frame's view
-        result = self._result(index, size, geometry, meas.left, meas.right, lane, meas.debug)
+        result = self._result(index, size, geometry, meas.left, meas.right, lane, meas.debug,
+                              fresh=prior[0] is None and prior[1] is None)
         # issue 12: the vehicle ahead, the car's own speed, the headway
         scale = lane.m_per_px / geometry.m_per_px if lane.m_per_px else 1.0
         # (6., drawing, is the caller's: lane.render.hud)
@@ -186,21 +187,27 @@ class LanePipeline:
         return seen[key]
 
     def _result(
-        self, index, size, geometry, meas_left: LineMeasurement | None, meas_right, lane: TrackedLane, debug
+        self, index, size, geometry, meas_left: LineMeasurement | None, meas_right, lane: TrackedLane, debug,
+        *, fresh: bool = False,
     ) -> FrameResult:
         base = {"frame_index": index, "image_size": size, "image_from_bev": geometry.image_from_bev, "debug": debug}
         if not lane.detected or lane.left_fit is None or lane.right_fit is None:
             return FrameResult(**base)
         ahead = self.config.geometry.draw_ahead_m
+        # A fresh start's lines are one frame's fits: beyond their farthest measured row they go
+        # on along its tangent. A tracked line's bend is the filter's, averaged over frames, and
+        # its measured extent changes with every dash (the far end 15-35 % less steady so).
+        tops = (_measured_tops(lane, meas_left, meas_right) if fresh and self.config.geometry.tangent_beyond_measured
+                else (0.0, 0.0))
         lines = []
-        for fit, measured, ltype, lm in (
-            (lane.left_fit, lane.left_measured, lane.left_type, meas_left),
-            (lane.right_fit, lane.right_measured, lane.right_type, meas_right),
+        for fit, measured, ltype, lm, top in (
+            (lane.left_fit, lane.left_measured, lane.left_type, meas_left, tops[0]),
+            (lane.right_fit, lane.right_measured, lane.right_type, meas_right, tops[1]),
         ):
             lines.append(
                 Line(
                     bev_fit=tuple(float(v) for v in fit),
-                    image_xy=line_image_xy(fit, geometry, ahead_m=ahead),
+                    image_xy=line_image_xy(fit, geometry, ahead_m=ahead, far_y=top),
                     n_pixels=int(lm.n_pixels) if (measured and lm is not None) else 0,
                     line_type=ltype,
                     measured=bool(measured),
@@ -223,6 +230,16 @@ class LanePipeline:
             confidence=float(lane.confidence),
             status=lane.status,
         )
+
+
+def _measured_tops(lane: TrackedLane, left: LineMeasurement | None, right: LineMeasurement | None) -> tuple[float, float]:
+    """The farthest bird's-eye row each reported line was measured on (0, the view's far edge,
+    when it was not): beyond it a line goes on along its tangent. A line drawn from the
+    other at the lane width (``partial``) takes that line's row."""
+    own = [float(lm.y_range[0]) if measured and lm is not None else None
+           for measured, lm in ((lane.left_measured, left), (lane.right_measured, right))]
+    return (own[0] if own[0] is not None else (own[1] or 0.0),
+            own[1] if own[1] is not None else (own[0] or 0.0))
 
 
 __all__ = ["LanePipeline"]

@@ -289,3 +289,29 @@ def test_a_view_is_measured_once_per_frame_without_a_prior(monkeypatch):
         assert len(calls) == 2
         again = pipe._measure(BgrFrame(frame.data.copy()), g)
         assert again is not first and len(calls) == 3
+
+
+@pytest.mark.parametrize("w,h", SIZES)
+def test_a_still_s_lines_go_on_along_their_tangent_beyond_the_paint_measured(w, h):
+    """On a curve whose paint fades 18 m ahead the fit's bend is measured up to there only;
+    beyond it (to the view's far edge, 30 m, and on) the line is drawn along its tangent at
+    its farthest measured row, not along the parabola extrapolated: the slope at the far edge
+    was the fit's least certain number and moved far ends 10-20 px under a JPEG 95 re-save
+    (TuSimple 8260, 1755). Within the paint the fit is drawn as it is."""
+    from lane.geometry.road import bev_from_image_points, bev_y_at_distance
+
+    road = SyntheticRoad(width_px=w, height_px=h, curvature_per_m=1 / 250, max_range_m=18.0, supersample=1,
+                         left_style="solid")
+    pipe = LanePipeline()
+    r = pipe.process(draw_road(road))
+    assert r.measured
+    g = pipe.geometry
+    beyond, within = bev_y_at_distance(24.0, g), bev_y_at_distance(12.0, g)
+    for line in (r.left, r.right):
+        bev = bev_from_image_points(np.asarray(line.image_xy, np.float64), g)
+        far = bev[bev[:, 1] < beyond]
+        straight = np.polyval(np.polyfit(far[:, 1], far[:, 0], 1), far[:, 1])
+        assert np.abs(straight - far[:, 0]).max() < 0.05          # the parabola bent 3.2-3.3 px here
+        near = bev[bev[:, 1] > within]
+        a, b, c = line.bev_fit
+        assert np.abs((a * near[:, 1] + b) * near[:, 1] + c - near[:, 0]).max() < 1e-3

@@ -429,8 +429,12 @@ def _draw_rows(geometry: RoadGeometry, ahead_m: float) -> np.ndarray:
     return ys
 
 
-def line_image_xy(fit: tuple[float, float, float], geometry: RoadGeometry, *, ahead_m: float) -> np.ndarray:
+def line_image_xy(fit: tuple[float, float, float], geometry: RoadGeometry, *, ahead_m: float,
+                  far_y: float = 0.0) -> np.ndarray:
     """Map a bird's-eye fit to image px, from the lowest road row up to ``ahead_m`` ahead.
+
+    Beyond the bird's-eye row ``far_y`` (default the view's far edge, 0; the farthest row
+    the line was measured on, when given) the line goes on along its tangent there.
 
     Returns
     -------
@@ -440,10 +444,14 @@ def line_image_xy(fit: tuple[float, float, float], geometry: RoadGeometry, *, ah
     ys = _draw_rows(geometry, ahead_m)
     a, b, c = fit
     xs = (a * ys + b) * ys + c
-    # Beyond the view's far edge (y < 0) nothing was measured: continue along the tangent
-    # there instead of letting the parabola's bend grow with distance.
-    far = ys < 0
-    xs[far] = c + b * ys[far]
+    # Beyond the view's far edge (y < 0), or the line's own farthest measured row, nothing
+    # was measured: continue along the tangent there instead of letting the parabola's bend
+    # grow with distance. The slope at the view's far edge, 30 m ahead, is the fit's least
+    # certain number when the paint stopped short of it (a dash gap, a car): extrapolated,
+    # it moved a line's far end 10-20 px under a JPEG 95 re-save (TuSimple 8260, 1755).
+    fy = min(max(float(far_y), 0.0), float(geometry.bev_size[1] - 1))
+    far = ys < fy
+    xs[far] = (a * fy + b) * fy + c + (2.0 * a * fy + b) * (ys[far] - fy)
     pts = np.column_stack([xs, ys, np.ones_like(ys)]) @ geometry.image_from_bev.T
     ok = pts[:, 2] > 1e-9
     img = pts[ok, :2] / pts[ok, 2:3]
