@@ -474,6 +474,7 @@ def test_a_rescale_that_makes_the_horizon_pair_less_parallel_needs_its_re_aim(w,
         assert abs(pair_width_m(meas, final)[1]) < 0.01 and v.geometry is final
 
 
+@pytest.mark.parametrize("w, h", [(1280, 720), (640, 360)])
 def test_a_fresh_start_re_aims_at_its_lines_vp_however_close_the_first_view_was(w, h):
     """On a fresh start the view is re-aimed at its own pair's VP at any distance: with a
     minimum shift (0.004 w, 5 px at 1280) a view 4.9 px off kept its VP and one 5.2 px off was
