@@ -67,8 +67,8 @@ def test_imperceptible_changes_keep_the_lanes(shared_data: Path, subset: str):
     # 2026-12-22: TuSimple 68/80, CULane 24/40 after the JPEG deblocking and the darkest-channel
     # view (each moves a frame's segments: the VP's probabilistic Hough draws a different set of
     # segments when a few % of its edge pixels change, docs/robustness.md).
-    # 2026-12-22 (st16): TuSimple 71/80 (CULane 25/40, summed capped differences 256 -> 233 and
-    # 360 -> 357) since a fresh start re-aims at its pair's VP at any shift (a 5 px minimum was a
+    # 2026-12-22 (st16): TuSimple 71/80 (CULane 24/40 with cu16's rescale confirmation, summed capped
+    # differences 256 -> 233 and 388 -> 385) since a fresh start re-aims at its pair's VP at any shift (a 5 px minimum was a
     # knife edge: 8260) and a still's lines go on along their tangent beyond their farthest
     # measured row (the parabola's slope at the view's far edge moved 8260's and 1755's far ends).
     floor = {"tusimple": 0.88, "culane": 0.55}[subset]
