@@ -364,7 +364,7 @@ class RoadView:
         score, best, _, width_m = min(tried.values(), key=lambda t: t[0])
         if best is None:
             return geometry
-        row = next(f for f, t in tried.items() if t[1] is best)
+        row = row_of(best)
         if not self._parallel_enough(score, best, pairs[row], [t[0] for f, t in tried.items() if f != row]):
             return geometry
         best = self._with_measured_width(frame, best, width_m, pairs[row])
